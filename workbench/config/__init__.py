@@ -1,0 +1,1 @@
+"""Frozen, validated settings: TOML scenarios, ``--set`` overrides and a safe expression parser."""

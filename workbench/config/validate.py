@@ -1,0 +1,73 @@
+"""Small validators that name the offending key in every error."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from workbench.errors import InputError
+
+
+def number(value: Any, key: str, *, minimum: float | None = None, strict: bool = False,
+           allow_inf: bool = False, nonzero: bool = False) -> float:
+    """A finite real number, optionally bounded below (strictly if ``strict``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(key, f"expected a number, got {value!r}")
+    value = float(value)
+    if math.isnan(value):
+        raise InputError(key, "must be a number, got nan")
+    if math.isinf(value) and not allow_inf:
+        raise InputError(key, f"must be finite, got {value}")
+    if minimum is not None:
+        if strict and not value > minimum:
+            raise InputError(key, f"must be > {minimum:g}, got {value:g}")
+        if not strict and not value >= minimum:
+            raise InputError(key, f"must be >= {minimum:g}, got {value:g}")
+    if nonzero and value == 0:
+        raise InputError(key, "must be nonzero")
+    return value
+
+
+def vector(value: Any, key: str, length: int, **kw) -> tuple[float, ...]:
+    """A list of ``length`` numbers, or one number broadcast to that length."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value] * length
+    if not isinstance(value, (list, tuple)):
+        raise InputError(key, f"expected a number or a list of {length} numbers, got {value!r}")
+    if len(value) != length:
+        raise InputError(key, f"expected {length} values, got {len(value)}")
+    return tuple(number(v, f"{key}[{i + 1}]", **kw) for i, v in enumerate(value))
+
+
+def matrix(value: Any, key: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
+    """A ``rows`` × ``cols`` nested list of finite numbers."""
+    if not isinstance(value, (list, tuple)) or len(value) != rows:
+        raise InputError(key, f"expected {rows} rows of {cols} numbers")
+    return tuple(vector(r, f"{key}[{i + 1}]", cols) if isinstance(r, (list, tuple))
+                 else _row_error(key, i, cols) for i, r in enumerate(value))
+
+
+def _row_error(key: str, i: int, cols: int):
+    raise InputError(f"{key}[{i + 1}]", f"expected a list of {cols} numbers")
+
+
+def choice(value: Any, key: str, enum_type):
+    """One member of ``enum_type``, given by its value string."""
+    try:
+        return enum_type(value)
+    except ValueError:
+        allowed = ", ".join(m.value for m in enum_type)
+        raise InputError(key, f"must be one of {allowed}, got {value!r}") from None
+
+
+def table(raw: dict, key: str) -> dict:
+    if not isinstance(raw, dict):
+        raise InputError(key, "expected a table")
+    return raw
+
+
+def no_unknown_keys(raw: dict, allowed: set[str], prefix: str) -> None:
+    for k in raw:
+        if k not in allowed:
+            name = f"{prefix}.{k}" if prefix else k
+            raise InputError(name, f"unknown key (allowed: {', '.join(sorted(allowed))})")

@@ -1,0 +1,28 @@
+"""Servo and WMR parameter identification, thesis Chapter 4.
+
+Public entry points:
+
+* :func:`load_data` -- read and validate a servo or WMR CSV (:mod:`.data`);
+* :func:`identify` -- equation-error (157)-(162) or output-error fit (:mod:`.api`);
+* :func:`validate` -- simulate a fitted model on held-out data;
+* :func:`generate` -- synthetic camera data for the thesis's experiments (:mod:`.synthetic`);
+* :func:`write_report` -- plots and tables for ``--report DIR`` (:mod:`.report`).
+"""
+
+from workbench.identification.data import Dataset, Experiment, Geometry, load_data, make_geometry
+from workbench.identification.experiments import DEFAULT_PARAMETERS, EXPERIMENTS, PRESETS
+from workbench.identification.api import identify, validate
+from workbench.identification.results import IdentificationResult
+from workbench.identification.synthetic import generate
+
+
+def write_report(*args, **kwargs):
+    """Write the ``--report DIR`` folder; see :func:`workbench.identification.report.write_report`."""
+    from workbench.identification.report import write_report as _write
+
+    return _write(*args, **kwargs)
+
+
+__all__ = ["Dataset", "Experiment", "Geometry", "load_data", "make_geometry", "identify", "validate",
+           "generate", "write_report", "IdentificationResult", "DEFAULT_PARAMETERS", "EXPERIMENTS",
+           "PRESETS"]

@@ -1,0 +1,102 @@
+"""The thesis's identification experiments and default parameters (Chapter 4).
+
+* Table 1: IC#1 ``U = 0.5 V`` and IC#2 ``U = -0.5 V`` for ``t > 5 s`` (servo on the bench);
+* Table 5: IC#3 ``U = 0.5 sin t`` for ``t > 5 s`` (servo validation);
+* Tables 6, 7, 10: IC#4 ``(U_R, U_L) = (0.5, 0.5)``, IC#5 ``(0.5, -0.5)``, IC#6 ``(0.3, 0.5)``
+  for ``t > 5 s`` on the WMR, with the initial poses of Tables 6 and 7 (Table 10 gives none:
+  IC#6 starts at the origin);
+* default parameters: Table 4 (servo, right or left motor) and Table 9 (WMR).
+
+Inputs are zero for ``t <= 5`` and the step for ``t > 5``, as the tables print.  Beyond the
+thesis, ``step:A`` (servo) / ``step:A_R,A_L`` (WMR) and ``sine:A`` define more experiments, and
+the presets ``servo-multi`` / ``wmr-multi`` add input amplitudes so that a1 and a3 can be
+separated (ERRATA 11: a +/-0.5 V pair cannot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.errors import InputError
+
+#: Table 4 (servo, right and left motors) and Table 9 (motors on the WMR)
+DEFAULT_PARAMETERS = {
+    "servo": {"right": {"a1": 329.2818, "a2": 12.0678, "a3": -1.6637},
+              "left": {"a1": 239.6265, "a2": 8.0310, "a3": -4.51115}},
+    "wmr": {"a1_R": 23.15147, "a2_R": 0.72736, "a3_R": -0.1642,
+            "a1_L": 30.4327, "a2_L": 0.9131, "a3_L": -0.79022},
+}
+
+STEP_TIME = 5.0  # s, Tables 1, 5, 6, 7, 10: "t <= 5: U = 0"
+
+
+@dataclass(frozen=True)
+class ExperimentDef:
+    """An input schedule: ``kind`` step or sine, amplitudes per input, initial pose (WMR)."""
+
+    name: str
+    model: str
+    kind: str
+    amplitudes: tuple
+    pose0: tuple = (0.0, 0.0, 0.0)
+    source: str = ""
+
+    def inputs(self, t: np.ndarray) -> np.ndarray:
+        """Input samples (nu, N) at times ``t``; zero for ``t <= 5``."""
+        on = (t > STEP_TIME).astype(float)
+        shape = np.sin(t) if self.kind == "sine" else np.ones_like(t)
+        return np.vstack([a * on * shape for a in self.amplitudes])
+
+
+EXPERIMENTS = {
+    "IC1": ExperimentDef("IC1", "servo", "step", (0.5,), source="Table 1"),
+    "IC2": ExperimentDef("IC2", "servo", "step", (-0.5,), source="Table 1"),
+    "IC3": ExperimentDef("IC3", "servo", "sine", (0.5,), source="Table 5"),
+    "IC4": ExperimentDef("IC4", "wmr", "step", (0.5, 0.5), (0.511, 0.3747, 0.7184), "Table 6"),
+    "IC5": ExperimentDef("IC5", "wmr", "step", (0.5, -0.5), (1.3545, 0.7871, -0.4444), "Table 7"),
+    "IC6": ExperimentDef("IC6", "wmr", "step", (0.3, 0.5), (0.0, 0.0, 0.0), "Table 10 (pose not given)"),
+}
+
+#: named experiment sets; ``*-multi`` give three or more input amplitudes per motor
+PRESETS = {
+    "servo-multi": ("IC1", "IC2", "step:0.3", "step:-0.15"),
+    "wmr-multi": ("IC4", "IC5", "step:0.3,0.5", "step:-0.2,0.35"),
+}
+
+
+def parse_experiment(spec: str, model: str) -> ExperimentDef:
+    """Turn ``IC1`` / ``step:0.3`` / ``step:0.3,0.5`` / ``sine:0.5`` into an :class:`ExperimentDef`."""
+    nu = 1 if model == "servo" else 2
+    key = spec.strip()
+    if key.upper().replace("#", "") in EXPERIMENTS:
+        e = EXPERIMENTS[key.upper().replace("#", "")]
+        if e.model != model:
+            raise InputError("--experiment", f"{e.name} is a {e.model} experiment ({e.source}), not {model}")
+        return e
+    kind, _, amps = key.partition(":")
+    if kind not in ("step", "sine") or not amps:
+        raise InputError("--experiment", f"unknown experiment {spec!r}; use IC1-IC3 (servo), IC4-IC6 (wmr), "
+                         f"a preset ({', '.join(PRESETS)}), step:A[,A_L] or sine:A[,A_L]")
+    try:
+        values = tuple(float(a) for a in amps.split(","))
+    except ValueError:
+        raise InputError("--experiment", f"amplitudes in {spec!r} must be numbers") from None
+    if len(values) != nu:
+        raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model}")
+    if not any(values):
+        raise InputError("--experiment", f"{spec!r} has zero input throughout")
+    return ExperimentDef(key, model, kind, values)
+
+
+def expand(specs, model: str) -> list[ExperimentDef]:
+    """Expand presets and parse every experiment spec."""
+    out = []
+    for s in specs:
+        for item in PRESETS.get(s, (s,)):
+            out.append(parse_experiment(item, model))
+    names = [e.name for e in out]
+    if len(set(names)) != len(names):
+        raise InputError("--experiment", f"experiment names repeat: {names}")
+    return out

@@ -1,0 +1,206 @@
+"""Output-error identification: simulate (157)/(156) on the sample grid and fit the outputs.
+
+The decision vector is ``z = [p_free / scale; q_1; ...; q_E]``: the free model parameters divided
+by the magnitude of their initial values (scaled parameters), and per experiment the nuisance
+initial angle or pose.  The weighted residual is ``r = w_c (y - yhat)`` per output channel ``c``.
+
+* **Single shooting** (default): Levenberg-Marquardt (Gauss-Newton with Marquardt's diagonal
+  damping), exact Jacobians from the CasADi functions of :mod:`.simulate`; bounds by projecting
+  each trial point onto the box.
+* **Multiple shooting**: the states at nodes every ``interval`` seconds become variables, with
+  continuity constraints; solved by IPOPT (exact Hessian from CasADi).  Nodes are initialised
+  from the data (measured states, and wheel speeds from central differences), which is what makes
+  multiple shooting robust to a poor initial guess.  The covariance is then taken from the
+  single-shooting Jacobian at the solution (equal to the reduced multiple-shooting one once the
+  trajectory is continuous).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from workbench.identification.simulate import (SPECS, nuisance_names, relative_states, segment_function,
+                                               trajectory_function)
+
+
+@dataclass
+class Problem:
+    """A configured output-error problem (functions built once, here)."""
+
+    model: str
+    output: str
+    experiments: tuple
+    geometry: list
+    eps: float
+    n_sub: int
+    free: np.ndarray        # bool mask over parameters
+    lo: np.ndarray          # parameter bounds
+    hi: np.ndarray
+    weights: np.ndarray     # per output channel
+
+    def __post_init__(self):
+        self.spec = SPECS[self.model]
+        self.nq = len(nuisance_names(self.model, self.output))
+        self.functions = [trajectory_function(self.model, self.output, e.n, self.n_sub) for e in self.experiments]
+        self.dts = [e.dt[None, :] for e in self.experiments]
+
+    def simulate(self, p, Q):
+        """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
+        out = []
+        for F, e, dt, q in zip(self.functions, self.experiments, self.dts, Q):
+            Y, dY = F(p, q, self.geometry, self.eps, e.u, dt)
+            out.append((np.atleast_2d(np.asarray(Y)), np.asarray(dY)))
+        return out
+
+    def residuals(self, p, Q, with_jacobian=True):
+        """Stacked weighted residual and Jacobian w.r.t. ``[p (all); q_1; ...; q_E]``."""
+        sims = self.simulate(p, Q)
+        E, np_, nq = len(sims), self.spec.np, self.nq
+        rs, Js = [], []
+        for k, ((Y, dY), e) in enumerate(zip(sims, self.experiments)):
+            w = np.tile(self.weights, e.n)
+            rs.append(w * (e.y - Y).flatten(order="F"))
+            if with_jacobian:
+                J = np.zeros((dY.shape[0], np_ + E * nq))
+                J[:, :np_] = dY[:, :np_]
+                J[:, np_ + k * nq: np_ + (k + 1) * nq] = dY[:, np_:]
+                Js.append(-w[:, None] * J)
+        r = np.concatenate(rs)
+        return (r, np.vstack(Js)) if with_jacobian else r
+
+
+def levenberg_marquardt(fun, z0, lo, hi, max_iter=100, rtol=1e-10):
+    """Minimise ``|r(z)|^2`` with ``fun(z) -> (r, J)``, box ``lo <= z <= hi`` by projection.
+
+    Returns ``(z, r, J, iterations, converged)``.
+    """
+    z = np.clip(np.asarray(z0, float), lo, hi)
+    r, J = fun(z)
+    cost = float(r @ r)
+    lam = 1e-3
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        g = J.T @ r
+        H = J.T @ J
+        D = np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300))
+        improved = False
+        while lam < 1e14:
+            try:
+                dz = np.linalg.solve(H + lam * np.diag(D), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            zn = np.clip(z + dz, lo, hi)
+            rn, Jn = fun(zn)
+            cn = float(rn @ rn)
+            if np.isfinite(cn) and cn <= cost:
+                step = np.max(np.abs(zn - z) / (1.0 + np.abs(z)))
+                decrease = cost - cn
+                z, r, J, cost = zn, rn, Jn, cn
+                lam = max(lam / 3, 1e-12)
+                improved = True
+                break
+            lam *= 4
+        if not improved:
+            converged = True  # no descent left at this damping: a (local) minimum to precision
+            break
+        if decrease <= rtol * max(cost, 1e-300) or step < 1e-12:
+            converged = True
+            break
+    return z, r, J, it, converged
+
+
+def state_guess(model, output, e, q, geometry):
+    """Relative states at every sample of ``e`` from the data (for multiple-shooting nodes)."""
+    from workbench.identification.equation_error import d1, wheel_speeds
+
+    spec = SPECS[model]
+    X = np.zeros((spec.nx, e.n))
+    for i, v in relative_states(model, output, e.y, q).items():
+        X[i] = v
+    if model == "servo" and output == "angle":
+        X[1, 1:-1] = d1(e.t, e.y[0])
+    if model == "wmr":
+        from workbench.identification.data import Geometry
+
+        _, wR, wL = wheel_speeds(e, Geometry(*geometry))
+        X[3, 1:-1], X[4, 1:-1] = wR, wL
+    return X
+
+
+def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter=200):
+    """Fit by multiple shooting with IPOPT; returns ``(p, Q, iterations, converged)``."""
+    spec = problem.spec
+    free = np.flatnonzero(problem.free)
+    pz = ca.MX.sym("pz", free.size)
+    p = ca.MX(ca.DM(p0))
+    for j, i in enumerate(free):
+        p[int(i)] = pz[j] * scale[i]
+    g = ca.DM(problem.geometry)
+    w = [pz]
+    w0 = [np.asarray(p0)[free] / scale[free]]
+    lbw = [problem.lo[free] / scale[free]]
+    ubw = [problem.hi[free] / scale[free]]
+    J, cons = 0, []
+    for e, q0 in zip(problem.experiments, Q0):
+        q = ca.MX.sym("q", problem.nq)
+        w.append(q)
+        w0.append(np.asarray(q0, float))
+        lbw.append(np.full(problem.nq, -np.inf))
+        ubw.append(np.full(problem.nq, np.inf))
+        m = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
+        starts = list(range(0, e.n, m))
+        if e.n - starts[-1] < 2 and len(starts) > 1:
+            starts.pop()
+        Xg = state_guess(problem.model, problem.output, e, q0, problem.geometry)
+        xs = ca.DM.zeros(spec.nx)
+        xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
+        dt = e.dt[None, :]
+        for k, s in enumerate(starts):
+            end = starts[k + 1] if k + 1 < len(starts) else e.n
+            if k > 0:
+                node = ca.MX.sym(f"s{k}", spec.nx)
+                w.append(node)
+                w0.append(Xg[:, s] / xscale)
+                lbw.append(np.full(spec.nx, -np.inf))
+                ubw.append(np.full(spec.nx, np.inf))
+                xn = node * xscale
+                cons.append(xend - xn)
+                xs = xn
+            S = segment_function(problem.model, end - s, problem.n_sub)
+            X, xend = S(xs, p, g, problem.eps, e.u[:, s:end], dt[:, s:end])
+            from workbench.identification.simulate import output_map
+
+            Y = output_map(problem.model, problem.output, X, q)
+            res = (ca.DM(e.y[:, s:end]) - Y) * ca.DM(problem.weights)
+            J = J + ca.sumsqr(res)
+    nlp = {"x": ca.vertcat(*w), "f": J / 2, "g": ca.vertcat(*cons) if cons else ca.MX(0, 1)}
+    solver = ca.nlpsol("ms", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
+                                            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-10,
+                                            "ipopt.sb": "yes"})
+    ng = nlp["g"].shape[0]
+    sol = solver(x0=np.concatenate(w0), lbx=np.concatenate(lbw), ubx=np.concatenate(ubw),
+                 lbg=np.zeros(ng), ubg=np.zeros(ng))
+    x = np.asarray(sol["x"]).ravel()
+    p_out = np.array(p0, float)
+    p_out[free] = x[: free.size] * scale[free]
+    Q, k = [], free.size
+    for _ in problem.experiments:
+        Q.append(x[k:k + problem.nq])
+        k += problem.nq
+    st = solver.stats()
+    return p_out, Q, int(st.get("iter_count", 0)), bool(st.get("success", False))
+
+
+def substeps_for(dts, p0, model, eps, h_max=0.01):
+    """Default RK4 substeps per hold interval: ``h <= min(h_max, 0.5 / lambda)`` with ``lambda``
+    the fastest rate of the initial model, ``a2 + |a3|/eps``."""
+    names = SPECS[model].param_names
+    rate = max([abs(p0[i]) + abs(p0[i + 1]) / eps for i, n in enumerate(names) if n.startswith("a2")] + [1e-9])
+    h = min(h_max, 0.5 / rate)
+    return max(1, math.ceil(max(float(np.max(d)) for d in dts) / h - 1e-9))

@@ -1,0 +1,157 @@
+"""Simulation of the servo (157) and WMR (156) models on a sample grid, built with CasADi.
+
+Inputs are zero-order held: ``u[k]`` acts on ``[t[k], t[k+1])`` (ERRATA conventions).  Each hold
+interval is integrated by ``n_sub`` classical RK4 substeps of equal length, so arbitrary (even
+irregular) sample times are handled exactly.  Every experiment starts from rest; the simulated
+state is *relative* (angle 0, pose at the origin) and the measured initial angle or pose enters
+through the output map as a nuisance parameter ``q``:
+
+* servo, angle:  ``y = q0 + phi``;  servo, omega: ``y = omega`` (no nuisance);
+* WMR: ``[x, y] = [q0, q1] + Rot(q2) [X, Y]``, ``theta = q2 + Theta`` -- exact, because the wheel
+  dynamics (157) do not depend on the pose and (154) is invariant under rigid motions.
+
+Functions are cached by (model, output, length, substeps), so they are built once per fit (and
+shared between fits of equal-length experiments); numerical data are always inputs.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+
+from workbench.models import servo as servo_model
+from workbench.models import wmr as wmr_model
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Sizes and names of one model."""
+
+    name: str
+    param_names: tuple
+    state_names: tuple
+    input_names: tuple
+    n_geometry: int
+
+    @property
+    def np(self) -> int:
+        return len(self.param_names)
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input_names)
+
+
+SPECS = {
+    "servo": ModelSpec("servo", servo_model.PARAMETERS, ("phi", "omega"), servo_model.INPUTS, 0),
+    "wmr": ModelSpec("wmr", wmr_model.PARAMETERS, ("X", "Y", "Theta", "omega_R", "omega_L"), wmr_model.INPUTS, 3),
+}
+
+NUISANCE = {("servo", "angle"): ("angle0",), ("servo", "omega"): (), ("wmr", "pose"): ("x0", "y0", "theta0")}
+
+
+def nuisance_names(model: str, output: str) -> tuple:
+    return NUISANCE[(model, output)]
+
+
+def _ode(model: str, smooth: bool = True):
+    spec = SPECS[model]
+    x = ca.SX.sym("x", spec.nx)
+    u = ca.SX.sym("u", spec.nu)
+    p = ca.SX.sym("p", spec.np)
+    g = ca.SX.sym("g", spec.n_geometry)
+    eps = ca.SX.sym("eps")
+    if model == "servo":
+        xdot = servo_model.servo_ode(smooth)(x, u, p, eps)
+    else:
+        xdot = wmr_model.wmr_ode(smooth)(x, u, p, g, eps)
+    return x, u, p, g, eps, xdot
+
+
+@functools.lru_cache(maxsize=64)
+def step_function(model: str, n_sub: int, smooth: bool = True) -> ca.Function:
+    """One hold interval: ``step(x, u, dt, p, g, eps) -> x_next`` by ``n_sub`` RK4 substeps."""
+    x, u, p, g, eps, xdot = _ode(model, smooth)
+    f = ca.Function("f", [x, u, p, g, eps], [xdot])
+    dt = ca.SX.sym("dt")
+    h = dt / n_sub
+    xx = x
+    for _ in range(n_sub):
+        k1 = f(xx, u, p, g, eps)
+        k2 = f(xx + h / 2 * k1, u, p, g, eps)
+        k3 = f(xx + h / 2 * k2, u, p, g, eps)
+        k4 = f(xx + h * k3, u, p, g, eps)
+        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("step", [x, u, dt, p, g, eps], [xx], ["x", "u", "dt", "p", "g", "eps"], ["x_next"])
+
+
+def output_map(model: str, output: str, X, q):
+    """Measured outputs (ny, N) from relative states ``X`` (nx, N) and nuisances ``q``."""
+    if model == "servo":
+        return X[0, :] + q[0] if output == "angle" else X[1, :]
+    c, s = ca.cos(q[2]), ca.sin(q[2])
+    return ca.vertcat(q[0] + c * X[0, :] - s * X[1, :], q[1] + s * X[0, :] + c * X[1, :], q[2] + X[2, :])
+
+
+def relative_states(model: str, output: str, Y, q):
+    """Inverse of :func:`output_map` for the measured states (numpy), used to initialise nodes."""
+    import numpy as np
+
+    Y = np.asarray(Y, float)
+    if model == "servo":
+        return {0: Y[0] - q[0]} if output == "angle" else {1: Y[0]}
+    c, s = np.cos(q[2]), np.sin(q[2])
+    dx, dy = Y[0] - q[0], Y[1] - q[1]
+    return {0: c * dx + s * dy, 1: -s * dx + c * dy, 2: Y[2] - q[2]}
+
+
+def _symbols(model: str, output: str, n: int):
+    spec = SPECS[model]
+    p = ca.MX.sym("p", spec.np)
+    q = ca.MX.sym("q", len(nuisance_names(model, output)))
+    g = ca.MX.sym("g", spec.n_geometry)
+    eps = ca.MX.sym("eps")
+    U = ca.MX.sym("U", spec.nu, n)
+    dt = ca.MX.sym("dt", 1, n)
+    return spec, p, q, g, eps, U, dt
+
+
+@functools.lru_cache(maxsize=256)
+def trajectory_function(model: str, output: str, n: int, n_sub: int, jacobian: bool = True,
+                        smooth: bool = True) -> ca.Function:
+    """Single-shooting simulation of one experiment of ``n`` samples from rest.
+
+    Returns ``F(p, q, g, eps, U, dt) -> (Y[ny, n], dY)`` where ``dY`` is the exact Jacobian of
+    ``vec(Y)`` (column-major: sample by sample) with respect to ``[p; q]`` (omitted when
+    ``jacobian=False``).
+    """
+    spec, p, q, g, eps, U, dt = _symbols(model, output, n)
+    acc = step_function(model, n_sub, smooth).mapaccum("acc", n - 1)
+    X = ca.horzcat(ca.DM.zeros(spec.nx), acc(ca.DM.zeros(spec.nx), U[:, : n - 1], dt[:, : n - 1], p, g, eps))
+    Y = output_map(model, output, X, q)
+    outs = [Y]
+    if jacobian:
+        outs.append(ca.jacobian(ca.vec(Y), ca.vertcat(p, q)))
+    return ca.Function("traj", [p, q, g, eps, U, dt], outs)
+
+
+@functools.lru_cache(maxsize=256)
+def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
+    """Multiple-shooting segment of ``n`` samples: ``S(x0, p, g, eps, U, dt) -> (X[nx, n], x_end)``.
+
+    ``X`` holds the states at the segment's samples (the first is ``x0``); ``x_end`` is the state
+    one hold interval after the last sample, i.e. the next node's value under continuity.
+    """
+    spec = SPECS[model]
+    x0 = ca.MX.sym("x0", spec.nx)
+    _, p, _, g, eps, U, dt = _symbols(model, "pose" if model == "wmr" else "angle", n)
+    acc = step_function(model, n_sub).mapaccum("acc", n)
+    Xn = acc(x0, U, dt, p, g, eps)
+    X = ca.horzcat(x0, Xn[:, : n - 1])
+    return ca.Function("segment", [x0, p, g, eps, U, dt], [X, Xn[:, n - 1]])

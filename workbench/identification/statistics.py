@@ -1,0 +1,115 @@
+"""Covariance, confidence intervals, identifiability diagnostics and goodness of fit.
+
+With the weighted residual ``r`` and its Jacobian ``J`` with respect to the free parameters
+(nuisances included), the Gauss-Newton covariance is ``s^2 (J^T J)^+`` with
+``s^2 = r^T r / (N - n)``.  The parameter block of it already accounts for the nuisances (the
+initial angles/poses).  Correlations come from that block; the condition number is that of the
+nuisance-reduced Jacobian with columns scaled by the parameter values (a dimensionless,
+relative sensitivity).  Standard errors assume white residuals and are optimistic otherwise
+(see the residual autocorrelation plot of ``--report``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+CORRELATION_LIMIT = 0.99
+RELATIVE_SE_LIMIT = 0.5
+SAMPLES_PER_TIME_CONSTANT = 5.0
+
+
+def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
+    """Gauss-Newton covariance ``s^2 (J^T J)^+`` and the degrees of freedom.
+
+    Directions of ``J``'s numerical null space get an infinite variance.
+    """
+    n, k = J.shape
+    dof = max(n - k, 1)
+    s2 = float(r @ r) / dof
+    _, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    tol = (sv.max() if sv.size else 0.0) * max(n, k) * np.finfo(float).eps
+    good = sv > tol
+    cov = (Vt[good].T / sv[good] ** 2) @ Vt[good]
+    if (~good).any():
+        null = np.abs(Vt[~good]).max(0) > 1e-8
+        cov[np.diag_indices(k)] = np.where(null, np.inf, np.diag(cov))
+    return s2 * cov, dof
+
+
+def confidence(value: float, se: float, dof: int) -> tuple[float, float]:
+    """Two-sided 95 % interval ``value +/- t_{0.975,dof} se``."""
+    h = stats.t.ppf(0.975, dof) * se
+    return (value - h, value + h)
+
+
+def reduced_condition(Jp: np.ndarray, Jq: np.ndarray, values: np.ndarray) -> float:
+    """Condition number of the parameter columns after projecting out the nuisance columns,
+    each column scaled by its parameter's magnitude."""
+    A = Jp * np.where(np.abs(values) > 0, np.abs(values), 1.0)
+    if Jq.shape[1]:
+        Q, _ = np.linalg.qr(Jq)
+        A = A - Q @ (Q.T @ A)
+    if A.shape[1] == 0:
+        return 1.0
+    sv = np.linalg.svd(A, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+
+def correlation(cov: np.ndarray) -> np.ndarray:
+    d = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = cov / np.outer(d, d)
+    c = np.where(np.isfinite(c), c, 1.0)
+    np.fill_diagonal(c, 1.0)
+    return np.clip(c, -1.0, 1.0)
+
+
+def _pair_message(a: str, b: str, r: float) -> str:
+    base_a, _, wa = a.partition("_")
+    base_b, _, wb = b.partition("_")
+    if {base_a, base_b} == {"a1", "a3"} and wa == wb:
+        return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}): steps of one "
+                f"input amplitude only fix a1*|U| - a3*sgn(omega); add inputs of other amplitudes")
+    return (f"{a} and {b} are nearly collinear (correlation {r:+.4f}): these experiments cannot separate "
+            f"them; add experiments that excite them differently")
+
+
+def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) -> list[str]:
+    """The identifiability warnings described in the issue (correlation, relative error,
+    camera rate against 1/a2, estimates on a bound)."""
+    out = []
+    names = list(names)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            if abs(corr[i, j]) > CORRELATION_LIMIT:
+                out.append(_pair_message(names[i], names[j], corr[i, j]))
+    for n, v, s in zip(names, values, se):
+        rel = abs(s) / abs(v) if v != 0 else np.inf
+        if not np.isfinite(s) or rel > RELATIVE_SE_LIMIT:
+            shown = f"{100 * rel:.0f}%" if np.isfinite(rel) else "unbounded"
+            out.append(f"{n}: relative standard error {shown} (> {100 * RELATIVE_SE_LIMIT:.0f}%): "
+                       f"not determined by these experiments")
+    for n, v in zip(names, values):
+        if n.split("_")[0] != "a2":
+            continue
+        if v <= 0:
+            out.append(f"{n} = {v:.4g} <= 0: no stable time constant 1/{n}; the model or the data are inadequate")
+            continue
+        tau = 1.0 / v
+        if tau < SAMPLES_PER_TIME_CONSTANT * dt:
+            extra = (" and the central differences of the equation-error method smear every transient, "
+                     "biasing it") if method == "equation-error" else ""
+            out.append(f"camera rate {1 / dt:.3g} Hz (sample time {dt:.3g} s) is too slow for the fitted time "
+                       f"constant 1/{n} = {tau:.3g} s ({tau / dt:.2g} samples per time constant, fewer than "
+                       f"{SAMPLES_PER_TIME_CONSTANT:g}): {n} rests on the few samples of each transient{extra}")
+    for n in at_bounds:
+        out.append(f"{n} is on its bound: its standard error and interval ignore the bound")
+    return out
+
+
+def nrmse(y: np.ndarray, yhat: np.ndarray) -> float:
+    """``rms(y - yhat) / std(y)``; 0 is a perfect fit, 1 is no better than the mean."""
+    s = float(np.std(y))
+    e = float(np.sqrt(np.mean((y - yhat) ** 2)))
+    return e / s if s > 0 else (0.0 if e == 0 else float("inf"))

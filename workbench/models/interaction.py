@@ -1,0 +1,104 @@
+"""Pairwise attraction and repulsion, eqs. (91)-(94) and (2), with ERRATA 1 and 2.
+
+The internal input of agent ``i`` is (ERRATA 2: the physical sign)
+
+.. math::  u^{in}_i = \\sum_{j \\ne i} g(x_i - x_j)
+           = -\\sum_{j \\ne i} (x_i - x_j)\\,[g_a(\\|x_i - x_j\\|) - g_r(\\|x_i - x_j\\|)]
+
+so agents attract when far apart and repel when close.  An interaction *family* supplies the two
+magnitudes ``g_a(r)`` and ``g_r(r)`` as CasADi expressions of the distance ``r`` and of its own
+symbolic parameters; new families subclass :class:`InteractionFamily`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+
+class InteractionFamily:
+    """A choice of ``g_a`` and ``g_r`` in (92).
+
+    Subclasses define :attr:`parameter_names` and :meth:`magnitudes`.
+    """
+
+    parameter_names: tuple[str, ...] = ()
+
+    def magnitudes(self, r, params):
+        """Return ``(g_a(r), g_r(r))`` for distance ``r`` and parameter symbols ``params``."""
+        raise NotImplementedError
+
+    def balance_distance(self, values: dict[str, float]) -> float:
+        """Distance at which two isolated agents are in equilibrium, ``g_a = g_r``."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class InversePower(InteractionFamily):
+    """Constant attraction and unbounded repulsion, (93)-(94): ``g_a = A/r``, ``g_r = B/r²``.
+
+    The force between two agents has magnitude ``r (g_a - g_r) = A - B/r``, zero at ``r = B/A``.
+    """
+
+    parameter_names: tuple[str, ...] = ("A", "B")
+
+    def magnitudes(self, r, params):
+        A, B = params
+        return A / r, B / r**2
+
+    def balance_distance(self, values):
+        return values["B"] / values["A"]
+
+
+@dataclass(frozen=True)
+class Gaussian(InteractionFamily):
+    """Gazi-Passino function (2) with ERRATA 1: ``g_a = a``, ``g_r = b exp(-r²/c)``.
+
+    The balance distance is δ = sqrt(c ln(b/a)) (3), for b > a.
+    """
+
+    parameter_names: tuple[str, ...] = ("a", "b", "c")
+
+    def magnitudes(self, r, params):
+        a, b, c = params
+        return a + 0 * r, b * ca.exp(-(r**2) / c)
+
+    def balance_distance(self, values):
+        import math
+
+        return math.sqrt(values["c"] * math.log(values["b"] / values["a"]))
+
+
+FAMILIES: dict[str, type[InteractionFamily]] = {"inverse-power": InversePower, "gaussian": Gaussian}
+
+
+def internal_inputs(x, family: InteractionFamily, params):
+    """Internal inputs ``u^in`` (91) with ERRATA 2, for positions ``x`` (n × M, one column an agent).
+
+    Parameters
+    ----------
+    x : casadi.SX
+        Positions, shape (n, M).
+    family : InteractionFamily
+        The g_a, g_r family.
+    params : sequence of casadi.SX
+        The family's parameters, in the order of ``family.parameter_names``.
+
+    Returns
+    -------
+    casadi.SX
+        ``u^in``, shape (n, M).  Each pair's force is computed once and applied with opposite
+        signs, so ``Σ_i u^in_i = 0`` holds to rounding.
+    """
+    n, M = x.shape
+    columns = [ca.SX.zeros(n, 1) for _ in range(M)]
+    for i in range(M):
+        for j in range(i + 1, M):
+            y = x[:, i] - x[:, j]
+            r = ca.sqrt(ca.sumsqr(y))
+            g_a, g_r = family.magnitudes(r, params)
+            force = -y * (g_a - g_r)  # g(x_i - x_j) of (92), acting on i
+            columns[i] = columns[i] + force
+            columns[j] = columns[j] - force
+    return ca.horzcat(*columns)

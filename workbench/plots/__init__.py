@@ -1,0 +1,1 @@
+"""Figures. Plots read results and compute nothing; the library never imports this package."""

@@ -1,0 +1,155 @@
+"""Result objects (python-control style: they carry time, states, inputs and solver statistics)
+and their CSV/JSON writers, all atomic."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from workbench.io import atomic_write_csv, atomic_write_json
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One closed-loop run of the energetic swarm.
+
+    Rows are the output time stamps (every ``output_every`` steps); the ``step_*`` arrays hold the
+    allocation log of every integration step.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+    x, v, u : ndarray (K, M, n)
+        Positions, velocities and external inputs u^ext (applied on [t_k, t_k + dt)).
+    centre, centre_des : ndarray (K, n)
+    T, T_des, J, J_des, rho : ndarray (K,)
+        Temperature (97), potential (101), size (100) and targets.
+    step_t, step_residual, step_u_inf, step_active_bounds : ndarray (n_steps,)
+        ‖Bu − ν‖, max|u| and the number of active bounds at every step.
+    status : {"completed", "diverged"}
+    message : str
+    wall_time_s : float
+        The simulation loop's own time (setup excluded).
+    best_effort_steps : int
+        Steps at which (146) was infeasible and the best effort was used.
+    """
+
+    scenario: str
+    n: int
+    M: int
+    dt: float
+    t_final: float
+    steady_state_start: float
+    t: np.ndarray
+    x: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    centre: np.ndarray
+    centre_des: np.ndarray
+    T: np.ndarray
+    T_des: np.ndarray
+    J: np.ndarray
+    J_des: np.ndarray
+    rho: np.ndarray
+    step_t: np.ndarray
+    step_residual: np.ndarray
+    step_u_inf: np.ndarray
+    step_active_bounds: np.ndarray
+    status: str
+    message: str
+    wall_time_s: float
+    best_effort_steps: int = 0
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+    def steady_state(self) -> dict:
+        """Errors over the window t ≥ ``steady_state_start``.
+
+        ``T_rms_rel_error = rms(T − T_des) / rms(T_des)``, likewise for J; ``centre_rms_error`` is
+        ``rms ‖x̄ − x̄_des‖``; ``u_inf_max`` and ``residual_max`` are over every step of the window.
+        """
+        w = self.t >= self.steady_state_start - 1e-12
+        sw = self.step_t >= self.steady_state_start - 1e-12
+        rel = lambda a, b: _rms(a[w] - b[w]) / _rms(b[w]) if _rms(b[w]) > 0 else None  # noqa: E731
+        def finite_max(a):
+            a = a[np.isfinite(a)]
+            return float(a.max()) if a.size else None
+
+        return {
+            "t_start": self.steady_state_start,
+            "T_rms_rel_error": rel(self.T, self.T_des),
+            "J_rms_rel_error": rel(self.J, self.J_des),
+            "centre_rms_error": _rms(np.linalg.norm(self.centre[w] - self.centre_des[w], axis=1)),
+            "u_inf_max": finite_max(self.step_u_inf[sw]),
+            "residual_max": finite_max(self.step_residual[sw]),
+        }
+
+    def summary(self) -> dict:
+        ss = self.steady_state() if self.completed else None
+        return {
+            "scenario": self.scenario,
+            "M": self.M,
+            "dt": self.dt,
+            "t_final": self.t_final,
+            "status": self.status,
+            "message": self.message,
+            "steady_state": _clean(ss),
+            "best_effort_steps": self.best_effort_steps,
+            "wall_time_s": self.wall_time_s,
+        }
+
+    def swarm_frame(self):
+        """``swarm.csv``: t, xbar, ybar(, zbar), desired centre, T, J, rho, residual, u_inf."""
+        import pandas as pd
+
+        axes = _axis_names(self.n)
+        data = {"t": self.t}
+        for j, a in enumerate(axes):
+            data[f"{a}bar"] = self.centre[:, j]
+        for j, a in enumerate(axes):
+            data[f"{a}bar_des"] = self.centre_des[:, j]
+        idx = np.clip(np.round(self.t / self.dt).astype(int), 0, len(self.step_t) - 1)
+        data.update(T=self.T, J=self.J, rho=self.rho, T_des=self.T_des, J_des=self.J_des,
+                    residual=self.step_residual[idx],
+                    u_inf=np.abs(self.u).reshape(len(self.t), -1).max(axis=1))
+        return pd.DataFrame(data)
+
+    def agents_frame(self):
+        """``agents.csv`` in long format: t, agent (1..M), positions, velocities, u^ext."""
+        import pandas as pd
+
+        K = len(self.t)
+        axes = _axis_names(self.n)
+        data = {"t": np.repeat(self.t, self.M), "agent": np.tile(np.arange(1, self.M + 1), K)}
+        for j, a in enumerate(axes):
+            data[a] = self.x[:, :, j].ravel()
+        for j, a in enumerate(axes):
+            data[f"v{a}"] = self.v[:, :, j].ravel()
+        for j, a in enumerate(axes):
+            data[f"u{a}"] = self.u[:, :, j].ravel()
+        return pd.DataFrame(data)
+
+    def write(self, folder: str | Path) -> None:
+        """Write swarm.csv, agents.csv and summary.json into ``folder``."""
+        folder = Path(folder)
+        atomic_write_csv(folder / "swarm.csv", self.swarm_frame())
+        atomic_write_csv(folder / "agents.csv", self.agents_frame())
+        atomic_write_json(folder / "summary.json", self.summary())
+
+
+def _axis_names(n: int) -> list[str]:
+    return ["x", "y", "z"][:n] if n <= 3 else [f"q{j + 1}" for j in range(n)]
+
+
+def _clean(d):
+    if d is None:
+        return None
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
