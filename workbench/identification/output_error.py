@@ -199,8 +199,8 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
 
 def substeps_for(dts, p0, model, eps, h_max=0.01):
     """Default RK4 substeps per hold interval: ``h <= min(h_max, 0.5 / lambda)`` with ``lambda``
-    the fastest rate of the initial model, ``a2 + |a3|/eps``."""
+    the fastest rate of the initial model, ``a2 + |a3|/eps`` (at most 16 substeps)."""
     names = SPECS[model].param_names
     rate = max([abs(p0[i]) + abs(p0[i + 1]) / eps for i, n in enumerate(names) if n.startswith("a2")] + [1e-9])
     h = min(h_max, 0.5 / rate)
-    return max(1, math.ceil(max(float(np.max(d)) for d in dts) / h - 1e-9))
+    return min(16, max(1, math.ceil(max(float(np.max(d)) for d in dts) / h - 1e-9)))

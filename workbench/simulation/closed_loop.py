@@ -125,46 +125,51 @@ class ClosedLoop:
         started = _time.perf_counter()
         k = 0
         u_prev = None
-        while True:
-            t = k * dt
-            u, res, uinf, act, _, _ = self.allocate(z, t, u_prev)
-            rows_t.append(t)
-            rows_z.append(z.copy())
-            rows_u.append(u.copy())
-            if progress is not None:
-                progress(t, sim.t_final)
-            if k >= n_steps:
-                break
-            m = min(every, n_steps - k)
-            if self.allocator is None and m == every:
-                times = dt * (k + np.arange(every))
-                zs, us, rs, uis = self._chunk(z, times.reshape(1, -1), self.p)
-                zs = np.asarray(zs)
-                step_res[k : k + m] = np.asarray(rs).ravel()
-                step_uinf[k : k + m] = np.asarray(uis).ravel()
-                finite = np.isfinite(zs).all(axis=0)
-                if not finite.all():
-                    bad = int(np.argmin(finite))
-                    status, message = "diverged", f"non-finite state at t = {dt * (k + bad + 1):.6g}"
+        try:
+            while True:
+                t = k * dt
+                u, res, uinf, act, _, _ = self.allocate(z, t, u_prev)
+                rows_t.append(t)
+                rows_z.append(z.copy())
+                rows_u.append(u.copy())
+                if progress is not None:
+                    progress(t, sim.t_final)
+                if k >= n_steps:
                     break
-                z = zs[:, -1]
-            else:
-                for j in range(m):
-                    tj = (k + j) * dt
-                    if j > 0:
-                        u, res, uinf, act, _, _ = self.allocate(z, tj, u_prev)
-                    step_res[k + j], step_uinf[k + j], step_active[k + j] = res, uinf, act
-                    u_prev = u
-                    z = np.asarray(self.step_fn(z, u, tj, self.p)).ravel()
-                    if not np.isfinite(z).all():
-                        status, message = "diverged", f"non-finite state at t = {tj + dt:.6g}"
+                m = min(every, n_steps - k)
+                if self.allocator is None and m == every:
+                    times = dt * (k + np.arange(every))
+                    zs, us, rs, uis = self._chunk(z, times.reshape(1, -1), self.p)
+                    zs = np.asarray(zs)
+                    step_res[k : k + m] = np.asarray(rs).ravel()
+                    step_uinf[k : k + m] = np.asarray(uis).ravel()
+                    finite = np.isfinite(zs).all(axis=0)
+                    if not finite.all():
+                        bad = int(np.argmin(finite))
+                        status, message = "diverged", f"non-finite state at t = {dt * (k + bad + 1):.6g}"
                         break
-                if status != "completed":
-                    break
-            k += m
+                    z = zs[:, -1]
+                else:
+                    for j in range(m):
+                        tj = (k + j) * dt
+                        if j > 0:
+                            u, res, uinf, act, _, _ = self.allocate(z, tj, u_prev)
+                        step_res[k + j], step_uinf[k + j], step_active[k + j] = res, uinf, act
+                        u_prev = u
+                        z = np.asarray(self.step_fn(z, u, tj, self.p)).ravel()
+                        if not np.isfinite(z).all():
+                            status, message = "diverged", f"non-finite state at t = {tj + dt:.6g}"
+                            break
+                    if status != "completed":
+                        break
+                k += m
+        except KeyboardInterrupt:  # keep what was computed
+            status, message = "interrupted", f"interrupted at t = {k * dt:.6g}"
         wall = _time.perf_counter() - started
-        ts = np.asarray(rows_t)
-        zs = np.asarray(rows_z)
+        K = min(len(rows_t), len(rows_z), len(rows_u))
+        ts = np.asarray(rows_t[:K])
+        zs = np.asarray(rows_z[:K])
+        rows_u = rows_u[:K]
         outs = [self.outputs_fn(zz, tt, self.p) for zz, tt in zip(zs, ts)]
         col = lambda i: np.array([np.asarray(o[i], float).ravel() for o in outs])  # noqa: E731
         n, M = self.model.n, self.model.M

@@ -1,0 +1,75 @@
+"""``workbench simulate``: run one energetic-swarm scenario and write its results."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from workbench.cli._common import Progress
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scenario", nargs="?", default="thesis-3.4", help="built-in name or TOML path (default thesis-3.4)")
+    p.add_argument("--out", type=Path, help="output folder (default ./runs/<scenario>-<timestamp>/)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. T_des=40, dt=1e-3, agents.m=[...] (repeatable)")
+    p.add_argument("--allocation", choices=["pinv", "saturated"], help="allocation (145) or (146)")
+    p.add_argument("--u-max", type=float, help="symmetric input bound ±U of (146) (implies --allocation saturated)")
+    p.add_argument("--u-max-transient", type=float, help="bound used for t < --t-transient (Fig. 14)")
+    p.add_argument("--t-transient", type=float, help="end of the transient window [s] (default t_final/2)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _overrides(args) -> dict:
+    from workbench.config.scenario import parse_set_options
+
+    ov = parse_set_options(args.overrides)
+    if args.allocation:
+        ov["allocation.method"] = args.allocation
+    if args.u_max is not None:
+        ov["allocation.u_max"] = args.u_max
+        ov.setdefault("allocation.method", "saturated")
+    if args.u_max_transient is not None:
+        ov["allocation.u_max_transient"] = args.u_max_transient
+        ov.setdefault("allocation.method", "saturated")
+    if args.t_transient is not None:
+        ov["allocation.t_transient"] = args.t_transient
+    return ov
+
+
+def run(args) -> int:
+    from workbench.config.scenario import load_scenario
+    from workbench.errors import InputError
+    from workbench.io import staged_directory
+    from workbench.simulation import ClosedLoop
+
+    overrides = _overrides(args)
+    if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
+        base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
+        overrides["allocation.t_transient"] = base.simulation.steady_state_start
+    scenario = load_scenario(args.scenario, overrides)
+    out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", f"{out} exists and is not a folder")
+    loop = ClosedLoop(scenario)
+    result = loop.run(Progress(f"simulate {scenario.name}", enabled=not args.quiet))
+    with staged_directory(out) as stage:
+        result.write(stage)
+        if not args.no_plots:
+            from workbench.plots.swarm import all_figures
+
+            alloc = scenario.allocation
+            bound = alloc.bound_at if math.isfinite(alloc.u_max) or alloc.u_max_transient is not None else None
+            all_figures(result, stage, bound=bound)
+    summary = result.summary()
+    summary["out"] = str(out)
+    print(json.dumps(summary, indent=2))
+    if not result.completed:
+        print(f"workbench simulate: run {result.status}: {result.message}; results up to then are in {out}",
+              file=sys.stderr)
+        return 1
+    return 0
