@@ -43,7 +43,7 @@ class AllocationResult:
     u_inf : float
         max |u_i|.
     active_bounds : int
-        Number of components at a bound (within 1e-9 relative).
+        Number of components at a bound (within 1e-7 relative: IPOPT is an interior-point method).
     feasible : bool
         Whether (146) itself was solved (False: best effort).
     """
@@ -152,5 +152,5 @@ class SaturatedAllocator:
 
     def _result(self, B, u, nu, lbx, ubx, feasible) -> AllocationResult:
         span = np.maximum(1.0, np.abs(np.concatenate([lbx, ubx])).max(initial=1.0) if np.all(np.isfinite(ubx)) else 1.0)
-        active = int(np.sum((u <= lbx + 1e-9 * span) | (u >= ubx - 1e-9 * span)))
+        active = int(np.sum((u <= lbx + 1e-7 * span) | (u >= ubx - 1e-7 * span)))
         return AllocationResult(u, self._residual(B, u, nu), float(np.abs(u).max()), active, feasible)

@@ -26,6 +26,7 @@ from workbench.identification.results import (ExperimentFit, FitSummary, Identif
 from workbench.identification.simulate import SPECS, nuisance_names
 
 METHODS = ("output-error", "equation-error")
+PER_EXPERIMENT_MAX_ITER = 30  # single-experiment fits are often unidentifiable; do not chase the valley
 DEFAULT_EPS = 0.05  # rad/s, width of tanh(omega/eps) replacing sgn(omega) in (157)
 
 
@@ -175,15 +176,26 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
         dof = max(sum(A.shape[0] for A in ee_A) - len(ee_free), 1)
         iterations, converged = 0, True
     else:
-        p0 = np.array([initial.get(n, fix.get(n, ee[i])) for i, n in enumerate(names)], float)
-        for i, n in enumerate(names):
-            if n.startswith("a2") and n not in fix and n not in initial and not p0[i] > 0:
-                p0[i] = 1.0 / (10 * dt)
-        p0 = np.clip(p0, lo, hi)
-        n_sub = substeps or substeps_for([e.dt for e in data.experiments], p0, data.model, eps)
         w = 1.0 / _noise_estimate(data) if data.model == "wmr" else np.ones(1)
-        prob = _make_problem(data, geometry, eps, n_sub, free, lo, hi, w)
         Q0 = _initial_q(data)
+        starts = [ee]
+        if len(initial) < len(names) - len(fix):
+            starts.append(fit_equation_error(_smoothed(data), geometry, fix, lo, hi, names)[0])
+        cands = []
+        for s in starts:
+            c = np.array([initial.get(n, fix.get(n, s[i])) for i, n in enumerate(names)], float)
+            for i, n in enumerate(names):
+                if n.startswith("a2") and n not in fix and n not in initial and not c[i] > 0:
+                    c[i] = 1.0 / (10 * dt)
+            cands.append(np.clip(c, lo, hi))
+        if len(cands) > 1:
+            trial = _make_problem(data, geometry, eps, substeps or 4, free, lo, hi, w)
+            costs = [_cost(trial, c, Q0) for c in cands]
+            p0 = cands[int(np.argmin(costs))]
+        else:
+            p0 = cands[0]
+        n_sub = substeps or substeps_for([e.dt for e in data.experiments], p0, data.model, eps)
+        prob = _make_problem(data, geometry, eps, n_sub, free, lo, hi, w)
         if shooting == "multiple":
             scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
             p0, Q0, it_ms, _ = multiple_shooting(prob, p0, Q0, scale, interval)
@@ -222,8 +234,7 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
                             tuple(warns))
     settings = {"epsilon": eps, "substeps": int(n_sub), "shooting": shooting if method == "output-error" else None,
                 "fixed": fix, "bounds": {k: list(v) for k, v in bounds.items()},
-                "geometry": geometry.to_dict() if geometry is not None else None,
-                "equation_error_start": {n: float(v) for n, v in zip(names, ee)}}
+                "geometry": geometry.to_dict() if geometry is not None else None}
     if shooting == "multiple" and method == "output-error":
         settings["shooting_interval"] = interval
     info = {"source": data.source, "output": data.output, "experiments": [e.name for e in data.experiments],
@@ -233,12 +244,37 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
         start = {n: float(v) for n, v in zip(names, p) if n not in fix}
         for e in data.experiments:
             per[e.name] = identify(data.subset([e.name]), method, geometry, fix, bounds, start, eps, "single",
-                                   interval, n_sub, False, max_iter)
+                                   interval, n_sub, False, min(max_iter, PER_EXPERIMENT_MAX_ITER))
         for n in names:
             v = np.array([r.parameters[n].value for r in per.values()])
             averaged[n] = {"value": float(v.mean()), "min": float(v.min()), "max": float(v.max()),
                            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
-    return IdentificationResult(data.model, method, params, fit, ident, per, averaged, None, info, settings)
+    ee_out = {n: float(v) for n, v in zip(names, ee)} if method == "output-error" else None
+    return IdentificationResult(data.model, method, params, fit, ident, per, averaged, None, info, settings, ee_out)
+
+
+def _cost(problem: Problem, p, Q) -> float:
+    with np.errstate(all="ignore"):
+        r = problem.residuals(p, Q, with_jacobian=False)
+    c = float(r @ r)
+    return c if np.isfinite(c) else np.inf
+
+
+def _smoothed(data: Dataset) -> Dataset:
+    """The data smoothed by a cubic Savitzky-Golay filter over ~0.2 s (at least 5 samples), used
+    only for a second equation-error starting point of the output-error fit."""
+    from dataclasses import replace
+
+    from scipy.signal import savgol_filter
+
+    exps = []
+    for e in data.experiments:
+        m = max(5, int(round(0.2 / float(np.median(np.diff(e.t))))) | 1)
+        if m >= e.n:
+            exps.append(e)
+            continue
+        exps.append(replace(e, y=np.vstack([savgol_filter(y, m, 3) for y in e.y])))
+    return replace(data, experiments=tuple(exps))
 
 
 def _block_values(p, free_idx, blocks):

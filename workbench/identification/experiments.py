@@ -8,7 +8,8 @@
 * default parameters: Table 4 (servo, right or left motor) and Table 9 (WMR).
 
 Inputs are zero for ``t <= 5`` and the step for ``t > 5``, as the tables print.  Beyond the
-thesis, ``step:A`` (servo) / ``step:A_R,A_L`` (WMR) and ``sine:A`` define more experiments, and
+thesis, ``step:A`` (servo) / ``step:A_R,A_L`` (WMR) and ``sine:A`` define more experiments (named
+``step:A`` / ``step:A_R/A_L`` in the data), and
 the presets ``servo-multi`` / ``wmr-multi`` add input amplitudes so that a1 and a3 can be
 separated (ERRATA 11: a +/-0.5 V pair cannot).
 """
@@ -87,7 +88,7 @@ def parse_experiment(spec: str, model: str) -> ExperimentDef:
         raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model}")
     if not any(values):
         raise InputError("--experiment", f"{spec!r} has zero input throughout")
-    return ExperimentDef(key, model, kind, values)
+    return ExperimentDef(f"{kind}:{'/'.join(f'{v:g}' for v in values)}", model, kind, values)
 
 
 def expand(specs, model: str) -> list[ExperimentDef]:

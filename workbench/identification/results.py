@@ -8,6 +8,7 @@
      "identifiability": {"names", "correlation", "condition_number", "warnings"},
      "per_experiment_fits": {exp: {"parameters", "fit", "identifiability"}},
      "averaged": {name: {"value", "min", "max", "std"}},
+     "equation_error": {name: value} (output error only: the thesis's estimate beside it),
      "validation": {...} or null, "data": {...}, "settings": {...}}
 """
 
@@ -110,6 +111,7 @@ class IdentificationResult:
     validation: dict | None = None
     data: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    equation_error: dict | None = None
 
     def values(self) -> dict:
         """Parameter values by name."""
@@ -127,6 +129,7 @@ class IdentificationResult:
                                         "identifiability": r.identifiability.to_dict()}
                                     for k, r in self.per_experiment_fits.items()},
             "averaged": {k: {n: _f(x) for n, x in v.items()} for k, v in self.averaged.items()},
+            "equation_error": self.equation_error,
             "validation": self.validation,
             "data": self.data,
             "settings": self.settings,

@@ -17,6 +17,7 @@ from scipy import stats
 CORRELATION_LIMIT = 0.99
 RELATIVE_SE_LIMIT = 0.5
 SAMPLES_PER_TIME_CONSTANT = 5.0
+WELL_DETERMINED = 0.1  # relative standard error below which a correlated pair is still 'determined'
 
 
 def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
@@ -65,14 +66,18 @@ def correlation(cov: np.ndarray) -> np.ndarray:
     return np.clip(c, -1.0, 1.0)
 
 
-def _pair_message(a: str, b: str, r: float) -> str:
+def _pair_message(a: str, b: str, r: float, rel_a: float, rel_b: float) -> str:
     base_a, _, wa = a.partition("_")
     base_b, _, wb = b.partition("_")
+    if max(rel_a, rel_b) < WELL_DETERMINED:
+        return (f"{a} and {b} are strongly correlated (correlation {r:+.4f}): the data fix mainly a combination "
+                f"of them, though each is still determined to {100 * rel_a:.2g}% and {100 * rel_b:.2g}% "
+                f"(relative standard errors)")
     if {base_a, base_b} == {"a1", "a3"} and wa == wb:
         return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}): steps of one "
                 f"input amplitude only fix a1*|U| - a3*sgn(omega); add inputs of other amplitudes")
-    return (f"{a} and {b} are nearly collinear (correlation {r:+.4f}): these experiments cannot separate "
-            f"them; add experiments that excite them differently")
+    return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}): add experiments "
+            f"that excite them differently")
 
 
 def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) -> list[str]:
@@ -80,10 +85,12 @@ def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) 
     camera rate against 1/a2, estimates on a bound)."""
     out = []
     names = list(names)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = [abs(s) / abs(v) if v != 0 else np.inf for v, s in zip(values, se)]
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
             if abs(corr[i, j]) > CORRELATION_LIMIT:
-                out.append(_pair_message(names[i], names[j], corr[i, j]))
+                out.append(_pair_message(names[i], names[j], corr[i, j], rel[i], rel[j]))
     for n, v, s in zip(names, values, se):
         rel = abs(s) / abs(v) if v != 0 else np.inf
         if not np.isfinite(s) or rel > RELATIVE_SE_LIMIT:

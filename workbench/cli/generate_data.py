@@ -1,0 +1,45 @@
+"""``workbench generate-data servo|wmr``: synthetic camera data for the Chapter 4 experiments."""
+
+from __future__ import annotations
+
+import argparse
+
+from workbench.cli.identify import add_geometry_arguments, geometry_from
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", choices=("servo", "wmr"))
+    parser.add_argument("--experiment", nargs="+", required=True, metavar="NAME",
+                        help="IC1 IC2 IC3 (servo), IC4 IC5 IC6 (wmr), presets servo-multi / wmr-multi, "
+                             "step:A[,A_L], sine:A[,A_L]")
+    parser.add_argument("--noise", type=float, default=0.01, metavar="SIGMA",
+                        help="camera noise std: rad (angle), rad/s (omega) or m (x, y) (default 0.01)")
+    parser.add_argument("--noise-theta", type=float, metavar="SIGMA", help="WMR theta noise std, rad (default --noise)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S")
+    parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically)")
+    parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
+    parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="length of each experiment (s)")
+    parser.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a true parameter")
+    parser.add_argument("--motor", choices=("right", "left"), default="right", help="servo: Table 4 column")
+    parser.add_argument("--output", choices=("angle", "omega"), default="angle", help="servo measurement")
+    parser.add_argument("--wrap", action="store_true", help="wrap angles to (-pi, pi] like a camera")
+    add_geometry_arguments(parser)
+
+
+def run(args) -> int:
+    from workbench.identification import generate
+    from workbench.identification.simulate import SPECS
+    from workbench.identification.specs import parse_assignments
+    from workbench.identification.synthetic import true_parameters
+    from workbench.io import atomic_write_csv
+
+    overrides = parse_assignments("--set", args.set, SPECS[args.model].param_names)
+    geometry = geometry_from(args)
+    frame = generate(args.model, args.experiment, overrides, args.noise, args.seed, args.rate, args.duration,
+                     geometry, args.output, args.noise_theta, args.wrap, args.motor)
+    atomic_write_csv(args.out, frame)
+    truth = true_parameters(args.model, overrides, args.motor)
+    exps = list(dict.fromkeys(frame["experiment"]))
+    print(f"wrote {args.out}: {len(frame)} rows, experiments {', '.join(exps)}; truth "
+          + ", ".join(f"{k}={v:g}" for k, v in truth.items()))
+    return 0

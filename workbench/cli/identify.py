@@ -1,0 +1,128 @@
+"""``workbench identify DATA.csv``: servo (157) or WMR (156) identification (thesis Ch. 4)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+def add_geometry_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("WMR geometry (always required for a WMR; never assumed)")
+    g.add_argument("--wheel-radius", type=float, metavar="R", help="both wheel radii (m)")
+    g.add_argument("--wheel-radius-right", type=float, metavar="R", help="right wheel radius R_R (m)")
+    g.add_argument("--wheel-radius-left", type=float, metavar="R", help="left wheel radius R_L (m)")
+    g.add_argument("--axle-length", type=float, metavar="L", help="axle length l (m)")
+    g.add_argument("--geometry", metavar="FILE.toml", help="TOML with wheel_radius[_right|_left], axle_length")
+
+
+def geometry_from(args):
+    from workbench.identification import make_geometry
+
+    if all(getattr(args, k) is None for k in ("wheel_radius", "wheel_radius_right", "wheel_radius_left",
+                                              "axle_length", "geometry")):
+        return None
+    return make_geometry(args.wheel_radius, args.wheel_radius_right, args.wheel_radius_left, args.axle_length,
+                         args.geometry)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", metavar="DATA.csv", help="servo (t,U,angle|omega) or WMR (t,U_R,U_L,x,y,theta) CSV")
+    parser.add_argument("--model", choices=("servo", "wmr"), help="default: detected from the columns")
+    parser.add_argument("--output", choices=("angle", "omega"), help="servo measurement to fit (default: angle if present)")
+    parser.add_argument("--method", default="output-error", choices=("output-error", "equation-error"))
+    parser.add_argument("--shooting", default="single", choices=("single", "multiple"))
+    parser.add_argument("--interval", type=float, default=1.0, metavar="S", help="multiple-shooting node spacing (s)")
+    parser.add_argument("--epsilon", type=float, default=0.05, metavar="EPS",
+                        help="sgn(w) -> tanh(w/EPS) in the output-error model, rad/s (default 0.05)")
+    parser.add_argument("--substeps", type=int, metavar="N", help="RK4 substeps per sample (default: automatic)")
+    parser.add_argument("--fix", action="append", metavar="NAME=VALUE", help="hold a parameter fixed, e.g. a3=0")
+    parser.add_argument("--bounds", action="append", metavar="NAME=LO:HI", help="bound a parameter, e.g. a2=0:100")
+    parser.add_argument("--initial", action="append", metavar="NAME=VALUE", help="initial value (output error)")
+    parser.add_argument("--validate", metavar="OTHER.csv", help="held-out data: simulate the fit and report NRMSE")
+    parser.add_argument("--report", metavar="DIR", help="write plots and tables to DIR")
+    parser.add_argument("--no-per-experiment", action="store_true", help="skip the per-experiment fits")
+    parser.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
+    add_geometry_arguments(parser)
+
+
+def _fmt(x, width=12):
+    return f"{x:>{width}.6g}" if x is not None and np.isfinite(x) else f"{'-':>{width}}"
+
+
+def format_table(res: dict) -> str:
+    """The human-readable summary printed without ``--json``."""
+    lines = []
+    d = res["data"]
+    shooting = f" ({res['settings']['shooting']} shooting)" if res["settings"].get("shooting") else ""
+    lines.append(f"{res['model']} identification, {res['method']}{shooting}: {len(d['experiments'])} experiment(s), "
+                 f"{d['samples']} samples, median sample time {d['sample_time_median']:.4g} s")
+    ee = res.get("equation_error") or {}
+    head = f"{'parameter':<10}{'value':>12}{'std error':>12}{'ci95 low':>12}{'ci95 high':>12}"
+    head += f"{'avg per-exp':>12}" if res["averaged"] else ""
+    head += f"{'eq.-error':>12}" if ee else ""
+    lines += ["", head]
+    for name, p in res["parameters"].items():
+        row = f"{name:<10}{_fmt(p['value'])}{_fmt(p['std_error'])}{_fmt(p['ci95'][0])}{_fmt(p['ci95'][1])}"
+        if res["averaged"]:
+            row += _fmt(res["averaged"][name]["value"])
+        if ee:
+            row += _fmt(ee[name])
+        lines.append(row)
+    f = res["fit"]
+    lines += ["", f"fit: NRMSE {f['nrmse']:.4g}, residual RMS {f['residual_rms']:.4g}"]
+    for name, e in f["per_experiment"].items():
+        lines.append(f"  {name:<12} n={e['n']:<5} NRMSE {e['nrmse']:.4g}  residual RMS {e['residual_rms']:.4g}")
+    if res.get("validation"):
+        v = res["validation"]
+        lines.append(f"validation on {v['source']}: NRMSE {v['nrmse']:.4g}, residual RMS {v['residual_rms']:.4g}")
+    idf = res["identifiability"]
+    lines += ["", f"condition number {idf['condition_number']:.4g}; correlation:"]
+    lines.append(" " * 10 + "".join(f"{n:>9}" for n in idf["names"]))
+    for n, row in zip(idf["names"], idf["correlation"]):
+        lines.append(f"{n:<10}" + "".join(f"{c:>9.4f}" for c in row))
+    if idf["warnings"]:
+        lines += ["", "warnings:"] + [f"  - {w}" for w in idf["warnings"]]
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from workbench.identification import identify, load_data, validate
+    from workbench.identification.simulate import SPECS
+    from workbench.identification.specs import parse_assignments, parse_bounds
+
+    data = load_data(args.data, args.model, args.output)
+    names = SPECS[data.model].param_names
+    fix = parse_assignments("--fix", args.fix, names)
+    bounds = parse_bounds(args.bounds, names)
+    initial = parse_assignments("--initial", args.initial, names)
+    geometry = geometry_from(args)
+    if data.model == "wmr" and geometry is None:
+        from workbench.errors import InputError
+
+        raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
+                         " and --axle-length, or --geometry FILE.toml")
+    held_out = load_data(args.validate, data.model, data.output if data.model == "servo" else None) \
+        if args.validate else None
+    for w in data.warnings + (held_out.warnings if held_out else ()):
+        print(f"workbench identify: warning: {w}", file=sys.stderr)
+    result = identify(data, args.method, geometry, fix, bounds, initial, args.epsilon, args.shooting,
+                      args.interval, args.substeps, not args.no_per_experiment)
+    if held_out is not None:
+        from dataclasses import replace
+
+        result = replace(result, validation=validate(result, held_out, geometry))
+    if args.report:
+        from workbench.identification import write_report
+
+        write_report(result, data, args.report, geometry=geometry, validation_data=held_out)
+    doc = result.to_dict()
+    if args.json:
+        print(json.dumps(doc, indent=2, allow_nan=False))
+    else:
+        print(format_table(doc))
+        if args.report:
+            print(f"\nreport written to {args.report}")
+    return 0
