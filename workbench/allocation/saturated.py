@@ -102,16 +102,22 @@ class SaturatedAllocator:
         return np.asarray(out["x"], float).ravel(), bool(fn.stats()["success"])
 
     def allocate(self, B: np.ndarray, nu: np.ndarray, u_min: np.ndarray | float,
-                 u_max: np.ndarray | float, warm_start: np.ndarray | None = None) -> AllocationResult:
-        """Solve (146) for one instant; fall back to the best effort if it is infeasible."""
+                 u_max: np.ndarray | float, warm_start: np.ndarray | None = None,
+                 u_free: np.ndarray | None = None) -> AllocationResult:
+        """Solve (146) for one instant; fall back to the best effort if it is infeasible.
+
+        ``u_free`` is the pseudo-inverse solution (145) if the caller has it already.
+        """
         B = np.asarray(B, float)
         nu = np.asarray(nu, float).ravel()
-        lbx = np.broadcast_to(np.asarray(u_min, float), (self.N,)).astype(float)
-        ubx = np.broadcast_to(np.asarray(u_max, float), (self.N,)).astype(float)
+        lbx = np.full(self.N, u_min, float) if np.isscalar(u_min) else np.asarray(u_min, float)
+        ubx = np.full(self.N, u_max, float) if np.isscalar(u_max) else np.asarray(u_max, float)
         self.calls += 1
         # the unconstrained optimum (145), if inside the box, is the optimum of (146)
-        u_free = pseudo_inverse(B, nu, self.W, self._W_inv)
-        if np.all(u_free >= lbx) and np.all(u_free <= ubx) and self._residual(B, u_free, nu) <= self.tol * max(1.0, np.linalg.norm(nu)):
+        if u_free is None:
+            u_free = pseudo_inverse(B, nu, self.W, self._W_inv)
+        nu_norm = np.sqrt(nu @ nu)
+        if (u_free >= lbx).all() and (u_free <= ubx).all() and self._residual(B, u_free, nu) <= self.tol * max(1.0, nu_norm):
             return self._result(B, u_free, nu, lbx, ubx, True)
         self.qp_calls += 1
         x0 = np.zeros(self.N) if warm_start is None else np.clip(warm_start, lbx, ubx)
@@ -148,9 +154,11 @@ class SaturatedAllocator:
 
     @staticmethod
     def _residual(B, u, nu) -> float:
-        return float(np.linalg.norm(B @ u - nu))
+        r = B @ u - nu
+        return float(np.sqrt(r @ r))
 
     def _result(self, B, u, nu, lbx, ubx, feasible) -> AllocationResult:
-        span = np.maximum(1.0, np.abs(np.concatenate([lbx, ubx])).max(initial=1.0) if np.all(np.isfinite(ubx)) else 1.0)
-        active = int(np.sum((u <= lbx + 1e-7 * span) | (u >= ubx - 1e-7 * span)))
+        finite = np.isfinite(lbx) & np.isfinite(ubx)
+        span = max(1.0, float(np.abs(ubx[finite]).max(initial=0.0)), float(np.abs(lbx[finite]).max(initial=0.0)))
+        active = int(np.count_nonzero((u <= lbx + 1e-7 * span) | (u >= ubx - 1e-7 * span)))
         return AllocationResult(u, self._residual(B, u, nu), float(np.abs(u).max()), active, feasible)

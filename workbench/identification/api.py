@@ -57,7 +57,7 @@ def _summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=Tr
     for (Y, _), e, q in zip(problem.simulate(p, Q), data.experiments, Q):
         n_by = {c: st.nrmse(e.y[i], Y[i]) for i, c in enumerate(names)}
         r_by = {c: float(np.sqrt(np.mean((e.y[i] - Y[i]) ** 2))) for i, c in enumerate(names)}
-        per[e.name] = ExperimentFit(e.name, e.n, float(np.mean(list(n_by.values()))),
+        per[e.name] = ExperimentFit(e.name, e.n, st.nrmse(e.y, Y),
                                     float(np.sqrt(np.mean((e.y - Y) ** 2))), n_by, r_by,
                                     {k: float(v) for k, v in zip(qn, q)})
         ally.append(e.y)
@@ -65,7 +65,7 @@ def _summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=Tr
     y, h = np.hstack(ally), np.hstack(allh)
     n_by = {c: st.nrmse(y[i], h[i]) for i, c in enumerate(names)}
     r_by = {c: float(np.sqrt(np.mean((y[i] - h[i]) ** 2))) for i, c in enumerate(names)}
-    return FitSummary(float(np.mean(list(n_by.values()))), float(np.sqrt(np.mean((y - h) ** 2))), n_by, r_by,
+    return FitSummary(st.nrmse(y, h), float(np.sqrt(np.mean((y - h) ** 2))), n_by, r_by,
                       per, iterations, converged)
 
 

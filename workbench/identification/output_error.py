@@ -8,11 +8,11 @@ initial angle or pose.  The weighted residual is ``r = w_c (y - yhat)`` per outp
   damping), exact Jacobians from the CasADi functions of :mod:`.simulate`; bounds by projecting
   each trial point onto the box.
 * **Multiple shooting**: the states at nodes every ``interval`` seconds become variables, with
-  continuity constraints; solved by IPOPT (exact Hessian from CasADi).  Nodes are initialised
+  continuity constraints; solved by constrained Gauss-Newton (see :func:`multiple_shooting`).  Nodes are initialised
   from the data (measured states, and wheel speeds from central differences), which is what makes
-  multiple shooting robust to a poor initial guess.  The covariance is then taken from the
-  single-shooting Jacobian at the solution (equal to the reduced multiple-shooting one once the
-  trajectory is continuous).
+  multiple shooting robust to a poor initial guess.  The result is then polished by single
+  shooting, whose Jacobian at the solution gives the covariance (equal to the reduced
+  multiple-shooting one once the trajectory is continuous).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+DEBUG = False
 from workbench.identification.simulate import (SPECS, nuisance_names, relative_states, segment_function,
                                                trajectory_function)
 
@@ -133,33 +134,42 @@ def state_guess(model, output, e, q, geometry):
     return X
 
 
-def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter=200):
-    """Fit by multiple shooting with IPOPT; returns ``(p, Q, iterations, converged)``."""
+def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter=100, init="simulation"):
+    """Fit by multiple shooting with a constrained Gauss-Newton method (Bock's).
+
+    Variables: scaled free parameters, nuisances, and the (scaled) states at nodes every
+    ``interval`` seconds of each experiment (the first node of each experiment is rest).  Each
+    iteration solves the KKT system of ``min |r + J d|^2 + lam |D d|^2  s.t.  c + C d = 0`` with
+    exact CasADi Jacobians ``J, C``, and accepts a step by a simple filter: less misfit without
+    losing feasibility, or halved infeasibility (Levenberg-Marquardt damping otherwise).
+
+    Returns ``(p, Q, iterations, converged)``.
+    """
+    from workbench.identification.simulate import output_map
+
     spec = problem.spec
     free = np.flatnonzero(problem.free)
     pz = ca.MX.sym("pz", free.size)
-    p = ca.MX(ca.DM(p0))
+    p = ca.MX(ca.DM(np.asarray(p0, float)))
     for j, i in enumerate(free):
         p[int(i)] = pz[j] * scale[i]
     g = ca.DM(problem.geometry)
-    w = [pz]
-    w0 = [np.asarray(p0)[free] / scale[free]]
-    lbw = [problem.lo[free] / scale[free]]
-    ubw = [problem.hi[free] / scale[free]]
-    J, cons = 0, []
+    w, w0, res, cons = [pz], [np.asarray(p0, float)[free] / scale[free]], [], []
     for e, q0 in zip(problem.experiments, Q0):
         q = ca.MX.sym("q", problem.nq)
         w.append(q)
         w0.append(np.asarray(q0, float))
-        lbw.append(np.full(problem.nq, -np.inf))
-        ubw.append(np.full(problem.nq, np.inf))
         m = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
         starts = list(range(0, e.n, m))
         if e.n - starts[-1] < 2 and len(starts) > 1:
             starts.pop()
-        Xg = state_guess(problem.model, problem.output, e, q0, problem.geometry)
-        xs = ca.DM.zeros(spec.nx)
+        Xg = np.asarray(segment_function(problem.model, e.n, problem.n_sub)(
+            np.zeros(spec.nx), p0, problem.geometry, problem.eps, e.u, e.dt[None, :])[0])
+        if init == "data":
+            Xd = state_guess(problem.model, problem.output, e, q0, problem.geometry)
+            Xg = np.where(np.abs(e.u).max(axis=0) > 0, Xd, Xg)
         xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
+        xs = ca.DM.zeros(spec.nx)
         dt = e.dt[None, :]
         for k, s in enumerate(starts):
             end = starts[k + 1] if k + 1 < len(starts) else e.n
@@ -167,34 +177,69 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
                 node = ca.MX.sym(f"s{k}", spec.nx)
                 w.append(node)
                 w0.append(Xg[:, s] / xscale)
-                lbw.append(np.full(spec.nx, -np.inf))
-                ubw.append(np.full(spec.nx, np.inf))
-                xn = node * xscale
-                cons.append(xend - xn)
-                xs = xn
-            S = segment_function(problem.model, end - s, problem.n_sub)
-            X, xend = S(xs, p, g, problem.eps, e.u[:, s:end], dt[:, s:end])
-            from workbench.identification.simulate import output_map
-
+                xs = node * xscale
+                cons.append((xend - xs) / xscale)
+            X, xend = segment_function(problem.model, end - s, problem.n_sub)(xs, p, g, problem.eps,
+                                                                                e.u[:, s:end], dt[:, s:end])
             Y = output_map(problem.model, problem.output, X, q)
-            res = (ca.DM(e.y[:, s:end]) - Y) * ca.DM(problem.weights)
-            J = J + ca.sumsqr(res)
-    nlp = {"x": ca.vertcat(*w), "f": J / 2, "g": ca.vertcat(*cons) if cons else ca.MX(0, 1)}
-    solver = ca.nlpsol("ms", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False,
-                                            "ipopt.max_iter": max_iter, "ipopt.tol": 1e-10,
-                                            "ipopt.sb": "yes"})
-    ng = nlp["g"].shape[0]
-    sol = solver(x0=np.concatenate(w0), lbx=np.concatenate(lbw), ubx=np.concatenate(ubw),
-                 lbg=np.zeros(ng), ubg=np.zeros(ng))
-    x = np.asarray(sol["x"]).ravel()
+            res.append(ca.vec((ca.DM(e.y[:, s:end]) - Y) * ca.DM(problem.weights)))
+    z = ca.vertcat(*w)
+    r, c = ca.vertcat(*res), (ca.vertcat(*cons) if cons else ca.MX(0, 1))
+    F = ca.Function("ms", [z], [r, c, ca.jacobian(r, z), ca.jacobian(c, z)])
+    nz, nc = z.shape[0], c.shape[0]
+    lo = np.full(nz, -np.inf)
+    hi = np.full(nz, np.inf)
+    lo[: free.size], hi[: free.size] = problem.lo[free] / scale[free], problem.hi[free] / scale[free]
+    x = np.clip(np.concatenate(w0), lo, hi)
+
+    def ev(x):
+        out = F(x)
+        return (np.asarray(out[0]).ravel(), np.asarray(out[1]).ravel(), np.asarray(out[2]), np.asarray(out[3]))
+
+    rv, cv, J, C = ev(x)
+    lam, converged, it, htol, hcap = 1e-3, False, 0, 1e-7, 1e-2
+    for it in range(1, max_iter + 1):
+        H = J.T @ J
+        D = np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300))
+        grad = J.T @ rv
+        f, h = 0.5 * rv @ rv, np.abs(cv).max(initial=0.0)
+        accepted = False
+        while lam < 1e14:
+            K = np.block([[H + lam * np.diag(D), C.T], [C, np.zeros((nc, nc))]])
+            try:
+                dx = np.linalg.solve(K, -np.concatenate([grad, cv]))[:nz]
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            xn = np.clip(x + dx, lo, hi)
+            with np.errstate(all="ignore"):
+                rn, cn, Jn, Cn = ev(xn)
+            fn, hn = 0.5 * rn @ rn, np.abs(cn).max(initial=0.0)
+            # filter acceptance: less misfit with bounded infeasibility, or much more feasible
+            if np.isfinite(fn) and np.isfinite(hn) and ((fn <= f and hn <= max(hcap, h)) or
+                                                        (hn <= 0.5 * h and fn <= f + 0.5 * abs(f) + 1e-12)):
+                step = np.max(np.abs(xn - x) / (1 + np.abs(x)))
+                decrease = f - fn
+                x, rv, cv, J, C = xn, rn, cn, Jn, Cn
+                lam = max(lam / 3, 1e-12)
+                accepted = True
+                break
+            lam *= 4
+        if DEBUG:
+            print(it, f, h, lam, accepted)
+        if not accepted:
+            converged = h < htol
+            break
+        if (step < 1e-10 or 0 <= decrease <= 1e-10 * f) and np.abs(cv).max(initial=0.0) < htol:
+            converged = True
+            break
     p_out = np.array(p0, float)
     p_out[free] = x[: free.size] * scale[free]
     Q, k = [], free.size
     for _ in problem.experiments:
         Q.append(x[k:k + problem.nq])
         k += problem.nq
-    st = solver.stats()
-    return p_out, Q, int(st.get("iter_count", 0)), bool(st.get("success", False))
+    return p_out, Q, it, bool(converged)
 
 
 def substeps_for(dts, p0, model, eps, h_max=0.01):

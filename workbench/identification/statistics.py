@@ -116,7 +116,9 @@ def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) 
 
 
 def nrmse(y: np.ndarray, yhat: np.ndarray) -> float:
-    """``rms(y - yhat) / std(y)``; 0 is a perfect fit, 1 is no better than the mean."""
-    s = float(np.std(y))
-    e = float(np.sqrt(np.mean((y - yhat) ** 2)))
-    return e / s if s > 0 else (0.0 if e == 0 else float("inf"))
+    """Normalised RMS error ``|y - yhat| / |y - mean(y)|`` (channel means removed row by row
+    when ``y`` has several channels); 0 is a perfect fit, 1 no better than the mean."""
+    y, yhat = np.atleast_2d(y), np.atleast_2d(yhat)
+    den = float(np.sqrt(np.sum((y - y.mean(axis=1, keepdims=True)) ** 2)))
+    e = float(np.sqrt(np.sum((y - yhat) ** 2)))
+    return e / den if den > 0 else (0.0 if e == 0 else float("inf"))

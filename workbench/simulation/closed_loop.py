@@ -23,7 +23,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from workbench.allocation import SaturatedAllocator, pseudo_inverse, pseudo_inverse_symbolic
+from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
 from workbench.config.scenario import Scenario
 from workbench.config.settings import AllocationMethod
 from workbench.control.virtual import VirtualController, build_virtual_controller, parameter_vector
@@ -72,8 +72,10 @@ class ClosedLoop:
         self.W_inv = np.linalg.inv(self.W)
         self.outputs_fn = self._outputs_function(z, t, x_of, v_of)
         self.method = scenario.allocation.method
+        u_pinv = pseudo_inverse_symbolic(B, nu, ca.DM(self.W_inv))
+        # controller and (145) in one call: (145) is also the first candidate of (146)
+        self.control_pinv_fn = ca.Function("control_pinv", [z, t, p], [B, nu, u_pinv], ["z", "t", "p"], ["B", "nu", "u"])
         if self.method is AllocationMethod.PSEUDO_INVERSE:
-            u_pinv = pseudo_inverse_symbolic(B, nu, ca.DM(np.linalg.inv(self.W)))
             fused = ca.Function(
                 "pinv_step", [z, t, p],
                 [integrate(rhs, z, u_pinv, t, dt), u_pinv, ca.norm_2(ca.mtimes(B, u_pinv) - nu), ca.mmax(ca.fabs(u_pinv))],
@@ -102,13 +104,12 @@ class ClosedLoop:
 
     def allocate(self, z: np.ndarray, t: float, warm_start=None):
         """Virtual inputs and allocation at one instant: ``(u, residual, u_inf, active, B, ν)``."""
-        B, nu = (np.asarray(a, float) for a in self.control_fn(z, t, self.p))
-        nu = nu.ravel()
+        B, nu, u = self.control_pinv_fn(z, t, self.p)
+        B, nu, u = B.full(), nu.full().ravel(), u.full().ravel()
         if self.allocator is None:
-            u = pseudo_inverse(B, nu, W_inv=self.W_inv)
             return u, float(np.linalg.norm(B @ u - nu)), float(np.abs(u).max()), 0, B, nu
         U = self.scenario.allocation.bound_at(t)
-        r = self.allocator.allocate(B, nu, -U, U, warm_start)
+        r = self.allocator.allocate(B, nu, -U, U, warm_start, u_free=u)
         return r.u, r.residual, r.u_inf, r.active_bounds, B, nu
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> SimulationResult:
@@ -156,7 +157,7 @@ class ClosedLoop:
                             u, res, uinf, act, _, _ = self.allocate(z, tj, u_prev)
                         step_res[k + j], step_uinf[k + j], step_active[k + j] = res, uinf, act
                         u_prev = u
-                        z = np.asarray(self.step_fn(z, u, tj, self.p)).ravel()
+                        z = self.step_fn(z, u, tj, self.p).full().ravel()
                         if not np.isfinite(z).all():
                             status, message = "diverged", f"non-finite state at t = {tj + dt:.6g}"
                             break

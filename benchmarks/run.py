@@ -1,0 +1,27 @@
+"""Run every benchmark: python benchmarks/run.py [--quick]
+
+Each ``bench_*.py`` beside this file runs in its own process and prints its figures and the
+machine.  ``--quick`` passes a shorter setting to those that have one.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+QUICK = {"bench_simulate.py": ["--repeats", "3", "--t-final", "2"], "bench_feasibility.py": ["--quick"],
+         "bench_identify.py": []}
+
+
+def main() -> int:
+    quick = "--quick" in sys.argv[1:]
+    here = Path(__file__).resolve().parent
+    status = 0
+    for script in sorted(here.glob("bench_*.py")):
+        print(f"\n=== {script.name} ===", flush=True)
+        extra = QUICK.get(script.name, []) if quick else []
+        status |= subprocess.call([sys.executable, str(script), *extra])
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""The per-instant bound of Section 3.5: the least ∞-norm input that meets the virtual inputs.
+
+.. math:: u_{lp}(B, ν) = \\min_u ‖u‖_∞ \\quad \\text{s.t.} \\quad B u = ν
+
+The saturated allocation (146) with symmetric bounds ±U is feasible at an instant exactly when
+``U ≥ u_lp``.  Two exact formulations, both solved by HiGHS through :func:`scipy.optimize.linprog`:
+
+- the primal (:func:`linf_allocation`), N + 1 variables ``(u, t)``::
+
+      min t   s.t.  B u = ν,  -t ≤ u_i ≤ t
+
+- its dual (:func:`u_lp_many`), k + N variables ``(y, s)`` with k = n + 2 rows of B::
+
+      max νᵀy   s.t.  -s ≤ Bᵀy ≤ s,  Σ s ≤ 1      (i.e. ‖Bᵀy‖₁ ≤ 1)
+
+  Strong duality gives the same value.  Many instants are stacked block-diagonally into one
+  linprog call (the objective is separable, so each block is optimal on its own); this is about
+  four times cheaper per instant than one call each.
+
+Degenerate B
+------------
+A row of B whose norm is at most :data:`ROW_TOLERANCE` is a virtual input no u can move (e.g.
+B_T = 0 when all velocities are equal).  If its ν_i is also zero (|ν_i| ≤ :data:`NU_TOLERANCE`
+· max(1, ‖ν‖)) the row is dropped; otherwise no u meets it and **u_lp = inf** is returned.  Any
+other inconsistent system (ν outside the range of a rank-deficient B) also gives ``inf``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+#: rows of B with a norm at most this are treated as zero
+ROW_TOLERANCE = 1e-12
+#: a virtual input counts as zero when |ν_i| ≤ NU_TOLERANCE · max(1, ‖ν‖)
+NU_TOLERANCE = 1e-12
+#: instants per stacked linprog call in :func:`u_lp_many`
+CHUNK = 256
+
+
+@dataclass(frozen=True)
+class LinfResult:
+    """Solution of min ‖u‖∞ s.t. Bu = ν.
+
+    Attributes
+    ----------
+    value : float
+        u_lp; ``inf`` when Bu = ν has no solution.
+    u : ndarray or None
+        A minimiser (None when infeasible).
+    """
+
+    value: float
+    u: np.ndarray | None
+
+
+def _reduce(B: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Drop zero rows; None when a zero row carries a nonzero demand."""
+    norms = np.linalg.norm(B, axis=1)
+    zero = norms <= ROW_TOLERANCE
+    if np.any(np.abs(nu[zero]) > NU_TOLERANCE * max(1.0, float(np.linalg.norm(nu)))):
+        return None
+    return B[~zero], nu[~zero]
+
+
+def linf_allocation(B, nu) -> LinfResult:
+    """Exact ``min ‖u‖∞ s.t. Bu = ν`` for one instant (primal LP, HiGHS).
+
+    Parameters
+    ----------
+    B : array (k, N)
+    nu : array (k,)
+    """
+    B = np.atleast_2d(np.asarray(B, float))
+    nu = np.asarray(nu, float).reshape(-1)
+    k, N = B.shape
+    reduced = _reduce(B, nu)
+    if reduced is None:
+        return LinfResult(float("inf"), None)
+    Br, nur = reduced
+    if Br.shape[0] == 0:
+        return LinfResult(0.0, np.zeros(N))
+    c = np.r_[np.zeros(N), 1.0]
+    eye, one = np.eye(N), np.ones((N, 1))
+    A_ub = np.r_[np.c_[eye, -one], np.c_[-eye, -one]]
+    A_eq = np.c_[Br, np.zeros((Br.shape[0], 1))]
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * N), A_eq=A_eq, b_eq=nur,
+                  bounds=[(None, None)] * N + [(0, None)], method="highs")
+    if res.status == 2:  # infeasible: ν not in the range of B
+        return LinfResult(float("inf"), None)
+    if res.status != 0:
+        raise RuntimeError(f"HiGHS failed on min ||u||inf: {res.message}")
+    u = res.x[:N]
+    return LinfResult(float(np.abs(u).max()), u)
+
+
+def u_lp(B, nu) -> float:
+    """u_lp = min ‖u‖∞ s.t. Bu = ν (``inf`` if infeasible); see :func:`linf_allocation`."""
+    return linf_allocation(B, nu).value
+
+
+def _consistent(B: np.ndarray, nu: np.ndarray) -> bool:
+    """Whether ν lies in the range of B (to a relative 1e-9)."""
+    x = np.linalg.lstsq(B, nu, rcond=None)[0]
+    return float(np.linalg.norm(B @ x - nu)) <= 1e-9 * max(1.0, float(np.linalg.norm(nu)))
+
+
+def _dual_block(Bs: np.ndarray, nus: np.ndarray) -> np.ndarray | None:
+    """Stacked dual LPs for instants of equal row count; None if HiGHS does not solve them."""
+    K, k, N = Bs.shape
+    nv = k + N
+    c = np.c_[-nus, np.zeros((K, N))].ravel()
+    eye = np.eye(N)
+    blocks = [sp.csr_matrix(np.r_[np.c_[B.T, -eye], np.c_[-B.T, -eye], np.r_[np.zeros(k), np.ones(N)][None, :]])
+              for B in Bs]
+    A = sp.block_diag(blocks, format="csr")
+    b = np.tile(np.r_[np.zeros(2 * N), 1.0], K)
+    bounds = np.tile(np.array([[-np.inf, np.inf]] * k + [[0.0, np.inf]] * N), (K, 1))
+    res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+    if res.status != 0:
+        return None
+    y = res.x.reshape(K, nv)[:, :k]
+    # a y within HiGHS's feasibility tolerance of ‖Bᵀy‖₁ ≤ 1: scale it onto the ball
+    l1 = np.abs(np.einsum("kij,ki->kj", Bs, y)).sum(axis=1)
+    return np.einsum("ki,ki->k", nus, y) / np.maximum(1.0, l1)
+
+
+def u_lp_many(Bs, nus, chunk: int = CHUNK) -> np.ndarray:
+    """u_lp at many instants: ``Bs`` (K, k, N), ``nus`` (K, k) -> (K,) values.
+
+    Instants with zero rows or an inconsistent system are handled one by one as in
+    :func:`u_lp`; the others are solved in stacked dual LPs of ``chunk`` instants.
+    """
+    Bs = np.asarray(Bs, float)
+    nus = np.asarray(nus, float)
+    K = Bs.shape[0]
+    out = np.full(K, np.nan)
+    regular = []
+    for i in range(K):
+        norms = np.linalg.norm(Bs[i], axis=1)
+        if np.all(norms > ROW_TOLERANCE) and _consistent(Bs[i], nus[i]):
+            regular.append(i)
+        else:
+            out[i] = u_lp(Bs[i], nus[i])
+    regular = np.asarray(regular, dtype=int)
+    for start in range(0, len(regular), chunk):
+        idx = regular[start : start + chunk]
+        vals = _dual_block(Bs[idx], nus[idx])
+        if vals is None:  # fall back to one primal LP per instant
+            vals = np.array([u_lp(Bs[i], nus[i]) for i in idx])
+        out[idx] = vals
+    return out
+
+
+def max_u_lp(Bs, nus, upper, sample_every: int = 25) -> tuple[float, int]:
+    """Exact ``max_k u_lp(B_k, ν_k)`` over a window, solving as few LPs as it can.
+
+    ``upper[k]`` must be an upper bound of u_lp at instant k (e.g. ‖u_k‖∞ of an input that meets
+    Bu = ν there; ``inf`` where none is known).  Every ``sample_every``-th instant is solved
+    first; then instants whose upper bound exceeds the running maximum are solved in decreasing
+    order of that bound until none can exceed it.  Returns ``(max, argmax)``; ``(nan, -1)`` for
+    an empty window.
+    """
+    Bs = np.asarray(Bs, float)
+    nus = np.asarray(nus, float)
+    upper = np.asarray(upper, float)
+    K = len(Bs)
+    if K == 0:
+        return float("nan"), -1
+    known = np.full(K, np.nan)
+    first = np.unique(np.r_[np.arange(0, K, max(1, sample_every)), np.argmax(upper)])
+    known[first] = u_lp_many(Bs[first], nus[first])
+    best = np.nanmax(known)
+    order = np.argsort(-upper, kind="stable")
+    order = order[np.isnan(known[order])]
+    pos = 0
+    while pos < len(order) and upper[order[pos]] > best:
+        stop = pos
+        while stop < len(order) and stop - pos < CHUNK and upper[order[stop]] > best:
+            stop += 1
+        idx = order[pos:stop]
+        known[idx] = u_lp_many(Bs[idx], nus[idx])
+        best = max(best, float(np.nanmax(known[idx])))
+        pos = stop
+    arg = int(np.nanargmax(known))
+    return float(known[arg]), arg
