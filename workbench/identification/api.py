@@ -4,8 +4,9 @@ Order of work in :func:`identify`:
 
 1. the equation-error estimate (157)-(162) -- the result itself for ``method="equation-error"``,
    otherwise the initial guess (``a2 <= 0`` is replaced by ``1/(10 dt)``);
-2. output error: Levenberg-Marquardt single shooting or IPOPT multiple shooting
-   (:mod:`.output_error`); for the WMR the channel weights ``1/sigma_c`` (x, y, theta) start from
+2. output error: Levenberg-Marquardt single shooting, or multiple shooting
+   (:mod:`.output_error`, constrained Gauss-Newton for multiple shooting, polished by single
+   shooting); for the WMR the channel weights ``1/sigma_c`` (x, y, theta) start from
    a robust noise estimate of the data and are re-estimated from the residuals once;
 3. covariance, correlation, condition number and warnings (:mod:`.statistics`);
 4. per-experiment fits (each experiment alone, started from the pooled estimate) and their

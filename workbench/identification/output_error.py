@@ -54,7 +54,7 @@ class Problem:
         out = []
         for F, e, dt, q in zip(self.functions, self.experiments, self.dts, Q):
             Y, dY = F(p, q, self.geometry, self.eps, e.u, dt)
-            out.append((np.atleast_2d(np.asarray(Y)), np.asarray(dY)))
+            out.append((np.atleast_2d(Y.full()), dY.full()))
         return out
 
     def residuals(self, p, Q, with_jacobian=True):
@@ -194,7 +194,7 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
 
     def ev(x):
         out = F(x)
-        return (np.asarray(out[0]).ravel(), np.asarray(out[1]).ravel(), np.asarray(out[2]), np.asarray(out[3]))
+        return out[0].full().ravel(), out[1].full().ravel(), out[2].full(), out[3].full()
 
     rv, cv, J, C = ev(x)
     lam, converged, it, htol, hcap = 1e-3, False, 0, 1e-7, 1e-2
