@@ -36,7 +36,8 @@ def quiet_stdout():
     global _depth, _saved, _saved_stream, _sink
     if _depth == 0:
         _saved_stream = sys.stdout
-        _sink = open(os.devnull, "w")
+        if _sink is None:
+            _sink = open(os.devnull, "w")
         sys.stdout = _sink
         try:
             _saved_stream.flush()
@@ -55,7 +56,6 @@ def quiet_stdout():
         _depth -= 1
         if _depth == 0:
             sys.stdout = _saved_stream
-            _sink.close()
             if _saved is not None:
                 _flush_c_stdout()
                 os.dup2(_saved, 1)
