@@ -30,6 +30,8 @@ class SimulationResult:
     centre, centre_des : ndarray (K, n)
     T, T_des, J, J_des, rho : ndarray (K,)
         Temperature (97), potential (101), size (100) and targets.
+    residual : ndarray (K,)
+        ‖Bu − ν‖ of the allocation made at each output time stamp.
     step_t, step_residual, step_u_inf, step_active_bounds : ndarray (n_steps,)
         ‖Bu − ν‖, max|u| and the number of active bounds at every step.
     status : {"completed", "diverged"}
@@ -57,6 +59,7 @@ class SimulationResult:
     J: np.ndarray
     J_des: np.ndarray
     rho: np.ndarray
+    residual: np.ndarray
     step_t: np.ndarray
     step_residual: np.ndarray
     step_u_inf: np.ndarray
@@ -107,7 +110,7 @@ class SimulationResult:
         }
 
     def swarm_frame(self):
-        """``swarm.csv``: t, xbar, ybar(, zbar), desired centre, T, J, rho, residual, u_inf."""
+        """``swarm.csv``: t, xbar, ybar(, zbar), desired centre, T, J, rho, residual, u_inf, T_des, J_des."""
         import pandas as pd
 
         axes = _axis_names(self.n)
@@ -116,10 +119,8 @@ class SimulationResult:
             data[f"{a}bar"] = self.centre[:, j]
         for j, a in enumerate(axes):
             data[f"{a}bar_des"] = self.centre_des[:, j]
-        idx = np.clip(np.round(self.t / self.dt).astype(int), 0, len(self.step_t) - 1)
-        data.update(T=self.T, J=self.J, rho=self.rho, T_des=self.T_des, J_des=self.J_des,
-                    residual=self.step_residual[idx],
-                    u_inf=np.abs(self.u).reshape(len(self.t), -1).max(axis=1))
+        data.update(T=self.T, J=self.J, rho=self.rho, residual=self.residual,
+                    u_inf=np.abs(self.u).reshape(len(self.t), -1).max(axis=1), T_des=self.T_des, J_des=self.J_des)
         return pd.DataFrame(data)
 
     def agents_frame(self):

@@ -37,8 +37,7 @@ def test_swarm_csv_T_J_recomputed_from_agents_csv(base_run):
     """T (97) and J (101) in swarm.csv equal those recomputed from agents.csv."""
     swarm = pd.read_csv(base_run / "swarm.csv")
     agents = pd.read_csv(base_run / "agents.csv")
-    assert list(swarm.columns[:10]) == ["t", "xbar", "ybar", "xbar_des", "ybar_des", "T", "J", "rho"] + list(swarm.columns[8:10])
-    assert {"residual", "u_inf"} <= set(swarm.columns)
+    assert list(swarm.columns[:10]) == ["t", "xbar", "ybar", "xbar_des", "ybar_des", "T", "J", "rho", "residual", "u_inf"]
     assert list(agents.columns) == ["t", "agent", "x", "y", "vx", "vy", "ux", "uy"]
     assert len(swarm) == 20000 // 10 + 1
     ones = {k: np.ones(6) for k in ("m", "h", "b", "omega_bar", "omega_tilde", "alpha")}
@@ -85,6 +84,17 @@ def test_console_script_bad_input_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert "dt" in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stdout == ""
+
+
+def test_divergence_exits_1_and_keeps_results(tmp_path, capsys):
+    out = tmp_path / "div"
+    code = main(["simulate", "--set", 'agents.disturbance=["exp(400*t)", "0"]', "--set", "t_final=2",
+                 "--out", str(out), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 1 and "non-finite state" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "diverged"
+    assert len(pd.read_csv(out / "swarm.csv")) >= 2
 
 
 def test_unknown_scenario(capsys):

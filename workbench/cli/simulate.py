@@ -71,5 +71,5 @@ def run(args) -> int:
     if not result.completed:
         print(f"workbench simulate: run {result.status}: {result.message}; results up to then are in {out}",
               file=sys.stderr)
-        return 1
+        return 130 if result.status == "interrupted" else 1
     return 0

@@ -118,7 +118,7 @@ class ClosedLoop:
         n_steps, every, dt = sim.n_steps, sim.output_every, sim.dt
         N = self.model.n * self.model.M
         z = self.initial_state()
-        rows_t, rows_z, rows_u = [], [], []
+        rows_t, rows_z, rows_u, rows_res = [], [], [], []
         step_res = np.full(n_steps, np.nan)
         step_uinf = np.full(n_steps, np.nan)
         step_active = np.zeros(n_steps, dtype=int)
@@ -133,6 +133,7 @@ class ClosedLoop:
                 rows_t.append(t)
                 rows_z.append(z.copy())
                 rows_u.append(u.copy())
+                rows_res.append(res)
                 if progress is not None:
                     progress(t, sim.t_final)
                 if k >= n_steps:
@@ -167,7 +168,7 @@ class ClosedLoop:
         except KeyboardInterrupt:  # keep what was computed
             status, message = "interrupted", f"interrupted at t = {k * dt:.6g}"
         wall = _time.perf_counter() - started
-        K = min(len(rows_t), len(rows_z), len(rows_u))
+        K = min(len(rows_t), len(rows_z), len(rows_u), len(rows_res))
         ts = np.asarray(rows_t[:K])
         zs = np.asarray(rows_z[:K])
         rows_u = rows_u[:K]
@@ -187,6 +188,7 @@ class ClosedLoop:
             u=np.asarray(rows_u).reshape(-1, M, n),
             centre=col(0), centre_des=col(1),
             T=col(2).ravel(), T_des=col(3).ravel(), J=col(4).ravel(), J_des=col(5).ravel(), rho=col(6).ravel(),
+            residual=np.asarray(rows_res[:K], float),
             step_t=dt * np.arange(n_steps),
             step_residual=step_res, step_u_inf=step_uinf, step_active_bounds=step_active,
             status=status, message=message, wall_time_s=wall,
