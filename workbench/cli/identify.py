@@ -104,8 +104,7 @@ def run(args) -> int:
 
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
                          " and --axle-length, or --geometry FILE.toml")
-    held_out = load_data(args.validate, data.model, data.output if data.model == "servo" else None) \
-        if args.validate else None
+    held_out = load_data(args.validate, data.model) if args.validate else None
     for w in data.warnings + (held_out.warnings if held_out else ()):
         print(f"workbench identify: warning: {w}", file=sys.stderr)
     result = identify(data, args.method, geometry, fix, bounds, initial, args.epsilon, args.shooting,

@@ -21,14 +21,15 @@ from workbench.errors import InputError
 from workbench.identification import statistics as st
 from workbench.identification.data import Dataset, Geometry
 from workbench.identification.equation_error import fit_equation_error
-from workbench.identification.output_error import Problem, levenberg_marquardt, multiple_shooting, substeps_for
-from workbench.identification.results import (ExperimentFit, FitSummary, Identifiability, IdentificationResult,
-                                              ParameterEstimate)
-from workbench.identification.simulate import SPECS, nuisance_names
+from workbench.identification.fitting import (DEFAULT_EPS, cost, fit_lm, initial_q, make_problem, noise_estimate, smoothed,
+                                             summaries)
+from workbench.identification.output_error import multiple_shooting, substeps_for
+from workbench.identification.results import Identifiability, IdentificationResult, ParameterEstimate
+from workbench.identification.simulate import SPECS
+from workbench.identification.validation import predictions, validate  # noqa: F401 (public API)
 
 METHODS = ("output-error", "equation-error")
 PER_EXPERIMENT_MAX_ITER = 30  # single-experiment fits are often unidentifiable; do not chase the valley
-DEFAULT_EPS = 0.05  # rad/s, width of tanh(omega/eps) replacing sgn(omega) in (157)
 
 
 def _check_names(kind: str, given: dict | None, names) -> dict:
@@ -37,73 +38,6 @@ def _check_names(kind: str, given: dict | None, names) -> dict:
         if k not in names:
             raise InputError(k, f"unknown parameter in {kind}; expected one of {', '.join(names)}")
     return given
-
-
-def _noise_estimate(data: Dataset) -> np.ndarray:
-    """Robust per-channel noise level from second differences (MAD), floored."""
-    ny = len(data.output_names)
-    out = np.zeros(ny)
-    for c in range(ny):
-        d = np.concatenate([np.diff(e.y[c], 2) for e in data.experiments])
-        s = 1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(6.0)
-        span = max(float(np.ptp(np.concatenate([e.y[c] for e in data.experiments]))), 1e-12)
-        out[c] = max(s, 1e-9 * span)
-    return out
-
-
-def _summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=True) -> FitSummary:
-    names = data.output_names
-    qn = nuisance_names(data.model, data.output)
-    per, ally, allh = {}, [], []
-    for (Y, _), e, q in zip(problem.simulate(p, Q), data.experiments, Q):
-        n_by = {c: st.nrmse(e.y[i], Y[i]) for i, c in enumerate(names)}
-        r_by = {c: float(np.sqrt(np.mean((e.y[i] - Y[i]) ** 2))) for i, c in enumerate(names)}
-        per[e.name] = ExperimentFit(e.name, e.n, st.nrmse(e.y, Y),
-                                    float(np.sqrt(np.mean((e.y - Y) ** 2))), n_by, r_by,
-                                    {k: float(v) for k, v in zip(qn, q)})
-        ally.append(e.y)
-        allh.append(Y)
-    y, h = np.hstack(ally), np.hstack(allh)
-    n_by = {c: st.nrmse(y[i], h[i]) for i, c in enumerate(names)}
-    r_by = {c: float(np.sqrt(np.mean((y[i] - h[i]) ** 2))) for i, c in enumerate(names)}
-    return FitSummary(st.nrmse(y, h), float(np.sqrt(np.mean((y - h) ** 2))), n_by, r_by,
-                      per, iterations, converged)
-
-
-def _make_problem(data, geometry, eps, n_sub, free, lo, hi, weights):
-    g = geometry.as_list() if geometry is not None else []
-    return Problem(data.model, data.output, data.experiments, g, eps, n_sub, free, lo, hi, weights)
-
-
-def _initial_q(data: Dataset):
-    return [e.y[:, 0].copy() if data.output != "omega" else np.zeros(0) for e in data.experiments]
-
-
-def _fit(problem: Problem, p0, Q0, max_iter):
-    """LM over ``[p_free/scale; q...]``; returns p, Q, r, J (unscaled columns), iterations, converged."""
-    free = np.flatnonzero(problem.free)
-    scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
-    nq, E = problem.nq, len(Q0)
-
-    def unpack(z):
-        p = np.array(p0, float)
-        p[free] = z[: free.size] * scale[free]
-        return p, [z[free.size + k * nq: free.size + (k + 1) * nq] for k in range(E)]
-
-    cols = np.concatenate([free, problem.spec.np + np.arange(E * nq)]).astype(int)
-    colscale = np.concatenate([scale[free], np.ones(E * nq)])
-
-    def fun(z):
-        p, Q = unpack(z)
-        r, J = problem.residuals(p, Q)
-        return r, J[:, cols] * colscale
-
-    z0 = np.concatenate([np.asarray(p0, float)[free] / scale[free]] + [np.asarray(q, float) for q in Q0])
-    lo = np.concatenate([problem.lo[free] / scale[free], np.full(E * nq, -np.inf)])
-    hi = np.concatenate([problem.hi[free] / scale[free], np.full(E * nq, np.inf)])
-    z, r, J, it, ok = levenberg_marquardt(fun, z0, lo, hi, max_iter=max_iter)
-    p, Q = unpack(z)
-    return p, Q, r, J / colscale, it, ok, scale
 
 
 def identify(data: Dataset, method: str = "output-error", geometry: Geometry | None = None,
@@ -162,14 +96,14 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
     if method == "equation-error":
         p = ee
         n_sub = substeps or substeps_for([e.dt for e in data.experiments], p, data.model, eps)
-        w = 1.0 / _noise_estimate(data) if data.model == "wmr" else np.ones(1)
-        prob = _make_problem(data, geometry, eps, n_sub, np.zeros(len(names), bool), lo, hi, w)
-        Q0 = _initial_q(data)
+        w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
+        prob = make_problem(data, geometry, eps, n_sub, np.zeros(len(names), bool), lo, hi, w)
+        Q0 = initial_q(data)
         if prob.nq:
-            _, Q, *_ = _fit(prob, p, Q0, max_iter)
+            _, Q, *_ = fit_lm(prob, p, Q0, max_iter)
         else:
             Q = Q0
-        fit = _summaries(prob, p, Q, data)
+        fit = summaries(prob, p, Q, data)
         cov_p = ee_cov
         free_idx = ee_free
         cond = max(st.reduced_condition(A, np.zeros((A.shape[0], 0)), vals) for A, vals in
@@ -177,11 +111,11 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
         dof = max(sum(A.shape[0] for A in ee_A) - len(ee_free), 1)
         iterations, converged = 0, True
     else:
-        w = 1.0 / _noise_estimate(data) if data.model == "wmr" else np.ones(1)
-        Q0 = _initial_q(data)
+        w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
+        Q0 = initial_q(data)
         starts = [ee]
         if len(initial) < len(names) - len(fix):
-            starts.append(fit_equation_error(_smoothed(data), geometry, fix, lo, hi, names)[0])
+            starts.append(fit_equation_error(smoothed(data), geometry, fix, lo, hi, names)[0])
         cands = []
         for s in starts:
             c = np.array([initial.get(n, fix.get(n, s[i])) for i, n in enumerate(names)], float)
@@ -190,29 +124,29 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
                     c[i] = 1.0 / (10 * dt)
             cands.append(np.clip(c, lo, hi))
         if len(cands) > 1:
-            trial = _make_problem(data, geometry, eps, substeps or 4, free, lo, hi, w)
-            costs = [_cost(trial, c, Q0) for c in cands]
+            trial = make_problem(data, geometry, eps, substeps or 4, free, lo, hi, w)
+            costs = [cost(trial, c, Q0) for c in cands]
             p0 = cands[int(np.argmin(costs))]
         else:
             p0 = cands[0]
         n_sub = substeps or substeps_for([e.dt for e in data.experiments], p0, data.model, eps)
-        prob = _make_problem(data, geometry, eps, n_sub, free, lo, hi, w)
+        prob = make_problem(data, geometry, eps, n_sub, free, lo, hi, w)
         if shooting == "multiple":
             scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
             p0, Q0, it_ms, _ = multiple_shooting(prob, p0, Q0, scale, interval)
-        p, Q, r, J, iterations, converged, _ = _fit(prob, p0, Q0, max_iter)
+        p, Q, r, J, iterations, converged, _ = fit_lm(prob, p0, Q0, max_iter)
         if data.model == "wmr":
             sims = prob.simulate(p, Q)
             res = np.hstack([e.y - Y for (Y, _), e in zip(sims, data.experiments)])
             prob.weights = 1.0 / np.maximum(np.sqrt(np.mean(res ** 2, axis=1)), 1e-12)
-            p, Q, r, J, it2, converged, _ = _fit(prob, p, Q, max_iter)
+            p, Q, r, J, it2, converged, _ = fit_lm(prob, p, Q, max_iter)
             iterations += it2
         cov, dof = st.covariance(J, r)
         k = int(free.sum())
         cov_p = cov[:k, :k]
         free_idx = list(np.flatnonzero(free))
         cond = st.reduced_condition(J[:, :k], J[:, k:], p[free_idx])
-        fit = _summaries(prob, p, Q, data, iterations, converged)
+        fit = summaries(prob, p, Q, data, iterations, converged)
 
     se_all = np.zeros(len(names))
     se_free = np.sqrt(np.abs(np.diag(cov_p)))
@@ -235,9 +169,10 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
                             tuple(warns))
     settings = {"epsilon": eps, "substeps": int(n_sub), "shooting": shooting if method == "output-error" else None,
                 "fixed": fix, "bounds": {k: list(v) for k, v in bounds.items()},
-                "geometry": geometry.to_dict() if geometry is not None else None}
+                "geometry": geometry.to_dict() if geometry is not None and data.model == "wmr" else None}
     if shooting == "multiple" and method == "output-error":
         settings["shooting_interval"] = interval
+        settings["multiple_shooting_iterations"] = it_ms
     info = {"source": data.source, "output": data.output, "experiments": [e.name for e in data.experiments],
             "samples": data.n_samples, "sample_time_median": dt, "warnings": list(data.warnings)}
     per, averaged = {}, {}
@@ -254,61 +189,9 @@ def identify(data: Dataset, method: str = "output-error", geometry: Geometry | N
     return IdentificationResult(data.model, method, params, fit, ident, per, averaged, None, info, settings, ee_out)
 
 
-def _cost(problem: Problem, p, Q) -> float:
-    with np.errstate(all="ignore"):
-        r = problem.residuals(p, Q, with_jacobian=False)
-    c = float(r @ r)
-    return c if np.isfinite(c) else np.inf
-
-
-def _smoothed(data: Dataset) -> Dataset:
-    """The data smoothed by a cubic Savitzky-Golay filter over ~0.2 s (at least 5 samples), used
-    only for a second equation-error starting point of the output-error fit."""
-    from dataclasses import replace
-
-    from scipy.signal import savgol_filter
-
-    exps = []
-    for e in data.experiments:
-        m = max(5, int(round(0.2 / float(np.median(np.diff(e.t))))) | 1)
-        if m >= e.n:
-            exps.append(e)
-            continue
-        exps.append(replace(e, y=np.vstack([savgol_filter(y, m, 3) for y in e.y])))
-    return replace(data, experiments=tuple(exps))
-
-
 def _block_values(p, free_idx, blocks):
     out, k = [], 0
     for A in blocks:
         out.append(p[free_idx[k:k + A.shape[1]]])
         k += A.shape[1]
     return out
-
-
-def validate(result: IdentificationResult, data: Dataset, geometry: Geometry | None = None,
-             eps: float | None = None) -> dict:
-    """Simulate the fitted model on held-out data and report NRMSE.
-
-    Only the nuisance initial angle/pose of each held-out experiment is fitted; the model
-    parameters are those of ``result``.  Returns ``{"source", "nrmse", "residual_rms",
-    "per_experiment": {...}}``.
-    """
-    if data.model != result.model:
-        raise InputError("--validate", f"{data.source} holds {data.model} data but the fit is of a {result.model}")
-    if data.model == "wmr" and geometry is None:
-        raise InputError("geometry", "validating a WMR needs its geometry")
-    names = SPECS[data.model].param_names
-    p = np.array([result.parameters[n].value for n in names])
-    eps = result.settings.get("epsilon", DEFAULT_EPS) if eps is None else eps
-    n_sub = substeps_for([e.dt for e in data.experiments], p, data.model, eps)
-    w = 1.0 / _noise_estimate(data) if data.model == "wmr" else np.ones(1)
-    prob = _make_problem(data, geometry, eps, n_sub, np.zeros(len(names), bool), np.full(len(names), -np.inf),
-                         np.full(len(names), np.inf), w)
-    Q = _initial_q(data)
-    if prob.nq:
-        _, Q, *_ = _fit(prob, p, Q, 100)
-    fit = _summaries(prob, p, Q, data)
-    d = fit.to_dict()
-    d.pop("iterations"), d.pop("converged")
-    return {"source": data.source, **d}

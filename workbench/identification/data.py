@@ -128,7 +128,16 @@ def make_geometry(wheel_radius=None, wheel_radius_right=None, wheel_radius_left=
     return Geometry(*out)
 
 
+_ALIASES = {"t": ("time", "time_s", "t_s", "timestamp", "T"), "U": ("u", "voltage", "V", "input"),
+            "angle": ("phi", "theta", "position", "pos"), "omega": ("w", "speed", "velocity"),
+            "theta": ("angle", "heading", "psi", "phi")}
+
+
 def _suggest(name: str, columns) -> str:
+    for alias in _ALIASES.get(name, ()):
+        for c in columns:
+            if c == alias or c.lower() == alias.lower():
+                return f"; did you mean {c!r}? (rename it to {name!r})"
     lower = {c.lower(): c for c in columns}
     if name.lower() in lower:
         return f"; did you mean {lower[name.lower()]!r}? (names are case-sensitive)"
@@ -143,7 +152,7 @@ def _numeric(frame: pd.DataFrame, col: str) -> np.ndarray:
     bad = np.isnan(values) & ~missing
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise InputError(col, f"non-numeric value {raw.iloc[i]!r} in row {frame.index[i] + 2} (line of the file)")
+        raise InputError(col, f"non-numeric value {raw.iloc[i]!r} in row {frame.index[i] + 2} of the file (header is row 1)")
     inf = np.isinf(values)
     if inf.any():
         i = int(np.flatnonzero(inf)[0])
@@ -234,8 +243,9 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
         if (d <= 0).any():
             k = int(np.flatnonzero(d <= 0)[0])
             r = rownum[sel]
+            hint = "" if "experiment" in cols else "; label experiments with an 'experiment' column"
             raise InputError("t", f"time is not strictly increasing in {label}: t={t[k + 1]:g} in row "
-                             f"{r[k + 1]} follows t={t[k]:g} in row {r[k]}")
+                             f"{r[k + 1]} follows t={t[k]:g} in row {r[k]}{hint}")
         u = np.vstack([values[c][sel] for c in inputs])
         y = np.vstack([values[c][sel] for c in outputs])
         for i, c in enumerate(outputs):

@@ -44,6 +44,12 @@ def held_integrals(t: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return V, W
 
 
+def _sgn(w: np.ndarray) -> np.ndarray:
+    """Exact sign, with round-off (|w| below 1e-9 of the largest speed) counted as zero."""
+    tol = 1e-9 * float(np.max(np.abs(w), initial=0.0))
+    return np.where(np.abs(w) > tol, np.sign(w), 0.0)
+
+
 def servo_regression(e: Experiment, output: str):
     """Rows of (159) for one servo experiment: ``A`` (n, 3) and ``b`` (n,)."""
     t, y = e.t, e.y[0]
@@ -52,7 +58,7 @@ def servo_regression(e: Experiment, output: str):
         w, wd, ub = d1(t, y), d2(t, y), d2(t, W)
     else:
         w, wd, ub = y[1:-1], d1(t, y), d1(t, V)
-    return np.column_stack([ub, -w, -np.sign(w)]), wd
+    return np.column_stack([ub, -w, -_sgn(w)]), wd
 
 
 def wheel_speeds(e: Experiment, g: Geometry):
@@ -72,7 +78,7 @@ def wmr_regression(e: Experiment, g: Geometry):
         V, W = held_integrals(e.t, u)
         ub = d1(ti, d1(e.t, W))
         wi = w[1:-1]
-        out.append((np.column_stack([ub, -wi, -np.sign(wi)]), d1(ti, w)))
+        out.append((np.column_stack([ub, -wi, -_sgn(wi)]), d1(ti, w)))
     return out
 
 

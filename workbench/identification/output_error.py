@@ -8,11 +8,11 @@ initial angle or pose.  The weighted residual is ``r = w_c (y - yhat)`` per outp
   damping), exact Jacobians from the CasADi functions of :mod:`.simulate`; bounds by projecting
   each trial point onto the box.
 * **Multiple shooting**: the states at nodes every ``interval`` seconds become variables, with
-  continuity constraints; solved by constrained Gauss-Newton (see :func:`multiple_shooting`).  Nodes are initialised
-  from the data (measured states, and wheel speeds from central differences), which is what makes
-  multiple shooting robust to a poor initial guess.  The result is then polished by single
-  shooting, whose Jacobian at the solution gives the covariance (equal to the reduced
-  multiple-shooting one once the trajectory is continuous).
+  continuity constraints; solved by constrained Gauss-Newton (see :func:`multiple_shooting`).
+  Nodes are initialised from the simulation at the initial guess (``init="data"`` takes the
+  measured states, and wheel speeds from central differences, wherever the input is on).  The
+  result is then polished by single shooting, whose Jacobian at the solution gives the
+  covariance (equal to the reduced multiple-shooting one once the trajectory is continuous).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-DEBUG = False
 from workbench.identification.simulate import (SPECS, nuisance_names, relative_states, segment_function,
                                                trajectory_function)
 
@@ -97,8 +96,9 @@ def levenberg_marquardt(fun, z0, lo, hi, max_iter=100, rtol=1e-10):
                 lam *= 10
                 continue
             zn = np.clip(z + dz, lo, hi)
-            rn, Jn = fun(zn)
-            cn = float(rn @ rn)
+            with np.errstate(all="ignore"):  # a trial step may blow up the simulation: it is rejected
+                rn, Jn = fun(zn)
+                cn = float(rn @ rn)
             if np.isfinite(cn) and cn <= cost:
                 step = np.max(np.abs(zn - z) / (1.0 + np.abs(z)))
                 decrease = cost - cn
@@ -140,61 +140,106 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
     Variables: scaled free parameters, nuisances, and the (scaled) states at nodes every
     ``interval`` seconds of each experiment (the first node of each experiment is rest).  Each
     iteration solves the KKT system of ``min |r + J d|^2 + lam |D d|^2  s.t.  c + C d = 0`` with
-    exact CasADi Jacobians ``J, C``, and accepts a step by a simple filter: less misfit without
-    losing feasibility, or halved infeasibility (Levenberg-Marquardt damping otherwise).
+    exact CasADi Jacobians ``J, C`` (one mapped CasADi call per segment length), and accepts a
+    step by a simple filter: less misfit with bounded infeasibility (max |c| <= 1e-2),
+    or halved infeasibility (Levenberg-Marquardt damping otherwise).
 
     Returns ``(p, Q, iterations, converged)``.
     """
-    from workbench.identification.simulate import output_map
+    from workbench.identification.simulate import segment_residual_function
 
     spec = problem.spec
+    nx, nq = spec.nx, problem.nq
     free = np.flatnonzero(problem.free)
-    pz = ca.MX.sym("pz", free.size)
-    p = ca.MX(ca.DM(np.asarray(p0, float)))
-    for j, i in enumerate(free):
-        p[int(i)] = pz[j] * scale[i]
-    g = ca.DM(problem.geometry)
-    w, w0, res, cons = [pz], [np.asarray(p0, float)[free] / scale[free]], [], []
+    nf = free.size
+    w0 = [np.asarray(p0, float)[free] / scale[free]]
+    layout, col = [], nf          # per experiment: (e, q column, [(start, end, node column or None)], xscale)
     for e, q0 in zip(problem.experiments, Q0):
-        q = ca.MX.sym("q", problem.nq)
-        w.append(q)
+        qcol = col
         w0.append(np.asarray(q0, float))
+        col += nq
         m = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
         starts = list(range(0, e.n, m))
         if e.n - starts[-1] < 2 and len(starts) > 1:
             starts.pop()
         Xg = np.asarray(segment_function(problem.model, e.n, problem.n_sub)(
-            np.zeros(spec.nx), p0, problem.geometry, problem.eps, e.u, e.dt[None, :])[0])
+            np.zeros(nx), p0, problem.geometry, problem.eps, e.u, e.dt[None, :])[0])
         if init == "data":
             Xd = state_guess(problem.model, problem.output, e, q0, problem.geometry)
             Xg = np.where(np.abs(e.u).max(axis=0) > 0, Xd, Xg)
         xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
-        xs = ca.DM.zeros(spec.nx)
-        dt = e.dt[None, :]
+        segs = []
         for k, s in enumerate(starts):
             end = starts[k + 1] if k + 1 < len(starts) else e.n
             if k > 0:
-                node = ca.MX.sym(f"s{k}", spec.nx)
-                w.append(node)
+                segs.append((s, end, col))
                 w0.append(Xg[:, s] / xscale)
-                xs = node * xscale
-                cons.append((xend - xs) / xscale)
-            X, xend = segment_function(problem.model, end - s, problem.n_sub)(xs, p, g, problem.eps,
-                                                                                e.u[:, s:end], dt[:, s:end])
-            Y = output_map(problem.model, problem.output, X, q)
-            res.append(ca.vec((ca.DM(e.y[:, s:end]) - Y) * ca.DM(problem.weights)))
-    z = ca.vertcat(*w)
-    r, c = ca.vertcat(*res), (ca.vertcat(*cons) if cons else ca.MX(0, 1))
-    F = ca.Function("ms", [z], [r, c, ca.jacobian(r, z), ca.jacobian(c, z)])
-    nz, nc = z.shape[0], c.shape[0]
-    lo = np.full(nz, -np.inf)
-    hi = np.full(nz, np.inf)
-    lo[: free.size], hi[: free.size] = problem.lo[free] / scale[free], problem.hi[free] / scale[free]
-    x = np.clip(np.concatenate(w0), lo, hi)
+                col += nx
+            else:
+                segs.append((s, end, None))
+        layout.append((e, qcol, segs, xscale))
+    nz = col
+    nc = sum(len(segs) - 1 for _, _, segs, _ in layout) * nx
+    wts = np.asarray(problem.weights, float)
+
+    # group the segments by length: one mapped CasADi call per group and iteration
+    groups = {}
+    for ei, (e, qcol, segs, xscale) in enumerate(layout):
+        for si, (s, end, ncol) in enumerate(segs):
+            groups.setdefault(end - s, []).append((ei, si))
+    mapped = {L: (segment_residual_function(problem.model, problem.output, L, problem.n_sub).map(len(idx)), idx)
+              for L, idx in groups.items()}
+    nzs = nx + spec.np + nq
 
     def ev(x):
-        out = F(x)
-        return out[0].full().ravel(), out[1].full().ravel(), out[2].full(), out[3].full()
+        p = np.array(p0, float)
+        p[free] = x[:nf] * scale[free]
+        out = {}
+        for L, (Gm, idx) in mapped.items():
+            X0, Qs, Us, Ds = [], [], [], []
+            for ei, si in idx:
+                e, qcol, segs, xscale = layout[ei]
+                s, end, ncol = segs[si]
+                X0.append(np.zeros(nx) if ncol is None else x[ncol:ncol + nx] * xscale)
+                Qs.append(x[qcol:qcol + nq])
+                Us.append(e.u[:, s:end])
+                Ds.append(e.dt[None, s:end])
+            Y, xe, dY, dxe = (v.full() for v in Gm(np.column_stack(X0), p, np.column_stack(Qs) if nq else
+                                                   np.zeros((0, len(idx))), problem.geometry, problem.eps,
+                                                   np.hstack(Us), np.hstack(Ds)))
+            for k, key in enumerate(idx):
+                out[key] = (Y[:, k * L:(k + 1) * L], xe[:, k], dY[:, k * nzs:(k + 1) * nzs],
+                            dxe[:, k * nzs:(k + 1) * nzs])
+        rs, Js, cs, Cs = [], [], [], []
+        for ei, (e, qcol, segs, xscale) in enumerate(layout):
+            prev = None
+            for si, (s, end, ncol) in enumerate(segs):
+                Y, xe, dY, dxe = out[(ei, si)]
+                wv = np.tile(wts, end - s)
+                rs.append(wv * (e.y[:, s:end] - Y).flatten(order="F"))
+                J = np.zeros((wv.size, nz))
+                J[:, :nf] = -wv[:, None] * dY[:, nx + free] * scale[free]
+                J[:, qcol:qcol + nq] = -wv[:, None] * dY[:, nx + spec.np:]
+                if ncol is not None:
+                    J[:, ncol:ncol + nx] = -wv[:, None] * dY[:, :nx] * xscale
+                    # continuity of the previous segment's end with this node
+                    pe, pdx, pcol = prev
+                    cs.append(pe / xscale - x[ncol:ncol + nx])
+                    C = np.zeros((nx, nz))
+                    C[:, :nf] = pdx[:, nx + free] * scale[free] / xscale[:, None]
+                    if pcol is not None:
+                        C[:, pcol:pcol + nx] = pdx[:, :nx] * xscale / xscale[:, None]
+                    C[:, ncol:ncol + nx] -= np.eye(nx)
+                    Cs.append(C)
+                Js.append(J)
+                prev = (xe.ravel(), dxe, ncol)
+        return (np.concatenate(rs), np.concatenate(cs) if cs else np.zeros(0), np.vstack(Js),
+                np.vstack(Cs) if Cs else np.zeros((0, nz)))
+
+    lo = np.full(nz, -np.inf)
+    hi = np.full(nz, np.inf)
+    lo[:nf], hi[:nf] = problem.lo[free] / scale[free], problem.hi[free] / scale[free]
+    x = np.clip(np.concatenate(w0), lo, hi)
 
     rv, cv, J, C = ev(x)
     lam, converged, it, htol, hcap = 1e-3, False, 0, 1e-7, 1e-2
@@ -214,7 +259,7 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
             xn = np.clip(x + dx, lo, hi)
             with np.errstate(all="ignore"):
                 rn, cn, Jn, Cn = ev(xn)
-            fn, hn = 0.5 * rn @ rn, np.abs(cn).max(initial=0.0)
+                fn, hn = 0.5 * rn @ rn, np.abs(cn).max(initial=0.0)
             # filter acceptance: less misfit with bounded infeasibility, or much more feasible
             if np.isfinite(fn) and np.isfinite(hn) and ((fn <= f and hn <= max(hcap, h)) or
                                                         (hn <= 0.5 * h and fn <= f + 0.5 * abs(f) + 1e-12)):
@@ -225,8 +270,6 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
                 accepted = True
                 break
             lam *= 4
-        if DEBUG:
-            print(it, f, h, lam, accepted)
         if not accepted:
             converged = h < htol
             break
@@ -234,11 +277,8 @@ def multiple_shooting(problem: Problem, p0, Q0, scale, interval: float, max_iter
             converged = True
             break
     p_out = np.array(p0, float)
-    p_out[free] = x[: free.size] * scale[free]
-    Q, k = [], free.size
-    for _ in problem.experiments:
-        Q.append(x[k:k + problem.nq])
-        k += problem.nq
+    p_out[free] = x[:nf] * scale[free]
+    Q = [x[qcol:qcol + nq] for _, qcol, _, _ in layout]
     return p_out, Q, it, bool(converged)
 
 

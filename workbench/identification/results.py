@@ -25,6 +25,21 @@ def _f(x):
     return x if np.isfinite(x) else None
 
 
+def _clean(obj):
+    """Recursively replace non-finite floats by None (strict JSON) and numpy scalars by floats."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return _f(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
 @dataclass(frozen=True)
 class ParameterEstimate:
     """One parameter: estimate, standard error and 95 % confidence interval (fixed: se 0)."""
@@ -118,7 +133,7 @@ class IdentificationResult:
         return {k: v.value for k, v in self.parameters.items()}
 
     def to_dict(self) -> dict:
-        return {
+        return _clean({
             "model": self.model,
             "method": self.method,
             "parameters": {k: v.to_dict() for k, v in self.parameters.items()},
@@ -133,4 +148,4 @@ class IdentificationResult:
             "validation": self.validation,
             "data": self.data,
             "settings": self.settings,
-        }
+        })

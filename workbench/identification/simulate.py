@@ -155,3 +155,20 @@ def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
     Xn = acc(x0, U, dt, p, g, eps)
     X = ca.horzcat(x0, Xn[:, : n - 1])
     return ca.Function("segment", [x0, p, g, eps, U, dt], [X, Xn[:, n - 1]])
+
+
+@functools.lru_cache(maxsize=256)
+def segment_residual_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
+    """Multiple-shooting segment with outputs and exact Jacobians.
+
+    ``G(x0, p, q, g, eps, U, dt) -> (Y[ny, n], x_end, dY, dx_end)`` where ``dY`` (rows
+    ``vec(Y)``) and ``dx_end`` are the Jacobians with respect to ``[x0; p; q]``.
+    """
+    spec = SPECS[model]
+    x0 = ca.MX.sym("x0", spec.nx)
+    _, p, q, g, eps, U, dt = _symbols(model, output, n)
+    X, xend = segment_function(model, n, n_sub)(x0, p, g, eps, U, dt)
+    Y = output_map(model, output, X, q)
+    z = ca.vertcat(x0, p, q)
+    return ca.Function("segres", [x0, p, q, g, eps, U, dt],
+                       [Y, xend, ca.jacobian(ca.vec(Y), z), ca.jacobian(xend, z)])

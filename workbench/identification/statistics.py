@@ -66,18 +66,22 @@ def correlation(cov: np.ndarray) -> np.ndarray:
     return np.clip(c, -1.0, 1.0)
 
 
+def _pct(x: float) -> str:
+    return f"{100 * x:.3g}%" if np.isfinite(x) else "unbounded"
+
+
 def _pair_message(a: str, b: str, r: float, rel_a: float, rel_b: float) -> str:
     base_a, _, wa = a.partition("_")
     base_b, _, wb = b.partition("_")
+    errs = f"relative standard errors {_pct(rel_a)} and {_pct(rel_b)}"
     if max(rel_a, rel_b) < WELL_DETERMINED:
         return (f"{a} and {b} are strongly correlated (correlation {r:+.4f}): the data fix mainly a combination "
-                f"of them, though each is still determined to {100 * rel_a:.2g}% and {100 * rel_b:.2g}% "
-                f"(relative standard errors)")
+                f"of them, though each is still determined ({errs})")
     if {base_a, base_b} == {"a1", "a3"} and wa == wb:
-        return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}): steps of one "
-                f"input amplitude only fix a1*|U| - a3*sgn(omega); add inputs of other amplitudes")
-    return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}): add experiments "
-            f"that excite them differently")
+        return (f"{a} and {b} cannot be separated from these experiments (correlation {r:+.4f}, {errs}): steps "
+                f"of one input amplitude only fix a1*|U| - a3*sgn(omega); add inputs of other amplitudes")
+    return (f"{a} and {b} are strongly correlated (correlation {r:+.4f}, {errs}): these experiments determine "
+            f"mainly a combination of them; add experiments that excite them differently")
 
 
 def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) -> list[str]:

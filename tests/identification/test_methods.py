@@ -1,0 +1,146 @@
+"""Both methods on data with a known truth, and the acceptance points of issue 3."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.identification import identify, load_data, validate
+from workbench.identification.equation_error import d1, d2, held_integrals
+from workbench.identification.synthetic import true_parameters
+
+SERVO = true_parameters("servo")
+WMR = true_parameters("wmr")
+
+
+def rel(res, truth):
+    return {k: abs(res.parameters[k].value / truth[k] - 1) for k in truth}
+
+
+def test_central_differences_exact_for_quadratics_on_irregular_grids():
+    t = np.cumsum(np.r_[0.0, np.random.default_rng(0).uniform(0.01, 0.05, 30)])
+    f = 3 * t ** 2 - 2 * t + 1
+    np.testing.assert_allclose(d1(t, f), 6 * t[1:-1] - 2, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(d2(t, f), 6.0, rtol=1e-7)
+    u = np.where(t > 0.3, 2.0, 0.0)
+    V, W = held_integrals(t, u)
+    # V is the exact integral of the held input: piecewise constant u[k] on [t_k, t_k+1)
+    exact = np.array([np.sum(u[:k] * np.diff(t)[:k]) for k in range(t.size)])
+    np.testing.assert_allclose(V, exact, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("output", ["omega", "angle"])
+def test_equation_error_recovers_truth_on_fast_clean_data(tmp_path, output):
+    # noise-free 200 Hz data: central differences are accurate, so (159)-(161) must be too
+    from workbench.identification import generate
+    from workbench.io import atomic_write_csv
+
+    atomic_write_csv(tmp_path / "s.csv", generate("servo", ["servo-multi"], noise=0.0, seed=1, rate=200.0,
+                                                   duration=8.0, output=output))
+    res = identify(load_data(tmp_path / "s.csv"), method="equation-error", per_experiment=False)
+    err = rel(res, SERVO)
+    assert err["a1"] < 0.02 and err["a2"] < 0.02 and err["a3"] < 0.10, err
+    assert not any("camera rate" in w for w in res.identifiability.warnings)
+
+
+def test_output_error_on_fast_omega_data(files):
+    res = identify(load_data(files["servo_fast"]), per_experiment=False)
+    err = rel(res, SERVO)
+    assert max(err.values()) < 0.01, err
+
+
+def test_acceptance_servo_multi_amplitude(files):
+    """>= 3 amplitudes, 0.01 rad at 25 Hz: a1, a2 within 2 %, a3 within 10 %; EE beside it."""
+    data = load_data(files["servo_multi"])
+    assert len({abs(e.u[0].max() + e.u[0].min()) for e in data.experiments}) >= 3
+    res = identify(data)
+    err = rel(res, SERVO)
+    assert err["a1"] < 0.02 and err["a2"] < 0.02 and err["a3"] < 0.10, err
+    doc = res.to_dict()
+    assert set(doc["equation_error"]) == {"a1", "a2", "a3"}
+    assert all(np.isfinite(v) for v in doc["equation_error"].values())
+    # the truth lies inside the reported 95 % intervals for a2 (well-determined, white noise)
+    lo, hi = doc["parameters"]["a2"]["ci95"]
+    assert lo < SERVO["a2"] < hi or err["a2"] < 5 * doc["parameters"]["a2"]["std_error"] / SERVO["a2"]
+    # camera-rate warning: 1/a2 = 0.083 s is about two 25 Hz samples
+    assert any("camera rate" in w and "1/a2" in w for w in res.identifiability.warnings)
+    # per-experiment fits and their average are reported beside the pooled fit
+    assert set(res.per_experiment_fits) == {e.name for e in data.experiments}
+    assert set(res.averaged) == {"a1", "a2", "a3"}
+
+
+def test_step_pair_alone_cannot_separate_a1_a3(files):
+    res = identify(load_data(files["servo_pair"]), per_experiment=False)
+    idf = res.identifiability
+    i, j = idf.names.index("a1"), idf.names.index("a3")
+    assert abs(idf.correlation[i][j]) > 0.99
+    assert any("a1 and a3" in w and "amplitude" in w for w in idf.warnings)
+    ee = identify(load_data(files["servo_pair"]), method="equation-error", per_experiment=False)
+    assert ee.method == "equation-error"
+
+
+def test_acceptance_wmr_all_six_within_3_percent(files, geometry):
+    res = identify(load_data(files["wmr_multi"]), geometry=geometry, per_experiment=False)
+    err = rel(res, WMR)
+    assert max(err.values()) < 0.03, err
+    assert list(res.parameters) == ["a1_R", "a2_R", "a3_R", "a1_L", "a2_L", "a3_L"]
+    # the initial pose of IC#4 (Table 6) is estimated as a nuisance parameter
+    ic4 = res.fit.per_experiment["IC4"].initial
+    assert ic4["x0"] == pytest.approx(0.511, abs=0.01) and ic4["theta0"] == pytest.approx(0.7184, abs=0.02)
+    assert not any("camera rate" in w for w in res.identifiability.warnings)
+    # held-out IC#6 (Table 10): the fitted model predicts it
+    v = validate(res, load_data(files["wmr_ic6"]), geometry)
+    assert v["nrmse"] < 0.05
+
+
+def test_equation_error_wmr_uses_projection_and_knows_truth_without_noise(tmp_path, geometry):
+    from workbench.identification import generate
+    from workbench.io import atomic_write_csv
+
+    atomic_write_csv(tmp_path / "w.csv", generate("wmr", ["wmr-multi"], noise=0.0, seed=0, rate=200.0,
+                                                   duration=10.0, geometry=geometry))
+    res = identify(load_data(tmp_path / "w.csv"), method="equation-error", geometry=geometry, per_experiment=False)
+    err = rel(res, WMR)
+    assert max(err[k] for k in ("a1_R", "a2_R", "a1_L", "a2_L")) < 0.03, err
+
+
+def test_general_data_irregular_wrapped_other_truth(files):
+    """Other parameters (positive a3), 30 Hz with dropped frames, unequal lengths, wrapped angle."""
+    data = load_data(files["servo_irregular"])
+    assert len({e.n for e in data.experiments}) > 1
+    res = identify(data, per_experiment=False)
+    truth = {"a1": 150.0, "a2": 6.0, "a3": 0.8}
+    err = rel(res, truth)
+    assert err["a1"] < 0.02 and err["a2"] < 0.02 and err["a3"] < 0.10, err
+
+
+def test_fix_and_bounds_are_honoured(files):
+    data = load_data(files["servo_multi"])
+    fixed = identify(data, fix={"a3": 0.0}, per_experiment=False)
+    assert fixed.parameters["a3"].value == 0.0 and fixed.parameters["a3"].std_error == 0.0
+    assert "a3" not in fixed.identifiability.names
+    bounded = identify(data, bounds={"a2": (0.0, 10.0)}, per_experiment=False)
+    assert bounded.parameters["a2"].value <= 10.0 + 1e-12
+    assert any("a2 is on its bound" in w for w in bounded.identifiability.warnings)
+
+
+def test_multiple_shooting_agrees_with_single(files):
+    data = load_data(files["servo_pair"]).subset(["IC1"])
+    s = identify(data, per_experiment=False)
+    m = identify(data, shooting="multiple", interval=2.0, per_experiment=False)
+    assert m.settings["shooting"] == "multiple"
+    assert m.fit.residual_rms == pytest.approx(s.fit.residual_rms, rel=1e-3)
+    assert m.parameters["a2"].value == pytest.approx(s.parameters["a2"].value, rel=1e-3)
+
+
+def test_validation_nrmse_on_held_out_ic3(files):
+    res = identify(load_data(files["servo_multi"]), per_experiment=False)
+    good = validate(res, load_data(files["servo_ic3"]))
+    from dataclasses import replace
+
+    from workbench.identification.results import ParameterEstimate
+
+    bad_params = dict(res.parameters, a1=ParameterEstimate("a1", 0.7 * res.parameters["a1"].value, 0, (0, 0)))
+    bad = validate(replace(res, parameters=bad_params), load_data(files["servo_ic3"]))
+    assert good["nrmse"] < 0.01 < bad["nrmse"]
+    assert set(good["per_experiment"]) == {"IC3"}

@@ -1,0 +1,114 @@
+"""The ``--report DIR`` writer: figures, the parameter table and the JSON result.
+
+Files written (atomically, through :func:`workbench.io.staged_directory`):
+
+* ``report.md`` -- parameter table (pooled fit, per-experiment average, equation error),
+  goodness of fit, correlation matrix and warnings, links to the figures;
+* ``parameters.csv`` and ``result.json``;
+* ``fit_<experiment>.png`` -- measured against simulated outputs (Figs. 22-44 style);
+* ``residuals.png``, ``autocorrelation.png`` -- residuals and their autocorrelation;
+* ``transfer_function.png`` -- step response of ``a1/(s + a2)`` per motor (python-control);
+* ``validation_<experiment>.png`` with ``--validate``.
+
+Plotting is imported lazily so that the library never depends on :mod:`workbench.plots`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pandas as pd
+
+from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text, staged_directory
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", name).strip("_") or "experiment"
+
+
+def _g(x) -> str:
+    return "-" if x is None else f"{x:.6g}"
+
+
+def parameter_frame(doc: dict) -> pd.DataFrame:
+    rows = []
+    for n, p in doc["parameters"].items():
+        rows.append({"parameter": n, "value": p["value"], "std_error": p["std_error"], "ci95_low": p["ci95"][0],
+                     "ci95_high": p["ci95"][1],
+                     "per_experiment_average": (doc["averaged"].get(n) or {}).get("value"),
+                     "equation_error": (doc.get("equation_error") or {}).get(n)})
+    return pd.DataFrame(rows)
+
+
+def write_report(result, data, out_dir, geometry=None, validation_data=None) -> Path:
+    """Write the report folder for ``result`` fitted on ``data``; returns its path."""
+    from workbench.identification.validation import predictions
+    from workbench.plots import identification as plots
+
+    doc = result.to_dict()
+    out_dir = Path(out_dir)
+    with staged_directory(out_dir) as stage:
+        yh = predictions(result, data, geometry)
+        figs = []
+        for e in data.experiments:
+            name = f"fit_{_safe(e.name)}.png"
+            plots.save(plots.fit_figure(e, yh[e.name], data.output_names,
+                                       f"{result.model} {result.method}: experiment {e.name}"), stage / name)
+            figs.append(name)
+        plots.save(plots.residual_figure(data.experiments, yh, data.output_names), stage / "residuals.png")
+        plots.save(plots.autocorrelation_figure(data.experiments, yh, data.output_names), stage / "autocorrelation.png")
+        v = result.values()
+        motors = ({"servo": (v["a1"], v["a2"])} if result.model == "servo"
+                  else {"right": (v["a1_R"], v["a2_R"]), "left": (v["a1_L"], v["a2_L"])})
+        plots.save(plots.transfer_function_figure(motors), stage / "transfer_function.png")
+        val_figs = []
+        if validation_data is not None:
+            yv = predictions(result, validation_data, geometry, fit_nuisance=True)
+            for e in validation_data.experiments:
+                name = f"validation_{_safe(e.name)}.png"
+                plots.save(plots.fit_figure(e, yv[e.name], validation_data.output_names,
+                                           f"validation (held out): experiment {e.name}"), stage / name)
+                val_figs.append(name)
+        frame = parameter_frame(doc)
+        atomic_write_csv(stage / "parameters.csv", frame)
+        atomic_write_json(stage / "result.json", doc)
+        atomic_write_text(stage / "report.md", _markdown(doc, motors, figs, val_figs, frame))
+    return out_dir
+
+
+def _markdown(doc, motors, figs, val_figs, frame) -> str:
+    L = [f"# {doc['model']} identification ({doc['method']})", "",
+         f"Data: `{doc['data']['source']}`, experiments {', '.join(doc['data']['experiments'])}, "
+         f"{doc['data']['samples']} samples, median sample time {doc['data']['sample_time_median']:.4g} s.", ""]
+    for w in doc["data"]["warnings"]:
+        L.append(f"- data warning: {w}")
+    L += ["## Parameters", "",
+          "Pooled fit over all experiments; the per-experiment average is the thesis's way (Tables 2-4, 8-9).", "",
+          "| parameter | value | std error | 95 % interval | per-experiment average | equation error |",
+          "|---|---|---|---|---|---|"]
+    for _, r in frame.iterrows():
+        L.append(f"| {r['parameter']} | {_g(r['value'])} | {_g(r['std_error'])} | [{_g(r['ci95_low'])}, "
+                 f"{_g(r['ci95_high'])}] | {_g(r['per_experiment_average'])} | {_g(r['equation_error'])} |")
+    L += ["", "Linear part of (157) as a transfer function (python-control): "
+          + "; ".join(f"{k}: G(s) = {a1:.5g}/(s + {a2:.5g}), gain {a1 / a2:.4g} rad/s/V, time constant "
+                      f"{1 / a2:.4g} s" for k, (a1, a2) in motors.items() if a2 != 0), "",
+          "![step response](transfer_function.png)", "", "## Fit", "",
+          f"NRMSE {doc['fit']['nrmse']:.4g}, residual RMS {doc['fit']['residual_rms']:.4g}.", "",
+          "| experiment | samples | NRMSE | residual RMS |", "|---|---|---|---|"]
+    for n, e in doc["fit"]["per_experiment"].items():
+        L.append(f"| {n} | {e['n']} | {e['nrmse']:.4g} | {e['residual_rms']:.4g} |")
+    if doc.get("validation"):
+        v = doc["validation"]
+        L += ["", f"Validation on held-out `{v['source']}`: NRMSE {v['nrmse']:.4g}, residual RMS "
+              f"{v['residual_rms']:.4g}."]
+    L += ["", "## Identifiability", "", f"Condition number {doc['identifiability']['condition_number']:.4g}.", "",
+          "| | " + " | ".join(doc["identifiability"]["names"]) + " |",
+          "|---" * (len(doc["identifiability"]["names"]) + 1) + "|"]
+    for n, row in zip(doc["identifiability"]["names"], doc["identifiability"]["correlation"]):
+        L.append(f"| {n} | " + " | ".join(f"{c:+.4f}" for c in row) + " |")
+    L += [""] + [f"- **warning**: {w}" for w in doc["identifiability"]["warnings"]]
+    L += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figs + ["residuals.png", "autocorrelation.png"] + val_figs]
+    L += ["", "Settings: `" + json.dumps(doc["settings"]) + "`", ""]
+    return "\n".join(L)
