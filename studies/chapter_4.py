@@ -95,7 +95,9 @@ def markdown(summary: pd.DataFrame, args, elapsed: float) -> str:
          "(IC#1, IC#2, steps of +0.3 and -0.15 V) and `wmr-multi` (IC#4, IC#5, (0.3, 0.5) and (-0.2, 0.35) V), "
          f"15 s each.  WMR geometry assumed: R = {GEOMETRY['wheel_radius']} m, L = {GEOMETRY['axle_length']} m; "
          f"theta noise = {WMR_NOISE_THETA_RATIO:g} x position noise.  Noise: servo angle in rad, WMR x, y in m.", "",
-         f"Seeds per case: {args.seeds}; run time {elapsed:.0f} s.  Bias = mean relative error, spread = its "
+         f"Command: `python studies/chapter_4.py{' --short' if args.short else ''}"
+         f"{'' if args.short or args.seeds == 20 else f' --seeds {args.seeds}'}`.  "
+         f"Seeds per case: {args.seeds} (seeds 0 to {args.seeds - 1}, numpy default_rng); run time {elapsed:.0f} s.  Bias = mean relative error, spread = its "
          "standard deviation over seeds, max = largest |relative error|.", ""]
     for model in dict.fromkeys(summary["model"]):
         L += [f"## {model}", "", "| noise | method | parameter | bias (%) | spread (%) | max abs (%) | seeds |",
