@@ -102,21 +102,23 @@ def u_lp(B, nu) -> float:
     return linf_allocation(B, nu).value
 
 
-def _consistent(B: np.ndarray, nu: np.ndarray) -> bool:
-    """Whether ν lies in the range of B (to a relative 1e-9)."""
-    x = np.linalg.lstsq(B, nu, rcond=None)[0]
-    return float(np.linalg.norm(B @ x - nu)) <= 1e-9 * max(1.0, float(np.linalg.norm(nu)))
-
-
 def _dual_block(Bs: np.ndarray, nus: np.ndarray) -> np.ndarray | None:
     """Stacked dual LPs for instants of equal row count; None if HiGHS does not solve them."""
     K, k, N = Bs.shape
     nv = k + N
     c = np.c_[-nus, np.zeros((K, N))].ravel()
-    eye = np.eye(N)
-    blocks = [sp.csr_matrix(np.r_[np.c_[B.T, -eye], np.c_[-B.T, -eye], np.r_[np.zeros(k), np.ones(N)][None, :]])
-              for B in Bs]
-    A = sp.block_diag(blocks, format="csr")
+    # one block, rows: [Bᵀ  -I] (N), [-Bᵀ  -I] (N), [0  1ᵀ] (1); assembled for all K at once
+    block = np.zeros((K, 2 * N + 1, nv))
+    BT = np.transpose(Bs, (0, 2, 1))
+    block[:, :N, :k] = BT
+    block[:, N : 2 * N, :k] = -BT
+    block[:, :N, k:] = -np.eye(N)
+    block[:, N : 2 * N, k:] = -np.eye(N)
+    block[:, 2 * N, k:] = 1.0
+    rows = (np.arange(K)[:, None, None] * (2 * N + 1) + np.arange(2 * N + 1)[None, :, None]) * np.ones((1, 1, nv))
+    cols = (np.arange(K)[:, None, None] * nv + np.arange(nv)[None, None, :]) * np.ones((1, 2 * N + 1, 1))
+    nz = block != 0
+    A = sp.csr_matrix((block[nz], (rows[nz].astype(int), cols[nz].astype(int))), shape=(K * (2 * N + 1), K * nv))
     b = np.tile(np.r_[np.zeros(2 * N), 1.0], K)
     bounds = np.tile(np.array([[-np.inf, np.inf]] * k + [[0.0, np.inf]] * N), (K, 1))
     res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
@@ -131,17 +133,18 @@ def _dual_block(Bs: np.ndarray, nus: np.ndarray) -> np.ndarray | None:
 def u_lp_many(Bs, nus, chunk: int = CHUNK) -> np.ndarray:
     """u_lp at many instants: ``Bs`` (K, k, N), ``nus`` (K, k) -> (K,) values.
 
-    Instants with zero rows or an inconsistent system are handled one by one as in
-    :func:`u_lp`; the others are solved in stacked dual LPs of ``chunk`` instants.
+    Instants where B has full row rank (the dual is then bounded) are solved in stacked dual
+    LPs of ``chunk`` instants; the others (zero rows, rank deficiency) one by one as in
+    :func:`u_lp`.
     """
     Bs = np.asarray(Bs, float)
     nus = np.asarray(nus, float)
     K = Bs.shape[0]
     out = np.full(K, np.nan)
+    norms = np.linalg.norm(Bs, axis=2)
     regular = []
     for i in range(K):
-        norms = np.linalg.norm(Bs[i], axis=1)
-        if np.all(norms > ROW_TOLERANCE) and _consistent(Bs[i], nus[i]):
+        if np.all(norms[i] > ROW_TOLERANCE) and np.linalg.matrix_rank(Bs[i]) == Bs.shape[1]:
             regular.append(i)
         else:
             out[i] = u_lp(Bs[i], nus[i])

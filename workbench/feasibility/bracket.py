@@ -11,8 +11,9 @@ either a probe that failed or the floor given by the LP bound u_lp.  The search 
 the last bound that was shown to fail (or above the floor).
 
 Feasibility is assumed monotone in U.  It is not guaranteed (a different U changes the
-trajectory, through the null space of B), so the result is the threshold the bisection finds,
-not a certificate that every U above it works.
+trajectory, through the null space of B), so the result is the threshold the bisection finds —
+the lower end of the operating interval (149) — not a certificate that every U above it works,
+nor that no U below the floor does (see docs/feasibility.md, "Monotonicity").
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from workbench.allocation.linf import max_u_lp
 from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
 from workbench.feasibility.settings import FeasibilitySettings
-from workbench.feasibility.window import WindowRun, lp_upper_bounds, run_window
+from workbench.feasibility.window import WindowRun, WindowRunner, lp_upper_bounds
 
 OK = "ok"
 OUT_OF_REACH = "out_of_reach"
@@ -79,6 +79,7 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     started = time.perf_counter()
     scenario = point_scenario(settings, T_des, J_des)
     loop = ClosedLoop(scenario)
+    run_window = WindowRunner(loop).run
     sim = scenario.simulation
     n_steps = sim.n_steps
     k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
@@ -88,14 +89,14 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     def done(**kw) -> PointResult:
         return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, **kw)
 
-    ref = run_window(loop, z0, 0, k_ss, settings.allowed_transient_bound, rtol, stop_on_violation=False, record=True)
+    ref = run_window(z0, 0, k_ss, settings.allowed_transient_bound, rtol, stop_on_violation=False, record=True)
     if ref.diverged:
         return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
                     n_bisection=0, status=DIVERGED)
     z_ss = ref.z_end
 
     # ---- steady window
-    pinv = run_window(loop, z_ss, k_ss, n_steps, math.inf, rtol, stop_on_violation=False, record=True)
+    pinv = run_window(z_ss, k_ss, n_steps, math.inf, rtol, stop_on_violation=False, record=True)
     u_pinv = pinv.u_inf_max if not pinv.diverged else None
     floor = _lp_max(pinv) if not pinv.diverged else None
     final: dict[str, WindowRun] = {}
@@ -103,7 +104,7 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
         final["run"] = pinv
 
     def steady_probe(U: float):
-        r = run_window(loop, z_ss, k_ss, n_steps, U, rtol, stop_on_violation=True, record=True)
+        r = run_window(z_ss, k_ss, n_steps, U, rtol, stop_on_violation=True, record=True)
         if r.feasible:
             final["run"] = r
             return True, r.u_inf_max
@@ -120,11 +121,11 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
         if settings.allowed_transient_bound == upper:
             tr_upper = ref
         else:
-            tr_upper = run_window(loop, z0, 0, k_ss, upper, rtol, stop_on_violation=False, record=True)
+            tr_upper = run_window(z0, 0, k_ss, upper, rtol, stop_on_violation=False, record=True)
         tr_floor = _lp_max(tr_upper) or 0.0
 
         def transient_probe(U: float):
-            r = run_window(loop, z0, 0, k_ss, U, rtol, stop_on_violation=True, record=False)
+            r = run_window(z0, 0, k_ss, U, rtol, stop_on_violation=True, record=False)
             return (True, r.u_inf_max) if r.feasible else (False, None)
 
         tr_witness = tr_upper.u_inf_max if tr_upper.feasible else None

@@ -1,0 +1,85 @@
+"""Durable results: a run interrupted after some points, then rerun with --resume.
+
+Tiny closed loop (``simulation.t_final`` = 3 s, bisection tolerance 1.0): this test is about
+bookkeeping, not numbers.
+"""
+
+import csv
+import signal
+import subprocess
+import sys
+import time
+
+ARGS = ["--grid", "--T", "5,10,15", "--J", "5", "--workers", "1", "--tolerance", "1.0", "--no-plots",
+        "--set", "simulation.t_final=3"]
+
+
+def rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_interrupt_then_resume(cli, tmp_path):
+    out = tmp_path / "map"
+    csv_path = out / "feasibility.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "feasibility", *ARGS, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if csv_path.exists() and len(rows(csv_path)) >= 1:
+            break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    before = rows(csv_path)
+    assert 1 <= len(before) < 3, "interrupt came too late to test resume"
+    assert not (out / "fit.json").exists()
+
+    # without --resume or --force the results are kept and the run refused
+    rc, _, err = cli(*ARGS, "--out", str(out))
+    assert rc == 2 and "--resume" in err
+    assert rows(csv_path) == before
+
+    rc, stdout, err = cli(*ARGS, "--out", str(out), "--resume")
+    assert rc == 0, err
+    after = rows(csv_path)
+    n_before = len(before)
+    assert f"computed {3 - n_before}, taken from the file {n_before}" in stdout
+    keys = [(float(r["T_des"]), float(r["J_des"])) for r in after]
+    assert sorted(keys) == [(5.0, 5.0), (10.0, 5.0), (15.0, 5.0)]  # every point exactly once
+    assert after[:n_before] == before  # finished rows untouched (same wall_s: not recomputed)
+    assert (out / "fit.json").exists()
+
+    # resuming a complete map computes nothing
+    rc, stdout, _ = cli(*ARGS, "--out", str(out), "--resume")
+    assert rc == 0 and "computed 0, taken from the file 3" in stdout
+    assert rows(csv_path) == after
+
+
+def test_resume_refuses_other_settings_and_repairs_a_cut_line(tmp_path):
+    import pytest
+
+    from workbench.config.scenario import load_scenario
+    from workbench.errors import InputError
+    from workbench.feasibility import FeasibilitySettings, run_grid
+    from workbench.feasibility.grid import SETTINGS_FILE
+    from workbench.feasibility.store import COLUMNS, read_results
+    from workbench.io import atomic_write_json
+
+    s = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=1.0)
+    out = tmp_path / "m"
+    out.mkdir()
+    atomic_write_json(out / SETTINGS_FILE, s.identity())
+    good = "5.0,5.0,13.0,18.0,12.5,19.4,3,ok,1.0\n"
+    (out / "feasibility.csv").write_text(",".join(COLUMNS) + "\n" + good + "10.0,5.0,2")  # cut by a crash
+    other = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=0.5)
+    with pytest.raises(InputError, match="tolerance"):
+        run_grid(other, [5.0], [5.0], out, resume=True, progress=False)
+    run = run_grid(s, [5.0], [5.0], out, resume=True, progress=False)  # nothing to compute
+    assert run.computed == () and run.skipped == ((5.0, 5.0),)
+    assert (out / "feasibility.csv").read_text().endswith(good)
+    assert len(read_results(out / "feasibility.csv")) == 1

@@ -1,0 +1,75 @@
+"""SPEC parser, and bad input: one line on stderr, exit code 2, nothing computed."""
+
+import time
+
+import pytest
+
+from workbench.errors import InputError
+from workbench.feasibility import parse_spec
+
+
+def test_linspace_and_lists():
+    assert parse_spec("5:20:7") == (5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0)
+    assert parse_spec("5:20:2") == (5.0, 20.0)
+    assert parse_spec(" 7:9:1 ") == (7.0,)
+    assert parse_spec("5,20") == (5.0, 20.0)
+    assert parse_spec("12.5") == (12.5,)
+    assert parse_spec("20:5:4") == (20.0, 15.0, 10.0, 5.0)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("", "empty"), ("5:20", "start:stop:count"), ("5:20:7:1", "start:stop:count"), ("a:20:3", "not a number"),
+    ("5:20:x", "whole number"), ("5:20:2.5", "whole number"), ("5:20:0", ">= 1"), ("5:20:-3", ">= 1"),
+    ("5,,20", "empty item"), ("5,x", "not a number"), ("5,5", "repeated"), ("0,5", "> 0"), ("-5:20:3", "> 0"),
+    ("5,nan", "finite"), ("5:inf:3", "finite"), ("5:5:3", "repeats"),
+])
+def test_bad_spec(text, words):
+    with pytest.raises(InputError) as e:
+        parse_spec(text, "--T", "T")
+    assert e.value.key == "--T" and words in e.value.message
+
+
+def _one_line_exit_2(rc, out, err):
+    assert rc == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--T", "5:20"], "--T"),
+    (["--J", "5:20:0"], "count must be >= 1"),
+    (["--T", "0,5"], "T must be > 0"),
+    (["--J=-1,5"], "J must be > 0"),
+    (["--T", "5,x"], "not a number"),
+    (["--u-upper", "-3"], "--u-upper"),
+    (["--workers", "0"], "--workers"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with"),
+    (["--resume", "--force"], "--resume"),
+])
+def test_cli_bad_input(cli, tmp_path, args, words):
+    line = _one_line_exit_2(*cli("--grid", "--out", str(tmp_path / "o"), *args))
+    assert words in line
+    assert not (tmp_path / "o" / "feasibility.csv").exists()
+
+
+def test_cli_requires_grid(cli, tmp_path):
+    assert "--grid" in _one_line_exit_2(*cli("--out", str(tmp_path / "o")))
+
+
+def test_scheduler_nobody_answers_fails_within_10_s(cli, tmp_path):
+    t0 = time.perf_counter()
+    line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(tmp_path / "o"),
+                                 "--scheduler", "tcp://127.0.0.1:1", timeout=60))
+    assert time.perf_counter() - t0 < 10.0
+    assert "no Dask scheduler answered" in line
+
+
+def test_existing_results_are_not_overwritten(cli, tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "feasibility.csv").write_text("keep me\n")
+    line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(out)))
+    assert "--resume" in line and "--force" in line
+    assert (out / "feasibility.csv").read_text() == "keep me\n"

@@ -1,0 +1,136 @@
+"""Figures of Section 3.5: saturated inputs (Figs. 12, 14), residual (Fig. 13), the map (Fig. 15).
+
+Reads results (a :class:`~workbench.results.SimulationResult`, rows of ``feasibility.csv``,
+``fit.json``) and computes nothing beyond drawing the fitted planes over the grid.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PLANES = (("tight", "tight LP plane", "tab:red"), ("least_squares", "least squares", "tab:green"),
+          ("thesis", "thesis c0=12, c1=1.45, c2=-0.20", "tab:purple"))
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _grid(results):
+    """(T axis, J axis, U matrix with NaN where empty) if the rows form a full grid, else None."""
+    Ts = sorted({r.T_des for r in results})
+    Js = sorted({r.J_des for r in results})
+    if len(Ts) < 2 or len(Js) < 2 or len(results) != len(Ts) * len(Js):
+        return None
+    U = np.full((len(Js), len(Ts)), np.nan)
+    for r in results:
+        if r.u_sat_min is not None:
+            U[Js.index(r.J_des), Ts.index(r.T_des)] = r.u_sat_min
+    return np.asarray(Ts), np.asarray(Js), U
+
+
+def surface(results, fit: dict, path: Path) -> Path:
+    """u_sat_min over (T, J) with the planes (150) (cf. Fig. 15)."""
+    fig = plt.figure(figsize=(7, 5.2))
+    ax = fig.add_subplot(projection="3d")
+    T = np.array([r.T_des for r in results])
+    J = np.array([r.J_des for r in results])
+    u = np.array([np.nan if r.u_sat_min is None else r.u_sat_min for r in results])
+    g = _grid(results)
+    if g is not None:
+        Ts, Js, U = g
+        TT, JJ = np.meshgrid(Ts, Js)
+        ax.plot_surface(TT, JJ, np.ma.masked_invalid(U), cmap="viridis", alpha=0.7, edgecolor="k", lw=0.3)
+        for name, label, colour in PLANES:
+            c = fit.get(name)
+            if c:
+                ax.plot_wireframe(TT, JJ, c["c0"] + c["c1"] * TT + c["c2"] * JJ, color=colour, lw=0.8, label=label)
+    elif len(T):
+        for name, label, colour in PLANES:
+            c = fit.get(name)
+            if c:
+                ax.scatter(T, J, c["c0"] + c["c1"] * T + c["c2"] * J, color=colour, marker="x", label=label)
+    ax.scatter(T, J, u, color="k", s=12, label="u_sat_min")
+    out = [r for r in results if r.u_sat_min is None]
+    if out:
+        ax.scatter([r.T_des for r in out], [r.J_des for r in out], [0] * len(out), color="r", marker="v",
+                   label="out of reach")
+    ax.set_xlabel("T_des")
+    ax.set_ylabel("J_des")
+    ax.set_zlabel("u_sat_min")
+    ax.set_title("Minimum allowable saturation (cf. Fig. 15)")
+    ax.view_init(elev=22, azim=-125)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def contour(results, path: Path) -> Path:
+    """Contour map of u_sat_min over (T, J); points out of reach marked."""
+    fig, ax = plt.subplots(figsize=(5.8, 4.6))
+    g = _grid(results)
+    if g is not None and np.isfinite(g[2]).sum() >= 4:
+        Ts, Js, U = g
+        cs = ax.contourf(Ts, Js, np.ma.masked_invalid(U), levels=12, cmap="viridis")
+        ax.contour(Ts, Js, np.ma.masked_invalid(U), levels=12, colors="k", linewidths=0.4)
+        fig.colorbar(cs, ax=ax, label="u_sat_min")
+    else:
+        have = [r for r in results if r.u_sat_min is not None]
+        sc = ax.scatter([r.T_des for r in have], [r.J_des for r in have], c=[r.u_sat_min for r in have],
+                        cmap="viridis", s=80)
+        if have:
+            fig.colorbar(sc, ax=ax, label="u_sat_min")
+    for r in results:
+        if r.u_sat_min is None:
+            ax.plot(r.T_des, r.J_des, "rx")
+        else:
+            ax.annotate(f"{r.u_sat_min:.1f}", (r.T_des, r.J_des), fontsize=7, ha="center", va="bottom")
+    ax.set_xlabel("T_des")
+    ax.set_ylabel("J_des")
+    ax.set_title("u_sat_min(T, J)  (x: out of reach)")
+    return _save(fig, path)
+
+
+def write_map_figures(results, fit: dict, folder: Path) -> list[Path]:
+    """``surface.png`` and ``contour.png`` in ``folder``."""
+    folder = Path(folder)
+    return [surface(results, fit, folder / "surface.png"), contour(results, folder / "contour.png")]
+
+
+def saturated_inputs(result, path: Path, agent: int = 1, bounds=None, title: str | None = None) -> Path:
+    """u^ext of one member with its limits (cf. Fig. 12; Fig. 14 with two-stage limits).
+
+    ``bounds`` is a list of ``(t_start, t_end, U)`` segments drawn as ±U.
+    """
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    i = agent - 1
+    for j, name in enumerate(["u_x", "u_y", "u_z"][: result.n]):
+        ax.step(result.t, result.u[:, i, j], where="post", lw=0.8, label=f"{name} of member {agent}")
+    for t0, t1, U in bounds or []:
+        ax.hlines([U, -U], t0, t1, colors="k", linestyles="--", lw=0.9)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("u^ext")
+    ax.set_title(title or "Control input with saturation limits (cf. Fig. 12)")
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def residual(result, path: Path, title: str | None = None) -> Path:
+    """‖Bu − ν‖ at every step (cf. Fig. 13: the virtual-input demand the allocation misses)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    ax.plot(result.step_t, result.step_residual, lw=0.7)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("‖Bu − ν‖")
+    ax.set_title(title or "Virtual input minus what the allocation delivers (cf. Fig. 13)")
+    return _save(fig, path)
