@@ -23,5 +23,9 @@ def test_dask_equals_local(tmp_path):
     for a, b in zip(local.results, dask.results):
         for key in ("T_des", "J_des", "u_sat_min", "u_sat_min_transient", "u_lp_steady_max", "u_pinv_steady_max",
                     "n_bisection", "status"):
-            assert getattr(a, key) == pytest.approx(getattr(b, key), rel=1e-9), key
+            va, vb = getattr(a, key), getattr(b, key)
+            if isinstance(va, str) or va is None:
+                assert va == vb, key
+            else:
+                assert va == pytest.approx(vb, rel=1e-9), key
     assert local.fit["tight"] == pytest.approx(dask.fit["tight"], rel=1e-9)
