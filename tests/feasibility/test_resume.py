@@ -36,7 +36,7 @@ def test_interrupt_then_resume(cli, tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err
     before = rows(csv_path)
-    assert 1 <= len(before) < 3, "interrupt came too late to test resume"
+    assert len(before) >= 1 and len(before) < 3, "interrupt came too late to test resume"
     assert not (out / "fit.json").exists()
 
     # without --resume or --force the results are kept and the run refused

@@ -114,7 +114,7 @@ def run(args) -> int:
 
         result = replace(result, validation=validate(result, held_out, geometry))
     if args.report:
-        from workbench.identification import write_report
+        from workbench.reports.identification import write_report
 
         write_report(result, data, args.report, geometry=geometry, validation_data=held_out)
     doc = result.to_dict()

@@ -5,8 +5,10 @@ Public entry points:
 * :func:`load_data` -- read and validate a servo or WMR CSV (:mod:`.data`);
 * :func:`identify` -- equation-error (157)-(162) or output-error fit (:mod:`.api`);
 * :func:`validate` -- simulate a fitted model on held-out data;
-* :func:`generate` -- synthetic camera data for the thesis's experiments (:mod:`.synthetic`);
-* :func:`write_report` -- plots and tables for ``--report DIR`` (:mod:`.report`).
+* :func:`generate` -- synthetic camera data for the thesis's experiments (:mod:`.synthetic`).
+
+The ``--report DIR`` writer is :func:`workbench.reports.identification.write_report` (it draws
+figures, so it lives outside the computing library).
 """
 
 from workbench.identification.data import Dataset, Experiment, Geometry, load_data, make_geometry
@@ -16,13 +18,6 @@ from workbench.identification.results import IdentificationResult
 from workbench.identification.synthetic import generate
 
 
-def write_report(*args, **kwargs):
-    """Write the ``--report DIR`` folder; see :func:`workbench.identification.report.write_report`."""
-    from workbench.identification.report import write_report as _write
-
-    return _write(*args, **kwargs)
-
-
 __all__ = ["Dataset", "Experiment", "Geometry", "load_data", "make_geometry", "identify", "validate",
-           "generate", "write_report", "IdentificationResult", "DEFAULT_PARAMETERS", "EXPERIMENTS",
+           "generate", "IdentificationResult", "DEFAULT_PARAMETERS", "EXPERIMENTS",
            "PRESETS"]

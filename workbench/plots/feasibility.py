@@ -14,18 +14,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from workbench.plots._common import save_figure as _save  # noqa: E402
+
 PLANES = (("tight", "tight LP plane", "tab:red"), ("least_squares", "least squares", "tab:green"),
           ("thesis", "thesis c0=12, c1=1.45, c2=-0.20", "tab:purple"))
-
-
-def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
 
 
 def _grid(results):

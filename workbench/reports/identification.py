@@ -10,7 +10,7 @@ Files written (atomically, through :func:`workbench.io.staged_directory`):
 * ``transfer_function.png`` -- step response of ``a1/(s + a2)`` per motor (python-control);
 * ``validation_<experiment>.png`` with ``--validate``.
 
-Plotting is imported lazily so that the library never depends on :mod:`workbench.plots`.
+Plotting is imported lazily, so importing this module does not load matplotlib.
 """
 
 from __future__ import annotations
