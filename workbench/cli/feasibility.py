@@ -32,6 +32,7 @@ def add_arguments(p) -> None:
                    help="override a scenario value, e.g. simulation.t_final=10 (repeatable)")
     p.add_argument("--no-plots", action="store_true", help="skip surface.png and contour.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print one JSON document (points, fit) instead of the table")
 
 
 def run(args) -> int:
@@ -55,8 +56,21 @@ def run(args) -> int:
         from workbench.plots.feasibility import write_map_figures
 
         write_map_figures(grid.results, grid.fit, grid.out)
-    _print_summary(grid)
+    if args.json:
+        _print_json(grid)
+    else:
+        _print_summary(grid)
     return 1 if grid.failed else 0
+
+
+def _print_json(grid) -> None:
+    import dataclasses
+    import json
+
+    doc = {"out": str(grid.out), "points": [dataclasses.asdict(r) for r in grid.results], "fit": grid.fit,
+           "computed": len(grid.computed), "taken_from_file": len(grid.skipped),
+           "failed": [{"T_des": T, "J_des": J, "message": msg} for T, J, msg in grid.failed]}
+    print(json.dumps(doc, indent=2))
 
 
 def _sigterm_as_interrupt() -> None:

@@ -27,13 +27,28 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _silence_worker_stdout() -> None:
+    """Worker initializer: a worker's stdout goes to /dev/null for good.
+
+    The parent's stdout carries the verb's result (a table or JSON); solver text from workers
+    (qpOASES writes some outside any call, e.g. at exit) must never reach it.  stderr is kept.
+    """
+    import sys
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+    sys.stdout = open(os.devnull, "w")
+
+
 @contextlib.contextmanager
 def local_executor(workers: int | None = None) -> Iterator[Executor]:
     """A process pool of ``workers`` (default: all cores) spawned processes."""
     n = default_workers() if workers is None else workers
     if n < 1:
         raise InputError("--workers", f"must be >= 1, got {n}")
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_silence_worker_stdout)
     try:
         yield pool
     except BaseException:
