@@ -13,7 +13,7 @@ def test_json_stdout_is_clean(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)  # fails on any stray solver text
-    assert proc.stdout.lstrip().startswith("{")
+    assert proc.stdout.startswith("{")  # not even a blank line before it
     assert [(p["T_des"], p["J_des"]) for p in doc["points"]] == [(5.0, 5.0), (5.0, 20.0)]
     assert all(p["status"] == "ok" and p["u_sat_min"] >= p["u_lp_steady_max"] for p in doc["points"])
     assert doc["fit"]["thesis"]["c0"] == 12.0
