@@ -1,6 +1,5 @@
 """SPEC parser, and bad input: one line on stderr, exit code 2, nothing computed."""
 
-import time
 
 import pytest
 
@@ -58,12 +57,32 @@ def test_cli_requires_grid(cli, tmp_path):
     assert "--grid" in _one_line_exit_2(*cli("--out", str(tmp_path / "o")))
 
 
-def test_scheduler_nobody_answers_fails_within_10_s(cli, tmp_path):
-    t0 = time.perf_counter()
+def test_scheduler_nobody_answers_is_a_one_line_error(cli, tmp_path):
     line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(tmp_path / "o"),
                                  "--scheduler", "tcp://127.0.0.1:1", timeout=60))
-    assert time.perf_counter() - t0 < 10.0
     assert "no Dask scheduler answered" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_scheduler_connection_gives_up_within_10_s(monkeypatch):
+    """The issue's "fail within 10 s" rests on the timeout handed to distributed.Client:
+    checked on the mechanism rather than with a wall-clock assert."""
+    import distributed
+
+    from workbench.feasibility import executors
+
+    seen = {}
+
+    def fake_client(address, timeout=None, **kw):
+        seen["timeout"] = timeout
+        raise OSError("nobody there")
+
+    monkeypatch.setattr(distributed, "Client", fake_client)
+    with pytest.raises(InputError) as exc:
+        with executors.dask_executor("tcp://127.0.0.1:1"):
+            pass
+    assert exc.value.key == "--scheduler"
+    assert seen["timeout"] is not None and 0 < seen["timeout"] <= 10
 
 
 def test_existing_results_are_not_overwritten(cli, tmp_path):

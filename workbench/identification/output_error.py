@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from workbench.identification.simulate import (SPECS, nuisance_names, relative_states, segment_function,
