@@ -34,12 +34,16 @@ class SimulationResult:
         ‖Bu − ν‖ of the allocation made at each output time stamp.
     step_t, step_residual, step_u_inf, step_active_bounds : ndarray (n_steps,)
         ‖Bu − ν‖, max|u| and the number of active bounds at every step.
-    status : {"completed", "diverged"}
+    status : RunStatus
+        ``completed``, ``completed_best_effort`` (some steps used the best effort of (146)),
+        ``diverged`` or ``interrupted``.
     message : str
     wall_time_s : float
         The simulation loop's own time (setup excluded).
     best_effort_steps : int
-        Steps at which (146) was infeasible and the best effort was used.
+        Steps of the run at which (146) was infeasible and the best effort was used (from the log).
+    step_iterations : ndarray (n_steps,), optional
+        Iterations of the allocator at every step (0 for (145) and for (145) kept inside the box).
     """
 
     scenario: str
@@ -68,10 +72,14 @@ class SimulationResult:
     message: str
     wall_time_s: float
     best_effort_steps: int = 0
+    step_iterations: np.ndarray | None = None
 
     @property
     def completed(self) -> bool:
-        return self.status == "completed"
+        """The run reached t_final (possibly with best-effort steps)."""
+        from workbench.simulation.engine import RunStatus
+
+        return RunStatus(self.status).finished
 
     def steady_state(self) -> dict:
         """Errors over the window t ≥ ``steady_state_start``.
@@ -102,7 +110,7 @@ class SimulationResult:
             "M": self.M,
             "dt": self.dt,
             "t_final": self.t_final,
-            "status": self.status,
+            "status": str(getattr(self.status, "value", self.status)),
             "message": self.message,
             "steady_state": _clean(ss),
             "best_effort_steps": self.best_effort_steps,

@@ -30,6 +30,8 @@ def add_arguments(p) -> None:
                    help=f"bisection tolerance on U (default {DEFAULT_TOLERANCE:g})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. simulation.t_final=10 (repeatable)")
+    p.add_argument("--jit", action="store_true",
+                   help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
     p.add_argument("--no-plots", action="store_true", help="skip surface.png and contour.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON document (points, fit) instead of the table")
@@ -37,6 +39,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from workbench.config.scenario import load_scenario, parse_set_options
+    from workbench.config.settings import Compile
     from workbench.errors import InputError
     from workbench.feasibility import FeasibilitySettings, parse_spec, run_grid
 
@@ -49,7 +52,8 @@ def run(args) -> int:
         raise InputError("--workers", f"must be >= 1, got {args.workers}")
     scenario = load_scenario(args.scenario, parse_set_options(args.overrides))
     settings = FeasibilitySettings.from_scenario(scenario, u_upper=args.u_upper, tolerance=args.tolerance,
-                                                 transient_bound=args.u_transient)
+                                                 transient_bound=args.u_transient,
+                                                 compile=Compile.JIT if args.jit else scenario.simulation.compile)
     grid = run_grid(settings, T_values, J_values, args.out, workers=args.workers, scheduler=args.scheduler,
                     resume=args.resume, force=args.force, progress=not args.quiet)
     if not args.no_plots:

@@ -20,6 +20,8 @@ def add_arguments(p) -> None:
     p.add_argument("--u-max", type=float, help="symmetric input bound ±U of (146) (implies --allocation saturated)")
     p.add_argument("--u-max-transient", type=float, help="bound used for t < --t-transient (Fig. 14)")
     p.add_argument("--t-transient", type=float, help="end of the transient window [s] (default t_final/2)")
+    p.add_argument("--jit", action="store_true",
+                   help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -55,7 +57,9 @@ def run(args) -> int:
     out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not out.is_dir():
         raise InputError("--out", f"{out} exists and is not a folder")
-    loop = ClosedLoop(scenario)
+    from workbench.config.settings import Compile
+
+    loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
     result = loop.run(Progress(f"simulate {scenario.name}", enabled=not args.quiet))
     with staged_directory(out) as stage:
         result.write(stage)

@@ -19,7 +19,7 @@ import numpy as np
 
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression
-from workbench.config.settings import AllocationMethod, Integrator, QPSolver, Switching
+from workbench.config.settings import AllocationMethod, AllocationStrategy, Compile, Integrator, QPSolver, Switching
 from workbench.errors import InputError
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
@@ -112,8 +112,12 @@ class AllocationSettings:
     u_max: float = math.inf
     u_max_transient: float | None = None
     t_transient: float | None = None
-    solver: QPSolver = QPSolver.QPOASES
+    solver: QPSolver = QPSolver.DUAL
     weights: tuple[tuple[float, ...], ...] = ()
+
+    @property
+    def strategy(self) -> AllocationStrategy:
+        return AllocationStrategy.of(self.method, self.solver)
 
     def bound_at(self, t: float) -> float:
         if self.u_max_transient is not None and t < self.transient_end:
@@ -134,6 +138,7 @@ class SimulationSettings:
     output_every: int = 10
     integrator: Integrator = Integrator.RK4
     steady_state_fraction: float = 0.5
+    compile: Compile = Compile.NONE
 
     @property
     def n_steps(self) -> int:
@@ -231,7 +236,7 @@ def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
 
 _OPTIONAL = {"allocation.u_max", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
              "allocation.method", "allocation.weights", "simulation.output_every", "simulation.integrator",
-             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction"}
+             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "simulation.compile"}
 
 
 def _optional_key(key: str) -> bool:
@@ -387,11 +392,12 @@ def _allocation(r: dict, M: int) -> AllocationSettings:
     Wa = np.asarray(W)
     if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
         raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
-    return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "qpoases"), "allocation.solver", QPSolver), W)
+    return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W)
 
 
 def _simulation(r: dict) -> SimulationSettings:
-    V.no_unknown_keys(r, {"t_final", "dt", "output_every", "integrator", "steady_state_fraction"}, "simulation")
+    V.no_unknown_keys(r, {"t_final", "dt", "output_every", "integrator", "steady_state_fraction", "compile"},
+                      "simulation")
     if "t_final" not in r:
         raise InputError("simulation.t_final", "missing")
     t_final = V.number(r["t_final"], "simulation.t_final", minimum=0, strict=True)
@@ -404,4 +410,5 @@ def _simulation(r: dict) -> SimulationSettings:
     frac = V.number(r.get("steady_state_fraction", 0.5), "simulation.steady_state_fraction", minimum=0)
     if frac >= 1:
         raise InputError("simulation.steady_state_fraction", "must be < 1")
-    return SimulationSettings(t_final, dt, every, V.choice(r.get("integrator", "rk4"), "simulation.integrator", Integrator), frac)
+    return SimulationSettings(t_final, dt, every, V.choice(r.get("integrator", "rk4"), "simulation.integrator", Integrator),
+                              frac, V.choice(r.get("compile", "none"), "simulation.compile", Compile))

@@ -28,14 +28,20 @@ def parameter_vector(model: SwarmModel, scenario: Scenario):
     return model.parameter_vector(scenario.agents.coefficient_dict(), scenario.interaction.parameters)
 
 
-def thesis_outputs(model: SwarmModel, scenario: Scenario, t) -> tuple[SlidingOutput, ...]:
-    """The centre, temperature and potential outputs of Section 3.2 with the scenario's targets."""
+def thesis_outputs(model: SwarmModel, scenario: Scenario, t, T_des=None, J_des=None) -> tuple[SlidingOutput, ...]:
+    """The centre, temperature and potential outputs of Section 3.2 with the scenario's targets.
+
+    ``T_des`` and ``J_des`` may replace the scenario's targets by other expressions (e.g. parameter
+    symbols, so that one compiled step serves every point of the feasibility map).
+    """
     sl, tg, beta = scenario.sliding, scenario.targets, scenario.agents.beta
     centre_des = ca.vertcat(*[e.symbolic(t) for e in tg.centre])
+    T_des = tg.temperature.symbolic(t) if T_des is None else T_des
+    J_des = tg.potential.symbolic(t) if J_des is None else J_des
     return (
         centre_output(model, centre_des, beta, sl.lambda_c, sl.eta_c, sl.eps_c),
-        temperature_output(model, tg.temperature.symbolic(t), beta, sl.eta_T, sl.eps_T),
-        potential_output(model, tg.potential.symbolic(t), beta, sl.lambda_J, sl.eta_J, sl.eps_J),
+        temperature_output(model, T_des, beta, sl.eta_T, sl.eps_T),
+        potential_output(model, J_des, beta, sl.lambda_J, sl.eta_J, sl.eps_J),
     )
 
 
@@ -49,13 +55,17 @@ class VirtualController:
     outputs : tuple of SlidingOutput
         In the order of the rows of B and ν.
     function : casadi.Function
-        ``(x, v, t, p) -> (B, nu, s, k)`` with B of shape (Σk_j, nM).
+        ``(x, v, t, p) -> (B, nu, s, k)`` with B of shape (Σk_j, nM); p is :attr:`parameters`.
+    time : casadi.SX
+    parameters : casadi.SX
+        The model's parameters, then any extra parameters of the outputs (e.g. constant targets).
     """
 
     model: SwarmModel
     outputs: tuple[SlidingOutput, ...]
     function: ca.Function
     time: ca.SX
+    parameters: ca.SX
 
     @property
     def n_virtual(self) -> int:
@@ -64,11 +74,12 @@ class VirtualController:
 
 def build_virtual_controller(scenario: Scenario, model: SwarmModel | None = None,
                              outputs: tuple[SlidingOutput, ...] | None = None,
-                             t: ca.SX | None = None) -> VirtualController:
+                             t: ca.SX | None = None, extra_parameters: ca.SX | None = None) -> VirtualController:
     """Build the virtual controller Function once for a scenario.
 
     ``outputs`` may replace the thesis's three outputs (e.g. to add a user-defined one made with
-    :func:`workbench.control.sliding.custom_output`); ``t`` must then be their time symbol.
+    :func:`workbench.control.sliding.custom_output`); ``t`` must then be their time symbol, and
+    ``extra_parameters`` any further symbols their expressions use (appended to p).
     """
     model = model or model_for(scenario)
     t = ca.SX.sym("t") if t is None else t
@@ -76,11 +87,12 @@ def build_virtual_controller(scenario: Scenario, model: SwarmModel | None = None
     switching: Switching = scenario.sliding.switching
     s_parts, nu_parts = zip(*(o.surface_and_input(t, switching) for o in outputs))
     B = ca.vertcat(*[o.derivatives.B for o in outputs])
+    params = model.parameters if extra_parameters is None else ca.vertcat(model.parameters, extra_parameters)
     fn = ca.Function(
         "virtual_controller",
-        [model.x, model.v, t, model.parameters],
+        [model.x, model.v, t, params],
         [B, ca.vertcat(*nu_parts), ca.vertcat(*s_parts), ca.vertcat(*[o.gain for o in outputs])],
         ["x", "v", "t", "p"],
         ["B", "nu", "s", "k"],
     )
-    return VirtualController(model, tuple(outputs), fn, t)
+    return VirtualController(model, tuple(outputs), fn, t, params)

@@ -19,10 +19,10 @@ from workbench.feasibility.point import PointResult, compute_point, point_scenar
 from workbench.feasibility.settings import FeasibilitySettings
 from workbench.feasibility.spec import parse_spec
 from workbench.feasibility.store import COLUMNS, read_results
-from workbench.feasibility.window import WindowRun, WindowRunner
+from workbench.feasibility.window import lp_max, probe_feasible
 
 __all__ = [
     "Bracket", "BisectionOutcome", "bisect", "THESIS", "fit_planes", "GridRun", "fit_results", "run_grid",
     "PointResult", "compute_point", "point_scenario", "FeasibilitySettings", "parse_spec", "COLUMNS",
-    "read_results", "WindowRun", "WindowRunner",
+    "read_results", "lp_max", "probe_feasible",
 ]

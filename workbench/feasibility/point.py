@@ -25,11 +25,11 @@ import math
 import time
 from dataclasses import dataclass
 
-from workbench.allocation.linf import max_u_lp
 from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
 from workbench.feasibility.settings import FeasibilitySettings
-from workbench.feasibility.window import WindowRun, WindowRunner, lp_upper_bounds
+from workbench.feasibility.window import lp_max, probe_feasible
+from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
 OK = "ok"
 OUT_OF_REACH = "out_of_reach"
@@ -65,70 +65,67 @@ def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):
     return from_dict(raw, name=settings.scenario_name)
 
 
-def _lp_max(run: WindowRun) -> float | None:
-    if run.B is None or len(run.B) == 0:
-        return None
-    value, _ = max_u_lp(run.B, run.nu, lp_upper_bounds(run))
-    return value if math.isfinite(value) else None
-
-
 def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
     """Compute one grid point (a picklable top-level function, run in a worker)."""
     from workbench.simulation.closed_loop import ClosedLoop
 
     started = time.perf_counter()
     scenario = point_scenario(settings, T_des, J_des)
-    loop = ClosedLoop(scenario)
-    run_window = WindowRunner(loop).run
+    loop = ClosedLoop(scenario, compile=settings.compile)
+    engine = loop.engine
+    N = engine.N
     sim = scenario.simulation
     n_steps = sim.n_steps
     k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
     rtol, tol, upper = settings.residual_tolerance, settings.tolerance, settings.u_upper
-    z0 = loop.initial_state()
+    s0 = engine.initial_state(loop.initial_state())
+
+    def window(state, k0, k1, U, stop, record=True) -> Trajectory:
+        return engine.run_window(state, k0, k1, BoundSchedule.symmetric(U, N), stop_on_infeasible=stop, rtol=rtol,
+                                 record_virtual=record)
 
     def done(**kw) -> PointResult:
         return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, **kw)
 
-    ref = run_window(z0, 0, k_ss, settings.allowed_transient_bound, rtol, stop_on_violation=False, record=True)
-    if ref.diverged:
+    ref = window(s0, 0, k_ss, settings.allowed_transient_bound, False)
+    if ref.status is RunStatus.DIVERGED:
         return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
                     n_bisection=0, status=DIVERGED)
-    z_ss = ref.z_end
+    s_ss = ref.state_end
 
     # ---- steady window
-    pinv = run_window(z_ss, k_ss, n_steps, math.inf, rtol, stop_on_violation=False, record=True)
-    u_pinv = pinv.u_inf_max if not pinv.diverged else None
-    floor = _lp_max(pinv) if not pinv.diverged else None
-    final: dict[str, WindowRun] = {}
-    if pinv.feasible:
+    pinv = window(s_ss, k_ss, n_steps, math.inf, False)
+    pinv_ok = pinv.status is not RunStatus.DIVERGED
+    u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
+    floor = lp_max(pinv, rtol) if pinv_ok else None
+    final: dict[str, Trajectory] = {}
+    pinv_feasible = pinv_ok and probe_feasible(pinv, rtol)
+    if pinv_feasible:
         final["run"] = pinv
 
     def steady_probe(U: float):
-        r = run_window(z_ss, k_ss, n_steps, U, rtol, stop_on_violation=True, record=True)
-        if r.feasible:
+        r = window(s_ss, k_ss, n_steps, U, True)
+        if probe_feasible(r, rtol):
             final["run"] = r
-            return True, r.u_inf_max
+            return True, float(r.log.u_inf.max())
         return False, None
 
-    witness = pinv.u_inf_max if pinv.feasible and pinv.u_inf_max <= upper else None
+    witness = u_pinv if pinv_feasible and u_pinv is not None and u_pinv <= upper else None
     steady = bisect(steady_probe, floor or 0.0, upper, tol, upper_witness=witness)
     u_sat = steady.value
-    u_lp_ss = _lp_max(final["run"]) if u_sat is not None else None
+    u_lp_ss = lp_max(final["run"], rtol) if u_sat is not None else None
 
     # ---- transient window [0, t_ss)
     u_tr = None
     if k_ss > 0:
-        if settings.allowed_transient_bound == upper:
-            tr_upper = ref
-        else:
-            tr_upper = run_window(z0, 0, k_ss, upper, rtol, stop_on_violation=False, record=True)
-        tr_floor = _lp_max(tr_upper) or 0.0
+        tr_upper = ref if settings.allowed_transient_bound == upper else window(s0, 0, k_ss, upper, False)
+        tr_floor = lp_max(tr_upper, rtol) or 0.0
 
         def transient_probe(U: float):
-            r = run_window(z0, 0, k_ss, U, rtol, stop_on_violation=True, record=False)
-            return (True, r.u_inf_max) if r.feasible else (False, None)
+            r = window(s0, 0, k_ss, U, True, record=False)
+            return (True, float(r.log.u_inf.max())) if probe_feasible(r, rtol) else (False, None)
 
-        tr_witness = tr_upper.u_inf_max if tr_upper.feasible else None
+        tr_witness = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) else None
         if tr_witness is not None:
             u_tr = bisect(transient_probe, tr_floor, upper, tol, upper_witness=tr_witness).value
     if u_sat is None:

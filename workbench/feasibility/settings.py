@@ -6,6 +6,7 @@ import json
 import math
 from dataclasses import asdict, dataclass
 
+from workbench.config.settings import Compile
 from workbench.errors import InputError
 
 #: defaults of the issue / the thesis domain (147)-(148)
@@ -36,6 +37,8 @@ class FeasibilitySettings:
     transient_bound : float or None
         The allowed bound for t < steady_state_start while the steady window is searched;
         None means ``u_upper``.
+    compile : Compile
+        ``JIT`` compiles each worker's step Function (cached on disk, shared by every point).
     """
 
     scenario_json: str
@@ -44,6 +47,7 @@ class FeasibilitySettings:
     tolerance: float = DEFAULT_TOLERANCE
     residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE
     transient_bound: float | None = None
+    compile: Compile = Compile.NONE
 
     def __post_init__(self):
         for key, v in (("--u-upper", self.u_upper), ("--tolerance", self.tolerance),
@@ -65,6 +69,7 @@ class FeasibilitySettings:
         """Everything that makes results comparable (written to ``settings.json``)."""
         d = asdict(self)
         d["scenario"] = json.loads(d.pop("scenario_json"))
+        d.pop("compile")  # how the step runs does not change the numbers
         return d
 
     @classmethod

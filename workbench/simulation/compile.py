@@ -1,0 +1,127 @@
+"""Optional JIT compilation of engine Functions with the machine's C compiler, cached on disk.
+
+``jit(fn)`` generates C code for a ``casadi.Function`` (``Function.generate``), hashes the code
+together with the compiler flags and the CPU, compiles it once into a shared library under the
+cache folder and loads it with ``casadi.external``.  A second call with the same Function -- in
+this process or a later one -- loads the cached library without compiling.
+
+The cache folder is ``$WORKBENCH_CACHE`` if set, else ``$XDG_CACHE_HOME/workbench/jit`` (default
+``~/.cache/workbench/jit``).  Without a working C compiler the Function is returned as it is
+(interpreted) and :func:`jit` warns once, in one line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+
+from workbench.config.settings import Compile  # noqa: F401 - re-exported
+
+#: flags of every compilation: no -ffast-math (NaN and Inf must survive for the divergence check) and no
+#: FMA contraction, so compiled and interpreted runs round alike
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
+
+
+class CompilerUnavailable(RuntimeError):
+    """No C compiler could build the generated code."""
+
+
+def cache_dir() -> Path:
+    """The folder that holds compiled libraries."""
+    if os.environ.get("WORKBENCH_CACHE"):
+        return Path(os.environ["WORKBENCH_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "workbench" / "jit"
+
+
+@lru_cache(maxsize=1)
+def compiler() -> str | None:
+    """The C compiler to use (``$CC``, else cc/gcc/clang on PATH), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+@lru_cache(maxsize=1)
+def _cpu_tag() -> str:
+    """What -march=native depends on: the CPU model and flags."""
+    text = platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith(("model name", "flags")):
+                    text += line
+                if line.strip() == "":
+                    break
+    except OSError:
+        pass
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_warned = False
+
+
+def _warn_once(message: str) -> None:
+    global _warned
+    if not _warned:
+        _warned = True
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def jit(fn: ca.Function, folder: Path | None = None) -> ca.Function:
+    """``fn`` compiled to machine code (cached on disk), or ``fn`` itself without a compiler.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any Function CasADi can generate C code for (SX, MX, map, mapaccum, ...).
+    folder : Path, optional
+        Cache folder (default :func:`cache_dir`).
+    """
+    try:
+        return _compiled(fn, folder or cache_dir())
+    except CompilerUnavailable as exc:
+        _warn_once(f"JIT unavailable ({exc}); running interpreted")
+        return fn
+
+
+def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
+    cc = compiler()
+    if cc is None:
+        raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
+    name = fn.name()
+    with tempfile.TemporaryDirectory(prefix="workbench-jit-") as tmp:
+        src = Path(tmp) / f"{name}.c"
+        cg = ca.CodeGenerator(src.name, {"with_header": False})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        code = src.read_text()
+        key = hashlib.sha256((code + " ".join(FLAGS) + cc + _cpu_tag()).encode()).hexdigest()[:24]
+        lib = folder / f"{name}-{key}.so"
+        if not lib.exists():
+            folder.mkdir(parents=True, exist_ok=True)
+            partial = folder / f".{lib.name}.{os.getpid()}.tmp"
+            cmd = [cc, *FLAGS, str(src), "-o", str(partial), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                partial.unlink(missing_ok=True)
+                first = (proc.stderr.strip().splitlines() or ["unknown error"])[0]
+                raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
+            os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
+    return ca.external(name, str(lib))
+
+
+def describe() -> str:
+    """One line: compiler and cache folder (for benchmarks and --version)."""
+    return f"compiler {compiler() or 'none'}, flags {' '.join(FLAGS)}, cache {cache_dir()} ({sys.platform})"

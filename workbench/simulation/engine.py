@@ -1,0 +1,751 @@
+"""THE closed-loop engine: one step Function per system, one window API for every loop.
+
+Setup (do-mpc style) happens once in :class:`Engine`: from a :class:`System` -- the symbolic
+dynamics, the allocation problem ``Bu = ν`` of (143)/(146) if the system has one, an optional
+reset applied every ``sync_every`` steps (the re-synchronisation of Section 5.3) -- it builds
+
+``step(state, t, p, bounds) -> (state⁺, u, log)``
+
+where ``state = [z; warm]`` (the plant state and, for the dual solver, the multipliers that warm
+start the next step), ``bounds`` is a :class:`BoundSchedule` as a vector (the bound schedule is
+an *input*, so per-agent, asymmetric and two-stage bounds (Fig. 14) need no Python branch), and
+``log`` is one column of :data:`LOG_FIELDS`.  The allocation strategy
+(:class:`~workbench.config.settings.AllocationStrategy`) is chosen by the scenario:
+
+- ``PINV``: (145), symbolic, fused with the controller and the integrator;
+- ``DUAL``: the structured solver of (146) (:mod:`workbench.allocation.dual`), symbolic and
+  branch-free, inside the step; (145) is tried first and kept when it lies in the box (it is then
+  the optimum of (146)), through a short-circuit ``if_else``;
+- ``QPOASES`` / ``IPOPT``: the reference path; the same Functions, but the allocation is solved in
+  Python by :class:`~workbench.allocation.SaturatedAllocator` at each step;
+- ``NONE``: plants without an allocator (Chapter 2's models).
+
+:meth:`Engine.run_window` runs steps ``[k0, k1)`` in compiled chunks (``mapaccum`` of rows of
+``output_every`` steps), checks finiteness and the allocation log once per chunk, and returns a
+:class:`Trajectory`.  The input is sampled at the start of each step and held over it (ZOH);
+``t_k = k·dt``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
+from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
+from workbench.simulation.compile import jit
+from workbench.simulation.integrators import STRATEGIES
+
+#: rows of the per-step log, in order
+LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm")
+_NLOG = len(LOG_FIELDS)
+
+
+class RunStatus(str, Enum):
+    """How a run (or a window) ended."""
+
+    COMPLETED = "completed"
+    COMPLETED_BEST_EFFORT = "completed_best_effort"  # finished, but (146) was infeasible at some steps
+    INFEASIBLE = "infeasible"  # stopped at the first step that did not meet ν (stop_on_infeasible)
+    DIVERGED = "diverged"  # non-finite state
+    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM; what was computed is kept
+
+    @property
+    def finished(self) -> bool:
+        return self in (RunStatus.COMPLETED, RunStatus.COMPLETED_BEST_EFFORT)
+
+
+# ----------------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class BoundSchedule:
+    """Input bounds ``lower ≤ u ≤ upper`` of (146), with an optional transient pair used for
+    ``t < t_switch`` (the two-stage limits of Fig. 14).  Arrays of length N; ±inf allowed."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    lower_transient: np.ndarray | None = None
+    upper_transient: np.ndarray | None = None
+    t_switch: float = 0.0
+
+    def __post_init__(self):
+        for name in ("lower", "upper", "lower_transient", "upper_transient"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, np.asarray(value, float).reshape(-1))
+        if self.lower_transient is None:
+            object.__setattr__(self, "lower_transient", self.lower)
+        if self.upper_transient is None:
+            object.__setattr__(self, "upper_transient", self.upper)
+
+    @classmethod
+    def symmetric(cls, U: float, N: int, U_transient: float | None = None, t_switch: float = 0.0) -> "BoundSchedule":
+        """±U for every input; ±U_transient before ``t_switch`` if given."""
+        up = np.full(N, float(U))
+        tr = up if U_transient is None else np.full(N, float(U_transient))
+        return cls(-up, up, -tr, tr, t_switch if U_transient is not None else 0.0)
+
+    @classmethod
+    def unbounded(cls, N: int) -> "BoundSchedule":
+        return cls.symmetric(math.inf, N)
+
+    @property
+    def size(self) -> int:
+        return self.lower.size
+
+    def vector(self) -> np.ndarray:
+        """The step Function's ``bounds`` input: ``[lower_tr; upper_tr; lower; upper; t_switch]``."""
+        return np.concatenate([self.lower_transient, self.upper_transient, self.lower, self.upper, [self.t_switch]])
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        if t < self.t_switch:
+            return self.lower_transient, self.upper_transient
+        return self.lower, self.upper
+
+
+# ----------------------------------------------------------------------------- system
+@dataclass(frozen=True)
+class AllocationProblem:
+    """The allocation of (143)/(146): ``virtual(z, t, p) -> (B, ν)`` and the weighting W (144)."""
+
+    virtual: ca.Function
+    weights: np.ndarray
+
+    @property
+    def n_virtual(self) -> int:
+        return self.virtual.size1_out(0)
+
+
+@dataclass(frozen=True)
+class System:
+    """The symbolic pieces of one closed loop (no numbers but the parameter values).
+
+    Attributes
+    ----------
+    name : str
+    dynamics : casadi.Function
+        ``(z, u, t, p) -> ż``, the continuous right-hand side; u is held over each step.  For a
+        system without an allocator u has size 0.
+    parameters : ndarray
+        The numeric value of p.
+    allocation : AllocationProblem or None
+    reset : casadi.Function or None
+        ``(z, t, p) -> z``, applied at the start of every step whose index is a multiple of
+        ``sync_every`` (e.g. the swarm re-synchronised from the robots every T_swarm, Sec. 5.3).
+    sync_every : int
+    """
+
+    name: str
+    dynamics: ca.Function
+    parameters: np.ndarray
+    allocation: AllocationProblem | None = None
+    reset: ca.Function | None = None
+    sync_every: int = 0
+
+    @property
+    def nz(self) -> int:
+        return self.dynamics.size1_in(0)
+
+    @property
+    def n_inputs(self) -> int:
+        return self.dynamics.size1_in(1)
+
+    @property
+    def symbolic_type(self):
+        """SX if every Function of the system is SX (it can then be expanded into one SX step)."""
+        fns = [self.dynamics] + ([self.allocation.virtual] if self.allocation else []) + \
+              ([self.reset] if self.reset is not None else [])
+        return ca.SX if all(f.is_a("SXFunction") for f in fns) else ca.MX
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    """How the engine builds and runs the step.
+
+    Attributes
+    ----------
+    dt : float
+    integrator : Integrator
+    strategy : AllocationStrategy
+    compile : Compile
+        ``NONE`` (interpreted) or ``JIT`` (C compiler, cached on disk).
+    output_every : int
+        A trajectory row (state and input) every this many steps.
+    chunk_steps : int
+        About this many steps per compiled call (the granularity of the finiteness check,
+        the progress callback and Ctrl-C).
+    feasibility_tolerance : float
+        (146) counts as met when ‖Bu − ν‖ ≤ tol·max(1, ‖ν‖).
+    dual_iterations : int
+        Newton iterations of the dual solver inside one step (fixed: the step is branch-free).
+    """
+
+    dt: float
+    integrator: Integrator = Integrator.RK4
+    strategy: AllocationStrategy = AllocationStrategy.PINV
+    compile: Compile = Compile.NONE
+    output_every: int = 10
+    chunk_steps: int = 2000
+    feasibility_tolerance: float = 1e-8
+    dual_iterations: int = 8
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class StepLog:
+    """The allocation log of every step of a window (arrays of length K).
+
+    ``residual`` ‖Bu − ν‖, ``u_inf`` max|u|, ``active`` bounds within 1e-9 relative,
+    ``feasible`` whether (146) itself was solved (False: best effort), ``iterations`` of the
+    allocator, ``nu_norm`` ‖ν‖.
+    """
+
+    t: np.ndarray
+    residual: np.ndarray
+    u_inf: np.ndarray
+    active: np.ndarray
+    feasible: np.ndarray
+    iterations: np.ndarray
+    nu_norm: np.ndarray
+
+    @classmethod
+    def from_matrix(cls, t: np.ndarray, m: np.ndarray) -> "StepLog":
+        m = np.asarray(m, float).reshape(_NLOG, -1)
+        return cls(np.asarray(t, float), m[0], m[1], m[2].astype(int), m[3] > 0.5, m[4].astype(int), m[5])
+
+    @property
+    def best_effort_steps(self) -> int:
+        return int(np.count_nonzero(~self.feasible))
+
+    def met(self, rtol: float) -> np.ndarray:
+        """Steps that met ν: ‖Bu − ν‖ ≤ rtol·‖ν‖ (all finite)."""
+        return np.isfinite(self.residual) & (self.residual <= rtol * self.nu_norm)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One window ``[k0, k_end)`` of a run (python-control's TimeResponseData, in spirit).
+
+    Attributes
+    ----------
+    k0, k_end : int
+        First step and one past the last step run.
+    t : ndarray (R,)
+        Row times: ``k0·dt``, then every ``output_every`` steps, and the end if it is not a row.
+    z : ndarray (R, nz)
+        States at the row times.
+    u : ndarray (R-1, nu) or (R, nu)
+        Input applied from each row time on (the end row has none).
+    log : StepLog
+        Per step.
+    state_end : ndarray
+        The engine state after the last step (plant state and warm start): start the next window here.
+    status : RunStatus
+    message : str
+    first_violation : int or None
+        With ``stop_on_infeasible``: the first step that did not meet ν.
+    wall_time_s : float
+    B, nu : ndarray or None
+        With ``record_virtual``: B (K, k, N) and ν (K, k) at every step.
+    """
+
+    k0: int
+    k_end: int
+    dt: float
+    t: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    log: StepLog
+    state_end: np.ndarray
+    nz: int
+    status: RunStatus
+    message: str = ""
+    first_violation: int | None = None
+    wall_time_s: float = 0.0
+    B: np.ndarray | None = field(default=None, repr=False)
+    nu: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def z_end(self) -> np.ndarray:
+        return self.state_end[: self.nz]
+
+    @property
+    def steps(self) -> int:
+        return self.k_end - self.k0
+
+    @property
+    def feasible(self) -> bool:
+        """Every step met ν and the state stayed finite."""
+        return self.status is RunStatus.COMPLETED
+
+
+# ----------------------------------------------------------------------------- engine
+class Engine:
+    """Setup of one system's step Function; :meth:`run_window` only passes numbers.
+
+    Parameters
+    ----------
+    system : System
+    options : EngineOptions
+    """
+
+    def __init__(self, system: System, options: EngineOptions):
+        if options.output_every < 1 or options.chunk_steps < 1:
+            raise ValueError("output_every and chunk_steps must be >= 1")
+        self.system = system
+        self.options = options
+        self.dt = options.dt
+        self.p = np.asarray(system.parameters, float).reshape(-1)
+        strategy = options.strategy if system.allocation is not None else AllocationStrategy.NONE
+        self.strategy = strategy
+        self.nz = system.nz
+        self.N = system.n_inputs
+        self.k_virtual = system.allocation.n_virtual if system.allocation else 0
+        self.n_warm = 0
+        self._sym = system.symbolic_type
+        self.integrate = self._integrator()
+        self._W_inv_diag = None
+        if system.allocation is not None:
+            W = np.asarray(system.allocation.weights, float)
+            self.W = W
+            self._diagonal = np.allclose(W, np.diag(np.diag(W)))
+            self._W_inv = np.linalg.inv(W)
+        if strategy is AllocationStrategy.DUAL and not self._diagonal:
+            strategy = self.strategy = AllocationStrategy.QPOASES  # general SPD W: the reference path
+        self.control_pinv = self._control_pinv() if system.allocation is not None else None
+        if strategy in (AllocationStrategy.QPOASES, AllocationStrategy.IPOPT):
+            solver = QPSolver.QPOASES if strategy is AllocationStrategy.QPOASES else QPSolver.IPOPT
+            self.allocator = SaturatedAllocator(self.W, self.k_virtual, solver, options.feasibility_tolerance)
+            self.step = None
+        else:
+            self.allocator = None
+            self.step = self._step_function(record_virtual=False)
+        self._rows: dict[tuple[bool], ca.Function] = {}
+        self._chunks: dict[tuple[int, bool], ca.Function] = {}
+        self._steps: dict[bool, ca.Function] = {}
+
+    def prepare(self) -> "Engine":
+        """Build (and compile, with JIT) the row Function now, so that no run pays for it."""
+        if self.allocator is None:
+            self._row(False)
+            self._chunk(self.rows_per_chunk, False)
+        return self
+
+    # ------------------------------------------------------------------ building blocks
+    @property
+    def state_size(self) -> int:
+        return self.nz + self.n_warm
+
+    def initial_state(self, z0) -> np.ndarray:
+        """The engine state of a plant state: ``[z0; warm start = 0]``."""
+        return np.concatenate([np.asarray(z0, float).reshape(-1), np.zeros(self.n_warm)])
+
+    def _integrator(self) -> ca.Function:
+        S = self._sym
+        sysm = self.system
+        z, u, t, p = S.sym("z", self.nz), S.sym("u", self.N), S.sym("t"), S.sym("p", self.p.size)
+        rhs = lambda zz, uu, tt: sysm.dynamics(zz, uu, tt, p)  # noqa: E731
+        z_next = STRATEGIES[self.options.integrator](rhs, z, u, t, self.dt)
+        if S is ca.SX:
+            z_next = ca.cse(z_next)
+        return ca.Function("integrate", [z, u, t, p], [z_next], ["z", "u", "t", "p"], ["z_next"])
+
+    def _control_pinv(self) -> ca.Function:
+        """``(z, t, p) -> (B, ν, u_(145))``: the controller and (145) in one Function."""
+        S = self._sym
+        z, t, p = S.sym("z", self.nz), S.sym("t"), S.sym("p", self.p.size)
+        B, nu = self.system.allocation.virtual(z, t, p)
+        u = pseudo_inverse_symbolic(B, nu, ca.DM(self._W_inv))
+        outs = [B, nu, u]
+        if S is ca.SX:
+            outs = ca.cse(outs)
+        return ca.Function("control_pinv", [z, t, p], outs, ["z", "t", "p"], ["B", "nu", "u"])
+
+    def _bounds_at(self, bounds, t):
+        N = self.N
+        lo = ca.if_else(t < bounds[4 * N], bounds[0:N], bounds[2 * N : 3 * N])
+        hi = ca.if_else(t < bounds[4 * N], bounds[N : 2 * N], bounds[3 * N : 4 * N])
+        return lo, hi
+
+    def _log(self, B, nu, u, lo, hi, feasible, iterations):
+        r = ca.mtimes(B, u) - nu
+        span = ca.fmax(1, ca.fmax(ca.mmax(ca.if_else(ca.fabs(hi) < math.inf, ca.fabs(hi), 0)),
+                                  ca.mmax(ca.if_else(ca.fabs(lo) < math.inf, ca.fabs(lo), 0))))
+        active = ca.sum1((u <= lo + 1e-9 * span) + (u >= hi - 1e-9 * span))
+        return ca.vertcat(ca.norm_2(r), ca.mmax(ca.fabs(u)), active, feasible, iterations, ca.norm_2(nu))
+
+    def _step_function(self, record_virtual: bool) -> ca.Function:
+        """The one step Function ``(state, t, p, bounds) -> (state⁺, u, log[, B, ν])``."""
+        S = self._sym
+        st = self.strategy
+        if st is AllocationStrategy.DUAL:
+            from workbench.allocation.dual import warm_size
+
+            self.n_warm = warm_size(self.k_virtual)
+        M = S if st is not AllocationStrategy.DUAL else ca.MX  # the dual uses a short-circuit if_else
+        state = M.sym("state", self.nz + self.n_warm)
+        t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * self.N + 1)
+        z = state[: self.nz]
+        if self.system.reset is not None and self.system.sync_every > 0:
+            k = ca.round(t / self.dt)
+            z = ca.if_else(ca.fmod(k, self.system.sync_every) == 0, self.system.reset(z, t, p), z)
+        extra = []
+        if st is AllocationStrategy.NONE:
+            u = M.zeros(self.N)
+            log = M.zeros(_NLOG)
+            log[3] = 1
+            state_next = self.integrate(z, u, t, p)
+        else:
+            B, nu, u_p = self.control_pinv(z, t, p)
+            lo, hi = self._bounds_at(bounds, t)
+            if st is AllocationStrategy.PINV:
+                u, feasible, iters, warm_next = u_p, 1, 0, M.zeros(0)
+            else:
+                u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :])
+            log = self._log(B, nu, u, lo, hi, feasible, iters)
+            state_next = ca.vertcat(self.integrate(z, u, t, p), warm_next)
+            if record_virtual:
+                extra = [ca.vec(B), nu]
+        outs = [state_next, u, log, *extra]
+        if M is ca.SX:
+            outs = ca.cse(outs)
+        names = ["state_next", "u", "log"] + (["B", "nu"] if extra else [])
+        fn = ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
+        return fn
+
+    def _dual_branch(self, B, nu, u_p, lo, hi, warm):
+        """(145) if it lies in the box and meets ν (it is then the optimum of (146)), else the
+        dual solver; a short-circuit ``if_else`` so that the solver runs only when needed."""
+        from workbench.allocation.dual import DualOptions, dual_function
+
+        k, N = self.k_virtual, self.N
+        tol = self.options.feasibility_tolerance
+        w_inv = np.diag(self._W_inv)
+        solver = dual_function(k, N, w_inv, DualOptions(max_iterations=self.options.dual_iterations,
+                                                        feasibility_tolerance=tol))
+        inside = ca.logic_and(ca.logic_and(ca.mmin(u_p - lo) >= 0, ca.mmin(hi - u_p) >= 0),
+                              ca.norm_2(ca.mtimes(B, u_p) - nu) <= tol * ca.fmax(1, ca.norm_2(nu)))
+        # branch functions with one signature: (B, nu, u_p, lo, hi, warm) -> (u, feasible, iterations, warm)
+        Bs, nus, ups = ca.SX.sym("B", k, N), ca.SX.sym("nu", k), ca.SX.sym("u_p", N)
+        los, his, ws = ca.SX.sym("lo", N), ca.SX.sym("hi", N), ca.SX.sym("warm", self.n_warm)
+        keep = ca.Function("keep_pinv", [Bs, nus, ups, los, his, ws], [ups, 1, 0, ws])
+        sol = solver(B=Bs, nu=nus, lower=los, upper=his, warm=ws)
+        solve = ca.Function("solve_dual", [Bs, nus, ups, los, his, ws],
+                            [sol["u"], sol["feasible"], sol["iterations"], sol["warm"]])
+        branch = ca.Function.conditional("allocate", [solve], keep)  # index 0: solve; otherwise keep
+        u, feasible, iters, warm_next = branch(inside, B, nu, u_p, lo, hi, warm)
+        return u, feasible, iters, warm_next
+
+    # ------------------------------------------------------------------ compiled rows and chunks
+    def _compiled(self, fn: ca.Function) -> ca.Function:
+        return jit(fn) if self.options.compile is Compile.JIT else fn
+
+    def step_function(self, record_virtual: bool = False) -> ca.Function:
+        """The step Function (compiled if the options say so)."""
+        if record_virtual not in self._steps:
+            base = self.step if not record_virtual else self._step_function(True)
+            self._steps[record_virtual] = self._compiled(base)
+        return self._steps[record_virtual]
+
+    @property
+    def rows_per_chunk(self) -> int:
+        return max(1, self.options.chunk_steps // self.options.output_every)
+
+    def _row(self, record_virtual: bool) -> ca.Function:
+        """``output_every`` steps: ``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[6×E](, B, ν))``."""
+        if record_virtual in self._rows:
+            return self._rows[record_virtual]
+        E = self.options.output_every
+        base = self.step if not record_virtual else self._step_function(True)
+        acc = base.mapaccum("steps", E, [0], [0])
+        S = ca.MX
+        state, ts = S.sym("state", self.state_size), S.sym("ts", 1, E)
+        p, bounds = S.sym("p", self.p.size), S.sym("bounds", 4 * self.N + 1)
+        outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
+        res = [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:])
+        row = ca.Function("row", [state, ts, p, bounds], res)
+        self._rows[record_virtual] = self._compiled(row)
+        return self._rows[record_virtual]
+
+    def _chunk(self, R: int, record_virtual: bool) -> ca.Function:
+        """R rows in one call.  A full chunk (:attr:`rows_per_chunk` rows) is compiled as a whole
+        with JIT -- the loop then runs in C; a shorter remainder maps the compiled row."""
+        key = (R, record_virtual)
+        if key not in self._chunks:
+            E = self.options.output_every
+            full = R == self.rows_per_chunk
+            row = self._row(record_virtual) if not (full and self.options.compile is Compile.JIT) else \
+                self._uncompiled_row(record_virtual)
+            acc = row.mapaccum("rows", R, [0], [0])
+            state, ts = ca.MX.sym("state", self.state_size), ca.MX.sym("ts", 1, E * R)
+            p, bounds = ca.MX.sym("p", self.p.size), ca.MX.sym("bounds", 4 * self.N + 1)
+            outs = acc(state, ts, ca.repmat(p, 1, R), ca.repmat(bounds, 1, R))
+            fn = ca.Function(f"chunk{R}", [state, ts, p, bounds], list(outs))
+            self._chunks[key] = _FastCall(self._compiled(fn) if full else fn)
+        return self._chunks[key]
+
+    def _uncompiled_row(self, record_virtual: bool) -> ca.Function:
+        if self.options.compile is not Compile.JIT:
+            return self._row(record_virtual)
+        E = self.options.output_every
+        base = self.step if not record_virtual else self._step_function(True)
+        acc = base.mapaccum("steps", E, [0], [0])
+        state, ts = ca.MX.sym("state", self.state_size), ca.MX.sym("ts", 1, E)
+        p, bounds = ca.MX.sym("p", self.p.size), ca.MX.sym("bounds", 4 * self.N + 1)
+        outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
+        return ca.Function("row", [state, ts, p, bounds], [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:]))
+
+    # ------------------------------------------------------------------ running
+    def allocate_at(self, state, t: float, bounds: BoundSchedule) -> tuple[np.ndarray, np.ndarray]:
+        """The input and log the step would use at ``state``, ``t`` (nothing is integrated)."""
+        if self.allocator is not None:
+            u, log, _ = self._python_allocation(np.asarray(state, float)[: self.nz], t, bounds, None)
+            return u, log
+        out = self.step_function()(state, t, self.p, bounds.vector())
+        return np.asarray(out[1]).ravel(), np.asarray(out[2]).ravel()
+
+    def run_window(self, state0, k0: int, k1: int, bounds: BoundSchedule, *, stop_on_infeasible: bool = False,
+                   rtol: float = 1e-6, record_virtual: bool = False,
+                   progress: Callable[[int, int], None] | None = None) -> Trajectory:
+        """Run steps ``k0 .. k1-1`` from the engine state ``state0``.
+
+        Parameters
+        ----------
+        state0 : array
+            Engine state (:meth:`initial_state` of a plant state, or a previous ``state_end``).
+        bounds : BoundSchedule
+        stop_on_infeasible : bool
+            Stop at the first step with ‖Bu − ν‖ > rtol·‖ν‖ (checked once per chunk; the
+            trajectory is cut there) -- the feasibility probes.
+        record_virtual : bool
+            Also keep B and ν of every step.
+        progress : callable, optional
+            ``progress(k, k1)`` after every chunk.
+        """
+        if bounds.size != self.N:
+            raise ValueError(f"bounds have {bounds.size} entries, the system has {self.N} inputs")
+        started = _time.perf_counter()
+        runner = self._run_python if self.allocator is not None else self._run_compiled
+        traj = runner(np.asarray(state0, float).reshape(-1), int(k0), int(k1), bounds, stop_on_infeasible, rtol,
+                      record_virtual, progress)
+        return _replace(traj, wall_time_s=_time.perf_counter() - started)
+
+    def _run_compiled(self, state, k0, k1, bounds, stop, rtol, record, progress) -> Trajectory:
+        E = self.options.output_every
+        bvec = bounds.vector()
+        dt = self.dt
+        parts = _Parts()
+        k = k0
+        status, message, violation = RunStatus.COMPLETED, "", None
+        try:
+            while k < k1:
+                rows = min(self.rows_per_chunk, (k1 - k) // E)
+                if rows >= 1:
+                    n = rows * E
+                    ts = (dt * (k + np.arange(n))).reshape(1, -1)
+                    out = self._chunk(rows, record)(state, ts, self.p, bvec)
+                    ends = out[0]
+                    starts = np.column_stack([state, ends[:, :-1]])
+                    z_rows, u_rows = starts[: self.nz].T, out[1].T
+                    logs = out[2]
+                    extra = list(out[3:])
+                    new_state = ends[:, -1]
+                else:  # the remainder of fewer than output_every steps, one step a call
+                    n = k1 - k
+                    fn = self.step if not record else self._step_function(True)  # interpreted: few steps
+                    cols, us, zs, extra_cols = [], [], [], []
+                    s = state
+                    for j in range(n):
+                        o = fn(s, dt * (k + j), self.p, bvec)
+                        if j == 0:
+                            zs.append(s[: self.nz])
+                            us.append(np.asarray(o[1]).ravel())
+                        cols.append(np.asarray(o[2]).ravel())
+                        extra_cols.append([np.asarray(x).ravel() for x in o[3:]])
+                        s = np.asarray(o[0]).ravel()
+                    logs = np.column_stack(cols)
+                    z_rows, u_rows = np.asarray(zs), np.asarray(us)
+                    extra = [np.column_stack([c[i] for c in extra_cols]) for i in range(len(extra_cols[0]))] \
+                        if record else []
+                    new_state = s
+                step_t = dt * (k + np.arange(n))
+                log = StepLog.from_matrix(step_t, logs)
+                bad = _first_nonfinite(log, new_state)
+                cut = None
+                if bad is not None:
+                    status, message = RunStatus.DIVERGED, f"non-finite state at t = {dt * (k + bad):.6g}"
+                    cut = bad
+                if stop:
+                    unmet = np.flatnonzero(~log.met(rtol))
+                    if unmet.size and (cut is None or unmet[0] < cut):
+                        status, violation = RunStatus.INFEASIBLE, k + int(unmet[0])
+                        message = f"ν not met at t = {dt * violation:.6g}"
+                        cut = int(unmet[0])
+                if cut is not None:  # the state after a cut is not kept: the window ends there
+                    parts.add(z_rows, u_rows, log, extra, upto=cut, every=E)
+                    k += cut
+                    state = np.full(self.state_size, np.nan)
+                    break
+                parts.add(z_rows, u_rows, log, extra)
+                state = new_state
+                k += n
+                if progress is not None:
+                    progress(k, k1)
+        except KeyboardInterrupt:
+            status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
+        return parts.trajectory(self, k0, k, state, status, message, violation)
+
+    def _python_allocation(self, z, t, bounds: BoundSchedule, warm):
+        B, nu, u_p = self.control_pinv(z, t, self.p)
+        B, nu, u_p = B.full(), nu.full().ravel(), u_p.full().ravel()
+        lo, hi = bounds.at(t)
+        r = self.allocator.allocate(B, nu, lo, hi, warm, u_free=u_p)
+        span = max(1.0, float(np.abs(hi[np.isfinite(hi)]).max(initial=0)), float(np.abs(lo[np.isfinite(lo)]).max(initial=0)))
+        active = int(np.count_nonzero((r.u <= lo + 1e-9 * span) | (r.u >= hi - 1e-9 * span)))
+        log = np.array([r.residual, r.u_inf, active, float(r.feasible), 0.0, float(np.linalg.norm(nu))])
+        return r.u, log, (B, nu)
+
+    def _run_python(self, state, k0, k1, bounds, stop, rtol, record, progress) -> Trajectory:
+        """The reference path: (146) solved in Python at every step (qpOASES or IPOPT)."""
+        E = self.options.output_every
+        dt = self.dt
+        parts = _Parts()
+        z = state[: self.nz].copy()
+        status, message, violation = RunStatus.COMPLETED, "", None
+        k = k0
+        zs, us, cols, Bs, nus = [], [], [], [], []
+        u_prev = None
+        reset = self.system.reset if self.system.sync_every > 0 else None
+        try:
+            while k < k1:
+                t = k * dt
+                if reset is not None and k % self.system.sync_every == 0:
+                    z = np.asarray(reset(z, t, self.p)).ravel()
+                u, log, (B, nu) = self._python_allocation(z, t, bounds, u_prev)
+                u_prev = u
+                if (k - k0) % E == 0:
+                    zs.append(z.copy())
+                    us.append(u)
+                cols.append(log)
+                if record:
+                    Bs.append(B)
+                    nus.append(nu)
+                if stop and not (log[0] <= rtol * log[5]):
+                    status, violation = RunStatus.INFEASIBLE, k
+                    message = f"ν not met at t = {dt * k:.6g}"
+                    cols.pop()
+                    if record:
+                        Bs.pop()
+                        nus.pop()
+                    break
+                z = self.integrate(z, u, t, self.p).full().ravel()
+                k += 1
+                if not np.isfinite(z).all():
+                    status, message = RunStatus.DIVERGED, f"non-finite state at t = {dt * k:.6g}"
+                    break
+                if progress is not None and (k - k0) % self.options.chunk_steps == 0:
+                    progress(k, k1)
+        except KeyboardInterrupt:
+            status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
+        n = len(cols)
+        log = StepLog.from_matrix(dt * (k0 + np.arange(n)), np.column_stack(cols) if cols else np.zeros((_NLOG, 0)))
+        extra = [np.stack([b.ravel(order="F") for b in Bs], axis=1), np.stack(nus, axis=1)] if record and Bs else []
+        zr = np.asarray(zs).reshape(-1, self.nz)
+        ur = np.asarray(us).reshape(-1, self.N)
+        parts.add(zr, ur, log, extra)
+        if status in (RunStatus.INFEASIBLE, RunStatus.DIVERGED):
+            end_state = np.full(self.state_size, np.nan)
+        else:
+            end_state = np.concatenate([z, np.zeros(self.n_warm)])
+        return parts.trajectory(self, k0, k0 + n, end_state, status, message, violation)
+
+
+# ----------------------------------------------------------------------------- helpers
+class _FastCall:
+    """A Function called through CasADi's buffer API: numbers in and out of numpy arrays, with no
+    DM conversion (the Python overhead of a call is then a few microseconds)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.buf, self._eval = fn.buffer()
+        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.ins, args):
+            np.copyto(dst, np.ravel(src, order="F"))
+        self._eval()
+        return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
+
+
+def _replace(traj: Trajectory, **kw) -> Trajectory:
+    from dataclasses import replace
+
+    return replace(traj, **kw)
+
+
+def _first_nonfinite(log: StepLog, end_state) -> int | None:
+    """The first step whose input state was non-finite (its log is then non-finite)."""
+    finite = np.isfinite(log.residual) & np.isfinite(log.u_inf) & np.isfinite(log.nu_norm)
+    if not finite.all():
+        return int(np.argmin(finite))
+    if not np.isfinite(end_state).all():
+        return len(log.t)  # the last step produced it
+    return None
+
+
+class _Parts:
+    """Accumulates rows, logs and recorded B, ν chunk by chunk."""
+
+    def __init__(self):
+        self.z, self.u, self.logs, self.extra = [], [], [], []
+
+    def add(self, z_rows, u_rows, log: StepLog, extra, upto: int | None = None, every: int = 1):
+        if upto is not None:
+            n_rows = -(-upto // every) if upto > 0 else 0
+            z_rows, u_rows = z_rows[:n_rows], u_rows[:n_rows]
+            log = StepLog(*(getattr(log, f)[:upto] for f in ("t", "residual", "u_inf", "active", "feasible",
+                                                            "iterations", "nu_norm")))
+            extra = [e[:, :upto] for e in extra]
+        self.z.append(np.asarray(z_rows).reshape(len(z_rows), -1) if len(z_rows) else None)
+        self.u.append(np.asarray(u_rows).reshape(len(u_rows), -1) if len(u_rows) else None)
+        self.logs.append(log)
+        self.extra.append(extra)
+
+    def trajectory(self, engine: Engine, k0, k_end, state_end, status, message, violation) -> Trajectory:
+        nz, N = engine.nz, engine.N
+        z = np.concatenate([a for a in self.z if a is not None] or [np.zeros((0, nz))])
+        u = np.concatenate([a for a in self.u if a is not None] or [np.zeros((0, N))])
+        logs = [lg for lg in self.logs if len(lg.t)]
+        if logs:
+            log = StepLog(*(np.concatenate([getattr(lg, f) for lg in logs]) for f in
+                            ("t", "residual", "u_inf", "active", "feasible", "iterations", "nu_norm")))
+        else:
+            log = StepLog.from_matrix(np.zeros(0), np.zeros((_NLOG, 0)))
+        t = engine.dt * (k0 + engine.options.output_every * np.arange(len(z)))
+        B = nu = None
+        ex = [e for e in self.extra if e]
+        if ex:
+            k = engine.k_virtual
+            Bcat = np.concatenate([e[0] for e in ex], axis=1)
+            B = Bcat.T.reshape(-1, N, k).transpose(0, 2, 1)
+            nu = np.concatenate([e[1] for e in ex], axis=1).T
+        z_end = np.asarray(state_end, float)[:nz]
+        if status.finished or status is RunStatus.INTERRUPTED:  # the end state is the last row
+            t = np.append(t, engine.dt * k_end)
+            z = np.vstack([z, z_end[None, :]])
+        if status is RunStatus.COMPLETED and log.best_effort_steps:
+            status = RunStatus.COMPLETED_BEST_EFFORT
+            message = message or f"(146) infeasible at {log.best_effort_steps} steps: best effort used"
+        return Trajectory(k0=k0, k_end=k_end, dt=engine.dt, t=t, z=z, u=u, log=log, state_end=np.asarray(state_end),
+                          nz=nz, status=status, message=message, first_violation=violation, B=B, nu=nu)
