@@ -44,10 +44,18 @@ INTERACTION_PARAMETERS = {"inverse-power": ("A", "B"), "gaussian": ("a", "b", "c
 
 @dataclass(frozen=True)
 class InteractionSettings:
-    """The g_a, g_r family of (92) and its parameters (Section 3.4: A = B = 0.2)."""
+    """The g_a, g_r family of (92) and its parameters (Section 3.4: A = B = 0.2).
+
+    ``cutoff`` (optional): pairs farther apart than this do not interact; the swarm is then
+    simulated with neighbour lists (O(M) work per step), refreshed with a Verlet ``skin``, each
+    agent holding at most ``max_neighbours``.
+    """
 
     family: str
     values: tuple[tuple[str, float], ...]
+    cutoff: float | None = None
+    skin: float | None = None
+    max_neighbours: int = 64
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -113,7 +121,7 @@ class AllocationSettings:
     u_max_transient: float | None = None
     t_transient: float | None = None
     solver: QPSolver = QPSolver.DUAL
-    weights: tuple[tuple[float, ...], ...] = ()
+    weights: tuple = ()  # (M,) diagonal w_ii, or M × M
 
     @property
     def strategy(self) -> AllocationStrategy:
@@ -170,7 +178,15 @@ class Scenario:
 
     def weight_matrix(self) -> np.ndarray:
         """The nM × nM weighting W of (144): blocks w_ij I_n."""
-        return np.kron(np.asarray(self.allocation.weights, float), np.eye(self.dimension))
+        w = np.asarray(self.allocation.weights, float)
+        return np.kron(np.diag(w) if w.ndim == 1 else w, np.eye(self.dimension))
+
+    def weights(self) -> np.ndarray:
+        """W of (144) for the engine: its diagonal (nM,) when W is diagonal, else the full matrix."""
+        w = np.asarray(self.allocation.weights, float)
+        if w.ndim == 1:
+            return np.repeat(w, self.dimension)
+        return self.weight_matrix()
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
         """A new validated scenario with dotted-key overrides applied to the raw tables."""
@@ -236,7 +252,8 @@ def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
 
 _OPTIONAL = {"allocation.u_max", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
              "allocation.method", "allocation.weights", "simulation.output_every", "simulation.integrator",
-             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "simulation.compile"}
+             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "simulation.compile",
+             "interaction.cutoff", "interaction.skin", "interaction.max_neighbours", "agents.count", "agents.seed"}
 
 
 def _optional_key(key: str) -> bool:
@@ -263,12 +280,19 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     if "x0" not in agents_raw:
         raise InputError("agents.x0", "missing")
     x0 = agents_raw["x0"]
-    if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
-        raise InputError("agents.x0", "expected a list of M positions")
-    n = int(V.number(raw.get("dimension", len(x0[0])), "dimension", minimum=1))
-    M = len(x0)
-    if M < 2:
-        raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
+    if "count" in agents_raw:  # the generator: M agents drawn from a seed
+        M = agents_raw["count"]
+        if isinstance(M, bool) or not isinstance(M, int) or M < 2:
+            raise InputError("agents.count", f"must be a whole number >= 2, got {M!r}")
+        n = int(V.number(raw.get("dimension", 2), "dimension", minimum=1))
+        agents_raw = _generate_agents(agents_raw, n, M)
+    else:
+        if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
+            raise InputError("agents.x0", "expected a list of M positions (or a table with agents.count)")
+        n = int(V.number(raw.get("dimension", len(x0[0])), "dimension", minimum=1))
+        M = len(x0)
+        if M < 2:
+            raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
     simulation = _simulation(V.table(raw["simulation"], "simulation"))
     scenario = Scenario(
         name=str(raw.get("name", name)),
@@ -290,13 +314,57 @@ def _interaction(r: dict) -> InteractionSettings:
     if family not in INTERACTION_PARAMETERS:
         raise InputError("interaction.family", f"must be one of {', '.join(INTERACTION_PARAMETERS)}, got {family!r}")
     names = INTERACTION_PARAMETERS[family]
-    V.no_unknown_keys(r, {"family", *names}, "interaction")
+    V.no_unknown_keys(r, {"family", *names, "cutoff", "skin", "max_neighbours"}, "interaction")
     values = []
     for k in names:
         if k not in r:
             raise InputError(f"interaction.{k}", "missing")
         values.append((k, V.number(r[k], f"interaction.{k}", minimum=0, strict=True)))
-    return InteractionSettings(family, tuple(values))
+    cutoff = None if r.get("cutoff") is None else V.number(r["cutoff"], "interaction.cutoff", minimum=0, strict=True)
+    skin = None if r.get("skin") is None else V.number(r["skin"], "interaction.skin", minimum=0, strict=True)
+    if skin is not None and cutoff is None:
+        raise InputError("interaction.skin", "needs interaction.cutoff")
+    cap = r.get("max_neighbours", 64)
+    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
+        raise InputError("interaction.max_neighbours", f"must be a whole number >= 1, got {cap!r}")
+    return InteractionSettings(family, tuple(values), cutoff, skin, cap)
+
+
+def _draw(spec, key: str, n: int, M: int, rng) -> list[list[float]]:
+    """M points from ``{box = [[lo, hi], ...]}`` (uniform) or ``{disc = {centre, radius}}``
+    (uniform in the n-ball)."""
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in ("box", "disc"):
+        raise InputError(key, "with agents.count, expected {box = [[lo, hi], ...]} or {disc = {centre = [...], radius = r}}")
+    kind, value = next(iter(spec.items()))
+    if kind == "box":
+        box = V.matrix(value, f"{key}.box", n, 2)
+        lo, hi = np.array(box).T
+        if np.any(hi < lo):
+            raise InputError(f"{key}.box", "every [lo, hi] needs lo <= hi")
+        return (lo + (hi - lo) * rng.random((M, n))).tolist()
+    value = V.table(value, f"{key}.disc")
+    V.no_unknown_keys(value, {"centre", "radius"}, f"{key}.disc")
+    centre = np.array(V.vector(value.get("centre", 0.0), f"{key}.disc.centre", n))
+    radius = V.number(value.get("radius"), f"{key}.disc.radius", minimum=0, strict=True)
+    direction = rng.normal(size=(M, n))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return (centre + radius * direction * rng.random((M, 1)) ** (1.0 / n)).tolist()
+
+
+def _generate_agents(r: dict, n: int, M: int) -> dict:
+    """The [agents] table with x0, v0 drawn from ``seed`` (per-agent coefficients broadcast)."""
+    V.no_unknown_keys(r, {"count", "seed", "x0", "v0", "m", "h", "b", "beta", "omega_bar", "omega_tilde", "alpha",
+                          "disturbance"}, "agents")
+    seed = r.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError("agents.seed", f"must be a whole number >= 0, got {seed!r}")
+    if M > 100_000:
+        raise InputError("agents.count", f"at most 100000 agents, got {M}")
+    rng = np.random.default_rng(seed)
+    out = {k: v for k, v in r.items() if k not in ("count", "seed")}
+    out["x0"] = _draw(r.get("x0"), "agents.x0", n, M, rng)
+    out["v0"] = _draw(r.get("v0"), "agents.v0", n, M, rng) if isinstance(r.get("v0"), dict) else r.get("v0")
+    return out
 
 
 def _agents(r: dict, n: int, M: int) -> AgentSettings:
@@ -389,9 +457,6 @@ def _allocation(r: dict, M: int) -> AllocationSettings:
         W = tuple(tuple(d[i] if i == j else 0.0 for j in range(M)) for i in range(M))
     else:
         W = V.matrix(w, "allocation.weights", M, M)
-    Wa = np.asarray(W)
-    if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
-        raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
     return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W)
 
 

@@ -18,9 +18,9 @@ from workbench.models.interaction import FAMILIES
 from workbench.models.swarm import SwarmModel
 
 
-def model_for(scenario: Scenario) -> SwarmModel:
+def model_for(scenario: Scenario, interaction_input: bool = False) -> SwarmModel:
     """The symbolic swarm model of a scenario (dimension, M and interaction family)."""
-    return SwarmModel(scenario.dimension, scenario.M, FAMILIES[scenario.interaction.family]())
+    return SwarmModel(scenario.dimension, scenario.M, FAMILIES[scenario.interaction.family](), interaction_input)
 
 
 def parameter_vector(model: SwarmModel, scenario: Scenario):
@@ -88,11 +88,12 @@ def build_virtual_controller(scenario: Scenario, model: SwarmModel | None = None
     s_parts, nu_parts = zip(*(o.surface_and_input(t, switching) for o in outputs))
     B = ca.vertcat(*[o.derivatives.B for o in outputs])
     params = model.parameters if extra_parameters is None else ca.vertcat(model.parameters, extra_parameters)
+    inputs, names = [model.x, model.v, t, params], ["x", "v", "t", "p"]
+    if model.interaction_input:  # u^in is an input (large swarms: computed outside the scalar graph)
+        inputs, names = inputs + [model.u_in], names + ["u_in"]
     fn = ca.Function(
-        "virtual_controller",
-        [model.x, model.v, t, params],
+        "virtual_controller", inputs,
         [B, ca.vertcat(*nu_parts), ca.vertcat(*s_parts), ca.vertcat(*[o.gain for o in outputs])],
-        ["x", "v", "t", "p"],
-        ["B", "nu", "s", "k"],
+        names, ["B", "nu", "s", "k"],
     )
     return VirtualController(model, tuple(outputs), fn, t, params)

@@ -33,6 +33,11 @@ class InteractionFamily:
         """Distance at which two isolated agents are in equilibrium, ``g_a = g_r``."""
         raise NotImplementedError
 
+    def difference(self, r2, params):
+        """``g_a(r) - g_r(r)`` as an expression of r² (families may give a cheaper form)."""
+        g_a, g_r = self.magnitudes(ca.sqrt(r2), params)
+        return g_a - g_r
+
 
 @dataclass(frozen=True)
 class InversePower(InteractionFamily):
@@ -49,6 +54,11 @@ class InversePower(InteractionFamily):
 
     def balance_distance(self, values):
         return values["B"] / values["A"]
+
+    def difference(self, r2, params):
+        """``A/r - B/r² = (A r - B)/r²``: one division instead of two."""
+        A, B = params
+        return (A * ca.sqrt(r2) - B) / r2
 
 
 @dataclass(frozen=True)
@@ -102,3 +112,35 @@ def internal_inputs(x, family: InteractionFamily, params):
             columns[i] = columns[i] + force
             columns[j] = columns[j] - force
     return ca.horzcat(*columns)
+
+
+def internal_inputs_neighbours(x, family: InteractionFamily, params, neighbours, cutoff):
+    """u^in (91) over neighbour lists, for large swarms (MX; O(M·K) work and graph size O(1)).
+
+    Parameters
+    ----------
+    x : casadi.MX
+        Positions, shape (n, M).
+    neighbours : casadi.MX
+        Indices (M·K,), agent-major: entries ``i·K .. i·K+K-1`` are candidate neighbours of agent
+        i (0-based); unused slots hold ``i`` itself and contribute nothing.
+    cutoff : float
+        Pairs farther apart than this contribute nothing (the lists may hold more: a Verlet skin).
+
+    Each ordered pair (i, j) in the lists contributes ``g(x_i - x_j)`` to agent i; with symmetric
+    lists and the symmetric cut-off, Σ u^in = 0 still holds.
+    """
+    n, M = x.shape
+    K = neighbours.numel() // M
+    diffs = []
+    r2 = 0
+    for a in range(n):
+        xa = x[a, :].T  # (M, 1)
+        mine = ca.repmat(xa.T, K, 1)  # (K, M): column i repeats x_i
+        theirs = ca.reshape(xa[neighbours], K, M)  # column i: x of i's neighbours
+        da = mine - theirs
+        diffs.append(da)
+        r2 = r2 + da**2
+    real = (r2 > 0) * (r2 < cutoff**2)
+    factor = family.difference(r2 + (1 - real), params) * real  # safe: r2 + 1 where the pair is unused
+    return ca.vertcat(*[-ca.sum1(da * factor) for da in diffs])

@@ -34,15 +34,22 @@ class SwarmModel:
         Number of agents.
     interaction : InteractionFamily
         The g_a, g_r family of (92).
+    interaction_input : bool
+        If True, u^in is the free symbol :attr:`u_in` (n × M) instead of the pairwise sum (91):
+        the controllers' drift terms then take u^in as an input, and a large swarm computes it
+        once per evaluation outside the scalar graph (neighbour lists, MX), so that the graph does
+        not grow as M².
     """
 
     n: int
     M: int
     interaction: InteractionFamily
+    interaction_input: bool = False
     x: ca.SX = field(init=False, repr=False)
     v: ca.SX = field(init=False, repr=False)
     u: ca.SX = field(init=False, repr=False)
     d: ca.SX = field(init=False, repr=False)
+    u_in: ca.SX = field(init=False, repr=False)
     agent: dict = field(init=False, repr=False)
     interaction_params: tuple = field(init=False, repr=False)
 
@@ -54,6 +61,7 @@ class SwarmModel:
         set_("v", ca.SX.sym("v", self.n, self.M))
         set_("u", ca.SX.sym("u", self.n, self.M))
         set_("d", ca.SX.sym("d", self.n, self.M))
+        set_("u_in", ca.SX.sym("u_in", self.n, self.M))
         set_("agent", {k: ca.SX.sym(k, 1, self.M) for k in AGENT_PARAMETERS})
         set_("interaction_params", tuple(ca.SX.sym(k) for k in self.interaction.parameter_names))
 
@@ -74,7 +82,9 @@ class SwarmModel:
     # ----------------------------------------------------------------- dynamics (88)-(91)
     @property
     def internal_input(self) -> ca.SX:
-        """u^in (91) with ERRATA 2, shape (n, M)."""
+        """u^in (91) with ERRATA 2, shape (n, M) (the symbol :attr:`u_in` with ``interaction_input``)."""
+        if self.interaction_input:
+            return self.u_in
         return internal_inputs(self.x, self.interaction, self.interaction_params)
 
     def acceleration(self, u_in=None) -> ca.SX:

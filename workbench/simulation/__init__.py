@@ -1,5 +1,19 @@
-"""Closed-loop simulation: Functions built once, numbers passed in per step."""
+"""The closed-loop engine (:mod:`.engine`) and the Chapter 3 closed loop built on it (:mod:`.closed_loop`).
 
-from workbench.simulation.closed_loop import ClosedLoop, simulate
+``ClosedLoop`` and ``simulate`` are imported lazily, so that system builders
+(:mod:`workbench.systems`) can import the engine without a cycle.
+"""
 
-__all__ = ["ClosedLoop", "simulate"]
+from workbench.simulation.engine import (BoundSchedule, Engine, EngineOptions, RunStatus, StepLog, System,
+                                         Trajectory)
+
+__all__ = ["ClosedLoop", "simulate", "Engine", "EngineOptions", "System", "BoundSchedule", "Trajectory", "StepLog",
+           "RunStatus"]
+
+
+def __getattr__(name):
+    if name in ("ClosedLoop", "simulate"):
+        from workbench.simulation import closed_loop
+
+        return getattr(closed_loop, name)
+    raise AttributeError(name)

@@ -48,7 +48,7 @@ class ClosedLoop:
     def __init__(self, scenario: Scenario, controller: VirtualController | None = None,
                  compile: Compile | None = None):
         self.scenario = scenario
-        self.swarm = energetic_swarm(scenario, controller)
+        self.swarm = energetic_swarm(scenario, controller, compile)
         self.controller = self.swarm.controller
         self.model = self.swarm.model
         self.engine = Engine(self.swarm.system, engine_options(scenario, compile))

@@ -111,7 +111,8 @@ class BoundSchedule:
 # ----------------------------------------------------------------------------- system
 @dataclass(frozen=True)
 class AllocationProblem:
-    """The allocation of (143)/(146): ``virtual(z, t, p) -> (B, ν)`` and the weighting W (144)."""
+    """The allocation of (143)/(146): ``virtual(z, t, p) -> (B, ν)`` and the weighting W (144),
+    given as its diagonal (N,) or as the full SPD matrix (N, N)."""
 
     virtual: ca.Function
     weights: np.ndarray
@@ -119,6 +120,23 @@ class AllocationProblem:
     @property
     def n_virtual(self) -> int:
         return self.virtual.size1_out(0)
+
+
+class Auxiliary:
+    """Numbers a system's step needs that are refreshed from the state between chunks (e.g. the
+    neighbour lists of a large swarm), held in the tail of p.  Subclasses implement
+    :meth:`refresh` and :meth:`valid`."""
+
+    size: int = 0
+
+    def refresh(self, z: np.ndarray) -> tuple[np.ndarray, int]:
+        """The values for a chunk starting at plant state z, and how many steps they stay valid."""
+        raise NotImplementedError
+
+    def valid(self, z_start: np.ndarray, z_rows: np.ndarray, steps_per_row: int) -> bool:
+        """Whether the values refreshed at ``z_start`` were valid over the chunk whose row states
+        are ``z_rows``."""
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)
@@ -138,6 +156,8 @@ class System:
         ``(z, t, p) -> z``, applied at the start of every step whose index is a multiple of
         ``sync_every`` (e.g. the swarm re-synchronised from the robots every T_swarm, Sec. 5.3).
     sync_every : int
+    auxiliary : Auxiliary or None
+        Values refreshed between chunks; they are the last ``auxiliary.size`` entries of p.
     """
 
     name: str
@@ -146,6 +166,7 @@ class System:
     allocation: AllocationProblem | None = None
     reset: ca.Function | None = None
     sync_every: int = 0
+    auxiliary: Auxiliary | None = None
 
     @property
     def nz(self) -> int:
@@ -312,9 +333,10 @@ class Engine:
         self._W_inv_diag = None
         if system.allocation is not None:
             W = np.asarray(system.allocation.weights, float)
-            self.W = W
-            self._diagonal = np.allclose(W, np.diag(np.diag(W)))
-            self._W_inv = np.linalg.inv(W)
+            self._diagonal = W.ndim == 1 or np.allclose(W, np.diag(np.diag(W)))
+            self.w_inv = 1.0 / (W if W.ndim == 1 else np.diag(W)) if self._diagonal else None
+            self.W = np.diag(W) if W.ndim == 1 else W  # (the reference path needs the matrix)
+            self._W_inv_dm = ca.diag(ca.DM(self.w_inv)) if self._diagonal else ca.DM(np.linalg.inv(W))
         if strategy is AllocationStrategy.DUAL and not self._diagonal:
             strategy = self.strategy = AllocationStrategy.QPOASES  # general SPD W: the reference path
         self.control_pinv = self._control_pinv() if system.allocation is not None else None
@@ -360,7 +382,7 @@ class Engine:
         S = self._sym
         z, t, p = S.sym("z", self.nz), S.sym("t"), S.sym("p", self.p.size)
         B, nu = self.system.allocation.virtual(z, t, p)
-        u = pseudo_inverse_symbolic(B, nu, ca.DM(self._W_inv))
+        u = pseudo_inverse_symbolic(B, nu, self._W_inv_dm)
         outs = [B, nu, u]
         if S is ca.SX:
             outs = ca.cse(outs)
@@ -425,7 +447,7 @@ class Engine:
 
         k, N = self.k_virtual, self.N
         tol = self.options.feasibility_tolerance
-        w_inv = np.diag(self._W_inv)
+        w_inv = self.w_inv
         solver = dual_function(k, N, w_inv, DualOptions(max_iterations=self.options.dual_iterations,
                                                         feasibility_tolerance=tol))
         inside = ca.logic_and(ca.logic_and(ca.mmin(u_p - lo) >= 0, ca.mmin(hi - u_p) >= 0),
@@ -443,7 +465,9 @@ class Engine:
 
     # ------------------------------------------------------------------ compiled rows and chunks
     def _compiled(self, fn: ca.Function) -> ca.Function:
-        return jit(fn) if self.options.compile is Compile.JIT else fn
+        """``fn`` compiled when the options ask for JIT -- except for large unrolled systems, whose
+        builders compile their own kernels (see :attr:`_unrolled`)."""
+        return jit(fn) if self.options.compile is Compile.JIT and not self._unrolled else fn
 
     def step_function(self, record_virtual: bool = False) -> ca.Function:
         """The step Function (compiled if the options say so)."""
@@ -456,29 +480,48 @@ class Engine:
     def rows_per_chunk(self) -> int:
         return max(1, self.options.chunk_steps // self.options.output_every)
 
-    def _row(self, record_virtual: bool) -> ca.Function:
-        """``output_every`` steps: ``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[6×E](, B, ν))``."""
-        if record_virtual in self._rows:
-            return self._rows[record_virtual]
+    @property
+    def _unrolled(self) -> bool:
+        """Large matrix (MX) systems: rows are unrolled step calls and chunks a Python loop of rows
+        (mapaccum's set-up cost grows with the graph; a step of such a system costs milliseconds, so
+        the loop overhead is nothing)."""
+        return self._sym is ca.MX and self.nz > 400
+
+    def _row_graph(self, record_virtual: bool) -> ca.Function:
         E = self.options.output_every
         base = self.step if not record_virtual else self._step_function(True)
-        acc = base.mapaccum("steps", E, [0], [0])
         S = ca.MX
         state, ts = S.sym("state", self.state_size), S.sym("ts", 1, E)
         p, bounds = S.sym("p", self.p.size), S.sym("bounds", 4 * self.N + 1)
-        outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
-        res = [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:])
-        row = ca.Function("row", [state, ts, p, bounds], res)
-        self._rows[record_virtual] = self._compiled(row)
+        if self._unrolled:
+            s, cols = state, []
+            for j in range(E):
+                o = base(s, ts[0, j], p, bounds)
+                cols.append(o)
+                s = o[0]
+            res = [s, cols[0][1], ca.horzcat(*[c[2] for c in cols])] + \
+                  [ca.horzcat(*[c[i] for c in cols]) for i in range(3, len(cols[0]))]
+        else:
+            acc = base.mapaccum("steps", E, [0], [0])
+            outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
+            res = [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:])
+        return ca.Function("row", [state, ts, p, bounds], res)
+
+    def _row(self, record_virtual: bool) -> ca.Function:
+        """``output_every`` steps: ``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[6×E](, B, ν))``."""
+        if record_virtual not in self._rows:
+            self._rows[record_virtual] = self._compiled(self._row_graph(record_virtual))
         return self._rows[record_virtual]
 
     def _chunk(self, R: int, record_virtual: bool) -> ca.Function:
         """R rows in one call.  A full chunk (:attr:`rows_per_chunk` rows) is compiled as a whole
         with JIT -- the loop then runs in C; a shorter remainder maps the compiled row."""
         key = (R, record_virtual)
+        if key not in self._chunks and self._unrolled:
+            self._chunks[key] = _RowLoop(_FastCall(self._row(record_virtual)), R, self.options.output_every)
         if key not in self._chunks:
             E = self.options.output_every
-            full = R == self.rows_per_chunk
+            full = R == self.rows_per_chunk and self.system.auxiliary is None
             row = self._row(record_virtual) if not (full and self.options.compile is Compile.JIT) else \
                 self._uncompiled_row(record_virtual)
             acc = row.mapaccum("rows", R, [0], [0])
@@ -492,13 +535,7 @@ class Engine:
     def _uncompiled_row(self, record_virtual: bool) -> ca.Function:
         if self.options.compile is not Compile.JIT:
             return self._row(record_virtual)
-        E = self.options.output_every
-        base = self.step if not record_virtual else self._step_function(True)
-        acc = base.mapaccum("steps", E, [0], [0])
-        state, ts = ca.MX.sym("state", self.state_size), ca.MX.sym("ts", 1, E)
-        p, bounds = ca.MX.sym("p", self.p.size), ca.MX.sym("bounds", 4 * self.N + 1)
-        outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
-        return ca.Function("row", [state, ts, p, bounds], [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:]))
+        return self._row_graph(record_virtual)
 
     # ------------------------------------------------------------------ running
     def allocate_at(self, state, t: float, bounds: BoundSchedule) -> tuple[np.ndarray, np.ndarray]:
@@ -542,13 +579,26 @@ class Engine:
         parts = _Parts()
         k = k0
         status, message, violation = RunStatus.COMPLETED, "", None
+        aux = self.system.auxiliary
+        p = self.p.copy()
+        limit = None
         try:
             while k < k1:
-                rows = min(self.rows_per_chunk, (k1 - k) // E)
+                if aux is not None and limit is None:
+                    values, valid_steps = aux.refresh(state[: self.nz])
+                    p[p.size - aux.size :] = values
+                    limit = max(1, valid_steps // E)
+                rows = min(self.rows_per_chunk, (k1 - k) // E, limit or self.rows_per_chunk)
                 if rows >= 1:
                     n = rows * E
                     ts = (dt * (k + np.arange(n))).reshape(1, -1)
-                    out = self._chunk(rows, record)(state, ts, self.p, bvec)
+                    out = self._chunk(rows, record)(state, ts, p, bvec)
+                    if aux is not None:
+                        rows_z = np.column_stack([state, out[0]])[: self.nz].T
+                        if not aux.valid(state[: self.nz], rows_z, E) and rows > 1:
+                            limit = max(1, rows // 2)  # the lists went stale: redo a shorter chunk
+                            continue
+                        limit = None
                     ends = out[0]
                     starts = np.column_stack([state, ends[:, :-1]])
                     z_rows, u_rows = starts[: self.nz].T, out[1].T
@@ -561,7 +611,7 @@ class Engine:
                     cols, us, zs, extra_cols = [], [], [], []
                     s = state
                     for j in range(n):
-                        o = fn(s, dt * (k + j), self.p, bvec)
+                        o = fn(s, dt * (k + j), p, bvec)
                         if j == 0:
                             zs.append(s[: self.nz])
                             us.append(np.asarray(o[1]).ravel())
@@ -666,11 +716,33 @@ class Engine:
 
 
 # ----------------------------------------------------------------------------- helpers
+class _RowLoop:
+    """A chunk of R rows as a Python loop over one (compiled) row Function, with the outputs of a
+    mapaccum chunk (for large systems, see :attr:`Engine._unrolled`)."""
+
+    def __init__(self, row: "_FastCall", R: int, E: int):
+        self.row, self.R, self.E = row, R, E
+
+    def __call__(self, state, ts, p, bounds):
+        ts = np.asarray(ts).reshape(-1)
+        outs = []
+        s = state
+        for r in range(self.R):
+            o = self.row(s, ts[r * self.E : (r + 1) * self.E], p, bounds)
+            outs.append(o)
+            s = o[0].ravel()
+        return [np.column_stack([o[i] for o in outs]) for i in range(len(outs[0]))]
+
+
 class _FastCall:
     """A Function called through CasADi's buffer API: numbers in and out of numpy arrays, with no
     DM conversion (the Python overhead of a call is then a few microseconds)."""
 
     def __init__(self, fn: ca.Function):
+        if any(fn.nnz_out(i) != fn.numel_out(i) for i in range(fn.n_out())) or \
+                any(fn.nnz_in(i) != fn.numel_in(i) for i in range(fn.n_in())):
+            ins = [ca.MX.sym(f"i{i}", fn.size_in(i)) for i in range(fn.n_in())]  # dense in and out
+            fn = ca.Function(fn.name() + "_dense", ins, [ca.densify(o) for o in fn.call(ins)])
         self.fn = fn
         self.buf, self._eval = fn.buffer()
         self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]

@@ -17,10 +17,11 @@ import casadi as ca
 import numpy as np
 
 from workbench.config.scenario import Scenario
+from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController, build_virtual_controller, model_for, parameter_vector, \
     thesis_outputs
 from workbench.models.swarm import SwarmModel
-from workbench.simulation.engine import AllocationProblem, BoundSchedule, System
+from workbench.simulation.engine import AllocationProblem, Auxiliary, BoundSchedule, System
 
 
 @dataclass(frozen=True)
@@ -69,12 +70,29 @@ def bound_schedule(scenario: Scenario) -> BoundSchedule:
     return BoundSchedule.symmetric(a.u_max, N, a.u_max_transient, a.transient_end)
 
 
-def energetic_swarm(scenario: Scenario, controller: VirtualController | None = None) -> EnergeticSwarm:
+#: from this many agents on, u^in is computed outside the scalar graph (MX), so that the graph
+#: and its build time do not grow as M²
+LARGE_SWARM = 40
+
+
+def large(scenario: Scenario) -> bool:
+    """Whether the scenario runs in the large-swarm form (MX interaction, O(1) graph size)."""
+    return scenario.M >= LARGE_SWARM or scenario.interaction.cutoff is not None
+
+
+def energetic_swarm(scenario: Scenario, controller: VirtualController | None = None,
+                    compile: Compile | None = None) -> EnergeticSwarm:
     """Build the engine system of a scenario (once; do-mpc's setup step).
 
     ``controller`` may replace the thesis's three sliding-mode outputs (Section 3.2) by others
     (:func:`workbench.control.virtual.build_virtual_controller` with ``outputs=``).
+
+    Small swarms are one scalar (SX) graph.  From :data:`LARGE_SWARM` agents on, or with an
+    interaction cut-off, u^in (91) is a matrix (MX) expression -- all pairs, or neighbour lists
+    refreshed between chunks (:class:`NeighbourLists`) -- and the controllers take it as an input.
     """
+    if controller is None and large(scenario):
+        return _large_swarm(scenario, scenario.simulation.compile if compile is None else compile)
     if controller is None:
         model = model_for(scenario)
         t = ca.SX.sym("t")
@@ -126,7 +144,139 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
         ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
     )
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
-                    allocation=AllocationProblem(virtual, scenario.weight_matrix()))
+                    allocation=AllocationProblem(virtual, scenario.weights()))
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
     return EnergeticSwarm(system, model, controller, outputs, z0)
+
+
+# ----------------------------------------------------------------------------- large swarms
+class NeighbourLists(Auxiliary):
+    """Verlet neighbour lists for an interaction cut-off r_c (O(M) work per step).
+
+    Each agent lists the agents within r_c + skin (at most ``capacity``; an agent with more
+    within r_c itself is an error, never a silent truncation).  The lists stay exact while no agent
+    has moved more than skin/2 since they were built; the engine refreshes them between chunks and
+    redoes a chunk over which they went stale.
+    """
+
+    def __init__(self, M: int, n: int, cutoff: float, skin: float, capacity: int, dt: float):
+        self.M, self.n, self.cutoff, self.skin, self.K, self.dt = M, n, cutoff, skin, capacity, dt
+        self.size = M * capacity
+
+    def _positions(self, z):
+        return np.asarray(z[: self.n * self.M]).reshape(self.M, self.n)
+
+    def refresh(self, z):
+        from scipy.spatial import cKDTree
+
+        x = self._positions(z)
+        v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
+        tree = cKDTree(x)
+        lists = tree.query_ball_point(x, self.cutoff + self.skin)
+        idx = np.repeat(np.arange(self.M), self.K).reshape(self.M, self.K).astype(float)
+        for i, js in enumerate(lists):
+            js = [j for j in js if j != i]
+            if len(js) > self.K:
+                d = np.linalg.norm(x[js] - x[i], axis=1)
+                if np.count_nonzero(d <= self.cutoff) > self.K:
+                    from workbench.errors import InputError
+
+                    raise InputError("interaction.max_neighbours",
+                                     f"agent {i + 1} has {np.count_nonzero(d <= self.cutoff)} neighbours within the "
+                                     f"cut-off, more than {self.K}: raise it")
+                js = [js[j] for j in np.argsort(d)[: self.K]]
+            idx[i, : len(js)] = js
+        speed = float(np.linalg.norm(v, axis=1).max()) if self.M else 0.0
+        steps = int(0.5 * self.skin / max(speed, 1e-9) / self.dt / 2)  # half the allowance: speeds change
+        return idx.ravel(), max(1, steps)
+
+    def valid(self, z_start, z_rows, steps_per_row):
+        x0 = self._positions(z_start)
+        moved = np.linalg.norm(z_rows[:, : self.n * self.M].reshape(len(z_rows), self.M, self.n) - x0, axis=2).max()
+        v = z_rows[:, self.n * self.M :].reshape(len(z_rows), self.M, self.n)
+        between = float(np.linalg.norm(v, axis=2).max()) * steps_per_row * self.dt  # within a row
+        return moved + between < 0.5 * self.skin
+
+
+def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
+    """The large-swarm form.  With ``compile = JIT`` only the interaction kernel u^in (the O(M·K)
+    part) is compiled: the scalar controller graph grows with M and compiling it would take the C
+    compiler minutes."""
+    from workbench.models.interaction import internal_inputs_neighbours
+    from workbench.simulation.compile import jit
+
+    model = model_for(scenario, interaction_input=True)
+    n, M = model.n, model.M
+    t = ca.SX.sym("t")
+    tg = scenario.targets
+    extra, values, targets = [], [], {}
+    for name, expr in (("T_des", tg.temperature), ("J_des", tg.potential)):
+        const = expr.constant_value()
+        targets[name] = None if const is None else ca.SX.sym(name)
+        if const is not None:
+            extra.append(targets[name])
+            values.append(const)
+    outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
+    controller = build_virtual_controller(scenario, model, outputs, t, ca.vertcat(*extra) if extra else None)
+    p_model = np.concatenate([parameter_vector(model, scenario), np.asarray(values, float)])
+    inter = scenario.interaction
+    aux = None
+    if inter.cutoff is not None:
+        skin = inter.skin if inter.skin is not None else 0.3 * inter.cutoff
+        aux = NeighbourLists(M, n, inter.cutoff, skin, inter.max_neighbours, scenario.simulation.dt)
+    n_p = p_model.size + (aux.size if aux else 0)
+    n_int = len(model.interaction.parameter_names)
+    k_int = len(parameter_vector(model, scenario)) - n_int  # interaction parameters follow the agents'
+    # scalar (SX) pieces: the controller (u^in an input) and the acceleration (88)
+    acc_fn = ca.Function("acceleration", [model.x, model.v, model.u, model.d, model.u_in, model.parameters],
+                         [model.acceleration()])
+    d_sx = ca.horzcat(*[ca.vertcat(*[e.symbolic(t) for e in row]) for row in scenario.agents.disturbance])
+    d_fn = ca.Function("disturbance", [t], [d_sx])
+    # matrix (MX) assembly
+    z, u, tm, p = ca.MX.sym("z", 2 * n * M), ca.MX.sym("u", n * M), ca.MX.sym("t"), ca.MX.sym("p", n_p)
+    x_m, v_m = ca.reshape(z[: n * M], n, M), ca.reshape(z[n * M :], n, M)
+    xk, pk = ca.MX.sym("x", n, M), ca.MX.sym("p_int", n_int)
+    nk = ca.MX.sym("neighbours", aux.size if aux else 0)
+    params_k = [pk[i] for i in range(n_int)]
+    if aux is not None:
+        kernel_expr = internal_inputs_neighbours(xk, model.interaction, params_k, nk, inter.cutoff)
+    else:
+        kernel_expr = _all_pairs(xk, model.interaction, params_k)
+    kernel = ca.Function("interaction", [xk, pk, nk], [kernel_expr])
+    if compile is Compile.JIT:
+        kernel = jit(kernel)
+    u_in = kernel(x_m, p[k_int : k_int + n_int], p[p_model.size :] if aux else ca.MX(0, 1))
+    p_ctrl = p[: p_model.size]
+    acc = acc_fn(x_m, v_m, ca.reshape(u, n, M), d_fn(tm), u_in, p[: k_int + n_int])
+    dynamics = ca.Function("swarm_dynamics", [z, u, tm, p], [ca.vertcat(z[n * M :], ca.vec(acc))],
+                           ["z", "u", "t", "p"], ["zdot"])
+    B, nu = controller.function(x_m, v_m, tm, p_ctrl, u_in)[:2]
+    virtual = ca.Function("virtual", [z, tm, p], [B, nu], ["z", "t", "p"], ["B", "nu"])
+    zs, ps = ca.SX.sym("z", 2 * n * M), ca.SX.sym("p", n_p)
+    sub = lambda e: ca.substitute(e, ca.vertcat(ca.vec(model.x), ca.vec(model.v), controller.parameters),  # noqa: E731
+                                  ca.vertcat(zs, ps[: p_model.size]))
+    T_des = targets["T_des"] if targets["T_des"] is not None else tg.temperature.symbolic(t)
+    J_des = targets["J_des"] if targets["J_des"] is not None else tg.potential.symbolic(t)
+    out_fn = ca.Function(
+        "outputs", [zs, t, ps],
+        [sub(model.centre), ca.vertcat(*[e.symbolic(t) for e in tg.centre]), sub(model.temperature), sub(T_des),
+         sub(model.potential), sub(J_des), sub(model.size)],
+        ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
+    )
+    p_value = np.concatenate([p_model, np.zeros(aux.size if aux else 0)])
+    system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
+                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux)
+    ag = scenario.agents
+    z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
+    return EnergeticSwarm(system, model, controller, out_fn, z0)
+
+
+def _all_pairs(x, family, params):
+    """u^in (91) over all pairs as matrix expressions (graph size O(1), work O(M²))."""
+    n, M = x.shape
+    eye = ca.DM.eye(M)
+    diffs = [ca.repmat(x[a, :].T, 1, M) - ca.repmat(x[a, :], M, 1) for a in range(n)]  # [i, j] = x_i - x_j
+    r2 = sum(d**2 for d in diffs)
+    factor = family.difference(r2 + eye, params) * (1 - eye)
+    return ca.vertcat(*[-ca.sum2(d * factor).T for d in diffs])
