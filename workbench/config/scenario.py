@@ -449,14 +449,13 @@ def _allocation(r: dict, M: int) -> AllocationSettings:
     if u_tr is not None and t_tr is None:
         raise InputError("allocation.t_transient", "required when u_max_transient is set")
     w = r.get("weights", 1.0)
-    if isinstance(w, (int, float)) and not isinstance(w, bool):
-        W = tuple(tuple(V.number(w, "allocation.weights", minimum=0, strict=True) if i == j else 0.0
-                        for j in range(M)) for i in range(M))
-    elif isinstance(w, list) and w and not isinstance(w[0], list):
-        d = V.vector(w, "allocation.weights", M, minimum=0, strict=True)
-        W = tuple(tuple(d[i] if i == j else 0.0 for j in range(M)) for i in range(M))
+    if (isinstance(w, (int, float)) and not isinstance(w, bool)) or (isinstance(w, list) and w and not isinstance(w[0], list)):
+        W = V.vector(w, "allocation.weights", M, minimum=0, strict=True)  # w_ii: W diagonal, kept compact
     else:
         W = V.matrix(w, "allocation.weights", M, M)
+        Wa = np.asarray(W)
+        if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
+            raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
     return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W)
 
 
