@@ -50,6 +50,11 @@ def run(args) -> int:
     from workbench.simulation import ClosedLoop
 
     overrides = _overrides(args)
+    from workbench.config.scenario import DEFAULT_KIND, read_scenario, scenario_kind
+
+    raw, _ = read_scenario(args.scenario, overrides if "allocation.method" not in overrides else {})
+    if scenario_kind(raw) != DEFAULT_KIND:
+        return _run_kind(args, scenario_kind(raw))
     if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
         base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
@@ -77,3 +82,29 @@ def run(args) -> int:
               file=sys.stderr)
         return 130 if result.status == "interrupted" else 1
     return 0
+
+
+def _run_kind(args, kind: str) -> int:
+    """``simulate`` for a model kind other than the energetic swarm (see :mod:`workbench.systems`)."""
+    from workbench.config.scenario import parse_set_options, read_scenario
+    from workbench.config.settings import Compile
+    from workbench.io import staged_directory
+    from workbench.systems import kind_module
+
+    module = kind_module(kind)
+    raw, name = read_scenario(args.scenario, parse_set_options(args.overrides))
+    settings = module.load(raw, name)
+    out = args.out or Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    result = module.simulate(settings, compile=Compile.JIT if args.jit else None,
+                             progress=Progress(f"simulate {name}", enabled=not args.quiet))
+    with staged_directory(out) as stage:
+        result.write(stage)
+        if not args.no_plots:
+            import importlib
+
+            plots = importlib.import_module("workbench.plots." + module.__name__.rsplit(".", 1)[-1])
+            plots.figures(result, stage)
+    summary = result.summary()
+    summary["out"] = str(out)
+    print(json.dumps(summary, indent=2))
+    return 0 if result.completed else 1

@@ -201,8 +201,13 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, and apply overrides."""
+#: the model kind of a scenario file without a ``kind`` key
+DEFAULT_KIND = "energetic-swarm"
+
+
+def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[dict, str]:
+    """The raw tables of a built-in scenario (by name) or a TOML file (by path), with dotted-key
+    overrides applied, and the scenario's name.  Any model kind (see :func:`scenario_kind`)."""
     path = Path(name_or_path)
     if str(name_or_path) in builtin_names():
         path = BUILTIN_DIR / f"{name_or_path}.toml"
@@ -213,7 +218,21 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(path), f"not valid TOML: {exc}") from None
     raw = apply_overrides(raw, overrides or {})
-    return from_dict(raw, name=raw.get("name", path.stem))
+    return raw, str(raw.get("name", path.stem))
+
+
+def scenario_kind(raw: dict) -> str:
+    """The model kind a scenario names (``kind = "..."``; default the energetic swarm of Ch. 3)."""
+    kind = raw.get("kind", DEFAULT_KIND)
+    if not isinstance(kind, str):
+        raise InputError("kind", f"expected a name, got {kind!r}")
+    return kind
+
+
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load an energetic-swarm scenario (built-in name or TOML path) and apply overrides."""
+    raw, name = read_scenario(name_or_path, overrides)
+    return from_dict(raw, name=name)
 
 
 def parse_set_options(items: list[str] | None) -> dict[str, Any]:
@@ -271,7 +290,9 @@ def _deepcopy(d):
 # --------------------------------------------------------------------------- validation
 def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     """Validate raw TOML tables into a :class:`Scenario`; errors name the offending key."""
-    V.no_unknown_keys(raw, {"name", "source", "dimension", "interaction", "agents", "targets", "sliding",
+    if scenario_kind(raw) != DEFAULT_KIND:
+        raise InputError("kind", f"this is a {scenario_kind(raw)!r} scenario, not an {DEFAULT_KIND!r} one")
+    V.no_unknown_keys(raw, {"name", "kind", "source", "dimension", "interaction", "agents", "targets", "sliding",
                             "allocation", "simulation"}, "")
     for section in ("interaction", "agents", "targets", "sliding", "simulation"):
         if section not in raw:
