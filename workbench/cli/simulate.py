@@ -52,7 +52,7 @@ def run(args) -> int:
     overrides = _overrides(args)
     from workbench.config.scenario import DEFAULT_KIND, read_scenario, scenario_kind
 
-    raw, _ = read_scenario(args.scenario, overrides if "allocation.method" not in overrides else {})
+    raw, _ = read_scenario(args.scenario)
     if scenario_kind(raw) != DEFAULT_KIND:
         return _run_kind(args, scenario_kind(raw))
     if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
