@@ -203,7 +203,9 @@ class EngineOptions:
     feasibility_tolerance : float
         (146) counts as met when ‖Bu − ν‖ ≤ tol·max(1, ‖ν‖).
     dual_iterations : int
-        Newton iterations of the dual solver inside one step (fixed: the step is branch-free).
+        Newton iterations of each stage of the full dual solver inside one step (fixed).
+    dual_short_iterations : int
+        Iterations of the first, short try (warm-started; enough while the active set moves little).
     """
 
     dt: float
@@ -213,7 +215,8 @@ class EngineOptions:
     output_every: int = 10
     chunk_steps: int = 2000
     feasibility_tolerance: float = 1e-8
-    dual_iterations: int = 8
+    dual_iterations: int = 20
+    dual_short_iterations: int = 3
 
 
 # ----------------------------------------------------------------------------- results
@@ -409,13 +412,12 @@ class Engine:
             from workbench.allocation.dual import warm_size
 
             self.n_warm = warm_size(self.k_virtual)
+            if S is ca.SX:
+                return self._dual_step_sx(record_virtual)
         M = S if st is not AllocationStrategy.DUAL else ca.MX  # the dual uses a short-circuit if_else
         state = M.sym("state", self.nz + self.n_warm)
         t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * self.N + 1)
-        z = state[: self.nz]
-        if self.system.reset is not None and self.system.sync_every > 0:
-            k = ca.round(t / self.dt)
-            z = ca.if_else(ca.fmod(k, self.system.sync_every) == 0, self.system.reset(z, t, p), z)
+        z = self._reset(state[: self.nz], t, p)
         extra = []
         if st is AllocationStrategy.NONE:
             u = M.zeros(self.N)
@@ -428,7 +430,8 @@ class Engine:
             if st is AllocationStrategy.PINV:
                 u, feasible, iters, warm_next = u_p, 1, 0, M.zeros(0)
             else:
-                u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :])
+                inside = self._inside(B, nu, u_p, lo, hi)
+                u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :], inside)
             log = self._log(B, nu, u, lo, hi, feasible, iters)
             state_next = ca.vertcat(self.integrate(z, u, t, p), warm_next)
             if record_virtual:
@@ -440,28 +443,66 @@ class Engine:
         fn = ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
         return fn
 
-    def _dual_branch(self, B, nu, u_p, lo, hi, warm):
-        """(145) if it lies in the box and meets ν (it is then the optimum of (146)), else the
-        dual solver; a short-circuit ``if_else`` so that the solver runs only when needed."""
-        from workbench.allocation.dual import DualOptions, dual_function
+    def _reset(self, z, t, p):
+        if self.system.reset is not None and self.system.sync_every > 0:
+            k = ca.round(t / self.dt)
+            return ca.if_else(ca.fmod(k, self.system.sync_every) == 0, self.system.reset(z, t, p), z)
+        return z
 
-        k, N = self.k_virtual, self.N
+    def _inside(self, B, nu, u_p, lo, hi):
         tol = self.options.feasibility_tolerance
-        w_inv = self.w_inv
-        solver = dual_function(k, N, w_inv, DualOptions(max_iterations=self.options.dual_iterations,
-                                                        feasibility_tolerance=tol))
-        inside = ca.logic_and(ca.logic_and(ca.mmin(u_p - lo) >= 0, ca.mmin(hi - u_p) >= 0),
-                              ca.norm_2(ca.mtimes(B, u_p) - nu) <= tol * ca.fmax(1, ca.norm_2(nu)))
-        # branch functions with one signature: (B, nu, u_p, lo, hi, warm) -> (u, feasible, iterations, warm)
-        Bs, nus, ups = ca.SX.sym("B", k, N), ca.SX.sym("nu", k), ca.SX.sym("u_p", N)
-        los, his, ws = ca.SX.sym("lo", N), ca.SX.sym("hi", N), ca.SX.sym("warm", self.n_warm)
-        keep = ca.Function("keep_pinv", [Bs, nus, ups, los, his, ws], [ups, 1, 0, ws])
-        sol = solver(B=Bs, nu=nus, lower=los, upper=his, warm=ws)
-        solve = ca.Function("solve_dual", [Bs, nus, ups, los, his, ws],
-                            [sol["u"], sol["feasible"], sol["iterations"], sol["warm"]])
-        branch = ca.Function.conditional("allocate", [solve], keep)  # index 0: solve; otherwise keep
-        u, feasible, iters, warm_next = branch(inside, B, nu, u_p, lo, hi, warm)
-        return u, feasible, iters, warm_next
+        return ca.logic_and(ca.logic_and(ca.mmin(u_p - lo) >= 0, ca.mmin(hi - u_p) >= 0),
+                            ca.norm_2(ca.mtimes(B, u_p) - nu) <= tol * ca.fmax(1, ca.norm_2(nu)))
+
+    def _dual_step_sx(self, record_virtual: bool) -> ca.Function:
+        """The dual strategy for a scalar (SX) system: everything but the solver's branches in two
+        SX Functions (before and after the allocation), joined by the short-circuit branches."""
+        k, N, nz = self.k_virtual, self.N, self.nz
+        X = ca.SX
+        zs, ts, ps, bs = X.sym("z", nz), X.sym("t"), X.sym("p", self.p.size), X.sym("bounds", 4 * N + 1)
+        z_r = self._reset(zs, ts, ps)
+        B, nu, u_p = self.control_pinv(z_r, ts, ps)
+        lo, hi = self._bounds_at(bs, ts)
+        pre = ca.Function("pre", [zs, ts, ps, bs], ca.cse([z_r, B, nu, u_p, lo, hi, self._inside(B, nu, u_p, lo, hi)]))
+        zr, us, Bs, nus = X.sym("z", nz), X.sym("u", N), X.sym("B", k, N), X.sym("nu", k)
+        los, his, its = X.sym("lo", N), X.sym("hi", N), X.sym("iterations")
+        tol = self.options.feasibility_tolerance
+        feasible = ca.norm_2(ca.mtimes(Bs, us) - nus) <= tol * ca.fmax(1, ca.norm_2(nus))
+        post_out = [self.integrate(zr, us, ts, ps), self._log(Bs, nus, us, los, his, feasible, its)]
+        post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its], ca.cse(post_out))
+        M = ca.MX
+        state = M.sym("state", nz + self.n_warm)
+        t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * N + 1)
+        z1, B1, nu1, up1, lo1, hi1, inside = pre(state[:nz], t, p, bounds)
+        u, _, iters, warm_next = self._dual_branch(B1, nu1, up1, lo1, hi1, state[nz:], inside)
+        z_next, log = post(z1, u, t, p, B1, nu1, lo1, hi1, iters)
+        outs = [ca.vertcat(z_next, warm_next), u, log] + ([ca.vec(B1), nu1] if record_virtual else [])
+        names = ["state_next", "u", "log"] + (["B", "nu"] if record_virtual else [])
+        return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
+
+    def _dual_branch(self, B, nu, u_p, lo, hi, warm, inside):
+        """(146) in the step, paying only for what the instant needs (short-circuit ``if_else``):
+
+        1. (145) if it lies in the box and meets ν: it is then the optimum of (146);
+        2. else a few warm-started Newton iterations of the dual solver on (146) (stage A of
+           :mod:`workbench.allocation.dual`) -- enough while the active set moves little;
+        3. else the full solver (more iterations, and the best effort when (146) is infeasible).
+
+        The solver's iterations are loops (``mapaccum`` of one Newton iteration), not unrolled,
+        so the step's graph -- and its compile time -- stays small.
+        """
+        from workbench.allocation.dual_loop import looped_dual
+
+        tol = self.options.feasibility_tolerance
+        short, full, keep = looped_dual(self.k_virtual, self.N, self.w_inv, tol, self.options.dual_short_iterations,
+                                        self.options.dual_iterations)
+        first = ca.Function.conditional("try_short", [short], keep)  # index 0: dual_short, 1: keep (145)
+        u1, w1, it1, ok1 = first(inside, B, nu, u_p, lo, hi, warm)
+        second = ca.Function.conditional("try_full", [full], keep)
+        u2, w2, it2, _ = second(ok1, B, nu, u1, lo, hi, w1)
+        r = ca.norm_2(ca.mtimes(B, u2) - nu)
+        feasible = r <= tol * ca.fmax(1, ca.norm_2(nu))
+        return u2, feasible, it1 + it2, w2
 
     # ------------------------------------------------------------------ compiled rows and chunks
     def _compiled(self, fn: ca.Function) -> ca.Function:
