@@ -54,11 +54,15 @@ def _build(node: ast.AST, t, key: str, text: str):
             raise InputError(key, f"non-finite number in expression {text!r}")
         return float(node.value)
     if isinstance(node, ast.Name):
-        if node.id == "t":
+        if isinstance(t, dict):  # caller-given variables (see parse_expression)
+            if node.id in t:
+                return t[node.id]
+        elif node.id == "t":
             return t
         if node.id in _CONSTANTS:
             return _CONSTANTS[node.id]
-        raise InputError(key, f"unknown name {node.id!r} in expression {text!r} (allowed: t, pi, e)")
+        allowed = ", ".join([*(t if isinstance(t, dict) else ["t"]), *_CONSTANTS])
+        raise InputError(key, f"unknown name {node.id!r} in expression {text!r} (allowed: {allowed})")
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         operand = _build(node.operand, t, key, text)
         return -operand if isinstance(node.op, ast.USub) else operand
@@ -130,3 +134,25 @@ class TimeExpression:
     def __call__(self, time: float) -> float:
         t = ca.SX.sym("t")
         return float(ca.Function("f", [t], [self.symbolic(t)])(time))
+
+
+def parse_expression(text, variables: dict, key: str = "expression"):
+    """A scalar CasADi expression of caller-given variables, parsed safely (never ``eval``).
+
+    ``variables`` maps each allowed name to its symbol, e.g. ``{"y1": y[0], "y2": y[1]}`` for a
+    foraging profile σ(y) (35); the whitelist of functions and constants is the one of
+    :class:`TimeExpression`.  A number is accepted too.  Errors are :class:`InputError` naming ``key``.
+    """
+    if isinstance(text, bool) or not isinstance(text, (str, int, float)):
+        raise InputError(key, f"expected a number or an expression of {', '.join(variables)}, got {text!r}")
+    if not isinstance(text, str):
+        text = repr(float(text))
+    if not text.strip():
+        raise InputError(key, f"expected a number or an expression of {', '.join(variables)}")
+    if len(text) > _MAX_LENGTH:
+        raise InputError(key, f"expression longer than {_MAX_LENGTH} characters")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError:
+        raise InputError(key, f"expression {text!r} does not parse") from None
+    return ca.SX(_build(tree, dict(variables), key, text))

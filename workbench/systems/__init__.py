@@ -30,3 +30,7 @@ def kind_module(kind: str):
         known = ", ".join(["energetic-swarm", *sorted(KINDS)])
         raise InputError("kind", f"unknown model kind {kind!r}; known: {known}")
     return importlib.import_module(KINDS[kind])
+
+KINDS["aggregation"] = "workbench.systems.classic"  # Section 2.1 A-B, (1)-(22)
+KINDS["foraging"] = "workbench.systems.classic"  # Section 2.1 D, (35)-(41)
+KINDS["formation"] = "workbench.systems.classic"  # Section 2.1 C, (23)-(34)
