@@ -38,7 +38,8 @@ from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 
 __all__ = ["ClassicKind", "ProfileKind", "ClassicInteraction", "ProfileSettings", "FormationSettings",
-           "ClassicScenario", "ClassicLoop", "ClassicResult", "load", "simulate", "initial_conditions"]
+           "ClassicScenario", "ClassicLoop", "ClassicResult", "load", "simulate", "initial_conditions",
+           "profile_values", "distance_error", "build", "measure_bounds"]
 
 
 class ClassicKind(str, Enum):
@@ -691,3 +692,17 @@ def initial_conditions(settings: ClassicScenario, count: int, seed: int) -> list
     rng = np.random.default_rng(seed)
     spec = settings.draw["spec"]
     return [np.asarray(_draw(spec, "agents.x0", settings.dimension, settings.M, rng)) for _ in range(count)]
+
+
+def profile_values(settings: ClassicScenario, points: np.ndarray) -> np.ndarray:
+    """σ̄ at ``points`` (P × n) for a foraging scenario's profile (for contour plots)."""
+    prof, vals = settings.profile.model(settings.dimension)
+    y = ca.SX.sym("y", settings.dimension)
+    pp = ca.SX.sym("sigma", len(vals))
+    fn = ca.Function("sigma", [y, pp], [prof.value(y, pp)]).map(len(points))
+    return np.asarray(fn(np.asarray(points, float).T, np.asarray(vals, float))).ravel()
+
+
+def distance_error(result: ClassicResult) -> np.ndarray:
+    """``max_{i<j} |‖x_i - x_j‖ - d_ij| / d_ij`` per row of a formation run (34)."""
+    return _distance_error(result.distances(), result.settings.formation.d)

@@ -1,0 +1,89 @@
+"""Figures of the classic swarm models (Section 2.1); they read a
+:class:`~workbench.systems.classic.ClassicResult` and compute nothing but what they draw."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from workbench.plots._common import plt, save_figure
+
+__all__ = ["figures", "trajectories", "size"]
+
+
+def trajectories(result, path: Path) -> Path:
+    """Agent paths in the plane (start ○, end ●), the centre, and the ball of the bound if there is one."""
+    fig, ax = plt.subplots(figsize=(6, 5.5))
+    sc = result.settings
+    prof = sc.profile
+    if prof is not None and result.n == 2:
+        _profile_contours(ax, result)
+    for i in range(result.M):
+        ax.plot(result.x[:, i, 0], result.x[:, i, 1], lw=0.8)
+        ax.plot(result.x[0, i, 0], result.x[0, i, 1], "o", mfc="none", color="0.3", ms=4)
+        ax.plot(result.x[-1, i, 0], result.x[-1, i, 1], "o", color="k", ms=4)
+    ax.plot(result.centre[:, 0], result.centre[:, 1], "k--", lw=1.2, label="centre x̄ (4)")
+    b = result.bounds
+    radius, label = (b.get("r_bar"), "r̄ (6)") if b.get("r_bar") is not None else (b.get("r1"), "r₁ (40)")
+    if radius is not None:
+        th = np.linspace(0, 2 * np.pi, 200)
+        c = result.centre[-1]
+        ax.plot(c[0] + radius * np.cos(th), c[1] + radius * np.sin(th), color="tab:red", lw=1, label=f"ball of {label}")
+    if sc.formation is not None:
+        iu = np.triu_indices(result.M, 1)
+        for i, j in zip(*iu):
+            ax.plot(result.x[-1, [i, j], 0], result.x[-1, [i, j], 1], color="tab:green", lw=0.6)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_title(f"{result.scenario}: agent paths")
+    ax.legend(loc="best", fontsize=8)
+    return save_figure(fig, path)
+
+
+def _profile_contours(ax, result) -> None:
+    from workbench.systems.classic import profile_values
+
+    lo = result.x[..., :2].reshape(-1, 2).min(axis=0) - 1
+    hi = result.x[..., :2].reshape(-1, 2).max(axis=0) + 1
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 120), np.linspace(lo[1], hi[1], 120))
+    val = profile_values(result.settings, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+    cs = ax.contour(gx, gy, val, levels=15, cmap="viridis", linewidths=0.6)
+    ax.clabel(cs, fontsize=6)
+
+
+def size(result, path: Path) -> Path:
+    """max_i ‖x_i - x̄‖ against time with the bound, or (formation) the distance error and ‖s‖."""
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    b = result.bounds
+    if result.settings.formation is not None:
+        from workbench.systems.classic import distance_error
+
+        ax.semilogy(result.t, np.maximum(distance_error(result), 1e-16), label="max |‖x_i − x_j‖ − d_ij| / d_ij")
+        ax.semilogy(result.t, np.maximum(result.extra[:, : result.M].max(axis=1), 1e-16), label="max |s_ij| (27)")
+        ax.axhline(0.01, color="0.5", ls=":", lw=1, label="1 %")
+        if b.get("t_reach_bound") is not None and b["t_reach_bound"] <= result.t[-1]:
+            ax.axvline(b["t_reach_bound"], color="tab:red", lw=1, label="reaching-time bound (32)")
+        ax.set_ylabel("error")
+    else:
+        ax.plot(result.t, result.radius, label="max_i ‖x_i − x̄‖")
+        ax.plot(result.t, result.e_rms, label="e_rms")
+        for key, label in (("r_bar", "r̄ (6)"), ("e_bound_15", "(15)"), ("r1", "r₁ (40)"), ("e_rms_bound_22", "(22)")):
+            if b.get(key) is not None:
+                ax.axhline(b[key], ls="--", lw=1, label=label, color={"r_bar": "tab:red", "e_bound_15": "tab:orange",
+                                                                      "r1": "tab:red", "e_rms_bound_22": "tab:purple"}[key])
+        if b.get("t_bar") is not None:
+            ax.axvline(b["t_bar"], color="0.4", ls=":", lw=1, label="t̄ (7)")
+        ax.set_ylabel("size")
+    ax.set_xlabel("t [s]")
+    ax.set_title(f"{result.scenario}: " + ("distance error and sliding variable" if result.settings.formation is not None
+                                          else "size against its bound"))
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def figures(result, folder) -> list[Path]:
+    """trajectories.png and size.png in ``folder``."""
+    folder = Path(folder)
+    return [trajectories(result, folder / "trajectories.png"), size(result, folder / "size.png")]
