@@ -131,16 +131,24 @@ def test_foraging_bounds_hold_over_random_starts(loops):
     _ratios(loops("foraging-quadratic", (("simulation.t_final", 4.0),)), [("r1", "measured_radius")])
 
 
-def test_unbounded_repulsion_bound_22():
-    """(18)-(22): g_a = a, g_r = b/r² → e_rms ≤ sqrt(b/(2a)) at rest; with c1 > 0 no pair comes closer than c1."""
-    raw = {"kind": "aggregation", "interaction": {"family": "linear-unbounded", "a": 1.0, "b": 0.5, "c1": 0.0},
-           "agents": {"count": 8, "seed": 5, "x0": {"box": [[-3, 3], [-3, 3]]}},
-           "simulation": {"t_final": 6.0, "dt": 1e-3, "output_every": 20}}
-    loop = K.ClassicLoop(K.load(raw, "unbounded"))
+def test_unbounded_repulsion_bound_22(loops):
+    """(18)-(22): g_a = a, g_r = b/r² → e_rms ≤ sqrt(b/(2a)) at rest, over 20 starts.  With equality
+    in (18)-(19) the proof's inequality (20) is an identity at rest: Σ_i x_iᵀ ẋ_i = -a Σ_pairs r² + b P = 0
+    gives e_rms = sqrt(b(M-1)/(2aM)) exactly."""
+    loop = loops("aggregation-unbounded")
+    g = loop.scenario.interaction.parameters
+    M = loop.scenario.M
     rows = _ratios(loop, [("e_rms_bound_22", "measured_e_rms")])
-    assert all(b["min_pair_distance"] > 0 for b in rows)
-    raw["interaction"]["c1"] = 0.3
-    r = K.simulate(K.load(raw, "private-area"))
+    exact = np.sqrt(g["b"] * (M - 1) / (2 * g["a"] * M))
+    for b in rows:
+        assert b["measured_e_rms"] == pytest.approx(exact, rel=1e-4)
+        assert b["min_pair_distance"] > 0
+
+
+def test_private_area_c1():
+    """c1 > 0: no pair ever comes closer than c1, and (22) is not claimed (None)."""
+    sc = scenario("aggregation-unbounded", {"interaction.c1": 0.3, "simulation.t_final": 2.0})
+    r = K.simulate(sc)
     assert r.bounds["e_rms_bound_22"] is None and r.bounds["min_pair_distance"] > 0.3
 
 

@@ -198,6 +198,12 @@ def load(raw: dict, name: str) -> ClassicScenario:
     profile = _profile(V.table(raw["profile"], "profile"), n) if "profile" in sections else None
     formation = _formation(V.table(raw["formation"], "formation"), agents, n, M, sim.dt) \
         if kind is ClassicKind.FORMATION else None
+    if interaction is not None and interaction.family == "linear-unbounded":
+        X = np.asarray(x0)
+        gap = np.linalg.norm(X[:, None] - X[None], axis=2)[np.triu_indices(M, 1)].min()
+        if not gap > interaction.parameters["c1"]:
+            raise InputError("agents.x0", f"two agents start {gap:.3g} apart, inside the private area c1 = "
+                                          f"{interaction.parameters['c1']:g} of (18)-(19)")
     return ClassicScenario(str(raw.get("name", name)), kind, str(raw.get("source", "")), n, x0, v0, interaction,
                            profile, formation, sim, draw)
 
