@@ -16,7 +16,7 @@ def test_short_study_writes_report(tmp_path):
     assert mod.main(["--short", "--out", str(out)]) == 0
     summary = pd.read_csv(out / "bounds_summary.csv")
     assert summary["holds"].all() and (summary["starts"] == 2).all()
-    assert set(summary["scenario"]) == set(mod.SCENARIOS)
+    assert set(summary["scenario"]) == set(mod.SCENARIOS) - {"foraging-gaussian"}  # (41) has no bound
     text = (out / "report.md").read_text()
     assert text.startswith("# Chapter 2 study") and "Command: `python studies/chapter_2.py --short`" in text
     for name in mod.SCENARIOS:

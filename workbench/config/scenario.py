@@ -388,6 +388,16 @@ def _generate_agents(r: dict, n: int, M: int) -> dict:
     return out
 
 
+def disturbance_table(dist, key: str, M: int, n: int) -> tuple[tuple[TimeExpression, ...], ...]:
+    """Per-agent, per-axis expressions of t: ``n`` expressions (the same for every agent) or M lists of n."""
+    if isinstance(dist, list) and dist and not isinstance(dist[0], list):
+        dist = [dist] * M
+    if not isinstance(dist, list) or len(dist) != M or any(not isinstance(row, list) or len(row) != n for row in dist):
+        raise InputError(key, f"expected {n} expressions (one per axis), or {M} such lists")
+    return tuple(tuple(TimeExpression.of(e, f"{key}[{i + 1}][{j + 1}]") for j, e in enumerate(row))
+                 for i, row in enumerate(dist))
+
+
 def _agents(r: dict, n: int, M: int) -> AgentSettings:
     allowed = {"x0", "v0", "m", "h", "b", "beta", "omega_bar", "omega_tilde", "alpha", "disturbance"}
     V.no_unknown_keys(r, allowed, "agents")
@@ -403,13 +413,7 @@ def _agents(r: dict, n: int, M: int) -> AgentSettings:
     w_bar = V.vector(r["omega_bar"], "agents.omega_bar", M, minimum=0, strict=True)
     w_tilde = V.vector(r["omega_tilde"], "agents.omega_tilde", M, minimum=0, strict=True)
     alpha = V.vector(r["alpha"], "agents.alpha", M, minimum=0, strict=True)
-    dist = r["disturbance"]
-    if isinstance(dist, list) and dist and not isinstance(dist[0], list):
-        dist = [dist] * M
-    if not isinstance(dist, list) or len(dist) != M or any(not isinstance(row, list) or len(row) != n for row in dist):
-        raise InputError("agents.disturbance", f"expected {n} expressions (one per axis), or {M} such lists")
-    disturbance = tuple(tuple(TimeExpression.of(e, f"agents.disturbance[{i + 1}][{j + 1}]") for j, e in enumerate(row))
-                        for i, row in enumerate(dist))
+    disturbance = disturbance_table(r["disturbance"], "agents.disturbance", M, n)
     if len(set(map(tuple, x0))) < M:
         raise InputError("agents.x0", "two agents start at the same position: the repulsion (94) is singular there")
     return AgentSettings(x0, v0, m, h, b, beta, w_bar, w_tilde, alpha, disturbance)

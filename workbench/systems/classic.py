@@ -29,11 +29,12 @@ import numpy as np
 from workbench import bounds as Bd
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression, parse_expression
-from workbench.config.scenario import SimulationSettings, _draw, _simulation
+from workbench.config.scenario import SimulationSettings, _draw, _simulation, disturbance_table
 from workbench.config.settings import Compile, Switching
 from workbench.control.formation import formation_input, sliding_surface
 from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
+from workbench.results import _axis_names as _axes
 from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 
@@ -305,13 +306,7 @@ def _formation(r: dict, agents: dict, n: int, M: int, raw_dt) -> FormationSettin
     if not b > a:
         raise InputError("formation.b", f"must exceed a = {a:g}: the pair potentials need a balance distance (3)")
     mass = V.vector(agents.get("mass", 1.0), "agents.mass", M, minimum=0, strict=True)
-    dist = r.get("disturbance", ["0"] * n)
-    if isinstance(dist, list) and dist and not isinstance(dist[0], list):
-        dist = [dist] * M
-    if not isinstance(dist, list) or len(dist) != M or any(not isinstance(row, list) or len(row) != n for row in dist):
-        raise InputError("formation.disturbance", f"expected {n} expressions of t, or M = {M} rows of them")
-    dist = tuple(tuple(TimeExpression.of(e, f"formation.disturbance[{i + 1}][{j + 1}]") for j, e in enumerate(row))
-                 for i, row in enumerate(dist))
+    dist = disturbance_table(r.get("disturbance", ["0"] * n), "formation.disturbance", M, n)
     f_bar = V.number(r.get("f_bar", 0.0), "formation.f_bar", minimum=0)
     J_bar = V.number(r.get("J_bar", 0.0), "formation.J_bar", minimum=0)
     eta = V.number(r.get("eta", 1.0), "formation.eta", minimum=0, strict=True)
@@ -511,10 +506,6 @@ class ClassicResult:
         atomic_write_csv(folder / "swarm.csv", self.swarm_frame())
         atomic_write_csv(folder / "agents.csv", self.agents_frame())
         atomic_write_json(folder / "summary.json", self.summary())
-
-
-def _axes(n: int) -> list[str]:
-    return ["x", "y", "z"][:n] if n <= 3 else [f"q{j + 1}" for j in range(n)]
 
 
 def _clean(d):
