@@ -86,9 +86,9 @@ def test_point_ahead_io_linearisation_74_76():
     D = 0.15
     sys = lie.unicycle()
     y = lie.point_ahead_output(sys.x, D)
-    degrees = lie.relative_degree(y, sys, POINTS)
+    degrees = sys.relative_degree(y, POINTS)
     assert degrees == (1, 1, 1)
-    dec = lie.decoupling_matrix(y, sys, degrees)
+    dec = lie.decoupling_matrix(y, sys.f, sys.columns(), sys.x, degrees)
     th = POINTS[5, 2]
     np.testing.assert_allclose(_eval(dec.E, [sys.x], POINTS[5]),
                                [[np.cos(th), -D * np.sin(th)], [np.sin(th), D * np.cos(th)], [0, 1]], atol=TOL)
@@ -106,10 +106,10 @@ def test_relative_degree_and_decoupling_of_double_integrator():
     """ẋ1 = x2, ẋ2 = -sin x1 + u: y = x1 has r = 2, P = -sin x1, E = 1; (69)+(72) gives (73)."""
     x = ca.SX.sym("x", 2)
     sys = lie.ControlAffine(x, ca.vertcat(x[1], -ca.sin(x[0])), ca.vertcat(0, 1))
-    assert lie.relative_degree(x[0], sys, POINTS[:, :2]) == (2,)
-    assert lie.relative_degree(x[1], sys, POINTS[:, :2]) == (1,)
-    assert lie.relative_degree(ca.SX(1.0), sys, POINTS[:, :2]) == (None,)
-    dec = lie.decoupling_matrix(x[0], sys, (2,))
+    assert lie.relative_degree(x[0], sys.f, [sys.G], x, POINTS[:, :2]) == (2,)
+    assert lie.relative_degree(x[1], sys.f, sys.G, x) == (1,)  # generic points
+    assert sys.relative_degree(ca.SX(1.0), POINTS[:, :2]) == (None,)
+    dec = sys.decoupling(x[0], (2,))
     p = POINTS[0, :2]
     assert _eval(dec.P, [x], p) == pytest.approx(-np.sin(p[0]))
     assert _eval(dec.E, [x], p) == pytest.approx(1.0)
@@ -126,7 +126,7 @@ def test_relative_degree_and_decoupling_of_double_integrator():
     for pt, tt in zip(POINTS[:, :2], RNG.uniform(0, 10, len(POINTS))):
         assert _eval(resid, [x, t], pt, tt) == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError):
-        lie.decoupling_matrix(x[0], sys, (None,))
+        sys.decoupling(x[0], (None,))
 
 
 def test_dynamic_feedback_linearisation_84_87():
@@ -134,8 +134,8 @@ def test_dynamic_feedback_linearisation_84_87():
     sys = lie.unicycle()
     eta = sys.x[:2]
     # without extension the decoupling matrix (79) is singular: ω does not appear
-    assert lie.relative_degree(eta, sys, POINTS) == (1, 1)
-    E0 = lie.decoupling_matrix(eta, sys, (1, 1)).E
+    assert sys.relative_degree(eta, POINTS) == (1, 1)
+    E0 = sys.decoupling(eta, (1, 1)).E
     assert all(abs(np.linalg.det(_eval(E0, [sys.x], p))) < 1e-12 for p in POINTS)
     dfl = lie.dynamic_feedback_linearisation(sys, eta, extend=[0], degrees=(2, 2))
     q, xi, u = sys.x, dfl.xi, dfl.u

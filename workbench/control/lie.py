@@ -75,6 +75,14 @@ class ControlAffine:
         """``f + G u`` for an input expression ``u`` (m, 1)."""
         return self.f + ca.mtimes(self.G, u)
 
+    def relative_degree(self, h, points=None, max_order: int | None = None, tol: float = 1e-9) -> tuple:
+        """:func:`relative_degree` of the outputs ``h`` of this system."""
+        return relative_degree(h, self.f, self.G, self.x, points, max_order, tol)
+
+    def decoupling(self, h, degrees) -> "Decoupling":
+        """:func:`decoupling_matrix` of the outputs ``h`` of this system."""
+        return decoupling_matrix(h, self.f, self.G, self.x, degrees)
+
 
 def lie_derivative(h, f, x, order: int = 1):
     """``L_f^k h`` (54): ``L_f^0 h = h``, ``L_f^k h = ∇(L_f^{k-1} h) f``.
@@ -182,27 +190,42 @@ def is_involutive(fields, x, points, tol: float = 1e-9) -> bool:
     return True
 
 
-def relative_degree(h, system: ControlAffine, points, max_order: int | None = None,
-                    tol: float = 1e-9) -> tuple:
-    """Relative degree ``r_i`` of each output row of ``h`` (66)-(67).
+def _input_matrix(g_list, n: int):
+    """``G = [g_1 … g_m]`` from a list of columns or an (n, m) matrix."""
+    if isinstance(g_list, (list, tuple)):
+        return ca.horzcat(*[_col(g) for g in g_list]) if g_list else ca.SX.zeros(n, 0)
+    return g_list
 
-    ``r_i`` is the least ``r`` with ``L_g L_f^{r-1} h_i ≠ 0`` (some ``g_j``), evaluated at
-    ``points`` (the relative degree is a property at a point; give the operating points, or generic
-    random ones).  An output whose input never appears up to ``max_order`` (default ``n``) has no
-    relative degree there: ``None``.
+
+def _generic_points(n: int) -> np.ndarray:
+    """16 seeded standard-normal points: 'generic' points for pointwise tests when none are given."""
+    return np.random.default_rng(0).standard_normal((16, n))
+
+
+def relative_degree(h, f, g_list, x, points=None, max_order: int | None = None, tol: float = 1e-9) -> tuple:
+    """Relative degree ``r_i`` of each output row of ``h`` for ``ẋ = f + Σ g_j u_j`` (66)-(67).
+
+    ``r_i`` is the least ``r`` with ``L_{g_j} L_f^{r-1} h_i ≠ 0`` for some j, evaluated at
+    ``points`` (P × n; the relative degree is a property at a point: give the operating points,
+    default 16 seeded random ones, i.e. generic points).  An output whose input never appears up
+    to ``max_order`` (default n) has no relative degree there: ``None``.
+    ``ControlAffine.relative_degree(h, points)`` is the same for a system object.
     """
     h = _col(h)
-    max_order = system.n if max_order is None else max_order
+    n = x.shape[0]
+    G = _input_matrix(g_list, n)
+    points = _generic_points(n) if points is None else points
+    max_order = n if max_order is None else max_order
     degrees = []
     for i in range(h.shape[0]):
         r_i = None
         Lfh = h[i]
         for r in range(1, max_order + 1):
-            row = ca.mtimes(ca.jacobian(Lfh, system.x), system.G)
-            if any(np.max(np.abs(v)) > tol for v in _numeric(row, system.x, points)):
+            row = ca.mtimes(ca.jacobian(Lfh, x), G)
+            if any(np.max(np.abs(v)) > tol for v in _numeric(row, x, points)):
                 r_i = r
                 break
-            Lfh = lie_derivative(Lfh, system.f, system.x)
+            Lfh = lie_derivative(Lfh, f, x)
         degrees.append(r_i)
     return tuple(degrees)
 
@@ -226,16 +249,17 @@ class Decoupling:
     degrees: tuple
 
 
-def decoupling_matrix(h, system: ControlAffine, degrees) -> Decoupling:
+def decoupling_matrix(h, f, g_list, x, degrees) -> Decoupling:
     """``P(x)`` and ``E(x)`` of (68) for given relative degrees (see :func:`relative_degree`)."""
     h = _col(h)
+    G = _input_matrix(g_list, x.shape[0])
     if len(degrees) != h.shape[0] or any(r is None or r < 1 for r in degrees):
         raise ValueError(f"need a relative degree >= 1 for each of the {h.shape[0]} outputs, got {degrees}")
     P, E = [], []
     for i, r in enumerate(degrees):
-        Lf = lie_derivative(h[i], system.f, system.x, r - 1)
-        E.append(ca.mtimes(ca.jacobian(Lf, system.x), system.G))
-        P.append(lie_derivative(Lf, system.f, system.x))
+        Lf = lie_derivative(h[i], f, x, r - 1)
+        E.append(ca.mtimes(ca.jacobian(Lf, x), G))
+        P.append(lie_derivative(Lf, f, x))
     return Decoupling(ca.vertcat(*P), ca.vertcat(*E), tuple(degrees))
 
 
@@ -396,7 +420,7 @@ def dynamic_feedback_linearisation(system: ControlAffine, eta, extend, degrees) 
     singular at ``ξ = 0`` (zero speed), as the thesis warns.
     """
     ext, xi = dynamic_extension(system, extend)
-    dec = decoupling_matrix(eta, ext, degrees)
+    dec = ext.decoupling(eta, degrees)
     if dec.E.shape[0] != dec.E.shape[1]:
         raise ValueError(f"decoupling matrix is {dec.E.shape}, not square: choose other outputs or extensions")
     u = ca.SX.sym("u", dec.E.shape[0])
