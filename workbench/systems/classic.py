@@ -19,7 +19,7 @@ and ``summary.json`` with ``"bounds"``: each analytic bound next to the value me
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 
@@ -263,7 +263,12 @@ def _profile(r: dict, n: int) -> ProfileSettings:
         raise InputError("profile.kind", f"unknown profile {kind!r}; known: {', '.join(_PROFILE_KEYS)}")
     V.no_unknown_keys(r, {"kind", *_PROFILE_KEYS[kind]}, "profile")
     b = V.number(r.get("b_sigma", 0.0), "profile.b_sigma")
-    need = lambda key: r[key] if key in r else (_ for _ in ()).throw(InputError(f"profile.{key}", "missing"))  # noqa: E731
+
+    def need(key: str):
+        if key not in r:
+            raise InputError(f"profile.{key}", "missing")
+        return r[key]
+
     if kind == "plane":
         return ProfileSettings(ProfileKind.PLANE, b, a_sigma=V.vector(need("a_sigma"), "profile.a_sigma", n))
     if kind == "quadratic":
@@ -279,7 +284,7 @@ def _profile(r: dict, n: int) -> ProfileSettings:
         c = V.matrix(need("c_sigma"), "profile.c_sigma", K, n)
         l = V.vector(need("l_sigma"), "profile.l_sigma", K, minimum=0, strict=True)  # noqa: E741
         return ProfileSettings(ProfileKind.GAUSSIAN, b, components=tuple(zip(A, c, l)))
-    settings = ProfileSettings(ProfileKind.EXPRESSION, expression=r.get("sigma") if "sigma" in r else need("sigma"))
+    settings = ProfileSettings(ProfileKind.EXPRESSION, expression=need("sigma"))
     settings.model(n)  # parse now: an unknown name is an error at load time
     return settings
 
@@ -569,7 +574,7 @@ class ClassicLoop:
         v = Z[:, N:].reshape(K, b.M, b.n) if b.order == 2 else None
         partial = ClassicResult(sc.name, sc.kind, b.n, b.M, sim.dt, sim.t_final, T, x, v, centre, e,
                                 extra.reshape(K, -1), {}, traj.status, traj.message, traj.wall_time_s, sc)
-        return ClassicResult(**{**partial.__dict__, "bounds": measure_bounds(partial)})
+        return replace(partial, bounds=measure_bounds(partial))
 
 
 def measure_bounds(r: ClassicResult) -> dict:
