@@ -155,3 +155,17 @@ def test_dynamic_feedback_linearisation_84_87():
         zdot = ca.mtimes(ca.jacobian(dfl.coordinates, qe), closed)
         zp = _eval(dfl.coordinates, [qe], p).ravel()
         np.testing.assert_allclose(_eval(zdot, [qe, u], p, up).ravel(), [zp[2], zp[3], up[0], up[1]], atol=1e-12)
+
+
+def test_chained_form_61_four_states_needs_depth_3():
+    """(61) with n = 4: g1 = [1, 0, z2, z3], g2 = [0, 1, 0, 0]; span{g1, g2, [g1,g2]} has rank 3 and
+    [g1, [g1, g2]] brings rank 4 (so the Lie-algebra rank condition needs depth 3)."""
+    z = ca.SX.sym("z", 4)
+    g1, g2 = ca.vertcat(1, 0, z[1], z[2]), ca.vertcat(0, 1, 0, 0)
+    pts = RNG.uniform(-2, 2, (20, 4))
+    assert lie.accessibility_rank([g1, g2], z, pts, depth=2).rank == 3
+    res = lie.accessibility_rank([g1, g2], z, pts, depth=3)
+    assert res.rank == 4 and "[g1,[g1,g2]]" in res.labels
+    # [g1, g2] = -e3 and [g1, [g1, g2]] = e4 (closed forms with the convention of (56)/(60))
+    np.testing.assert_allclose(_eval(lie.lie_bracket(g1, g2, z), [z], pts[0]).ravel(), [0, 0, -1, 0], atol=TOL)
+    np.testing.assert_allclose(_eval(lie.ad(g1, g2, z, 2), [z], pts[0]).ravel(), [0, 0, 0, 1], atol=TOL)
