@@ -130,25 +130,90 @@ def _dual_block(Bs: np.ndarray, nus: np.ndarray) -> np.ndarray | None:
     return np.einsum("ki,ki->k", nus, y) / np.maximum(1.0, l1)
 
 
+#: largest number of facet normals C(N, k-1) for which :func:`u_lp_facets` is used
+MAX_FACETS = 4096
+
+
+def _facet_normals(Bs: np.ndarray, combos: np.ndarray) -> np.ndarray:
+    """Normals of the hyperplanes spanned by k-1 columns of each B: generalised cross products.
+
+    ``Bs`` (K, k, N), ``combos`` (F, k-1) column indices -> (K, F, k), the i-th entry
+    (-1)^i det(G without row i), G the k × (k-1) matrix of the chosen columns.
+    """
+    K, k, _ = Bs.shape
+    G = Bs[:, :, combos]  # (K, k, F, k-1)
+    G = np.transpose(G, (0, 2, 1, 3))  # (K, F, k, k-1)
+    normals = np.empty(G.shape[:2] + (k,))
+    for i in range(k):
+        rows = [r for r in range(k) if r != i]
+        if k == 4:  # 3 × 3 minors as triple products (much faster than batched LU)
+            a, b, c = G[:, :, rows[0]], G[:, :, rows[1]], G[:, :, rows[2]]
+            det = (a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
+                   - a[..., 1] * (b[..., 0] * c[..., 2] - b[..., 2] * c[..., 0])
+                   + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0]))
+        else:
+            det = np.linalg.det(G[:, :, rows])
+        normals[..., i] = (-1) ** i * det
+    return normals
+
+
+def u_lp_facets(Bs, nus) -> np.ndarray:
+    """Exact u_lp at many instants of full-row-rank B, vectorised: the gauge of ν with respect to
+    the zonotope Z = B[-1, 1]^N.
+
+    Every facet of Z has a normal w orthogonal to k-1 columns of B, and the support of Z in
+    direction w is h(w) = Σ_j |b_jᵀw|, so ``u_lp = max_w |wᵀν| / h(w)`` over those normals
+    (C(N, k-1) of them).  For the thesis's swarm (k = 4, N = 12) that is 220 normals per instant,
+    far cheaper than one LP each.  Instants where every normal vanishes (rank-deficient B) get nan.
+    """
+    from itertools import combinations
+
+    Bs = np.asarray(Bs, float)
+    nus = np.asarray(nus, float)
+    K, k, N = Bs.shape
+    combos = np.array(list(combinations(range(N), k - 1)), dtype=int)
+    out = np.full(K, np.nan)
+    step = max(1, int(2e6 // max(1, len(combos) * k * k)))
+    for start in range(0, K, step):
+        B, nu = Bs[start : start + step], nus[start : start + step]
+        w = _facet_normals(B, combos)  # (K', F, k)
+        scale = np.linalg.norm(w, axis=2, keepdims=True)
+        w = w / np.where(scale > 0, scale, 1.0)
+        h = np.abs(np.matmul(w, B)).sum(axis=2)  # (K', F)
+        num = np.abs(np.matmul(w, nu[:, :, None])[..., 0])
+        valid = (scale[..., 0] > 1e-12 * np.linalg.norm(B, axis=(1, 2))[:, None]) & (h > 0)
+        ratio = np.where(valid, num / np.where(valid, h, 1.0), -np.inf)
+        best = ratio.max(axis=1)
+        out[start : start + step] = np.where(np.isfinite(best), best, np.nan)
+    return out
+
+
 def u_lp_many(Bs, nus, chunk: int = CHUNK) -> np.ndarray:
     """u_lp at many instants: ``Bs`` (K, k, N), ``nus`` (K, k) -> (K,) values.
 
-    Instants where B has full row rank (the dual is then bounded) are solved in stacked dual
-    LPs of ``chunk`` instants; the others (zero rows, rank deficiency) one by one as in
-    :func:`u_lp`.
+    Instants where B has full row rank are solved by facet enumeration (:func:`u_lp_facets`) when
+    B has few columns, else in stacked dual LPs of ``chunk`` instants; the others (zero rows, rank
+    deficiency) one by one as in :func:`u_lp`.
     """
+    from math import comb
+
     Bs = np.asarray(Bs, float)
     nus = np.asarray(nus, float)
     K = Bs.shape[0]
     out = np.full(K, np.nan)
+    if K == 0:
+        return out
     norms = np.linalg.norm(Bs, axis=2)
-    regular = []
-    for i in range(K):
-        if np.all(norms[i] > ROW_TOLERANCE) and np.linalg.matrix_rank(Bs[i]) == Bs.shape[1]:
-            regular.append(i)
-        else:
-            out[i] = u_lp(Bs[i], nus[i])
-    regular = np.asarray(regular, dtype=int)
+    k, N = Bs.shape[1], Bs.shape[2]
+    ranks = np.linalg.matrix_rank(Bs) if K else np.zeros(0, int)
+    full = np.all(norms > ROW_TOLERANCE, axis=1) & (ranks == k)
+    for i in np.flatnonzero(~full):
+        out[i] = u_lp(Bs[i], nus[i])
+    regular = np.flatnonzero(full)
+    if regular.size and comb(N, k - 1) <= MAX_FACETS:
+        vals = u_lp_facets(Bs[regular], nus[regular])
+        out[regular] = vals
+        regular = regular[np.isnan(vals)]  # numerically degenerate: the LP decides
     for start in range(0, len(regular), chunk):
         idx = regular[start : start + chunk]
         vals = _dual_block(Bs[idx], nus[idx])

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
 from workbench.feasibility.settings import FeasibilitySettings
-from workbench.feasibility.window import lp_max, probe_feasible
+from workbench.feasibility.window import lp_floor, lp_max, probe_feasible
 from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
 OK = "ok"
@@ -65,13 +65,28 @@ def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):
     return from_dict(raw, name=settings.scenario_name)
 
 
-def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
-    """Compute one grid point (a picklable top-level function, run in a worker)."""
+#: one closed loop per worker process and settings: the grid points differ only in T_des, J_des,
+#: which are parameters of the step (so a compiled step is built once and serves every point)
+_LOOPS: dict = {}
+
+
+def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
     from workbench.simulation.closed_loop import ClosedLoop
 
+    key = (settings.scenario_json, settings.compile)
+    loop = _LOOPS.get(key)
+    if loop is None or not loop.set_targets(T_des, J_des):
+        loop = ClosedLoop(point_scenario(settings, T_des, J_des), compile=settings.compile)
+        _LOOPS.clear()
+        _LOOPS[key] = loop
+    return loop
+
+
+def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
+    """Compute one grid point (a picklable top-level function, run in a worker)."""
     started = time.perf_counter()
-    scenario = point_scenario(settings, T_des, J_des)
-    loop = ClosedLoop(scenario, compile=settings.compile)
+    loop = _loop_for(settings, T_des, J_des)
+    scenario = loop.scenario
     engine = loop.engine
     N = engine.N
     sim = scenario.simulation
@@ -97,7 +112,7 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     pinv = window(s_ss, k_ss, n_steps, math.inf, False)
     pinv_ok = pinv.status is not RunStatus.DIVERGED
     u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
-    floor = lp_max(pinv, rtol) if pinv_ok else None
+    floor = lp_floor(pinv) if pinv_ok else None
     final: dict[str, Trajectory] = {}
     pinv_feasible = pinv_ok and probe_feasible(pinv, rtol)
     if pinv_feasible:
@@ -119,7 +134,7 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     u_tr = None
     if k_ss > 0:
         tr_upper = ref if settings.allowed_transient_bound == upper else window(s0, 0, k_ss, upper, False)
-        tr_floor = lp_max(tr_upper, rtol) or 0.0
+        tr_floor = lp_floor(tr_upper) or 0.0
 
         def transient_probe(U: float):
             r = window(s0, 0, k_ss, U, True, record=False)

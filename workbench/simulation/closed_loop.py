@@ -56,6 +56,16 @@ class ClosedLoop:
         self.bounds = bound_schedule(scenario)
         self.p = self.engine.p
 
+    def set_targets(self, T_des: float, J_des: float) -> bool:
+        """Point this loop at other constant targets without rebuilding it (they are parameters of
+        the step); False if the scenario's targets are not constant (then build a new loop)."""
+        slots = self.swarm.target_slots
+        if set(slots) != {"T_des", "J_des"}:
+            return False
+        self.engine.p[slots["T_des"]] = float(T_des)
+        self.engine.p[slots["J_des"]] = float(J_des)
+        return True
+
     # ------------------------------------------------------------------ numbers only from here
     def initial_state(self) -> np.ndarray:
         """The plant state z(0) = [vec(x0); vec(v0)] (Table 11 for thesis-3.4)."""

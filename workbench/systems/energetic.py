@@ -11,7 +11,7 @@ one compiled library.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -37,6 +37,9 @@ class EnergeticSwarm:
         ``(z, t, p) -> (centre, centre_des, T, T_des, J, J_des, rho)``, (95)-(101) and the targets.
     z0 : ndarray
         Initial state (Table 11 for thesis-3.4).
+    target_slots : dict
+        Where constant targets sit in p (``"T_des"``, ``"J_des"`` -> index): one system then
+        serves every (T_des, J_des) of the feasibility map.
     """
 
     system: System
@@ -44,6 +47,7 @@ class EnergeticSwarm:
     controller: VirtualController
     outputs: ca.Function
     z0: np.ndarray
+    target_slots: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -111,7 +115,9 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
         outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
         controller = build_virtual_controller(scenario, model, outputs, t,
                                               ca.vertcat(*extra) if extra else None)
-        p_value = np.concatenate([parameter_vector(model, scenario), np.asarray(values, float)])
+        base = parameter_vector(model, scenario)
+        p_value = np.concatenate([base, np.asarray(values, float)])
+        slots = {name: base.size + i for i, name in enumerate(n for n in ("T_des", "J_des") if targets[n] is not None)}
         T_des = targets["T_des"] if targets["T_des"] is not None else tg.temperature.symbolic(t)
         J_des = targets["J_des"] if targets["J_des"] is not None else tg.potential.symbolic(t)
     else:
@@ -121,6 +127,7 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
         if controller.parameters.numel() != p_value.size:
             raise ValueError("a custom controller with extra parameters needs their values: build the system by hand")
         T_des, J_des = scenario.targets.temperature.symbolic(t), scenario.targets.potential.symbolic(t)
+        slots = {}
     n, M = model.n, model.M
     p = controller.parameters
     z = ca.SX.sym("z", 2 * n * M)
@@ -147,7 +154,7 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
                     allocation=AllocationProblem(virtual, scenario.weights()))
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
-    return EnergeticSwarm(system, model, controller, outputs, z0)
+    return EnergeticSwarm(system, model, controller, outputs, z0, slots)
 
 
 # ----------------------------------------------------------------------------- large swarms
@@ -219,7 +226,9 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
             values.append(const)
     outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
     controller = build_virtual_controller(scenario, model, outputs, t, ca.vertcat(*extra) if extra else None)
-    p_model = np.concatenate([parameter_vector(model, scenario), np.asarray(values, float)])
+    base = parameter_vector(model, scenario)
+    p_model = np.concatenate([base, np.asarray(values, float)])
+    slots = {name: base.size + i for i, name in enumerate(n for n in ("T_des", "J_des") if targets[n] is not None)}
     inter = scenario.interaction
     aux = None
     if inter.cutoff is not None:
@@ -269,7 +278,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
                     allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux)
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
-    return EnergeticSwarm(system, model, controller, out_fn, z0)
+    return EnergeticSwarm(system, model, controller, out_fn, z0, slots)
 
 
 def _all_pairs(x, family, params):
