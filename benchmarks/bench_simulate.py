@@ -1,9 +1,13 @@
-"""Closed-loop steps per second of thesis-3.4 for each allocation.
+"""The closed-loop engine on thesis-3.4: run time per case, interpreted and JIT-compiled, against a
+hand-written numpy + DAQP loop; and a 1000-agent swarm.
 
-Usage: python benchmarks/bench_simulate.py [--repeats 5] [--t-final 5]
+Usage: python benchmarks/bench_simulate.py [--repeats 5] [--t-final 20] [--quick]
 
-Each case is set up once (Functions and solvers built: the setup time is reported separately)
-and run ``--repeats`` times; the median wall time of ``ClosedLoop.run`` gives steps/s.
+Each case is set up once (Functions built; with JIT compiled or loaded from the disk cache --
+setup is reported separately) and run ``--repeats`` times; the median of ``wall_time_s`` (the
+run itself) is reported, with µs per step.  The numpy + DAQP loop (benchmarks/reference_loop.py,
+the same model and controller formulas, DAQP through its own Python API) is timed in the same
+run; ratios are against it.
 """
 
 from __future__ import annotations
@@ -17,41 +21,67 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from machine import describe  # noqa: E402
+from reference_loop import ReferenceLoop  # noqa: E402
 
 from workbench.config.scenario import load_scenario  # noqa: E402
+from workbench.config.settings import Compile  # noqa: E402
 from workbench.simulation import ClosedLoop  # noqa: E402
 
+SAT = {"allocation.method": "saturated", "allocation.solver": "dual"}
 CASES = [
     ("pinv (145)", {"allocation.method": "pinv"}),
-    ("saturated (146), U = 1e3 (never binds)", {"allocation.method": "saturated", "allocation.u_max": 1e3}),
-    ("saturated (146), U = 25 (Table 13)", {"allocation.method": "saturated", "allocation.u_max": 25.0}),
-    ("saturated (146), U = 15 (binds, feasible)", {"allocation.method": "saturated", "allocation.u_max": 15.0}),
-    ("saturated (146), U = 5 (infeasible, best effort)", {"allocation.method": "saturated", "allocation.u_max": 5.0}),
-    ("saturated (146) with IPOPT, U = 15", {"allocation.method": "saturated", "allocation.u_max": 15.0,
-                                            "allocation.solver": "ipopt"}),
+    ("saturated (146) dual, U = 40 (never binds)", {**SAT, "allocation.u_max": 40.0}),
+    ("saturated (146) dual, U = 25 (Table 13)", {**SAT, "allocation.u_max": 25.0}),
+    ("saturated (146) dual, U = 15 (binds, some best effort)", {**SAT, "allocation.u_max": 15.0}),
+    ("saturated (146) dual, U = 5 (best effort every step)", {**SAT, "allocation.u_max": 5.0}),
 ]
+REFERENCE = [("saturated (146) qpOASES reference path, U = 40", {**SAT, "allocation.solver": "qpoases",
+                                                                   "allocation.u_max": 40.0})]
+
+
+def _case(name, over, t_final, compile, repeats):
+    sc = load_scenario("thesis-3.4", {"simulation.t_final": t_final, **over})
+    t0 = time.perf_counter()
+    loop = ClosedLoop(sc, compile=compile)
+    setup = time.perf_counter() - t0
+    times = [loop.run().wall_time_s for _ in range(repeats)]
+    return setup, statistics.median(times), sc.simulation.n_steps
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--t-final", type=float, default=5.0)
+    ap.add_argument("--t-final", type=float, default=20.0)
+    ap.add_argument("--quick", action="store_true", help="2 s horizons, 3 repeats, no 1000-agent case")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.repeats, args.t_final = 3, 2.0
     print(f"machine: {describe()}")
-    print(f"thesis-3.4, dt = 1e-3, t_final = {args.t_final:g} s, median of {args.repeats} runs")
-    print(f"{'case':52s} {'setup [s]':>10s} {'run [s]':>9s} {'steps/s':>10s} {'vs pinv':>8s}")
-    base = None
-    for name, over in CASES:
-        sc = load_scenario("thesis-3.4", {"simulation.t_final": args.t_final, **over})
+    print(f"thesis-3.4, dt = 1e-3, t_final = {args.t_final:g} s, median of {args.repeats} runs (wall_time_s)")
+    ref_times = []
+    loop = ReferenceLoop(40.0)
+    for _ in range(max(1, min(3, args.repeats))):
         t0 = time.perf_counter()
-        loop = ClosedLoop(sc)
+        loop.run(args.t_final)
+        ref_times.append(time.perf_counter() - t0)
+    ref = statistics.median(ref_times)
+    n = int(round(args.t_final / 1e-3))
+    print(f"{'numpy + DAQP loop, U = 40 (benchmarks/reference_loop.py)':58s} {'':>9s} {ref:9.3f} s "
+          f"{ref / n * 1e6:8.2f} µs/step")
+    print(f"{'case':58s} {'setup':>9s} {'run':>11s} {'per step':>13s} {'vs numpy+DAQP':>14s}")
+    for compile in (Compile.NONE, Compile.JIT):
+        for name, over in CASES + (REFERENCE if compile is Compile.NONE else []):
+            setup, med, steps = _case(name, over, args.t_final, compile, args.repeats)
+            print(f"{name + ' [' + compile.value + ']':58s} {setup:8.2f}s {med:9.4f} s {med / steps * 1e6:8.2f} µs/step "
+                  f"{ref / med:12.1f}x", flush=True)
+    if not args.quick:
+        t0 = time.perf_counter()
+        sc = load_scenario("swarm-1000", {"simulation.t_final": 1.0})
+        big = ClosedLoop(sc, compile=Compile.JIT)
         setup = time.perf_counter() - t0
-        times = [loop.run().wall_time_s for _ in range(args.repeats)]
-        med = statistics.median(times)
-        rate = sc.simulation.n_steps / med
-        base = base or rate
-        print(f"{name:52s} {setup:10.3f} {med:9.3f} {rate:10.0f} {rate / base:8.2f}")
-        sys.stdout.flush()
+        r = big.run()
+        print(f"swarm-1000 (M = 1000, cut-off 3), 1 s at dt = 1e-3, JIT kernel: load + setup {setup:.1f} s, "
+              f"run {r.wall_time_s:.1f} s, total {setup + r.wall_time_s:.1f} s, status {r.status.value}")
     return 0
 
 

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-QUICK = {"bench_simulate.py": ["--repeats", "3", "--t-final", "2"], "bench_feasibility.py": ["--quick"],
+QUICK = {"bench_simulate.py": ["--quick"], "bench_feasibility.py": ["--quick"],
          "bench_identify.py": []}
 
 
