@@ -15,7 +15,7 @@ needs a diagonal W); ``AllocationOutcome.solver`` says which solver ran.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from functools import lru_cache
 
@@ -86,22 +86,29 @@ class AllocationOutcome:
 #: above this many variables the dual Function is built from MX (vector operations)
 MX_THRESHOLD = 400
 #: iteration settings of the numeric entry point: more than inside a closed-loop step
-NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_passes=3, residual_iterations=10)
+NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15)
+
+
+#: Newton iterations of the first, stage-A-only call (see :func:`allocate`)
+FIRST_TRY_ITERATIONS = 10
 
 
 @lru_cache(maxsize=32)
-def dual_function(k: int, N: int, options: DualOptions = NUMERIC_OPTIONS) -> ca.Function:
-    """``dual(B, nu, lower, upper, w_inv, warm) -> (u, warm, multipliers, iterations, converged,
-    feasible, residual)``, built once per (k, N, options)."""
+def dual_function(k: int, N: int, options: DualOptions = NUMERIC_OPTIONS, jit: bool = False) -> ca.Function:
+    """``dual(B, nu, lower, upper, w_inv, warm) -> (u, warm_out, multipliers, iterations, converged,
+    feasible, residual)``, built once per (k, N, options, jit): SX for N ≤ MX_THRESHOLD, else MX.
+
+    ``jit=True`` compiles it with the machine's C compiler through CasADi (seconds, once)."""
     sym = ca.SX if N <= MX_THRESHOLD else ca.MX
     B = sym.sym("B", k, N)
     nu, lo, up, wi = sym.sym("nu", k), sym.sym("lower", N), sym.sym("upper", N), sym.sym("w_inv", N)
     warm = sym.sym("warm", warm_size(k))
     r = dual_allocation(B, nu, lo, up, wi, warm, options)
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
     return ca.Function("dual_allocation", [B, nu, lo, up, wi, warm],
                        [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
                        ["B", "nu", "lower", "upper", "w_inv", "warm"],
-                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"])
+                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
 
 
 @lru_cache(maxsize=8)
@@ -155,7 +162,7 @@ def _weights(weights, N):
 
 
 def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
-             options: DualOptions = NUMERIC_OPTIONS) -> AllocationOutcome:
+             options: DualOptions = NUMERIC_OPTIONS, jit: bool = False) -> AllocationOutcome:
     """Solve the saturated allocation (146) for one instant.
 
     Parameters
@@ -173,6 +180,13 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         ``AllocationOutcome.warm_start`` of a previous call (dual only; ignored otherwise).
     options : DualOptions
         Iteration settings of the dual solver.
+    jit : bool
+        Compile the dual solver's Functions with the C compiler (once per size; dual only).
+
+    The dual solver is called in two steps from Python: first stage A alone (``(146)`` itself,
+    ``FIRST_TRY_ITERATIONS`` Newton iterations); only if that does not meet (146) the full
+    solver (stages A, B, C of :mod:`~workbench.allocation.dual`) from the same warm start.
+    Both give the answer of the full solver: stage A is its first stage.
     """
     solver = _solver(method)
     B = np.asarray(B, dtype=float)
@@ -206,8 +220,13 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         warm = np.zeros(warm_size(k)) if warm_start is None else np.asarray(warm_start, float).reshape(-1)
         if warm.size != warm_size(k):
             raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
-        out = dual_function(k, N, options)(B, nu, lo, up, 1.0 / w, warm)
+        first = replace(options, best_effort=False, max_iterations=min(FIRST_TRY_ITERATIONS, options.max_iterations))
+        args = (B, nu, lo, up, 1.0 / w, warm)
+        out = dual_function(k, N, first, jit)(*args)
         u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
+        if not (conv[0] and feas[0]):
+            out = dual_function(k, N, options, jit)(*args)
+            u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
         status = (AllocationStatus.OPTIMAL if feas[0] else
                   AllocationStatus.BEST_EFFORT if conv[0] else AllocationStatus.MAX_ITERATIONS)
         return AllocationOutcome(u, float(res[0]), status, int(iters[0]), lam, warm_out, solver)

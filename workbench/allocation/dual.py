@@ -62,7 +62,7 @@ from λ = 0 is the pseudo-inverse (145) when 0 is inside the box).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -71,6 +71,8 @@ from workbench.errors import InputError
 
 #: rows of B with a norm at most this are treated as zero (as in pseudo_inverse)
 ROW_TOLERANCE = 1e-12
+#: rounding of F relative to g·‖λ‖ (u is computed from Bᵀλ): part of the convergence test
+_ROUNDING = 1e-14
 #: numbers of warm-start blocks of k values: λ of (146), μ of the proximal passes
 WARM_BLOCKS = 2
 
@@ -78,12 +80,6 @@ WARM_BLOCKS = 2
 def warm_size(k: int) -> int:
     """Length of the warm-start vector of :func:`dual_allocation` for a B with k rows."""
     return WARM_BLOCKS * int(k)
-
-
-def _default_steps() -> tuple[float, ...]:
-    # halving near the Newton step, then wider apart: a nearly singular B D W⁻¹Bᵀ (few free
-    # components) gives a step many times too long
-    return (1.0, 0.5, 0.25, 0.125, 2.0**-5, 2.0**-7, 2.0**-10, 2.0**-14, 2.0**-19)
 
 
 @dataclass(frozen=True)
@@ -106,42 +102,46 @@ class DualOptions:
         δ₀, the least Levenberg–Marquardt term relative to the Gram scale.
     lm_factor : float
         ρ, the term of δ proportional to ‖F‖/(1 + ‖ν‖).
-    proximal_weight : float
-        ε of stage B relative to the Gram scale.
-    step_sizes : tuple of float
-        Candidate steps of the line search, largest first.
-    armijo : float
-        σ of Armijo's test.
+    residual_weights : tuple of float
+        ε of the proximal passes of stage B, relative to the Gram scale (one pass each).
+    line_search_bisections : int
+        Bisections of the line search (on a log scale between min_step and max_step).
+    min_step, max_step : float
+        Range of the line search.
+    best_effort : bool
+        Build stages B and C (the best effort of an infeasible (146)).  False: stage A alone,
+        whose u is returned (clipped, not converged) when (146) is infeasible.
     """
 
     max_iterations: int = 20
-    residual_passes: int = 3
-    residual_iterations: int = 8
+    residual_iterations: int = 12
     tolerance: float = 1e-12
     feasibility_tolerance: float = 1e-8
     regularisation: float = 1e-12
     lm_factor: float = 1e-3
-    proximal_weight: float = 1e-6
-    step_sizes: tuple[float, ...] = field(default_factory=_default_steps)
-    armijo: float = 1e-4
+    residual_weights: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+    line_search_bisections: int = 8
+    min_step: float = 2.0**-30
+    max_step: float = 4.0
+    best_effort: bool = True
 
     def __post_init__(self):
-        for name in ("max_iterations", "residual_passes", "residual_iterations"):
+        for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise InputError(f"options.{name}", f"must be an integer >= 1, got {value!r}")
-        for name in ("tolerance", "feasibility_tolerance", "regularisation", "proximal_weight"):
+        for name in ("tolerance", "feasibility_tolerance", "regularisation", "min_step", "max_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
                 raise InputError(f"options.{name}", f"must be a number > 0, got {value!r}")
+        if not self.min_step < 1 < self.max_step:
+            raise InputError("options.min_step", "need min_step < 1 < max_step")
         if not (0 <= self.lm_factor):
             raise InputError("options.lm_factor", f"must be >= 0, got {self.lm_factor!r}")
-        if not (0 < self.armijo < 0.5):
-            raise InputError("options.armijo", f"must be in (0, 0.5), got {self.armijo!r}")
-        steps = tuple(float(s) for s in self.step_sizes)
-        if not steps or any(not (0 < s <= 1) for s in steps) or list(steps) != sorted(steps, reverse=True):
-            raise InputError("options.step_sizes", "must be decreasing numbers in (0, 1]")
-        object.__setattr__(self, "step_sizes", steps)
+        weights = tuple(float(e) for e in self.residual_weights)
+        if not weights or any(not (e > 0) for e in weights):
+            raise InputError("options.residual_weights", "must be one or more numbers > 0")
+        object.__setattr__(self, "residual_weights", weights)
 
 
 @dataclass(frozen=True)
@@ -196,67 +196,102 @@ def _clip(z, lower, upper):
     return ca.fmin(ca.fmax(z, lower), upper)
 
 
-def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps=0.0, centre=None):
-    """``iterations`` frozen-after-convergence Newton steps on F(λ) = B u(λ) − target + ελ.
+def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps=None, centre=None):
+    """``iterations`` frozen-after-convergence Newton steps on F(λ) = B u(λ) − target + ε⊙λ.
 
-    The Levenberg–Marquardt term scales with the least curvature the dual is known to have: g
-    (the Gram scale) for ε = 0, ε itself for the proximal passes (there the multipliers are
-    ≈ −r/ε and a δ ≫ ε would shrink every step to δ/ε of what is needed).
+    ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
+    ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
+    δ ≫ ε would shrink every step to δ/ε of what is needed).
 
     Returns (λ, u(λ), iterations before convergence, converged).
     """
-    B, lo, up, w_inv, w = data.B, data.lower, data.upper, data.w_inv, data.w
-    k = data.k
+    B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + ca.norm_2(target)
-    tol = options.tolerance * scale
-    eye = ca.DM.eye(k)
+    tol0 = options.tolerance * scale
+    curvature = data.gscale if eps is None else ca.mmin(eps)
+    eps_v = 0.0 if eps is None else eps
+
+    def z_of(s):
+        return s * w_inv if centre is None else centre + s * w_inv
 
     def evaluate(lam):
         s = ca.mtimes(B.T, lam)
-        z = s * w_inv if centre is None else centre + s * w_inv
+        z = z_of(s)
         u = _clip(z, lo, up)
-        F = ca.mtimes(B, u) - target + eps * lam
-        return s, z, u, F
-
-    def phi_terms(s, u):
-        du = u if centre is None else u - centre
-        return 0.5 * w * du * du - s * u
-
-    def q_of(s, u, lam):
-        return ca.sum1(phi_terms(s, u)) + ca.dot(lam, target) - 0.5 * eps * ca.dot(lam, lam)
+        return s, z, u, ca.mtimes(B, u) - target + eps_v * lam
 
     count = 0
-    for _ in range(iterations):
-        s, z, u, F = evaluate(lam)
-        nF = ca.norm_2(F)
-        done = nF <= tol
-        free = (z > lo) * (z < up)
-        curvature = data.gscale if centre is None else eps
-        delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-        J = ca.mtimes(B * ca.repmat((free * w_inv).T, k, 1), B.T) + (eps + delta) * eye
-        d = ca.solve(J, -F)
-        g = ca.mtimes(B.T, d)
-        terms = phi_terms(s, u)
-        q0 = ca.sum1(terms) + ca.dot(lam, target) - 0.5 * eps * ca.dot(lam, lam)
-        slack = 1e-12 * (ca.sum1(ca.fabs(terms)) + ca.fabs(ca.dot(lam, target)) + 0.5 * eps * ca.dot(lam, lam) + 1.0)
-        slope = -ca.dot(d, F)
-        # the largest step passing Armijo's test; if none does, the best candidate if it
-        # increases q at all, else no step
-        t_armijo, t_best, q_best = 0.0, 0.0, q0 + slack
-        for t in reversed(options.step_sizes):
-            st = s + t * g
-            zt = st * w_inv if centre is None else centre + st * w_inv
-            qt = q_of(st, _clip(zt, lo, up), lam + t * d)
-            t_armijo = ca.if_else(qt >= q0 + options.armijo * t * slope - slack, t, t_armijo)
-            better = qt > q_best
-            t_best = ca.if_else(better, t, t_best)
-            q_best = ca.if_else(better, qt, q_best)
-        t_sel = ca.if_else(t_armijo > 0, t_armijo, t_best)
-        lam = ca.if_else(done, lam, lam + t_sel * d)
-        count = count + (1 - done)
     s, z, u, F = evaluate(lam)
-    converged = ca.norm_2(F) <= tol
+    for _ in range(iterations):
+        nF = ca.norm_2(F)
+        done = nF <= tol0 + _ROUNDING * data.gscale * ca.norm_2(lam)
+        free = (z > lo) * (z < up)
+        delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
+        J = ca.mtimes(B * ca.repmat((free * w_inv).T, data.k, 1), B.T) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
+        d = _spd_solve(J, -F, data.k)
+        g = ca.mtimes(B.T, d)
+        t = _line_search(g, d, s, lam, target, eps_v, z_of, lo, up, F, options)
+        lam = ca.if_else(done, lam, lam + t * d)
+        s = ca.if_else(done, s, s + t * g)
+        z = z_of(s)
+        u = _clip(z, lo, up)
+        F = ca.mtimes(B, u) - target + eps_v * lam
+        count = count + (1 - done)
+    converged = ca.norm_2(F) <= tol0 + _ROUNDING * data.gscale * ca.norm_2(lam)
     return lam, u, count, converged
+
+
+def _spd_solve(J, b, k: int):
+    """Solve J x = b for a small SPD J by a Cholesky factorisation written out entry by entry
+    (identical on SX, MX and DM, and expandable: no linear-solver plugin)."""
+    L = [[None] * k for _ in range(k)]
+    for j in range(k):
+        acc = J[j, j] - sum(L[j][m] * L[j][m] for m in range(j)) if j else J[j, j]
+        L[j][j] = ca.sqrt(acc)
+        for i in range(j + 1, k):
+            acc = J[i, j] - sum(L[i][m] * L[j][m] for m in range(j)) if j else J[i, j]
+            L[i][j] = acc / L[j][j]
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[i] - sum(L[i][m] * y[m] for m in range(i))) / L[i][i] if i else b[i] / L[i][i]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i] if i < k - 1 else y[i] / L[i][i]
+    return ca.vertcat(*x)
+
+
+def _line_search(g, d, s, lam, target, eps_v, z_of, lo, up, F, options: DualOptions):
+    """Step t along d maximising ψ(t) = q(λ + t d), branch-free.
+
+    ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
+    (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
+    strong Wolfe curvature test); otherwise the root of ψ' is bracketed by bisection on a
+    logarithmic scale between ``min_step`` and ``max_step`` and interpolated linearly (ψ' is
+    piecewise linear).  Landing near the maximiser (rather than backtracking from a step that
+    can be many orders too long when few components are free) is what makes the iteration
+    robust for the ill-conditioned proximal passes.
+    """
+    td = ca.dot(d, target)
+    a = ca.dot(eps_v * d, lam)
+    b = ca.dot(eps_v * d, d)
+
+    def dpsi(t):
+        return td - ca.dot(g, _clip(z_of(s + t * g), lo, up)) - a - t * b
+
+    d0 = -ca.dot(d, F)
+    t_lo, t_hi = options.min_step, options.max_step
+    p_lo, p_hi = dpsi(t_lo), dpsi(t_hi)
+    tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
+    for _ in range(options.line_search_bisections):
+        tm = ca.sqrt(tl * th)
+        pm = dpsi(tm)
+        up_ = pm >= 0
+        tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
+        th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
+    t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
+    t = ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
+    p1 = dpsi(1.0)
+    return ca.if_else(ca.fabs(p1) <= 0.1 * d0, 1.0, t)
 
 
 def _unit_rows(B, nu):
@@ -297,23 +332,34 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 
     # A: (146) itself
     lam_a, u_a, it_a, conv_a = _newton(data, nus, lam0, options.max_iterations, options)
-    # B: least residual by proximal passes
-    eps = options.proximal_weight * data.gscale
+    if not options.best_effort:
+        return _result(B, nu, lower, upper, u_a, lam_a, ca.vertcat(lam_a, mu0), it_a, conv_a, scale, options)
+    # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
+    # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
+    n2 = ca.sum2(B * B) * (scale > 0)
+    omega = ca.if_else(scale > 0, ca.mmax(n2) / ca.fmax(n2, 1e-300), 1.0)
     centre = ca.DM.zeros(N, 1)
-    mu, it_b, conv_b = mu0, 0, 1
-    for _ in range(options.residual_passes):
-        mu, u_b, it_pass, conv_b = _newton(data, nus, mu, options.residual_iterations, options, eps, centre)
+    y, it_b, conv_b = mu0, 0, 1
+    for weight in options.residual_weights:
+        eps = weight * data.gscale * omega
+        mu, u_b, it_pass, conv_b = _newton(data, nus, y / eps, options.residual_iterations, options, eps, centre)
         centre = u_b
+        y = eps * mu
         it_b = it_b + it_pass
     p_hat = ca.mtimes(Bs, u_b)
     # C: least energy among the least-residual inputs
     lam_c, u_c, it_c, conv_c = _newton(data, p_hat, lam0, options.max_iterations, options)
 
-    u = ca.if_else(conv_a, u_a, u_c)
+    # if C did not converge, B's least-residual u (right residual, not the least energy)
+    u = ca.if_else(conv_a, u_a, ca.if_else(conv_c, u_c, u_b))
     lam = ca.if_else(conv_a, lam_a, lam_c)
-    warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, mu))
+    warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, y))
     iterations = ca.if_else(conv_a, it_a, it_a + it_b + it_c)
     converged = ca.if_else(conv_a, 1, conv_b * conv_c)
+    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options)
+
+
+def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options) -> DualAllocation:
     residual = ca.norm_2(ca.mtimes(B, u) - nu)
     feasible = residual <= options.feasibility_tolerance * ca.fmax(1.0, ca.norm_2(nu))
     finite_lo = ca.if_else(lower > -ca.inf, ca.fabs(lower), 0.0)

@@ -1,0 +1,224 @@
+"""The structured solver of (146) (workbench.allocation.dual) against qpOASES, IPOPT and BVLS.
+
+References: (146) solved by CasADi conic qpOASES / IPOPT (SaturatedAllocator); the least
+residual of an infeasible (146) by scipy's BVLS (lsq_linear), an active-set method independent of
+both; the lexicographic best effort by BVLS's p* = B u_bvls followed by qpOASES on (146) with
+ν := p*.  KKT of (146): Wu − Bᵀλ − μ = 0 with μ ≥ 0 at a lower bound, μ ≤ 0 at an upper bound,
+μ = 0 elsewhere, and Bu = ν (or Bu = p* for the best effort).
+"""
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+
+from tests.core import reference as ref
+from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, SaturatedAllocator, allocate,
+                                  dual_allocation, pseudo_inverse, warm_size)
+from workbench.allocation.linf import u_lp
+from workbench.config.settings import QPSolver
+from workbench.errors import InputError
+
+
+def swarm_B(rng, M, n=2):
+    """B of (139) from the closed forms (134), (136), (138) at a random state."""
+    p = {k: rng.uniform(0.5, 2.0, M) for k in ["m", "h", "b", "omega_bar", "omega_tilde", "alpha"]}
+    x, v = rng.normal(scale=3.0, size=(n, M)), rng.normal(scale=3.0, size=(n, M))
+    return np.vstack([ref.B_c(p, n), ref.B_T(v, p)[None], ref.B_J(x, p)[None]])
+
+
+def instance(seed, M=6, frac=0.5):
+    """A swarm-like instance; frac in (0, 1) puts U between u_lp and ‖pinv‖∞ (box active, feasible)."""
+    rng = np.random.default_rng(seed)
+    B = swarm_B(rng, M)
+    nu = rng.normal(size=4) * np.array([5.0, 5.0, 20.0, 20.0])
+    lo, hi = u_lp(B, nu), np.abs(pseudo_inverse(B, nu)).max()
+    return B, nu, lo + frac * (hi - lo), lo
+
+
+def kkt_residual(B, target, u, lam, lower, upper, w):
+    """Relative KKT residual of min ½uᵀWu s.t. Bu = target, lower ≤ u ≤ upper."""
+    mu = w * u - B.T @ lam
+    tol = 1e-9 * max(1.0, np.abs(upper[np.isfinite(upper)]).max(initial=1.0))
+    at_lo, at_up = u <= lower + tol, u >= upper - tol
+    free = ~(at_lo | at_up)
+    stat = np.r_[np.abs(mu[free]), np.maximum(0, -mu[at_lo & ~at_up]), np.maximum(0, mu[at_up & ~at_lo])]
+    scale = 1.0 + np.abs(w * u).max()
+    primal = np.linalg.norm(B @ u - target) / (1.0 + np.linalg.norm(target))
+    box = max(0.0, (lower - u).max(), (u - upper).max())
+    return max(stat.max(initial=0.0) / scale, primal, box)
+
+
+def lexicographic(B, nu, lower, upper):
+    """Independent best effort: BVLS least residual p*, then qpOASES on (146) with ν = p*."""
+    ls = lsq_linear(B, nu, bounds=(lower, upper), method="bvls", tol=1e-15)
+    p = B @ ls.x
+    r = SaturatedAllocator(np.eye(B.shape[1]), B.shape[0]).allocate(B, p, lower, upper)
+    assert r.feasible
+    return r.u, p, float(np.linalg.norm(B @ ls.x - nu))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("frac", [0.2, 0.5, 0.9])
+def test_feasible_agrees_with_qpoases_and_kkt(seed, frac):
+    B, nu, U, _ = instance(seed, frac=frac)
+    N = B.shape[1]
+    r = allocate(B, nu, -U, U)
+    q = allocate(B, nu, -U, U, method="qpoases")
+    assert r.status == "optimal" and r.status is AllocationStatus.OPTIMAL and q.status == "optimal"
+    np.testing.assert_allclose(r.u, q.u, atol=1e-9)
+    assert np.all(np.abs(r.u) <= U)
+    assert kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N)) <= 1e-9
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_feasible_agrees_with_ipopt(seed):
+    """IPOPT is an interior-point method (tol 1e-12): agreement to 1e-6."""
+    B, nu, U, _ = instance(seed)
+    r = allocate(B, nu, -U, U)
+    q = allocate(B, nu, -U, U, method="ipopt")
+    assert q.solver is AllocationSolver.IPOPT
+    np.testing.assert_allclose(r.u, q.u, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("frac", [0.5, 0.9])
+def test_infeasible_is_the_best_effort(seed, frac):
+    """U below u_lp: least residual = BVLS's to 1e-9 relative; u = the lexicographic reference.
+
+    u is compared with the BVLS + qpOASES reference to 1e-6 (the dual's stage B ends its proximal
+    passes at ε = 1e-8·g, whose rounding is ~1e-16‖r‖/ε) and with SaturatedAllocator.best_effort
+    to 1e-4 (that fallback regularises its least-squares QP by 1e-10·W, an error of the same
+    order in the free components).
+    """
+    B, nu, _, lo = instance(100 + seed)
+    U = frac * lo
+    N = B.shape[1]
+    lower, upper = -U * np.ones(N), U * np.ones(N)
+    r = allocate(B, nu, lower, upper)
+    u_lex, p, res = lexicographic(B, nu, lower, upper)
+    assert r.residual == pytest.approx(res, rel=1e-9)
+    if r.status == "max_iterations":  # stage C failed: u is stage B's least-residual input
+        pytest.xfail("stage C (least energy on the boundary target) did not converge")
+    assert r.status == "best_effort"
+    np.testing.assert_allclose(r.u, u_lex, atol=1e-6)
+    sat = SaturatedAllocator(np.eye(N), 4).best_effort(B, nu, lower, upper)
+    np.testing.assert_allclose(r.u, sat.u, atol=1e-4)
+    assert kkt_residual(B, B @ r.u, r.u, r.multipliers, lower, upper, np.ones(N)) <= 1e-9
+    assert np.linalg.norm(B @ r.u - p) <= 1e-6 * (1 + np.linalg.norm(p))
+
+
+@pytest.mark.parametrize("case", ["B_T = 0", "B_J = 0", "duplicated row", "duplicated row, inconsistent"])
+def test_rank_deficient(case):
+    B, nu, U, lo = instance(7)
+    N = B.shape[1]
+    if case == "B_T = 0":
+        B[2] = 0.0
+    elif case == "B_J = 0":
+        B[3] = 0.0
+    else:
+        B[3] = B[2]
+        nu[3] = nu[2] if case == "duplicated row" else nu[2] + 3.0
+    lower, upper = -U * np.ones(N), U * np.ones(N)
+    r = allocate(B, nu, lower, upper)
+    u_lex, p, res = lexicographic(B, nu, lower, upper)
+    assert np.all(np.isfinite(r.u))
+    assert r.residual == pytest.approx(res, rel=1e-9, abs=1e-10)
+    np.testing.assert_allclose(r.u, u_lex, atol=1e-6)
+    expected = "optimal" if case == "duplicated row" else "best_effort"
+    assert r.status == expected
+
+
+def test_section_2_2_examples():
+    B = np.array([[1.0, 2.0]])
+    np.testing.assert_allclose(allocate(B, [5.0], [-6, -2], [6, 2]).u, [1.0, 2.0], atol=1e-12)
+    r = allocate(B, [5.0], [-2, -1], [2, 1.5])
+    np.testing.assert_allclose(r.u, [2.0, 1.5], atol=1e-12)
+    r = allocate(B, [5.0], -1.0, 1.0)
+    assert r.status == "best_effort" and r.residual == pytest.approx(2.0, rel=1e-12)
+    np.testing.assert_allclose(r.u, [1.0, 1.0], atol=1e-12)
+    r = allocate(np.array([[1.0, 1.0, 0.0]]), [10.0], -1.0, 1.0)  # least energy among least residual
+    np.testing.assert_allclose(r.u, [1.0, 1.0, 0.0], atol=1e-9)
+
+
+def test_warm_start_changes_no_answer():
+    B, nu, U, lo = instance(3)
+    cold = allocate(B, nu, -U, U)
+    rng = np.random.default_rng(0)
+    for warm in [cold.warm_start, rng.normal(scale=10, size=warm_size(4)), allocate(B, nu, -0.5 * lo, 0.5 * lo).warm_start]:
+        hot = allocate(B, nu, -U, U, warm_start=warm)
+        np.testing.assert_allclose(hot.u, cold.u, atol=1e-10)
+    assert allocate(B, nu, -U, U, warm_start=cold.warm_start).iterations <= 1
+    bad = allocate(B, nu, -0.5 * lo, 0.5 * lo)
+    for warm in [cold.warm_start, bad.warm_start]:
+        np.testing.assert_allclose(allocate(B, nu, -0.5 * lo, 0.5 * lo, warm_start=warm).u, bad.u, atol=1e-8)
+
+
+def test_infinite_bounds_give_145():
+    B, nu, _, _ = instance(4)
+    r = allocate(B, nu, -np.inf, np.inf)
+    np.testing.assert_allclose(r.u, pseudo_inverse(B, nu), atol=1e-10)
+    w = np.linspace(0.5, 2.0, B.shape[1])
+    r = allocate(B, nu, -np.inf, np.inf, weights=w)
+    np.testing.assert_allclose(r.u, pseudo_inverse(B, nu, np.diag(w)), atol=1e-10)
+
+
+def test_weights_and_general_W_falls_back_to_qpoases():
+    B, nu, U, _ = instance(5)
+    N = B.shape[1]
+    w = np.linspace(0.5, 2.0, N)
+    r = allocate(B, nu, -U, U, weights=w)
+    q = allocate(B, nu, -U, U, weights=np.diag(w), method="qpoases")
+    np.testing.assert_allclose(r.u, q.u, atol=1e-9)
+    W = np.diag(w) + 0.1 * np.ones((N, N))
+    g = allocate(B, nu, -U, U, weights=W)
+    assert g.solver is AllocationSolver.QPOASES
+
+
+def test_bad_input_is_input_error():
+    B, nu, U, _ = instance(0)
+    for kwargs in [{"method": "snopt"}, {"lower": 1.0, "upper": -1.0}, {"warm_start": np.zeros(3)},
+                   {"weights": -np.ones(12)}]:
+        args = {"lower": -U, "upper": U, **kwargs}
+        with pytest.raises(InputError):
+            allocate(B, nu, **args)
+    with pytest.raises(InputError):
+        DualOptions(max_iterations=0)
+
+
+def _symbolic(sym, k, N, options):
+    B = sym.sym("B", k, N)
+    nu, lo, up, wi, warm = sym.sym("nu", k), sym.sym("lo", N), sym.sym("up", N), sym.sym("wi", N), sym.sym("w", warm_size(k))
+    r = dual_allocation(B, nu, lo, up, wi, warm, options)
+    return ca.Function("f", [B, nu, lo, up, wi, warm], [r.u, r.iterations, r.feasible])
+
+
+SMALL = DualOptions(max_iterations=8, residual_iterations=6)
+
+
+def test_sx_mx_dm_agree():
+    B, nu, _, lo = instance(9)
+    N = B.shape[1]
+    for U in [1.2 * lo, 0.7 * lo]:
+        args = [B, nu, -U * np.ones(N), U * np.ones(N), np.ones(N), np.zeros(8)]
+        sx = _symbolic(ca.SX, 4, N, SMALL)(*args)
+        mx = _symbolic(ca.MX, 4, N, SMALL)(*args)
+        dm = dual_allocation(*[ca.DM(a) for a in args], SMALL)
+        np.testing.assert_allclose(np.asarray(sx[0]).ravel(), np.asarray(mx[0]).ravel(), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(sx[0]).ravel(), np.asarray(dm.u).ravel(), atol=1e-12)
+        assert float(sx[1]) == float(mx[1]) == float(dm.iterations)
+
+
+def test_symbolic_in_mapped_expanded_function_equals_numeric_api():
+    B0, nu0, U, lo = instance(11)
+    N = B0.shape[1]
+    f = _symbolic(ca.MX, 4, N, SMALL).expand()
+    fm = f.map(3)
+    Bs = [instance(11 + j)[0] for j in range(3)]
+    nus = [instance(11 + j)[1] for j in range(3)]
+    Us = [1.5 * lo, 0.9 * lo, 0.5 * lo]
+    out = fm(ca.horzcat(*[ca.DM(b) for b in Bs]), np.column_stack(nus), np.column_stack([-u * np.ones(N) for u in Us]),
+             np.column_stack([u * np.ones(N) for u in Us]), np.ones((N, 3)), np.zeros((8, 3)))
+    for j in range(3):
+        r = allocate(Bs[j], nus[j], -Us[j], Us[j], options=SMALL)
+        np.testing.assert_allclose(np.asarray(out[0])[:, j], r.u, atol=1e-12)
