@@ -22,7 +22,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import DualOptions, dual_allocation, warm_size
+from workbench.allocation.dual import DualOptions, dual_allocation, stage_a_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -111,6 +111,11 @@ def dual_function(k: int, N: int, options: DualOptions = NUMERIC_OPTIONS, jit: b
                        ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
 
 
+@lru_cache(maxsize=32)
+def _stage_a(k: int, N: int, options: DualOptions, jit: bool) -> ca.Function:
+    return stage_a_function(k, N, options, jit)
+
+
 @lru_cache(maxsize=8)
 def _saturated(N: int, k: int, solver: QPSolver, W_bytes: bytes) -> SaturatedAllocator:
     W = np.frombuffer(W_bytes, dtype=float).reshape(N, N)
@@ -184,8 +189,9 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         Compile the dual solver's Functions with the C compiler (once per size; dual only).
 
     The dual solver is called in two steps from Python: first stage A alone (``(146)`` itself,
-    ``FIRST_TRY_ITERATIONS`` Newton iterations); only if that does not meet (146) the full
-    solver (stages A, B, C of :mod:`~workbench.allocation.dual`) from the same warm start.
+    ``FIRST_TRY_ITERATIONS`` Newton iterations, with early exit:
+    :func:`~workbench.allocation.dual.stage_a_function`); only if that does not meet (146) the
+    full solver (stages A, B, C of :mod:`~workbench.allocation.dual`) from the same warm start.
     Both give the answer of the full solver: stage A is its first stage.
     """
     solver = _solver(method)
@@ -221,11 +227,11 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         if warm.size != warm_size(k):
             raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         first = replace(options, best_effort=False, max_iterations=min(FIRST_TRY_ITERATIONS, options.max_iterations))
-        args = (B, nu, lo, up, 1.0 / w, warm)
-        out = dual_function(k, N, first, jit)(*args)
+        args = [ca.DM(B), ca.DM(nu), ca.DM(lo), ca.DM(up), ca.DM(1.0 / w), ca.DM(warm)]
+        out = _stage_a(k, N, first, jit).call(args)
         u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
         if not (conv[0] and feas[0]):
-            out = dual_function(k, N, options, jit)(*args)
+            out = dual_function(k, N, options, jit).call(args)
             u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
         status = (AllocationStatus.OPTIMAL if feas[0] else
                   AllocationStatus.BEST_EFFORT if conv[0] else AllocationStatus.MAX_ITERATIONS)

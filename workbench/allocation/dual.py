@@ -184,6 +184,7 @@ class _Data:
     """The unit-row problem shared by the stages."""
 
     B: Any  # (k, N), rows of unit norm (or zero)
+    Bt: Any  # its transpose, formed once
     lower: Any
     upper: Any
     w_inv: Any
@@ -205,40 +206,41 @@ def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps
 
     Returns (λ, u(λ), iterations before convergence, converged).
     """
+    s = ca.mtimes(data.Bt, lam)
+    count = 0
+    for _ in range(iterations):
+        lam, s, done = _newton_step(data, target, lam, s, options, eps, centre)
+        count = count + (1 - done)
+    u, F, converged = _evaluate(data, target, lam, s, options, eps, centre)
+    return lam, u, count, converged
+
+
+def _evaluate(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None):
+    """u(λ), F(λ) and the convergence test, from s = Bᵀλ."""
+    z = s * data.w_inv if centre is None else centre + s * data.w_inv
+    u = _clip(z, data.lower, data.upper)
+    F = ca.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    tol = options.tolerance * (1.0 + ca.norm_2(target)) + _ROUNDING * data.gscale * ca.norm_2(lam)
+    return u, F, ca.norm_2(F) <= tol
+
+
+def _newton_step(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None,
+                 short_circuit: bool = False):
+    """One frozen-after-convergence Newton step: (λ, s = Bᵀλ) -> (λ⁺, s⁺, done)."""
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + ca.norm_2(target)
-    tol0 = options.tolerance * scale
     curvature = data.gscale if eps is None else ca.mmin(eps)
     eps_v = 0.0 if eps is None else eps
-
-    def z_of(s):
-        return s * w_inv if centre is None else centre + s * w_inv
-
-    def evaluate(lam):
-        s = ca.mtimes(B.T, lam)
-        z = z_of(s)
-        u = _clip(z, lo, up)
-        return s, z, u, ca.mtimes(B, u) - target + eps_v * lam
-
-    count = 0
-    s, z, u, F = evaluate(lam)
-    for _ in range(iterations):
-        nF = ca.norm_2(F)
-        done = nF <= tol0 + _ROUNDING * data.gscale * ca.norm_2(lam)
-        free = (z > lo) * (z < up)
-        delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-        J = ca.mtimes(B * ca.repmat((free * w_inv).T, data.k, 1), B.T) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
-        d = _spd_solve(J, -F, data.k)
-        g = ca.mtimes(B.T, d)
-        t = _line_search(g, d, s, lam, target, eps_v, z_of, lo, up, F, options)
-        lam = ca.if_else(done, lam, lam + t * d)
-        s = ca.if_else(done, s, s + t * g)
-        z = z_of(s)
-        u = _clip(z, lo, up)
-        F = ca.mtimes(B, u) - target + eps_v * lam
-        count = count + (1 - done)
-    converged = ca.norm_2(F) <= tol0 + _ROUNDING * data.gscale * ca.norm_2(lam)
-    return lam, u, count, converged
+    z = s * w_inv if centre is None else centre + s * w_inv
+    u, F, done = _evaluate(data, target, lam, s, options, eps, centre)
+    nF = ca.norm_2(F)
+    free = (z > lo) * (z < up)
+    delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
+    J = ca.mtimes(B, data.Bt * ca.repmat(free * w_inv, 1, data.k)) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
+    d = _spd_solve(J, -F, data.k)
+    g = ca.mtimes(data.Bt, d)
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
+    return ca.if_else(done, lam, lam + t * d), ca.if_else(done, s, s + t * g), done
 
 
 def _spd_solve(J, b, k: int):
@@ -260,7 +262,8 @@ def _spd_solve(J, b, k: int):
     return ca.vertcat(*x)
 
 
-def _line_search(g, d, s, lam, target, eps_v, z_of, lo, up, F, options: DualOptions):
+def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
+                 short_circuit: bool = False):
     """Step t along d maximising ψ(t) = q(λ + t d), branch-free.
 
     ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
@@ -270,28 +273,47 @@ def _line_search(g, d, s, lam, target, eps_v, z_of, lo, up, F, options: DualOpti
     piecewise linear).  Landing near the maximiser (rather than backtracking from a step that
     can be many orders too long when few components are free) is what makes the iteration
     robust for the ill-conditioned proximal passes.
+
+    ``short_circuit`` (MX only): the bisection is a Function called through
+    ``Function.if_else``, skipped when the full step passes (same result, less work).
     """
     td = ca.dot(d, target)
     a = ca.dot(eps_v * d, lam)
     b = ca.dot(eps_v * d, d)
+    lo, up, w_inv = data.lower, data.upper, data.w_inv
 
-    def dpsi(t):
-        return td - ca.dot(g, _clip(z_of(s + t * g), lo, up)) - a - t * b
+    def dpsi(t, g=g, s=s, td=td, a=a, b=b, lo=lo, up=up, w_inv=w_inv, centre=centre):
+        z = (s + t * g) * w_inv if centre is None else centre + (s + t * g) * w_inv
+        return td - ca.dot(g, _clip(z, lo, up)) - a - t * b
+
+    def bisection(**kw):
+        t_lo, t_hi = options.min_step, options.max_step
+        p_lo, p_hi = dpsi(t_lo, **kw), dpsi(t_hi, **kw)
+        tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
+        for _ in range(options.line_search_bisections):
+            tm = ca.sqrt(tl * th)
+            pm = dpsi(tm, **kw)
+            up_ = pm >= 0
+            tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
+            th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
+        t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
+        return ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
 
     d0 = -ca.dot(d, F)
-    t_lo, t_hi = options.min_step, options.max_step
-    p_lo, p_hi = dpsi(t_lo), dpsi(t_hi)
-    tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
-    for _ in range(options.line_search_bisections):
-        tm = ca.sqrt(tl * th)
-        pm = dpsi(tm)
-        up_ = pm >= 0
-        tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
-        th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
-    t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
-    t = ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
-    p1 = dpsi(1.0)
-    return ca.if_else(ca.fabs(p1) <= 0.1 * d0, 1.0, t)
+    accept = ca.fabs(dpsi(1.0)) <= 0.1 * d0
+    if not (short_circuit and isinstance(g, ca.MX)):
+        return ca.if_else(accept, 1.0, bisection())
+    names = ["g", "s", "td", "a", "b", "lo", "up", "w_inv"] + ([] if centre is None else ["centre"])
+    values = [g, s, td, a, b, lo, up, w_inv] + ([] if centre is None else [centre])
+    syms = {n: ca.MX.sym(n, v.sparsity()) for n, v in zip(names, values)}
+    if centre is None:
+        syms_kw = dict(syms, centre=None)
+    else:
+        syms_kw = syms
+    f_bis = ca.Function("bisection", list(syms.values()), [bisection(**syms_kw)])
+    f_one = ca.Function("full_step", list(syms.values()), [ca.MX(1.0)])
+    switch = ca.Function.if_else("line_search", f_one, f_bis)
+    return switch(accept, *values)
 
 
 def _unit_rows(B, nu):
@@ -327,7 +349,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     Bs, nus, scale = _unit_rows(B, nu)
     w_inv = ca.vec(w_inv)
     lower, upper = ca.vec(lower), ca.vec(upper)
-    data = _Data(Bs, lower, upper, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
@@ -368,3 +390,42 @@ def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale,
     active = ca.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
+
+
+def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: bool = False) -> ca.Function:
+    """Stage A of :func:`dual_allocation` (options.best_effort = False) with early exit, for the
+    numeric entry point: an MX Function in which every Newton iteration is a Function called
+    through ``Function.if_else`` (skipped once converged) and the line-search bisection is skipped
+    when the full step passes.  Same inputs, outputs and answer as the Function of
+    :func:`dual_allocation` with ``best_effort=False``; the work is that of the iterations made.
+    """
+    B = ca.MX.sym("B", k, N)
+    nu, lo, up, wi = ca.MX.sym("nu", k), ca.MX.sym("lower", N), ca.MX.sym("upper", N), ca.MX.sym("w_inv", N)
+    warm = ca.MX.sym("warm", warm_size(k))
+    Bs, nus, scale = _unit_rows(B, nu)
+    # one iteration as a Function of (data, λ, s)
+    syms = [ca.MX.sym(n, sp) for n, sp in [("B", Bs.sparsity()), ("Bt", Bs.T.sparsity()), ("target", nus.sparsity()), ("lo", lo.sparsity()),
+                                              ("up", up.sparsity()), ("w_inv", wi.sparsity()), ("g", ca.Sparsity.dense(1, 1)),
+                                              ("lam", ca.Sparsity.dense(k, 1)), ("s", ca.Sparsity.dense(N, 1))]]
+    Bq, Btq, tq, loq, upq, wiq, gq, lq, sq = syms
+    dq = _Data(Bq, Btq, loq, upq, wiq, 1.0 / wiq, gq, k)
+    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=True)
+    step = ca.Function("newton_step", syms, [lam1, s1])
+    keep = ca.Function("converged", syms, [lq, sq])
+    switch = ca.Function.if_else("iteration", keep, step)
+    Bt = Bs.T
+    data = _Data(Bs, Bt, ca.vec(lo), ca.vec(up), ca.vec(wi), 1.0 / ca.vec(wi), ca.mmax(wi), k)
+    lam = warm[:k]
+    s = ca.mtimes(Bt, lam)
+    count = 0
+    for _ in range(options.max_iterations):
+        _, _, done = _evaluate(data, nus, lam, s, options)
+        lam, s = switch(done, Bs, Bt, nus, data.lower, data.upper, data.w_inv, data.gscale, lam, s)
+        count = count + (1 - done)
+    u, _, conv = _evaluate(data, nus, lam, s, options)
+    r = _result(B, nu, data.lower, data.upper, u, lam, ca.vertcat(lam, warm[k:]), count, conv, scale, options)
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
+    return ca.Function("dual_stage_a", [B, nu, lo, up, wi, warm],
+                       [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
+                       ["B", "nu", "lower", "upper", "w_inv", "warm"],
+                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
