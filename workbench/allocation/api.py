@@ -111,9 +111,35 @@ def dual_function(k: int, N: int, options: DualOptions = NUMERIC_OPTIONS, jit: b
                        ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
 
 
+class _BufferedCall:
+    """A Function called through CasADi's buffer interface: numpy arrays bound once, inputs copied
+    into them per call, no DM conversion (the Python overhead of a call is ~1 µs)."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self._buf, self._trigger = fn.buffer()
+        self.args = [np.zeros(fn.sparsity_in(i).nnz()) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.sparsity_out(i).nnz()) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *values):
+        for dst, v in zip(self.args, values):
+            dst[:] = np.ravel(v, order="F")
+        self._trigger()
+        return [r.copy() for r in self.res]
+
+
 @lru_cache(maxsize=32)
-def _stage_a(k: int, N: int, options: DualOptions, jit: bool) -> ca.Function:
-    return stage_a_function(k, N, options, jit)
+def _stage_a(k: int, N: int, options: DualOptions, jit: bool) -> _BufferedCall:
+    return _BufferedCall(stage_a_function(k, N, options, jit))
+
+
+@lru_cache(maxsize=32)
+def _full(k: int, N: int, options: DualOptions, jit: bool) -> _BufferedCall:
+    return _BufferedCall(dual_function(k, N, options, jit))
 
 
 @lru_cache(maxsize=8)
@@ -227,12 +253,10 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         if warm.size != warm_size(k):
             raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         first = replace(options, best_effort=False, max_iterations=min(FIRST_TRY_ITERATIONS, options.max_iterations))
-        args = [ca.DM(B), ca.DM(nu), ca.DM(lo), ca.DM(up), ca.DM(1.0 / w), ca.DM(warm)]
-        out = _stage_a(k, N, first, jit).call(args)
-        u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
+        args = (B, nu, lo, up, 1.0 / w, warm)
+        u, warm_out, lam, iters, conv, feas, res = _stage_a(k, N, first, jit)(*args)
         if not (conv[0] and feas[0]):
-            out = dual_function(k, N, options, jit).call(args)
-            u, warm_out, lam, iters, conv, feas, res = (np.asarray(o, float).ravel() for o in out)
+            u, warm_out, lam, iters, conv, feas, res = _full(k, N, options, jit)(*args)
         status = (AllocationStatus.OPTIMAL if feas[0] else
                   AllocationStatus.BEST_EFFORT if conv[0] else AllocationStatus.MAX_ITERATIONS)
         return AllocationOutcome(u, float(res[0]), status, int(iters[0]), lam, warm_out, solver)

@@ -1,0 +1,106 @@
+"""Saturated allocation (146) from Python: the dual solver against qpOASES, DAQP and OSQP.
+
+Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--jit]
+
+Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
+at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp,
+workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
+feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
+"max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
+residual of the dual solver's answer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from machine import describe  # noqa: E402
+
+from tests.allocation.test_dual import instance, kkt_residual  # noqa: E402
+from workbench.allocation import allocate  # noqa: E402
+
+
+def median_time(fn, repeats):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def daqp_solve(B, nu, U):
+    import daqp
+
+    k, N = B.shape
+    bu = np.r_[np.full(N, U), nu]
+    bl = np.r_[np.full(N, -U), nu]
+    sense = np.r_[np.zeros(N), np.full(k, 5)].astype(np.int32)
+    return lambda: daqp.solve(np.eye(N), np.zeros(N), B, bu, bl, sense)
+
+
+def osqp_solve(B, nu, U):
+    import osqp
+
+    k, N = B.shape
+    A = sp.vstack([sp.csc_matrix(B), sp.eye(N)]).tocsc()
+    P = sp.eye(N, format="csc")
+    lo, up = np.r_[nu, np.full(N, -U)], np.r_[nu, np.full(N, U)]
+
+    def run():
+        m = osqp.OSQP()
+        m.setup(P, np.zeros(N), A, lo, up, eps_abs=1e-9, eps_rel=1e-9, verbose=False, max_iter=100000)
+        return m.solve()
+    return run
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="M = 6, 60 only, 5 repeats")
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--jit", action="store_true", help="compile the dual solver's Functions (C compiler)")
+    args = ap.parse_args(argv)
+    sizes = [6, 60] if args.quick else [6, 60, 600, 6000]
+    repeats = 5 if args.quick else args.repeats
+    print(f"machine: {describe()}")
+    print(f"median time per call over {repeats} calls; U between u_lp and the pseudo-inverse's max|u|")
+    head = f"{'M':>5s} {'N':>6s} {'dual [us]':>10s} {'qpOASES [us]':>13s} {'DAQP [us]':>10s} {'OSQP [us]':>10s} " \
+           f"{'x qpOASES':>9s} {'x DAQP':>7s} {'x OSQP':>7s} {'max|du|':>9s} {'KKT':>8s} {'its':>4s}"
+    print(head)
+    for M in sizes:
+        B, nu, U, _ = instance(2026 + M, M=M)
+        N = B.shape[1]
+        r = allocate(B, nu, -U, U, jit=args.jit)
+        t_dual = median_time(lambda: allocate(B, nu, -U, U, jit=args.jit), repeats)
+        t_qp = float("nan")
+        if M <= 600:
+            q = allocate(B, nu, -U, U, method="qpoases")
+            u_ref = q.u
+            t_qp = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), repeats if M < 600 else 3)
+        d = daqp_solve(B, nu, U)
+        t_daqp = median_time(d, repeats) if M <= 6000 else float("nan")
+        if M > 600:
+            u_ref = np.asarray(d()[0])
+        o = osqp_solve(B, nu, U)
+        t_osqp = median_time(o, max(3, repeats // 3))
+        kkt = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
+        du = float(np.abs(r.u - u_ref).max())
+        print(f"{M:5d} {N:6d} {t_dual * 1e6:10.1f} {t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} "
+              f"{t_qp / t_dual:9.1f} {t_daqp / t_dual:7.2f} {t_osqp / t_dual:7.1f} {du:9.1e} {kkt:8.1e} {r.iterations:4d}")
+        sys.stdout.flush()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
