@@ -1,0 +1,431 @@
+"""A structured solver of the saturated allocation (146): semismooth Newton on its dual.
+
+(146):  min ½ uᵀWu  s.t.  Bu = ν,  l ≤ u ≤ ū,   W = diag(w), w > 0,
+
+with k = n + 2 rows of B and N = n·M columns.  Everything here is CasADi expressions built from
+ordinary operations (``mtimes``, ``fmin``/``fmax``, ``if_else``, ``solve``), so the same code gives
+SX, MX or DM results: the lead's closed-loop step puts it inside an SX step Function.
+
+Method
+------
+Rows of B are scaled to unit norm first (as :mod:`~workbench.allocation.pseudo_inverse` does; a
+row of norm ≤ ``ROW_TOLERANCE`` becomes zero and its demand is dropped: no u can move it).  For
+multipliers λ ∈ R^k of Bu = ν the Lagrangian separates per component, and
+
+.. math::
+
+    u(λ) = \\mathrm{clip}(c + W^{-1}B^Tλ,\\ l,\\ ū),\\qquad
+    q(λ) = \\sum_i \\big[\\tfrac12 w_i (u_i - c_i)^2 - (B^Tλ)_i u_i\\big] + λ^Tν - \\tfrac{ε}{2}‖λ‖^2
+
+is the concave dual function (c = 0, ε = 0 for (146) itself; c, ε ≠ 0 for the proximal stage
+below).  Its gradient is −F(λ) with F(λ) = B u(λ) − ν + ελ, and a generalised Hessian is
+−(B D W⁻¹ Bᵀ + εI), D = diag(1 if l_i < (c + W⁻¹Bᵀλ)_i < ū_i).  Each Newton iteration solves the
+k × k system (B D W⁻¹Bᵀ + (ε + δ)I) d = −F with a Levenberg–Marquardt regularisation
+δ = g·(δ₀ + ρ‖F‖/(1 + ‖ν‖)) (g = max w⁻¹ is the scale of the unit-row Gram matrix), then takes
+the largest step t of ``options.step_sizes`` that passes Armijo's test on q,
+q(λ + t d) ≥ q(λ) + σ t dᵀ(−F) − slack (slack: 1e-12 of the magnitude of the terms of q, so that
+rounding never rejects the full step near the solution).  With Bᵀλ and Bᵀd known, each candidate
+costs O(N).  All iterations are unrolled (``options.max_iterations``): once ‖F‖ ≤ tol·(1 + ‖ν‖)
+the iterate is frozen (selected with ``if_else``), so the result is the one an early exit would
+give and ``iterations`` counts the iterations made before convergence.
+
+Infeasible (146) and the best effort
+------------------------------------
+When ν is not in {Bu : l ≤ u ≤ ū} the dual is unbounded and the Newton iteration on (146) cannot
+converge.  The answer is then the best effort of :class:`~workbench.allocation.SaturatedAllocator`:
+least residual ‖Bu − ν‖, then least energy among those (lexicographic).  Three branch-free
+stages, all always evaluated, the result selected:
+
+A. (146) with ν, warm-started from the previous λ.  Converged ⇒ this is the answer.
+B. The least residual point p* = Bu* (unique, although u* is not), by proximal-point passes
+   u_{j+1} = argmin_{l≤u≤ū} ½‖Bu − ν‖² + (ε/2)‖u − u_j‖²_W, u_0 = 0, each solved by the same
+   dual Newton (its Jacobian B D W⁻¹Bᵀ + εI is never singular).  ε = ``proximal_weight``·g is
+   moderate on purpose: the multipliers of a pass are ≈ −r/ε (r the residual), and u is computed
+   from Bᵀλ, so a tiny ε (a single Tikhonov solve) would lose ‖r‖·1e-16/ε of absolute accuracy
+   in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
+   by ε/(ε + σ²) each (σ a singular value of the free columns of B).
+C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
+   from the previous λ: the least-energy u among those with the least residual.
+
+``feasible`` is then decided on the original rows: ‖Bu − ν‖ ≤ feasibility_tolerance·max(1, ‖ν‖)
+(as ``SaturatedAllocator``).  A zero row with a nonzero demand gives an unmet row and
+``feasible = False`` even though stage A converges on the remaining rows (whose answer is then
+the best effort).
+
+Warm start
+----------
+A vector of :func:`warm_size` (k) = 2k numbers, [λ, μ]: λ the (scaled) multipliers of (146)
+(stage A's when it converged, else stage C's), μ the multipliers of the last proximal pass
+(left unchanged when stage A converged).  Zeros are a valid cold start (the first Newton step
+from λ = 0 is the pseudo-inverse (145) when 0 is inside the box).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+
+from workbench.errors import InputError
+
+#: rows of B with a norm at most this are treated as zero (as in pseudo_inverse)
+ROW_TOLERANCE = 1e-12
+#: rounding of F relative to g·‖λ‖ (u is computed from Bᵀλ): part of the convergence test
+_ROUNDING = 1e-14
+#: numbers of warm-start blocks of k values: λ of (146), μ of the proximal passes
+WARM_BLOCKS = 2
+
+
+def warm_size(k: int) -> int:
+    """Length of the warm-start vector of :func:`dual_allocation` for a B with k rows."""
+    return WARM_BLOCKS * int(k)
+
+
+@dataclass(frozen=True)
+class DualOptions:
+    """Settings of :func:`dual_allocation` (all iteration counts are fixed: the graph is unrolled).
+
+    Attributes
+    ----------
+    max_iterations : int
+        Newton iterations of stage A ((146) with ν) and of stage C ((146) with p̂).
+    residual_passes : int
+        Proximal passes of stage B (least residual).
+    residual_iterations : int
+        Newton iterations per proximal pass.
+    tolerance : float
+        Convergence: ‖F‖ ≤ tolerance·(1 + ‖ν‖) on the unit-row problem.
+    feasibility_tolerance : float
+        (146) counts as met when ‖Bu − ν‖ ≤ feasibility_tolerance·max(1, ‖ν‖).
+    regularisation : float
+        δ₀, the least Levenberg–Marquardt term relative to the Gram scale.
+    lm_factor : float
+        ρ, the term of δ proportional to ‖F‖/(1 + ‖ν‖).
+    residual_weights : tuple of float
+        ε of the proximal passes of stage B, relative to the Gram scale (one pass each).
+    line_search_bisections : int
+        Bisections of the line search (on a log scale between min_step and max_step).
+    min_step, max_step : float
+        Range of the line search.
+    best_effort : bool
+        Build stages B and C (the best effort of an infeasible (146)).  False: stage A alone,
+        whose u is returned (clipped, not converged) when (146) is infeasible.
+    """
+
+    max_iterations: int = 20
+    residual_iterations: int = 12
+    tolerance: float = 1e-12
+    feasibility_tolerance: float = 1e-8
+    regularisation: float = 1e-12
+    lm_factor: float = 1e-3
+    residual_weights: tuple[float, ...] = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+    line_search_bisections: int = 8
+    min_step: float = 2.0**-30
+    max_step: float = 4.0
+    best_effort: bool = True
+
+    def __post_init__(self):
+        for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise InputError(f"options.{name}", f"must be an integer >= 1, got {value!r}")
+        for name in ("tolerance", "feasibility_tolerance", "regularisation", "min_step", "max_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise InputError(f"options.{name}", f"must be a number > 0, got {value!r}")
+        if not self.min_step < 1 < self.max_step:
+            raise InputError("options.min_step", "need min_step < 1 < max_step")
+        if not (0 <= self.lm_factor):
+            raise InputError("options.lm_factor", f"must be >= 0, got {self.lm_factor!r}")
+        weights = tuple(float(e) for e in self.residual_weights)
+        if not weights or any(not (e > 0) for e in weights):
+            raise InputError("options.residual_weights", "must be one or more numbers > 0")
+        object.__setattr__(self, "residual_weights", weights)
+
+
+@dataclass(frozen=True)
+class DualAllocation:
+    """The solution of (146) (or its best effort) as expressions of the inputs' type.
+
+    Attributes
+    ----------
+    u : (N, 1)
+        The allocation, inside the box exactly.
+    warm : (warm_size(k), 1)
+        Warm start for the next call.
+    multipliers : (k, 1)
+        λ of Bu = ν (unscaled): stationarity Wu − Bᵀλ − μ = 0 with μ the bound multipliers.
+        In the best-effort case, the multipliers of Bu = p̂ (stage C).
+    iterations : scalar
+        Newton iterations made before convergence (A alone, or A + B + C).
+    converged : scalar (0/1)
+        Whether the stage that gave u converged.
+    feasible : scalar (0/1)
+        ‖Bu − ν‖ ≤ feasibility_tolerance·max(1, ‖ν‖).
+    residual : scalar
+        ‖Bu − ν‖₂ with the original (unscaled) B and ν.
+    active_bounds : scalar
+        Components at a bound (within 1e-7 of max(1, largest finite |bound|)).
+    """
+
+    u: Any
+    warm: Any
+    multipliers: Any
+    iterations: Any
+    converged: Any
+    feasible: Any
+    residual: Any
+    active_bounds: Any
+
+
+@dataclass(frozen=True)
+class _Data:
+    """The unit-row problem shared by the stages."""
+
+    B: Any  # (k, N), rows of unit norm (or zero)
+    Bt: Any  # its transpose, formed once
+    lower: Any
+    upper: Any
+    w_inv: Any
+    w: Any
+    gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
+    k: int
+
+
+def _clip(z, lower, upper):
+    return ca.fmin(ca.fmax(z, lower), upper)
+
+
+def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps=None, centre=None):
+    """``iterations`` frozen-after-convergence Newton steps on F(λ) = B u(λ) − target + ε⊙λ.
+
+    ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
+    ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
+    δ ≫ ε would shrink every step to δ/ε of what is needed).
+
+    Returns (λ, u(λ), iterations before convergence, converged).
+    """
+    s = ca.mtimes(data.Bt, lam)
+    count = 0
+    for _ in range(iterations):
+        lam, s, done = _newton_step(data, target, lam, s, options, eps, centre)
+        count = count + (1 - done)
+    u, F, converged = _evaluate(data, target, lam, s, options, eps, centre)
+    return lam, u, count, converged
+
+
+def _evaluate(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None):
+    """u(λ), F(λ) and the convergence test, from s = Bᵀλ."""
+    z = s * data.w_inv if centre is None else centre + s * data.w_inv
+    u = _clip(z, data.lower, data.upper)
+    F = ca.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    tol = options.tolerance * (1.0 + ca.norm_2(target)) + _ROUNDING * data.gscale * ca.norm_2(lam)
+    return u, F, ca.norm_2(F) <= tol
+
+
+def _newton_step(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None,
+                 short_circuit: bool = False):
+    """One frozen-after-convergence Newton step: (λ, s = Bᵀλ) -> (λ⁺, s⁺, done)."""
+    B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
+    scale = 1.0 + ca.norm_2(target)
+    curvature = data.gscale if eps is None else ca.mmin(eps)
+    eps_v = 0.0 if eps is None else eps
+    z = s * w_inv if centre is None else centre + s * w_inv
+    u, F, done = _evaluate(data, target, lam, s, options, eps, centre)
+    nF = ca.norm_2(F)
+    free = (z > lo) * (z < up)
+    delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
+    J = ca.mtimes(B, data.Bt * ca.repmat(free * w_inv, 1, data.k)) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
+    d = _spd_solve(J, -F, data.k)
+    g = ca.mtimes(data.Bt, d)
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
+    return ca.if_else(done, lam, lam + t * d), ca.if_else(done, s, s + t * g), done
+
+
+def _spd_solve(J, b, k: int):
+    """Solve J x = b for a small SPD J by a Cholesky factorisation written out entry by entry
+    (identical on SX, MX and DM, and expandable: no linear-solver plugin)."""
+    L = [[None] * k for _ in range(k)]
+    for j in range(k):
+        acc = J[j, j] - sum(L[j][m] * L[j][m] for m in range(j)) if j else J[j, j]
+        L[j][j] = ca.sqrt(acc)
+        for i in range(j + 1, k):
+            acc = J[i, j] - sum(L[i][m] * L[j][m] for m in range(j)) if j else J[i, j]
+            L[i][j] = acc / L[j][j]
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[i] - sum(L[i][m] * y[m] for m in range(i))) / L[i][i] if i else b[i] / L[i][i]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i] if i < k - 1 else y[i] / L[i][i]
+    return ca.vertcat(*x)
+
+
+def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
+                 short_circuit: bool = False):
+    """Step t along d maximising ψ(t) = q(λ + t d), branch-free.
+
+    ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
+    (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
+    strong Wolfe curvature test); otherwise the root of ψ' is bracketed by bisection on a
+    logarithmic scale between ``min_step`` and ``max_step`` and interpolated linearly (ψ' is
+    piecewise linear).  Landing near the maximiser (rather than backtracking from a step that
+    can be many orders too long when few components are free) is what makes the iteration
+    robust for the ill-conditioned proximal passes.
+
+    ``short_circuit`` (MX only): the bisection is a Function called through
+    ``Function.if_else``, skipped when the full step passes (same result, less work).
+    """
+    td = ca.dot(d, target)
+    a = ca.dot(eps_v * d, lam)
+    b = ca.dot(eps_v * d, d)
+    lo, up, w_inv = data.lower, data.upper, data.w_inv
+
+    def dpsi(t, g=g, s=s, td=td, a=a, b=b, lo=lo, up=up, w_inv=w_inv, centre=centre):
+        z = (s + t * g) * w_inv if centre is None else centre + (s + t * g) * w_inv
+        return td - ca.dot(g, _clip(z, lo, up)) - a - t * b
+
+    def bisection(**kw):
+        t_lo, t_hi = options.min_step, options.max_step
+        p_lo, p_hi = dpsi(t_lo, **kw), dpsi(t_hi, **kw)
+        tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
+        for _ in range(options.line_search_bisections):
+            tm = ca.sqrt(tl * th)
+            pm = dpsi(tm, **kw)
+            up_ = pm >= 0
+            tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
+            th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
+        t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
+        return ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
+
+    d0 = -ca.dot(d, F)
+    accept = ca.fabs(dpsi(1.0)) <= 0.1 * d0
+    if not (short_circuit and isinstance(g, ca.MX)):
+        return ca.if_else(accept, 1.0, bisection())
+    names = ["g", "s", "td", "a", "b", "lo", "up", "w_inv"] + ([] if centre is None else ["centre"])
+    values = [g, s, td, a, b, lo, up, w_inv] + ([] if centre is None else [centre])
+    syms = {n: ca.MX.sym(n, v.sparsity()) for n, v in zip(names, values)}
+    if centre is None:
+        syms_kw = dict(syms, centre=None)
+    else:
+        syms_kw = syms
+    f_bis = ca.Function("bisection", list(syms.values()), [bisection(**syms_kw)])
+    f_one = ca.Function("full_step", list(syms.values()), [ca.MX(1.0)])
+    switch = ca.Function.if_else("line_search", f_one, f_bis)
+    return switch(accept, *values)
+
+
+def _unit_rows(B, nu):
+    k, N = B.size1(), B.size2()
+    norms = ca.sqrt(ca.sum2(B * B))
+    scale = ca.if_else(norms > ROW_TOLERANCE, 1.0 / ca.fmax(norms, ROW_TOLERANCE), 0.0)
+    return B * ca.repmat(scale, 1, N), nu * scale, scale
+
+
+def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions()) -> DualAllocation:
+    """Solve (146) with W = diag(1 / w_inv), or give its best effort; CasADi expressions.
+
+    Parameters
+    ----------
+    B : (k, N) SX, MX or DM
+    nu : (k, 1)
+    lower, upper : (N, 1)
+        Bounds l, ū (may be ±inf; l ≤ ū).
+    w_inv : (N, 1)
+        Diagonal of W⁻¹ (positive).
+    warm : (warm_size(k), 1)
+        ``DualAllocation.warm`` of the previous call, or zeros.
+    options : DualOptions
+
+    Returns
+    -------
+    DualAllocation
+        Expressions of the inputs' type (DM in, DM out).
+    """
+    k, N = B.size1(), B.size2()
+    if warm.numel() != warm_size(k):
+        raise ValueError(f"warm has {warm.numel()} entries, warm_size({k}) = {warm_size(k)}")
+    Bs, nus, scale = _unit_rows(B, nu)
+    w_inv = ca.vec(w_inv)
+    lower, upper = ca.vec(lower), ca.vec(upper)
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    lam0, mu0 = warm[:k], warm[k : 2 * k]
+
+    # A: (146) itself
+    lam_a, u_a, it_a, conv_a = _newton(data, nus, lam0, options.max_iterations, options)
+    if not options.best_effort:
+        return _result(B, nu, lower, upper, u_a, lam_a, ca.vertcat(lam_a, mu0), it_a, conv_a, scale, options)
+    # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
+    # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
+    n2 = ca.sum2(B * B) * (scale > 0)
+    omega = ca.if_else(scale > 0, ca.mmax(n2) / ca.fmax(n2, 1e-300), 1.0)
+    centre = ca.DM.zeros(N, 1)
+    y, it_b, conv_b = mu0, 0, 1
+    for weight in options.residual_weights:
+        eps = weight * data.gscale * omega
+        mu, u_b, it_pass, conv_b = _newton(data, nus, y / eps, options.residual_iterations, options, eps, centre)
+        centre = u_b
+        y = eps * mu
+        it_b = it_b + it_pass
+    p_hat = ca.mtimes(Bs, u_b)
+    # C: least energy among the least-residual inputs
+    lam_c, u_c, it_c, conv_c = _newton(data, p_hat, lam0, options.max_iterations, options)
+
+    # if C did not converge, B's least-residual u (right residual, not the least energy)
+    u = ca.if_else(conv_a, u_a, ca.if_else(conv_c, u_c, u_b))
+    lam = ca.if_else(conv_a, lam_a, lam_c)
+    warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, y))
+    iterations = ca.if_else(conv_a, it_a, it_a + it_b + it_c)
+    converged = ca.if_else(conv_a, 1, conv_b * conv_c)
+    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options)
+
+
+def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options) -> DualAllocation:
+    residual = ca.norm_2(ca.mtimes(B, u) - nu)
+    feasible = residual <= options.feasibility_tolerance * ca.fmax(1.0, ca.norm_2(nu))
+    finite_lo = ca.if_else(lower > -ca.inf, ca.fabs(lower), 0.0)
+    finite_up = ca.if_else(upper < ca.inf, ca.fabs(upper), 0.0)
+    span = ca.fmax(1.0, ca.fmax(ca.mmax(finite_lo), ca.mmax(finite_up)))
+    active = ca.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
+    return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
+                          converged=converged, feasible=feasible, residual=residual, active_bounds=active)
+
+
+def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: bool = False) -> ca.Function:
+    """Stage A of :func:`dual_allocation` (options.best_effort = False) with early exit, for the
+    numeric entry point: an MX Function in which every Newton iteration is a Function called
+    through ``Function.if_else`` (skipped once converged) and the line-search bisection is skipped
+    when the full step passes.  Same inputs, outputs and answer as the Function of
+    :func:`dual_allocation` with ``best_effort=False``; the work is that of the iterations made.
+    """
+    B = ca.MX.sym("B", k, N)
+    nu, lo, up, wi = ca.MX.sym("nu", k), ca.MX.sym("lower", N), ca.MX.sym("upper", N), ca.MX.sym("w_inv", N)
+    warm = ca.MX.sym("warm", warm_size(k))
+    Bs, nus, scale = _unit_rows(B, nu)
+    # one iteration as a Function of (data, λ, s)
+    syms = [ca.MX.sym(n, sp) for n, sp in [("B", Bs.sparsity()), ("Bt", Bs.T.sparsity()), ("target", nus.sparsity()), ("lo", lo.sparsity()),
+                                              ("up", up.sparsity()), ("w_inv", wi.sparsity()), ("g", ca.Sparsity.dense(1, 1)),
+                                              ("lam", ca.Sparsity.dense(k, 1)), ("s", ca.Sparsity.dense(N, 1))]]
+    Bq, Btq, tq, loq, upq, wiq, gq, lq, sq = syms
+    dq = _Data(Bq, Btq, loq, upq, wiq, 1.0 / wiq, gq, k)
+    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=True)
+    step = ca.Function("newton_step", syms, [lam1, s1])
+    keep = ca.Function("converged", syms, [lq, sq])
+    switch = ca.Function.if_else("iteration", keep, step)
+    Bt = Bs.T
+    data = _Data(Bs, Bt, ca.vec(lo), ca.vec(up), ca.vec(wi), 1.0 / ca.vec(wi), ca.mmax(wi), k)
+    lam = warm[:k]
+    s = ca.mtimes(Bt, lam)
+    count = 0
+    for _ in range(options.max_iterations):
+        _, _, done = _evaluate(data, nus, lam, s, options)
+        lam, s = switch(done, Bs, Bt, nus, data.lower, data.upper, data.w_inv, data.gscale, lam, s)
+        count = count + (1 - done)
+    u, _, conv = _evaluate(data, nus, lam, s, options)
+    r = _result(B, nu, data.lower, data.upper, u, lam, ca.vertcat(lam, warm[k:]), count, conv, scale, options)
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
+    return ca.Function("dual_stage_a", [B, nu, lo, up, wi, warm],
+                       [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
+                       ["B", "nu", "lower", "upper", "w_inv", "warm"],
+                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
