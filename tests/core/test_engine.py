@@ -200,3 +200,32 @@ def test_agents_generator_is_seeded_and_validated():
     with pytest.raises(InputError) as exc:
         load_scenario("swarm-1000", {"agents.count": 1})
     assert exc.value.key == "agents.count"
+
+
+def test_reset_every_sync_steps():
+    """A reset applied at the start of every 10th step (Sec. 5.3's re-synchronisation): ż = 1 from
+    z = 0 gives z(t_k) = (k mod 10)·dt after the reset, and rows hold the state before it."""
+    from workbench.simulation.engine import Engine, EngineOptions, System
+
+    z, u, t, p = ca.SX.sym("z"), ca.SX.sym("u", 0), ca.SX.sym("t"), ca.SX.sym("p", 0)
+    dyn = ca.Function("f", [z, u, t, p], [1.0 + 0 * z])
+    reset = ca.Function("r", [z, t, p], [0 * z])
+    sysm = System("ramp", dyn, np.zeros(0), reset=reset, sync_every=10)
+    e = Engine(sysm, EngineOptions(dt=0.01, output_every=5, chunk_steps=20)).prepare()
+    tr = e.run_window(e.initial_state([0.3]), 0, 47, BoundSchedule.unbounded(0))
+    # rows at k = 0, 5, ..., 45 hold the state before the step's reset; the end (k = 47) after 7 steps
+    expect = [0.3] + [0.05 if k % 10 == 5 else 0.1 for k in range(5, 50, 5)]
+    np.testing.assert_allclose(tr.z[:-1, 0], expect, atol=1e-12)
+    np.testing.assert_allclose(tr.z_end, [0.07], atol=1e-12)
+
+
+def test_parameters_per_window():
+    """run_window(p=...) runs the same built step with other parameter values."""
+    loop = _loop(None)
+    e = loop.engine
+    p = e.p.copy()
+    p[loop.swarm.target_slots["T_des"]] = 9.0
+    a = e.run_window(e.initial_state(loop.initial_state()), 0, 200, loop.bounds, p=p)
+    loop.set_targets(9.0, float(e.p[loop.swarm.target_slots["J_des"]]))
+    b = e.run_window(e.initial_state(loop.initial_state()), 0, 200, loop.bounds)
+    np.testing.assert_allclose(a.z_end, b.z_end, rtol=0, atol=0)

@@ -1,7 +1,7 @@
 """The committed Section 3.4 report's numbers reproduce on the engine (issue 7).
 
 Each case of ``reports/section_3_4/steady_state.csv`` is rerun at its full horizon (20 s; pinv,
-interpreted: well under a second each) and every number of its row must come back to 1e-6
+interpreted: well under a second each) and every number of its row must come back to 1e-8
 relative (the CSV keeps 10 significant digits).
 """
 
@@ -34,4 +34,4 @@ def test_section_3_4_numbers_reproduce(case):
            "centre_rms_error": ss["centre_rms_error"], "rho_mean": float(r.rho[w].mean()),
            "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"]}
     for key, value in got.items():
-        assert math.isclose(value, float(row[key]), rel_tol=1e-6), (key, value, row[key])
+        assert math.isclose(value, float(row[key]), rel_tol=1e-8), (key, value, row[key])

@@ -445,7 +445,7 @@ class Engine:
 
     def _reset(self, z, t, p):
         if self.system.reset is not None and self.system.sync_every > 0:
-            k = ca.round(t / self.dt)
+            k = ca.floor(t / self.dt + 0.5)  # the step index (casadi has no round)
             return ca.if_else(ca.fmod(k, self.system.sync_every) == 0, self.system.reset(z, t, p), z)
         return z
 
@@ -589,7 +589,7 @@ class Engine:
 
     def run_window(self, state0, k0: int, k1: int, bounds: BoundSchedule, *, stop_on_infeasible: bool = False,
                    rtol: float = 1e-6, record_virtual: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> Trajectory:
+                   progress: Callable[[int, int], None] | None = None, p=None) -> Trajectory:
         """Run steps ``k0 .. k1-1`` from the engine state ``state0``.
 
         Parameters
@@ -604,16 +604,22 @@ class Engine:
             Also keep B and ν of every step.
         progress : callable, optional
             ``progress(k, k1)`` after every chunk.
+        p : array, optional
+            Parameter values for this window (default: the system's); one built step then
+            serves a whole study over parameters.
         """
         if bounds.size != self.N:
             raise ValueError(f"bounds have {bounds.size} entries, the system has {self.N} inputs")
         started = _time.perf_counter()
         runner = self._run_python if self.allocator is not None else self._run_compiled
+        pv = self.p if p is None else np.asarray(p, float).reshape(-1)
+        if pv.size != self.p.size:
+            raise ValueError(f"p has {pv.size} entries, the system has {self.p.size}")
         traj = runner(np.asarray(state0, float).reshape(-1), int(k0), int(k1), bounds, stop_on_infeasible, rtol,
-                      record_virtual, progress)
+                      record_virtual, progress, pv)
         return _replace(traj, wall_time_s=_time.perf_counter() - started)
 
-    def _run_compiled(self, state, k0, k1, bounds, stop, rtol, record, progress) -> Trajectory:
+    def _run_compiled(self, state, k0, k1, bounds, stop, rtol, record, progress, p) -> Trajectory:
         E = self.options.output_every
         bvec = bounds.vector()
         dt = self.dt
@@ -621,7 +627,7 @@ class Engine:
         k = k0
         status, message, violation = RunStatus.COMPLETED, "", None
         aux = self.system.auxiliary
-        p = self.p.copy()
+        p = p.copy()
         limit = None
         try:
             while k < k1:
@@ -691,8 +697,8 @@ class Engine:
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         return parts.trajectory(self, k0, k, state, status, message, violation)
 
-    def _python_allocation(self, z, t, bounds: BoundSchedule, warm):
-        B, nu, u_p = self.control_pinv(z, t, self.p)
+    def _python_allocation(self, z, t, bounds: BoundSchedule, warm, p=None):
+        B, nu, u_p = self.control_pinv(z, t, self.p if p is None else p)
         B, nu, u_p = B.full(), nu.full().ravel(), u_p.full().ravel()
         lo, hi = bounds.at(t)
         r = self.allocator.allocate(B, nu, lo, hi, warm, u_free=u_p)
@@ -701,7 +707,7 @@ class Engine:
         log = np.array([r.residual, r.u_inf, active, float(r.feasible), 0.0, float(np.linalg.norm(nu))])
         return r.u, log, (B, nu)
 
-    def _run_python(self, state, k0, k1, bounds, stop, rtol, record, progress) -> Trajectory:
+    def _run_python(self, state, k0, k1, bounds, stop, rtol, record, progress, p) -> Trajectory:
         """The reference path: (146) solved in Python at every step (qpOASES or IPOPT)."""
         E = self.options.output_every
         dt = self.dt
@@ -715,12 +721,14 @@ class Engine:
         try:
             while k < k1:
                 t = k * dt
-                if reset is not None and k % self.system.sync_every == 0:
-                    z = np.asarray(reset(z, t, self.p)).ravel()
-                u, log, (B, nu) = self._python_allocation(z, t, bounds, u_prev)
-                u_prev = u
-                if (k - k0) % E == 0:
+                row = (k - k0) % E == 0
+                if row:  # the row holds the state before this step's reset, as the compiled path does
                     zs.append(z.copy())
+                if reset is not None and k % self.system.sync_every == 0:
+                    z = np.asarray(reset(z, t, p)).ravel()
+                u, log, (B, nu) = self._python_allocation(z, t, bounds, u_prev, p)
+                u_prev = u
+                if row:
                     us.append(u)
                 cols.append(log)
                 if record:
@@ -734,7 +742,7 @@ class Engine:
                         Bs.pop()
                         nus.pop()
                     break
-                z = self.integrate(z, u, t, self.p).full().ravel()
+                z = self.integrate(z, u, t, p).full().ravel()
                 k += 1
                 if not np.isfinite(z).all():
                     status, message = RunStatus.DIVERGED, f"non-finite state at t = {dt * k:.6g}"
