@@ -19,7 +19,9 @@ from __future__ import annotations
 import importlib
 
 #: kind -> module (imported lazily)
-KINDS: dict[str, str] = {}
+KINDS: dict[str, str] = {
+    "wmr-swarm": "workbench.systems.wmr_swarm",  # Chapter 5: the two-layer WMR swarm
+}
 
 
 def kind_module(kind: str):
