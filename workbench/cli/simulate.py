@@ -24,6 +24,12 @@ def add_arguments(p) -> None:
                    help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    w = p.add_argument_group("WMR swarm (kind wmr-swarm: thesis-5.2, thesis-5.4)")
+    w.add_argument("--plant", choices=["kinematic", "actuated"], help="the unicycle (165) or the actuated WMR (156)")
+    w.add_argument("--low-level", choices=["dfl", "io"], help="dynamic feedback linearisation (168)-(178) or the point ahead (74)-(76)")
+    w.add_argument("--servo-params", metavar="FILE", help="servo parameters (157): the JSON of `workbench identify --json` for a WMR")
+    w.add_argument("--camera", metavar="RATE,NOISE", help="feed back the WMR state sampled at RATE Hz with NOISE m of noise")
+    w.add_argument("--animate", action="store_true", help="also write animation.gif (members and WMRs)")
 
 
 def _overrides(args) -> dict:
@@ -55,6 +61,7 @@ def run(args) -> int:
     raw, _ = read_scenario(args.scenario)
     if scenario_kind(raw) != DEFAULT_KIND:
         return _run_kind(args, scenario_kind(raw))
+    _wmr_overrides(args, refuse=True)
     if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
         base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
@@ -92,7 +99,7 @@ def _run_kind(args, kind: str) -> int:
     from workbench.systems import kind_module
 
     module = kind_module(kind)
-    raw, name = read_scenario(args.scenario, parse_set_options(args.overrides))
+    raw, name = read_scenario(args.scenario, {**parse_set_options(args.overrides), **_wmr_overrides(args)})
     settings = module.load(raw, name)
     out = args.out or Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
     result = module.simulate(settings, compile=Compile.JIT if args.jit else None,
@@ -104,7 +111,32 @@ def _run_kind(args, kind: str) -> int:
 
             plots = importlib.import_module("workbench.plots." + module.__name__.rsplit(".", 1)[-1])
             plots.figures(result, stage)
+        if getattr(args, "animate", False):
+            plots.animate(result, stage)
     summary = result.summary()
     summary["out"] = str(out)
     print(json.dumps(summary, indent=2))
     return 0 if result.completed else 1
+
+
+def _wmr_overrides(args, refuse: bool = False) -> dict:
+    """The WMR options as scenario overrides (``refuse``: they were given for another kind)."""
+    from workbench.errors import InputError
+
+    ov = {}
+    for flag, key in (("plant", "wmr.plant"), ("low_level", "lowlevel.controller"),
+                      ("servo_params", "wmr.servo_params")):
+        if getattr(args, flag, None) is not None:
+            ov[key] = getattr(args, flag)
+    if getattr(args, "camera", None) is not None:
+        parts = args.camera.split(",")
+        try:
+            rate, noise = (float(x) for x in parts)
+        except ValueError:
+            raise InputError("--camera", f"expected RATE,NOISE (e.g. 25,0.005), got {args.camera!r}") from None
+        if not (math.isfinite(rate) and rate > 0 and math.isfinite(noise) and noise >= 0):
+            raise InputError("--camera", f"need RATE > 0 and NOISE >= 0, got {args.camera!r}")
+        ov["camera.rate"], ov["camera.noise"] = rate, noise
+    if refuse and (ov or getattr(args, "animate", False)):
+        raise InputError("--plant/--low-level/--servo-params/--camera/--animate", "only for wmr-swarm scenarios")
+    return ov

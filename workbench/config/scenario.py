@@ -37,6 +37,7 @@ ALIASES = {
     "u_max_transient": "allocation.u_max_transient",
     "allocation": "allocation.method",
     "switching": "sliding.switching",
+    "T_swarm": "sync.T_swarm",  # wmr-swarm scenarios (Section 5.3)
 }
 
 INTERACTION_PARAMETERS = {"inverse-power": ("A", "B"), "gaussian": ("a", "b", "c")}

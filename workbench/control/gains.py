@@ -72,10 +72,10 @@ class PDGains:
 
 
 def _axis_gain(design: GainDesign) -> np.ndarray:
-    import control
-
     if design.method is GainMethod.DIRECT:
         return np.array([design.kp, design.kd], float)
+    import control  # (imported only when needed: it pulls in scipy.signal, seconds to import)
+
     if design.method is GainMethod.PLACE:
         poles = np.asarray(design.poles, complex)
         if poles.size != 2:
