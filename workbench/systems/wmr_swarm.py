@@ -237,6 +237,10 @@ def _lowlevel(r: dict) -> LowLevelSettings:
                         V.number(r.get("R", 1.0), "lowlevel.R", **pos))
     if method is GainMethod.LQR and design.Q[0] <= 0:
         raise InputError("lowlevel.Q", "q1 must be > 0 (otherwise k_p = 0)")
+    try:
+        design_gains(design)
+    except ValueError as exc:
+        raise InputError("lowlevel.gains", str(exc)) from None
     return LowLevelSettings(V.choice(r.get("controller", "dfl"), "lowlevel.controller", LowLevel), design,
                             V.number(r.get("xi_min", XI_MIN), "lowlevel.xi_min", **pos),
                             V.number(r.get("point_ahead", 0.05), "lowlevel.point_ahead", **pos),
