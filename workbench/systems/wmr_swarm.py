@@ -23,13 +23,15 @@ does, in order:
 3. every T_swarm (not at t = 0: Section 5.3's step 1 lets the swarm run first): each member's
    position := its WMR's (fed-back) position and its velocity := ``v (cos θ, sin θ)``.
 
-Between frames the controller sees the held measurement (a zero-order hold of the camera).
+Between frames the controller sees the held measurement (a zero-order hold of the camera), or,
+with ``camera.predict = true``, the last frame dead-reckoned with the commanded (v, ω) (the
+unicycle (165) integrated from the frame on).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
@@ -118,6 +120,7 @@ class CameraSettings:
     noise: float = 0.005
     noise_heading: float = 0.01
     seed: int = 0
+    predict: bool = False
 
     @property
     def enabled(self) -> bool:
@@ -272,7 +275,10 @@ def load(raw: dict, name: str) -> WmrSwarmScenario:
     if math.isfinite(T_swarm):
         _multiple_of(T_swarm, swarm.simulation.dt, "sync.T_swarm")
     c = V.table(raw.get("camera", {}), "camera")
-    V.no_unknown_keys(c, {"rate", "noise", "noise_heading", "seed"}, "camera")
+    V.no_unknown_keys(c, {"rate", "noise", "noise_heading", "seed", "predict"}, "camera")
+    predict = c.get("predict", False)
+    if not isinstance(predict, bool):
+        raise InputError("camera.predict", f"must be true or false, got {predict!r}")
     rate = V.number(c.get("rate", 0.0), "camera.rate", minimum=0)
     if rate > 0:
         _multiple_of(1.0 / rate, swarm.simulation.dt, "camera.rate (its period)")
@@ -280,7 +286,8 @@ def load(raw: dict, name: str) -> WmrSwarmScenario:
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InputError("camera.seed", f"must be a whole number >= 0, got {seed!r}")
     camera = CameraSettings(rate, V.number(c.get("noise", 0.005), "camera.noise", minimum=0),
-                            V.number(c.get("noise_heading", 0.01), "camera.noise_heading", minimum=0), seed)
+                            V.number(c.get("noise_heading", 0.01), "camera.noise_heading", minimum=0), seed,
+                            predict)
     return WmrSwarmScenario(name, swarm, wmr, low, SyncSettings(T_swarm), camera, raw=raw)
 
 
@@ -429,8 +436,10 @@ def build(sc: WmrSwarmScenario, compile: Compile | None = None) -> WmrSwarmSyste
             blk = [wmr_model.unicycle(b[2], v, om), xi_dot]
             wheel_ref, U = ca.vertcat(*wmr_model.wheel_speeds(v, om, w.R_R, w.R_L, w.L)), ca.SX.zeros(2)
             v_true, om_true = v, om
-        if lay.camera:
-            blk.append(ca.SX.zeros(6))
+        if lay.camera:  # held (ZOH) or dead-reckoned between frames
+            q = fed_back(b)
+            pred = wmr_model.unicycle(q[2], v, om) if sc.camera.predict else ca.SX.zeros(3)
+            blk += [pred, ca.SX.zeros(3)]
         parts.append(ca.vertcat(*blk))
         out_cols["pose"].append(b[0:3])
         out_cols["v"].append(v_true)
@@ -543,6 +552,9 @@ class WmrLayerResult:
     singularity_resets: int
     actuated: bool
     t_start: float
+    centre: np.ndarray | None = None  # (K, 2): x̄ (95) of the robots themselves
+    T: np.ndarray | None = None  # (K,): T (97) of the robots (velocities v (cos θ, sin θ))
+    J: np.ndarray | None = None  # (K,): J (101) of the robots
 
     def errors(self) -> dict:
         """RMS and max tracking error of each WMR over t ≥ t_start (5 s in the thesis runs)."""
@@ -550,6 +562,15 @@ class WmrLayerResult:
         e = self.error[wdw]
         return {"rms_error": [float(np.sqrt(np.mean(e[:, i] ** 2))) for i in range(e.shape[1])],
                 "max_error": [float(np.max(e[:, i])) for i in range(e.shape[1])]}
+
+    def macroscopic_errors(self, centre_des, T_des, J_des) -> dict:
+        """The swarm objectives met by the robots (not by the high-level model): RMS relative
+        errors of T and J and the RMS centre error over t ≥ t_start."""
+        w = self.t >= self.t_start - 1e-12
+        rms = lambda a: float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")  # noqa: E731
+        return {"T_rms_rel_error": rms(self.T[w] - T_des[w]) / rms(T_des[w]),
+                "J_rms_rel_error": rms(self.J[w] - J_des[w]) / rms(J_des[w]),
+                "centre_rms_error": rms(np.linalg.norm(self.centre[w] - centre_des[w], axis=1))}
 
     def frame(self):
         """``wmr.csv`` in long format."""
@@ -596,11 +617,14 @@ class WmrSwarmResult:
         s = self.swarm.summary()
         sc = self.scenario
         wmr = self.wmr.errors() if self.completed else {"rms_error": None, "max_error": None}
+        if self.completed:
+            sw = self.swarm
+            wmr["robots"] = self.wmr.macroscopic_errors(sw.centre_des, sw.T_des, sw.J_des)
         wmr.update(singularity_resets=self.wmr.singularity_resets, t_start=self.wmr.t_start,
                    plant=sc.wmr.plant.value, low_level=sc.lowlevel.controller.value,
                    T_swarm=sc.sync.T_swarm if sc.sync.enabled else None,
                    camera={"rate": sc.camera.rate, "noise": sc.camera.noise, "noise_heading": sc.camera.noise_heading,
-                           "seed": sc.camera.seed} if sc.camera.enabled else None,
+                           "seed": sc.camera.seed, "predict": sc.camera.predict} if sc.camera.enabled else None,
                    gains={"kp": list(self.gains.kp), "kd": list(self.gains.kd),
                           "poles": [[float(np.real(p)), float(np.imag(p))] for p in self.gains.poles[0]],
                           "method": sc.lowlevel.design.method.value},
@@ -674,11 +698,65 @@ class WmrSwarmLoop:
         wo = b.wmr_outputs.map(K)(Z.T, U.T, T.reshape(1, -1), p)
         shape = lambda a, r: np.asarray(a).reshape(r, K, M).transpose(1, 2, 0)  # noqa: E731
         pose, v, om, ref, err, wheels, Uv = (shape(a, r) for a, r in zip(wo, (3, 1, 1, 2, 1, 2, 2)))
+        vel = v[..., 0][..., None] * np.stack([np.cos(pose[..., 2]), np.sin(pose[..., 2])], axis=-1)
+        z_rob = np.concatenate([pose[..., :2].reshape(K, -1), vel.reshape(K, -1)], axis=1)
+        mac = b.swarm.outputs.map(K)(z_rob.T, T.reshape(1, -1), p)
         layer = WmrLayerResult(T, pose, v[..., 0], om[..., 0], ref, err[..., 0], wheels, Uv,
                                int(round(traj.z_end[b.layout.counter])) if np.isfinite(traj.z_end).all() else -1,
-                               b.layout.actuated, swarm.steady_state_start)
+                               b.layout.actuated, swarm.steady_state_start, centre=np.asarray(mac[0]).T,
+                               T=np.asarray(mac[2]).ravel(), J=np.asarray(mac[4]).ravel())
         u_max = float(np.nanmax(log.u_inf)) if ran else float("nan")
         return WmrSwarmResult(sc, swarm, layer, u_max, b.gains)
+
+
+@dataclass(frozen=True)
+class TSwarmRow:
+    """One T_swarm of the study of Section 5.3 (errors over t ≥ the steady-state start)."""
+
+    T_swarm: float
+    rms_error: tuple  # per WMR
+    max_error: tuple
+    T_rms_rel_error: float
+    J_rms_rel_error: float
+    centre_rms_error: float
+    u_ext_max: float
+    best_effort_steps: int
+    singularity_resets: int
+    status: str
+    wall_time_s: float
+    setup_s: float
+    robots: dict = field(default_factory=dict)  # T, J and centre errors of the robots themselves
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        d = asdict(self)
+        d["rms_error"], d["max_error"] = list(self.rms_error), list(self.max_error)
+        return d
+
+
+def t_swarm_study(sc: WmrSwarmScenario, values, compile: Compile | None = None, progress=None) -> list[TSwarmRow]:
+    """Run ``sc`` once per re-synchronisation period T_swarm (Section 5.3; the thesis chose
+    T_swarm = 1 by trial and error).  ``progress(i, n)`` after each run."""
+    import time
+
+    rows = []
+    values = list(values)
+    for j, T in enumerate(values):
+        started = time.perf_counter()
+        one = sc.with_overrides({"sync.T_swarm": float(T)})
+        loop = WmrSwarmLoop(one, compile)
+        setup = time.perf_counter() - started
+        r = loop.run()
+        s = r.summary()
+        ss = s["steady_state"] or {}
+        rows.append(TSwarmRow(float(T), tuple(s["wmr"]["rms_error"] or ()), tuple(s["wmr"]["max_error"] or ()),
+                              ss.get("T_rms_rel_error"), ss.get("J_rms_rel_error"), ss.get("centre_rms_error"),
+                              r.u_ext_max, r.swarm.best_effort_steps, r.wmr.singularity_resets, s["status"],
+                              r.wall_time_s, setup, s["wmr"].get("robots") or {}))
+        if progress is not None:
+            progress(j + 1, len(values))
+    return rows
 
 
 def simulate(settings: WmrSwarmScenario, compile: Compile | None = None, progress=None) -> WmrSwarmResult:
@@ -686,4 +764,5 @@ def simulate(settings: WmrSwarmScenario, compile: Compile | None = None, progres
     return WmrSwarmLoop(settings, compile).run(progress)
 
 
-__all__ = ["load", "simulate", "build", "WmrSwarmLoop", "WmrSwarmScenario", "WmrSwarmResult", "Plant", "replace"]
+__all__ = ["load", "simulate", "build", "WmrSwarmLoop", "WmrSwarmScenario", "WmrSwarmResult", "Plant",
+           "t_swarm_study", "TSwarmRow"]
