@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 QUICK = {"bench_simulate.py": ["--repeats", "3", "--t-final", "2"], "bench_feasibility.py": ["--quick"],
-         "bench_identify.py": []}
+         "bench_identify.py": [], "bench_wmr.py": ["--t-final", "2", "--repeats", "1"]}
 
 
 def main() -> int:

@@ -1,0 +1,309 @@
+"""Chapter 5 study: the two-layer WMR swarm (Sections 5.2-5.4), the T_swarm study, the camera in
+the loop, the actuated plant with identified servos, and the point-ahead controller.
+
+Usage::
+
+    python studies/chapter_5.py                 # full study (20 s runs)
+    python studies/chapter_5.py --short         # 2 s runs, two T_swarm values (used by the tests)
+    python studies/chapter_5.py --solver dual   # the allocation (146) as the scenarios say
+
+``--solver auto`` (default) runs the allocation (145) first and keeps the run when u^ext never
+left the box ±u_max -- (145) is then the solution of (146) at every step, which is exactly the
+check the engine's dual strategy makes per step -- and reruns with qpOASES (146) otherwise.
+
+Writes ``reports/chapter_5/report.md`` with ``headline.csv``, ``t_swarm.csv``, ``actuated.csv``,
+``t_swarm.png`` and the figures of the thesis-5.2 and thesis-5.4 runs in their sub-folders.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from workbench.config.scenario import read_scenario
+from workbench.io import atomic_write_csv, atomic_write_text
+from workbench.systems import wmr_swarm as W
+
+ROOT = Path(__file__).resolve().parents[1]
+T_SWARM = (0.1, 0.25, 0.5, 1.0, 2.0)
+CAMERA = {"camera.rate": 25.0, "camera.noise": 0.005, "camera.noise_heading": 0.01, "camera.seed": 0}
+
+
+def scenario(name, overrides):
+    raw, nm = read_scenario(name, overrides)
+    return W.load(raw, nm)
+
+
+def run(name, overrides, solver, t_final=None):
+    """One run; returns (result, allocation used)."""
+    ov = dict(overrides)
+    if t_final is not None:
+        ov["simulation.t_final"] = t_final
+    if solver == "auto":
+        r = W.simulate(scenario(name, {**ov, "allocation.method": "pinv"}))
+        U = scenario(name, ov).swarm.allocation.u_max
+        if r.completed and r.u_ext_max <= U * (1 + 1e-9):
+            return r, "(145) = (146): box never left"
+        return W.simulate(scenario(name, {**ov, "allocation.solver": "qpoases"})), "(146) qpOASES"
+    r = W.simulate(scenario(name, {**ov, "allocation.solver": solver}) if solver != "pinv"
+                   else scenario(name, {**ov, "allocation.method": "pinv"}))
+    return r, {"pinv": "(145)", "dual": "(146) dual", "qpoases": "(146) qpOASES"}[solver]
+
+
+def row(label, r, allocation):
+    s = r.summary()
+    ss, w = s["steady_state"] or {}, s["wmr"]
+    rob = w.get("robots") or {}
+    return {"case": label, "status": s["status"], "allocation": allocation,
+            "rms_error_max": max(w["rms_error"]) if w["rms_error"] else None,
+            "max_error_max": max(w["max_error"]) if w["max_error"] else None,
+            "T_rel": ss.get("T_rms_rel_error"), "J_rel": ss.get("J_rms_rel_error"),
+            "centre_rms": ss.get("centre_rms_error"),
+            "robots_T_rel": rob.get("T_rms_rel_error"), "robots_J_rel": rob.get("J_rms_rel_error"),
+            "robots_centre_rms": rob.get("centre_rms_error"),
+            "u_ext_max": r.u_ext_max, "best_effort_steps": s["best_effort_steps"],
+            "singularity_resets": w["singularity_resets"], "wall_time_s": r.wall_time_s}
+
+
+def identified_servos(tmp: Path) -> Path | None:
+    """``workbench identify --json`` on the shipped WMR data (the geometry of the scenarios)."""
+    out = tmp / "wmr_identified.json"
+    cmd = [sys.executable, "-m", "workbench", "identify", str(ROOT / "data/identification/wmr_multi.csv"),
+           "--geometry", str(ROOT / "data/identification/wmr_geometry.toml"), "--json", "--no-per-experiment"]
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if res.returncode != 0:
+        print(res.stderr, file=sys.stderr)
+        return None
+    out.write_text(res.stdout)
+    return out
+
+
+def fmt(x, spec=".3g"):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, spec) if isinstance(x, (int, float)) else str(x)
+
+
+def table(df: pd.DataFrame, cols) -> str:
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--short", action="store_true")
+    ap.add_argument("--solver", choices=("auto", "dual", "qpoases", "pinv"), default="auto")
+    ap.add_argument("--out", type=Path, default=ROOT / "reports" / "chapter_5")
+    args = ap.parse_args(argv)
+    from workbench.plots import wmr_swarm as P
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t_final = 1.0 if args.short else None
+    values = (0.5, 1.0) if args.short else T_SWARM
+    started = time.perf_counter()
+    # --- headline runs
+    head = []
+    for name in ("thesis-5.2", "thesis-5.4"):
+        r, alloc = run(name, {}, args.solver, t_final)
+        head.append(row(name, r, alloc))
+        folder = out / name
+        folder.mkdir(exist_ok=True)
+        r.write(folder)
+        P.figures(r, folder)
+        if name == "thesis-5.4" and not args.short:
+            P.animate(r, folder, max_frames=200)
+    io_r, alloc = run("thesis-5.4", {"lowlevel.controller": "io"}, args.solver, t_final)
+    head.append(row("thesis-5.4, point ahead (74)-(76)", io_r, alloc))
+    head_df = pd.DataFrame(head)
+    atomic_write_csv(out / "headline.csv", head_df)
+    # --- T_swarm study
+    t_rows = []
+    variants = [("exact feedback", {})] if args.short else \
+        [("exact feedback", {}), ("camera 25 Hz, held", CAMERA), ("camera 25 Hz, dead-reckoned", {**CAMERA, "camera.predict": True})]
+    study_started = time.perf_counter()
+    for label, ov in variants:
+        for T in values:
+            r, alloc = run("thesis-5.4", {**ov, "sync.T_swarm": T}, args.solver, t_final)
+            t_rows.append({"feedback": label, "T_swarm": T, **row(f"T_swarm = {T:g}", r, alloc)})
+    study_s = time.perf_counter() - study_started
+    t_df = pd.DataFrame(t_rows)
+    atomic_write_csv(out / "t_swarm.csv", t_df)
+    _t_swarm_figure(t_df, out / "t_swarm.png")
+    # --- actuated plant
+    a_rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ident = None if args.short else identified_servos(Path(tmp))
+        cases = [("Table 9 servos", {})]
+        if ident is not None:
+            doc = json.loads(ident.read_text())
+            cases.append(("identified (wmr_multi.csv)", {"wmr.servo_params": str(ident)}))
+            a_params = {k: v["value"] for k, v in doc["parameters"].items()}
+        else:
+            a_params = None
+        for label, ov in cases:
+            for U_lim in ((2.5,) if args.short else (2.5, math.inf)):
+                r, alloc = run("thesis-5.4", {**ov, "wmr.plant": "actuated", "wmr.voltage_limit": U_lim}, args.solver,
+                               t_final)
+                a_rows.append({"servos": label, "voltage_limit": U_lim,
+                               "U_max_used": float(abs(r.wmr.U).max()), **row(label, r, alloc)})
+                if label == "Table 9 servos" and U_lim == 2.5:
+                    folder = out / "thesis-5.4-actuated"
+                    folder.mkdir(exist_ok=True)
+                    r.write(folder)
+                    P.figures(r, folder)
+    a_df = pd.DataFrame(a_rows)
+    atomic_write_csv(out / "actuated.csv", a_df)
+    total = time.perf_counter() - started
+    _report(out, head_df, t_df, a_df, a_params, args, study_s, total)
+    print(f"wrote {out / 'report.md'} in {total:.1f} s")
+    return 0
+
+
+def _t_swarm_figure(df: pd.DataFrame, path: Path):
+    import matplotlib.pyplot as plt
+
+    from workbench.plots._common import save_figure
+
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6.4))
+    for label, g in df.groupby("feedback", sort=False):
+        axes[0, 0].loglog(g["T_swarm"], g["rms_error_max"], "o-", label=label)
+        axes[0, 1].semilogx(g["T_swarm"], g["robots_centre_rms"], "o-", label=label)
+        axes[1, 0].semilogx(g["T_swarm"], g["u_ext_max"], "o-", label=label)
+        axes[1, 1].loglog(g["T_swarm"], g["robots_T_rel"], "o-", label=f"T, {label}")
+        axes[1, 1].loglog(g["T_swarm"], g["robots_J_rel"], "s--", label=f"J, {label}")
+    axes[0, 0].set_ylabel("max over WMRs of RMS tracking error [m]")
+    axes[0, 1].set_ylabel("RMS ‖x̄_robots − x̄_des‖ [m]")
+    axes[1, 0].set_ylabel("max |u_ext| over the run")
+    axes[1, 1].set_ylabel("robots' T, J: RMS relative error")
+    for ax in axes.ravel():
+        ax.set_xlabel("T_swarm [s]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6)
+    fig.suptitle("thesis-5.4 against the re-synchronisation period T_swarm (errors over t ≥ 5 s)")
+    save_figure(fig, path)
+
+
+def _report(out, head, t_df, a_df, a_params, args, study_s, total):
+    cmd = "python studies/chapter_5.py" + (" --short" if args.short else "") + \
+        (f" --solver {args.solver}" if args.solver != "auto" else "")
+    h_cols = ["case", "status", "allocation", "rms_error_max", "max_error_max", "T_rel", "J_rel", "centre_rms",
+              "u_ext_max", "singularity_resets", "wall_time_s"]
+    t_cols = ["feedback", "T_swarm", "allocation", "rms_error_max", "max_error_max", "T_rel", "J_rel",
+              "robots_T_rel", "robots_J_rel", "robots_centre_rms", "u_ext_max", "best_effort_steps"]
+    a_cols = ["servos", "voltage_limit", "U_max_used", "allocation", "rms_error_max", "max_error_max",
+              "robots_centre_rms", "T_rel", "J_rel"]
+    from workbench.control.gains import GainDesign, design_gains
+
+    g = design_gains(GainDesign())
+    forced = math.sqrt(2) / abs(complex(g.kp[0] - 4.0, 2.0 * g.kd[0]))  # |d| = √2 at ω = 2 rad/s
+    measured_54 = float(head.loc[head["case"] == "thesis-5.4", "max_error_max"].iloc[0])
+    exact = t_df[t_df["feedback"] == "exact feedback"]
+    best_exact = exact.loc[exact["rms_error_max"].idxmin()]
+    lines = [
+        "# Chapter 5: energetic swarm control of WMRs (Sections 5.2-5.4)",
+        "",
+        f"Command: `{cmd}` (from the repository root; {total:.0f} s on this machine, the T_swarm runs "
+        f"{study_s:.0f} s).  Every number below is in the CSV files beside this report; each run folder "
+        "holds the files `workbench simulate` writes (swarm.csv, agents.csv, wmr.csv, summary.json) and "
+        "its figures.",
+        "",
+        "Settings: the scenarios `thesis-5.2` and `thesis-5.4` (workbench/config/scenarios/), DFL (168)-(178) "
+        "with (177), the kinematic unicycle (165) unless said otherwise, geometry R = 0.033 m, l = 0.12 m "
+        "(ERRATA 9: assumed).  WMR 1 starts at (176); WMRs 2-6 at their member's position heading along its "
+        "initial velocity, with ξ0 = |v0|.  Errors are over t ≥ 5 s.  'allocation' says how (146) was "
+        "solved (see the module docstring of studies/chapter_5.py).",
+        "",
+        "## Sections 5.2 and 5.4: the headline numbers",
+        "",
+        table(head, h_cols),
+        "",
+        "Asked: thesis-5.2 RMS error < 0.05 m per WMR, T and J within 2 % RMS; thesis-5.4 RMS error < 0.2 m, "
+        "T and J within 5 %, |u_ext| ≤ 50.  `wall_time_s` is the engine's loop (setup excluded); the "
+        "benchmark `benchmarks/bench_wmr.py` times it properly.",
+        "",
+        "In thesis-5.2 the WMRs 2-6 start on their references with the reference's velocity, so DFL "
+        "tracks them to round-off from t = 0 (its closed loop is exactly (171)); only WMR 1, started at "
+        "(176), has a transient, gone by t ≈ 3 s at the rate of the double pole -2 of (177).",
+        "",
+        "In thesis-5.4 all six WMRs show the *same* error: the disturbance [sin 2t, sin 2t] is the same "
+        "on every WMR and, after linearisation, every error obeys ë + 4ė + 4e = −d.  Its forced response "
+        f"has amplitude |d|/|k_p − 4 + 2 k_d i| = 1/8 per axis, i.e. √2/8 = {forced:.3f} m; the measured "
+        f"maximum error is {measured_54:.3f} m.  Every T_swarm the reset sets e = ė = 0 and the error grows again.  A "
+        "common disturbance is a common translation of the robots: it changes the centre, not T or J, "
+        "which is why T and J are met as tightly as in Chapter 3.",
+        "",
+        "## The T_swarm study (Section 5.3)",
+        "",
+        table(t_df, t_cols),
+        "",
+        "![T_swarm](t_swarm.png)",
+        "",
+        "`T_rel`, `J_rel` are the swarm model's (high level); `robots_*` are T (97), J (101) and the centre "
+        "(95) computed from the robots themselves (positions and v (cos θ, sin θ)) -- what the swarm of "
+        "WMRs actually achieves.",
+        "",
+        f"**Which T_swarm.**  With exact state feedback the errors fall monotonically as T_swarm shrinks "
+        f"(best of those run: T_swarm = {best_exact['T_swarm']:g} s, max RMS error "
+        f"{fmt(best_exact['rms_error_max'])} m): re-synchronising resets e = ė = 0, and between resets the "
+        "error grows with the disturbance, so the sooner the better; the swarm layer's sliding controllers "
+        "absorb the jumps without leaving the box.  The thesis's warning that a too small T_swarm "
+        "destabilises the high level does not appear with exact feedback.  It does appear with the "
+        "camera: every reset then writes the measurement noise (and, with a held frame, a stale "
+        "position up to v/25 s behind) into the swarm's states, and the sliding controllers answer each "
+        "reset with a burst of u_ext.  With the held 25 Hz camera the tracking error and the robots' "
+        "centre error are far larger at every T_swarm; dead-reckoning between frames removes most of "
+        "it.  The choice is therefore a trade-off between the disturbance's growth (large T_swarm) and "
+        "the noise and effort injected per reset (small T_swarm), and it depends on the sensor: read "
+        "the camera rows to pick it.  T_swarm = 1 s (the thesis's) meets every Section 5.4 target with "
+        "exact feedback.",
+        "",
+        "## The actuated plant (156) with identified servos",
+        "",
+        "The DFL's (v, ω) become wheel-speed references by (174); each wheel's voltage is "
+        "U = sat((a2 ω* + a3 sgn ω* + k_w (ω* − ω))/a1, ±U_lim): the static inverse of (157) plus a "
+        "proportional speed loop k_w = 20 /s (docs/wmr.md).  Table 9's servos have a time constant "
+        "1/a2 ≈ 1.4 s and a steady gain a1/a2 ≈ 32 rad/s per V.",
+        "",
+        table(a_df, a_cols),
+        "",
+    ]
+    if a_params is not None:
+        lines += ["Identified parameters (`workbench identify data/identification/wmr_multi.csv --geometry "
+                  "data/identification/wmr_geometry.toml --json`): "
+                  + ", ".join(f"{k} = {v:.4g}" for k, v in a_params.items()) + ".", ""]
+    lines += [
+        "With R = 0.033 m and U_lim = 2.5 V (the MultiQ's range around its 2.5 V neutral) a wheel "
+        "reaches at most ≈ 32 · 2.5 · 0.033 ≈ 2.6 m/s, while the thesis's references move at several "
+        "m/s (a circle of radius 5 at 1 rad/s, plus T_des = 10 of thermal motion): the voltage limit "
+        "binds and the tracking fails by metres.  Without the limit the servos track well.  The thesis's "
+        "Chapter 5 is a simulation at speeds its 5 × 5 m lab could not hold; a laboratory version needs "
+        "the targets (175)/(179) scaled down, or larger wheels.",
+        "",
+        "## Point ahead (74)-(76)",
+        "",
+        "The point-ahead controller tracks the tip (D = 0.05 m) exactly in the kinematic model (test "
+        "`tests/wmr/test_lowlevel.py`); its row in the first table reports the tip's error.  It needs no "
+        "singularity guard (E has determinant D), but the WMR's centre is D behind the reference.",
+        "",
+        "## Not done / limits",
+        "",
+        "- The per-step reset (guard, camera frame, re-synchronisation) is one engine `reset` applied "
+        "every step (`sync_every = 1`); the engine's rows are the states before each step's reset.",
+        "- The camera's noise is white and Gaussian per frame; no latency beyond the hold, no dropped frames.",
+    ]
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
