@@ -88,7 +88,7 @@ def point_ahead_law() -> ca.Function:
     q = sys.x
     D = ca.SX.sym("D")
     tip = point_ahead_output(q, D)[0:2]
-    dec = decoupling_matrix(tip, sys, (1, 1))
+    dec = decoupling_matrix(tip, sys.f, sys.columns(), q, (1, 1))
     yr_dot, e, K1 = ca.SX.sym("yr_dot", 2), ca.SX.sym("e", 2), ca.SX.sym("K1", 2)
     v_tilde = yr_dot + K1 * e  # (76)
     w = ca.simplify(io_linearising_feedback(dec, v_tilde))  # (75)
