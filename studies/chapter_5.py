@@ -33,7 +33,7 @@ from workbench.io import atomic_write_csv, atomic_write_text
 from workbench.systems import wmr_swarm as W
 
 ROOT = Path(__file__).resolve().parents[1]
-T_SWARM = (0.1, 0.25, 0.5, 1.0, 2.0)
+T_SWARM = (0.04, 0.1, 0.25, 0.5, 1.0, 2.0)  # the issue's five, and one camera frame (0.04 s)
 CAMERA = {"camera.rate": 25.0, "camera.noise": 0.005, "camera.noise_heading": 0.01, "camera.seed": 0}
 
 
@@ -71,6 +71,16 @@ def row(label, r, allocation):
             "robots_centre_rms": rob.get("centre_rms_error"),
             "u_ext_max": r.u_ext_max, "best_effort_steps": s["best_effort_steps"],
             "singularity_resets": w["singularity_resets"], "wall_time_s": r.wall_time_s}
+
+
+def write_run(r, folder: Path):
+    """The run's summary.json, swarm.csv and wmr.csv (agents.csv, the members' states, is left
+    out of the report to keep it small: rerun the command to get it)."""
+    from workbench.io import atomic_write_json
+
+    atomic_write_json(folder / "summary.json", r.summary())
+    atomic_write_csv(folder / "swarm.csv", r.swarm.swarm_frame())
+    atomic_write_csv(folder / "wmr.csv", r.wmr.frame())
 
 
 def identified_servos(tmp: Path) -> Path | None:
@@ -119,10 +129,10 @@ def main(argv=None) -> int:
         head.append(row(name, r, alloc))
         folder = out / name
         folder.mkdir(exist_ok=True)
-        r.write(folder)
+        write_run(r, folder)
         P.figures(r, folder)
         if name == "thesis-5.4" and not args.short:
-            P.animate(r, folder, max_frames=200)
+            P.animate(r, folder, fps=10, frame_dt=0.2, max_frames=100, size=4.5)
     io_r, alloc = run("thesis-5.4", {"lowlevel.controller": "io"}, args.solver, t_final)
     head.append(row("thesis-5.4, point ahead (74)-(76)", io_r, alloc))
     head_df = pd.DataFrame(head)
@@ -160,7 +170,7 @@ def main(argv=None) -> int:
                 if label == "Table 9 servos" and U_lim == 2.5:
                     folder = out / "thesis-5.4-actuated"
                     folder.mkdir(exist_ok=True)
-                    r.write(folder)
+                    write_run(r, folder)
                     P.figures(r, folder)
     a_df = pd.DataFrame(a_rows)
     atomic_write_csv(out / "actuated.csv", a_df)
@@ -168,6 +178,41 @@ def main(argv=None) -> int:
     _report(out, head_df, t_df, a_df, a_params, args, study_s, total)
     print(f"wrote {out / 'report.md'} in {total:.1f} s")
     return 0
+
+
+def _which_t_swarm(df: pd.DataFrame, U: float) -> str:
+    """The T_swarm paragraph, from the numbers."""
+    parts = []
+    for label, g in df.groupby("feedback", sort=False):
+        g = g.sort_values("T_swarm")
+        inside = g[(g["best_effort_steps"] == 0) & (g["u_ext_max"] <= U * (1 - 1e-9))]
+        best = inside.loc[inside["rms_error_max"].idxmin()] if len(inside) else None
+        mono = bool((g["rms_error_max"].diff().dropna() > 0).all())
+        hit = g[(g["best_effort_steps"] > 0) | (g["u_ext_max"] >= U * (1 - 1e-9))]
+        txt = f"*{label}*: "
+        txt += (f"smallest tracking error inside the box at T_swarm = {best['T_swarm']:g} s "
+                f"({fmt(best['rms_error_max'])} m RMS, robots' centre {fmt(best['robots_centre_rms'])} m)"
+                if best is not None else "every run reached the bound")
+        txt += "; the error grows monotonically with T_swarm" if mono else "; the error is not monotone in T_swarm"
+        if len(hit):
+            txt += "; u_ext reached ±50 at T_swarm = " + ", ".join(
+                f"{r['T_swarm']:g} s ({int(r['best_effort_steps'])} best-effort steps)" for _, r in hit.iterrows())
+        parts.append(txt + ".")
+    return "\n".join([
+        "**Which T_swarm.**  " + "  ".join(parts),
+        "",
+        "Why: each re-synchronisation sets every WMR's error to e = ė = 0, and between resets the error "
+        "grows under the disturbance, so the tracking error shrinks with T_swarm.  The cost is on the "
+        "high level: every reset moves the members, and the sliding controllers answer with a burst "
+        "of u_ext.  With exact feedback the bursts are small (the members move by the small tracking "
+        "error).  With the camera every reset also writes the measurement noise (and, with a held "
+        "frame, a position up to v/25 s old) into the swarm's states; re-synchronising at every frame "
+        "then drives u_ext to the bounds -- the thesis's warning that a too small T_swarm leaves the "
+        "high level no time to absorb the feedback.  The best value is the smallest T_swarm whose "
+        "bursts stay inside ±50: with exact feedback the smallest tried, with a 25 Hz camera a few "
+        "frames (see the rows above), and T_swarm = 1 s (the thesis's choice) meets every Section 5.4 "
+        "target with exact feedback but is not the best value.",
+    ])
 
 
 def _t_swarm_figure(df: pd.DataFrame, path: Path):
@@ -208,8 +253,9 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
     g = design_gains(GainDesign())
     forced = math.sqrt(2) / abs(complex(g.kp[0] - 4.0, 2.0 * g.kd[0]))  # |d| = √2 at ω = 2 rad/s
     measured_54 = float(head.loc[head["case"] == "thesis-5.4", "max_error_max"].iloc[0])
-    exact = t_df[t_df["feedback"] == "exact feedback"]
-    best_exact = exact.loc[exact["rms_error_max"].idxmin()]
+    which = _which_t_swarm(t_df, U=50.0)
+    io_max = float(head.loc[head["case"].str.contains("point ahead"), "max_error_max"].iloc[0])
+    io_forced = math.sqrt(2) / abs(complex(4.0, 2.0))  # ė + K1 e = -d, d = sin 2t per axis, K1 = 4
     lines = [
         "# Chapter 5: energetic swarm control of WMRs (Sections 5.2-5.4)",
         "",
@@ -253,20 +299,7 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
         "(95) computed from the robots themselves (positions and v (cos θ, sin θ)) -- what the swarm of "
         "WMRs actually achieves.",
         "",
-        f"**Which T_swarm.**  With exact state feedback the errors fall monotonically as T_swarm shrinks "
-        f"(best of those run: T_swarm = {best_exact['T_swarm']:g} s, max RMS error "
-        f"{fmt(best_exact['rms_error_max'])} m): re-synchronising resets e = ė = 0, and between resets the "
-        "error grows with the disturbance, so the sooner the better; the swarm layer's sliding controllers "
-        "absorb the jumps without leaving the box.  The thesis's warning that a too small T_swarm "
-        "destabilises the high level does not appear with exact feedback.  It does appear with the "
-        "camera: every reset then writes the measurement noise (and, with a held frame, a stale "
-        "position up to v/25 s behind) into the swarm's states, and the sliding controllers answer each "
-        "reset with a burst of u_ext.  With the held 25 Hz camera the tracking error and the robots' "
-        "centre error are far larger at every T_swarm; dead-reckoning between frames removes most of "
-        "it.  The choice is therefore a trade-off between the disturbance's growth (large T_swarm) and "
-        "the noise and effort injected per reset (small T_swarm), and it depends on the sensor: read "
-        "the camera rows to pick it.  T_swarm = 1 s (the thesis's) meets every Section 5.4 target with "
-        "exact feedback.",
+        which,
         "",
         "## The actuated plant (156) with identified servos",
         "",
@@ -286,15 +319,21 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
         "With R = 0.033 m and U_lim = 2.5 V (the MultiQ's range around its 2.5 V neutral) a wheel "
         "reaches at most ≈ 32 · 2.5 · 0.033 ≈ 2.6 m/s, while the thesis's references move at several "
         "m/s (a circle of radius 5 at 1 rad/s, plus T_des = 10 of thermal motion): the voltage limit "
-        "binds and the tracking fails by metres.  Without the limit the servos track well.  The thesis's "
-        "Chapter 5 is a simulation at speeds its 5 × 5 m lab could not hold; a laboratory version needs "
-        "the targets (175)/(179) scaled down, or larger wheels.",
+        "binds and the tracking fails by metres.  Without the limit (the 'U_max_used' column: "
+        "kilovolts) the error falls to the order of the kinematic plant's but stays larger: the speed "
+        "loop lags by 1/(a2 + k_w) ≈ 0.05 s at several m/s.  The identified servos (the shipped data "
+        "were generated from Table 9, and identification recovers it to 3-4 digits) give the same "
+        "picture; the runs differ where the voltage saturates, which amplifies small differences.  "
+        "The thesis's Chapter 5 is a simulation at speeds its 5 × 5 m lab could not hold; a "
+        "laboratory version needs the targets (175)/(179) scaled down, or larger wheels.",
         "",
         "## Point ahead (74)-(76)",
         "",
         "The point-ahead controller tracks the tip (D = 0.05 m) exactly in the kinematic model (test "
         "`tests/wmr/test_lowlevel.py`); its row in the first table reports the tip's error.  It needs no "
-        "singularity guard (E has determinant D), but the WMR's centre is D behind the reference.",
+        "singularity guard (E has determinant D), but the WMR's centre is D behind the reference.  "
+        "With the disturbance in ẏ = ṽ + d the tip's error obeys ė + K₁e = −d, whose forced response "
+        f"has norm √2/|K₁ + 2i| = {io_forced:.3f} m; measured maximum {io_max:.3f} m.",
         "",
         "## Not done / limits",
         "",

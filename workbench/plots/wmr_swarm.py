@@ -114,19 +114,22 @@ def figures(result, folder) -> list[Path]:
     return paths
 
 
-def animate(result, folder, fps: int = 20, trail_s: float = 2.0, max_frames: int = 400) -> Path:
-    """``animation.gif``: swarm members (dots) and WMRs (arrows: position and heading) with
-    trails, written headless by matplotlib's PillowWriter."""
+def animate(result, folder, fps: int = 20, trail_s: float = 2.0, max_frames: int = 400,
+            frame_dt: float | None = None, size: float = 5.5) -> Path:
+    """``animation.gif``: swarm members (circles) and WMRs (arrows: position and heading) with
+    trails, written headless by matplotlib's PillowWriter.  A frame every ``frame_dt`` s of
+    simulated time (default ``1/fps``: real time), at most ``max_frames``."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     folder = Path(folder)
     w, sw = result.wmr, result.swarm
     t = w.t
-    step = max(1, int(round((1.0 / fps) / max(t[1] - t[0], 1e-12)))) if len(t) > 1 else 1
+    frame_dt = 1.0 / fps if frame_dt is None else frame_dt
+    step = max(1, int(round(frame_dt / max(t[1] - t[0], 1e-12)))) if len(t) > 1 else 1
     idx = np.arange(0, len(t), step)[:max_frames]
     trail = max(1, int(round(trail_s / max(t[1] - t[0], 1e-12)))) if len(t) > 1 else 1
     M = w.error.shape[1]
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    fig, ax = plt.subplots(figsize=(size, size))
     allx = np.concatenate([sw.x[:, :, 0].ravel(), w.pose[:, :, 0].ravel()])
     ally = np.concatenate([sw.x[:, :, 1].ravel(), w.pose[:, :, 1].ravel()])
     pad = 0.5
@@ -158,7 +161,7 @@ def animate(result, folder, fps: int = 20, trail_s: float = 2.0, max_frames: int
     anim = FuncAnimation(fig, draw, frames=idx, blit=False)
     path = folder / "animation.gif"
     tmp = folder / ".animation.tmp.gif"
-    anim.save(tmp, writer=PillowWriter(fps=fps))
+    anim.save(tmp, writer=PillowWriter(fps=fps), dpi=80)
     plt.close(fig)
     tmp.replace(path)
     return path
