@@ -114,7 +114,16 @@ def main(argv=None) -> int:
     ap.add_argument("--short", action="store_true")
     ap.add_argument("--solver", choices=("auto", "dual", "qpoases", "pinv"), default="auto")
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "chapter_5")
+    ap.add_argument("--report-only", action="store_true", help="rewrite report.md from the CSVs in --out")
     args = ap.parse_args(argv)
+    if args.report_only:
+        frames = [pd.read_csv(args.out / f) for f in ("headline.csv", "t_swarm.csv", "actuated.csv")]
+        ident = args.out / "identified_servos.json"
+        params = json.loads(ident.read_text()) if ident.exists() else None
+        _t_swarm_figure(frames[1], args.out / "t_swarm.png")
+        timing = json.loads((args.out / "timing.json").read_text())
+        _report(args.out, *frames, params, args, timing["t_swarm_runs_s"], timing["total_s"])
+        return 0
     from workbench.plots import wmr_swarm as P
 
     out = args.out
@@ -159,6 +168,7 @@ def main(argv=None) -> int:
             doc = json.loads(ident.read_text())
             cases.append(("identified (wmr_multi.csv)", {"wmr.servo_params": str(ident)}))
             a_params = {k: v["value"] for k, v in doc["parameters"].items()}
+            atomic_write_text(out / "identified_servos.json", json.dumps(a_params, indent=2) + "\n")
         else:
             a_params = None
         for label, ov in cases:
@@ -175,6 +185,7 @@ def main(argv=None) -> int:
     a_df = pd.DataFrame(a_rows)
     atomic_write_csv(out / "actuated.csv", a_df)
     total = time.perf_counter() - started
+    atomic_write_text(out / "timing.json", json.dumps({"total_s": total, "t_swarm_runs_s": study_s}) + "\n")
     _report(out, head_df, t_df, a_df, a_params, args, study_s, total)
     print(f"wrote {out / 'report.md'} in {total:.1f} s")
     return 0
@@ -206,12 +217,14 @@ def _which_t_swarm(df: pd.DataFrame, U: float) -> str:
         "high level: every reset moves the members, and the sliding controllers answer with a burst "
         "of u_ext.  With exact feedback the bursts are small (the members move by the small tracking "
         "error).  With the camera every reset also writes the measurement noise (and, with a held "
-        "frame, a position up to v/25 s old) into the swarm's states; re-synchronising at every frame "
-        "then drives u_ext to the bounds -- the thesis's warning that a too small T_swarm leaves the "
-        "high level no time to absorb the feedback.  The best value is the smallest T_swarm whose "
-        "bursts stay inside ±50: with exact feedback the smallest tried, with a 25 Hz camera a few "
-        "frames (see the rows above), and T_swarm = 1 s (the thesis's choice) meets every Section 5.4 "
-        "target with exact feedback but is not the best value.",
+        "frame, a position up to v/25 s old) into the swarm's states; the bursts then reach the bound "
+        "now and then, at random (the runs listed above), not as a clear function of T_swarm at this "
+        f"noise level.  Down to one camera frame (0.04 s) we do not reproduce the thesis's statement "
+        f"that a too small T_swarm destabilises the high level: the swarm model's T and J stay within "
+        f"{100 * max(df['T_rel'].max(), df['J_rel'].max()):.2g} % RMS of their targets in every run.  "
+        "The best value is therefore the smallest T_swarm the sensor supports whose bursts stay "
+        "inside ±50 (the values above); T_swarm = 1 s, the thesis's trial-and-error choice, meets "
+        "every Section 5.4 target with exact feedback but is not the best value.",
     ])
 
 
@@ -261,7 +274,7 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
         "",
         f"Command: `{cmd}` (from the repository root; {total:.0f} s on this machine, the T_swarm runs "
         f"{study_s:.0f} s).  Every number below is in the CSV files beside this report; each run folder "
-        "holds the files `workbench simulate` writes (swarm.csv, agents.csv, wmr.csv, summary.json) and "
+        "holds summary.json, swarm.csv and wmr.csv (agents.csv is left out: rerun to get it) and "
         "its figures.",
         "",
         "Settings: the scenarios `thesis-5.2` and `thesis-5.4` (workbench/config/scenarios/), DFL (168)-(178) "

@@ -92,6 +92,17 @@ def test_camera_noise_is_seeded_gaussian_and_held():
     assert not np.allclose(_reset_at(b3, b3.z0, 0.0)[lay.start(0) + m], _reset_at(b, b.z0, 0.0)[lay.start(0) + m])
 
 
+def test_reported_error_is_of_the_true_pose():
+    b = W.build(scenario("thesis-5.4", **{"camera.rate": 25.0}))
+    lay = b.layout
+    z = b.z0.copy()
+    s = lay.start(0)
+    z[s + lay.measured : s + lay.measured + 2] += [0.3, -0.4]  # the camera is off by 0.5 m
+    out = b.wmr_outputs(z, np.zeros(12), 0.0, b.system.parameters)
+    ref = np.asarray(out[3])[:, 0]
+    assert float(np.asarray(out[4])[0, 0]) == pytest.approx(np.linalg.norm(ref - z[s : s + 2]))
+
+
 def _final_poses(sc, t_final):
     loop = W.WmrSwarmLoop(sc)
     r = loop.run(t_final=t_final)

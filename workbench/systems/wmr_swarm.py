@@ -396,7 +396,7 @@ def build(sc: WmrSwarmScenario, compile: Compile | None = None) -> WmrSwarmSyste
             ref_ddot = acc[:, i] if with_acc else ca.SX.zeros(2)
             u_ll = pd_law(q[0:2], eta_dot, ref, ref_dot, ref_ddot, gains.kp, gains.kd) + d  # ERRATA 10
             xi_dot, v, om = dfl(q, xi, u_ll)
-            err = ca.norm_2(ref - q[0:2])
+            err = ca.norm_2(ref - b[0:2])  # the true position, not the fed-back one
         else:
             e = ref - tip(q, low.point_ahead)
             v, om = io(q, low.point_ahead, ref_dot + d, e, ca.DM([low.io_gain] * 2))
