@@ -29,6 +29,7 @@ def main(argv=None) -> int:
     ap.add_argument("--t-final", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--allocation", choices=("pinv", "scenario"), default="pinv")
+    ap.add_argument("--jit", action="store_true", help="also the JIT-compiled step (compiled once, cached on disk)")
     args = ap.parse_args(argv)
     ov = {"simulation.t_final": args.t_final}
     if args.allocation == "pinv":
@@ -46,6 +47,14 @@ def main(argv=None) -> int:
     print(f"{'case':40s} {'setup [s]':>10s} {'run [s]':>9s} {'steps/s':>10s}")
     print(f"{'thesis-5.4 (one run)':40s} {setup:10.3f} {wall:9.3f} {steps / wall:10.0f}"
           f"   target < 2 s: {'met' if wall < 2.0 * args.t_final / 20.0 else 'NOT met'}")
+    if args.jit:
+        from workbench.config.settings import Compile
+
+        t0 = time.perf_counter()
+        jl = W.WmrSwarmLoop(sc, Compile.JIT)
+        jsetup = time.perf_counter() - t0
+        jwall = statistics.median(jl.run().wall_time_s for _ in range(args.repeats))
+        print(f"{'thesis-5.4, JIT (setup: compile or cache)':40s} {jsetup:10.3f} {jwall:9.3f} {steps / jwall:10.0f}")
     t0 = time.perf_counter()
     rows = W.t_swarm_study(sc, (0.1, 0.25, 0.5, 1.0, 2.0))
     total = time.perf_counter() - t0
