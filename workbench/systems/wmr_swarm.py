@@ -54,12 +54,6 @@ from workbench.systems.energetic import EnergeticSwarm, bound_schedule, energeti
 SECTIONS = ("wmr", "lowlevel", "sync", "camera")
 #: Table 9 (right, left) in the order of :data:`workbench.models.wmr.PARAMETERS`
 TABLE_9 = {"a1_R": 23.15147, "a2_R": 0.72736, "a3_R": -0.1642, "a1_L": 30.4327, "a2_L": 0.9131, "a3_L": -0.79022}
-if not hasattr(ca, "round"):
-    # ENGINE WORKAROUND: Engine._step_function calls ``ca.round(t / dt)`` for systems with a
-    # reset, and CasADi 3.8 has no ``round``: every reset system fails to build.  Until the engine
-    # uses ``ca.floor(t / dt + 0.5)`` itself, provide that here (t/dt is never near a half-integer).
-    ca.round = lambda x: ca.floor(x + 0.5)
-
 #: MINSTD (Park-Miller) modulus and multiplier
 _LCG_M, _LCG_A = 2147483647.0, 16807.0
 
@@ -456,7 +450,7 @@ def build(sc: WmrSwarmScenario, compile: Compile | None = None) -> WmrSwarmSyste
                               ["z", "u", "t", "p"], names)
 
     # --- reset: guard (178), camera frame, re-synchronisation (Section 5.3)
-    k = ca.round(t / dt)
+    k = ca.floor(t / dt + 0.5)  # the step index
     znew = [z[i] for i in range(lay.nz)]
     count = z[lay.counter]
     frame = None
