@@ -133,18 +133,7 @@ class SimulationResult:
 
     def agents_frame(self):
         """``agents.csv`` in long format: t, agent (1..M), positions, velocities, u^ext."""
-        import pandas as pd
-
-        K = len(self.t)
-        axes = _axis_names(self.n)
-        data = {"t": np.repeat(self.t, self.M), "agent": np.tile(np.arange(1, self.M + 1), K)}
-        for j, a in enumerate(axes):
-            data[a] = self.x[:, :, j].ravel()
-        for j, a in enumerate(axes):
-            data[f"v{a}"] = self.v[:, :, j].ravel()
-        for j, a in enumerate(axes):
-            data[f"u{a}"] = self.u[:, :, j].ravel()
-        return pd.DataFrame(data)
+        return agents_long_frame(self.t, self.x, self.v, self.u)
 
     def write(self, folder: str | Path) -> None:
         """Write swarm.csv, agents.csv and summary.json into ``folder``."""
@@ -152,6 +141,21 @@ class SimulationResult:
         atomic_write_csv(folder / "swarm.csv", self.swarm_frame())
         atomic_write_csv(folder / "agents.csv", self.agents_frame())
         atomic_write_json(folder / "summary.json", self.summary())
+
+
+def agents_long_frame(t, x, v=None, u=None):
+    """Per-agent rows in long format: t, agent (1..M), positions (x, y, ...), then velocities
+    (vx, ...) and inputs (ux, ...) when given; x, v, u are (K, M, n) arrays."""
+    import pandas as pd
+
+    K, M, n = x.shape
+    axes = _axis_names(n)
+    data = {"t": np.repeat(t, M), "agent": np.tile(np.arange(1, M + 1), K)}
+    for prefix, arr in (("", x), ("v", v), ("u", u)):
+        if arr is not None:
+            for j, a in enumerate(axes):
+                data[f"{prefix}{a}"] = arr[:, :, j].ravel()
+    return pd.DataFrame(data)
 
 
 def _axis_names(n: int) -> list[str]:

@@ -26,7 +26,7 @@ def _iteration(k: int, N: int, w_inv: ca.DM, options: D.DualOptions, proximal: b
     B, target = ca.SX.sym("B", k, N), ca.SX.sym("target", k)
     lo, hi = ca.SX.sym("lo", N), ca.SX.sym("hi", N)
     centre, eps = ca.SX.sym("centre", N), ca.SX.sym("eps", k)
-    data = D._Data(B, lo, hi, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    data = D._Data(B, B.T, lo, hi, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
     lam, _, c, _ = D._newton(data, target, acc[:k], 1, options, eps if proximal else None,
                              centre if proximal else None)
     ins = [acc, B, target, lo, hi] + ([centre, eps] if proximal else [])

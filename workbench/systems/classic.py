@@ -34,7 +34,7 @@ from workbench.config.settings import Compile, Switching
 from workbench.control.formation import formation_input, sliding_surface
 from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
-from workbench.results import _axis_names as _axes
+from workbench.results import _axis_names as _axes, agents_long_frame
 from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 
@@ -493,17 +493,7 @@ class ClassicResult:
         return pd.DataFrame(data)
 
     def agents_frame(self):
-        import pandas as pd
-
-        K = len(self.t)
-        axes = _axes(self.n)
-        data = {"t": np.repeat(self.t, self.M), "agent": np.tile(np.arange(1, self.M + 1), K)}
-        for j, a in enumerate(axes):
-            data[a] = self.x[:, :, j].ravel()
-        if self.v is not None:
-            for j, a in enumerate(axes):
-                data[f"v{a}"] = self.v[:, :, j].ravel()
-        return pd.DataFrame(data)
+        return agents_long_frame(self.t, self.x, self.v)
 
     def write(self, folder: str | Path) -> None:
         """``agents.csv`` (long: t, agent, positions[, velocities]), ``swarm.csv``, ``summary.json``."""
