@@ -84,6 +84,30 @@ def large(scenario: Scenario) -> bool:
     return scenario.M >= LARGE_SWARM or scenario.interaction.cutoff is not None
 
 
+def _thesis_controller(model: SwarmModel, scenario: Scenario, t):
+    """The thesis's three outputs with constant targets as parameter symbols (appended to p).
+
+    Returns ``(controller, p_value, target_slots, T_des, J_des)`` -- the targets as expressions
+    of t and p, for the outputs Function.
+    """
+    tg = scenario.targets
+    extra, values, targets = [], [], {}
+    for name, expr in (("T_des", tg.temperature), ("J_des", tg.potential)):
+        const = expr.constant_value()
+        targets[name] = None if const is None else ca.SX.sym(name)
+        if const is not None:
+            extra.append(targets[name])
+            values.append(const)
+    outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
+    controller = build_virtual_controller(scenario, model, outputs, t, ca.vertcat(*extra) if extra else None)
+    base = parameter_vector(model, scenario)
+    p_value = np.concatenate([base, np.asarray(values, float)])
+    slots = {name: base.size + i for i, name in enumerate(n for n in ("T_des", "J_des") if targets[n] is not None)}
+    T_des = targets["T_des"] if targets["T_des"] is not None else tg.temperature.symbolic(t)
+    J_des = targets["J_des"] if targets["J_des"] is not None else tg.potential.symbolic(t)
+    return controller, p_value, slots, T_des, J_des
+
+
 def energetic_swarm(scenario: Scenario, controller: VirtualController | None = None,
                     compile: Compile | None = None) -> EnergeticSwarm:
     """Build the engine system of a scenario (once; do-mpc's setup step).
@@ -100,26 +124,7 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
     if controller is None:
         model = model_for(scenario)
         t = ca.SX.sym("t")
-        tg = scenario.targets
-        extra, values = [], []
-        targets = {}
-        for name, expr in (("T_des", tg.temperature), ("J_des", tg.potential)):
-            const = expr.constant_value()
-            if const is None:
-                targets[name] = None
-            else:
-                sym = ca.SX.sym(name)
-                targets[name] = sym
-                extra.append(sym)
-                values.append(const)
-        outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
-        controller = build_virtual_controller(scenario, model, outputs, t,
-                                              ca.vertcat(*extra) if extra else None)
-        base = parameter_vector(model, scenario)
-        p_value = np.concatenate([base, np.asarray(values, float)])
-        slots = {name: base.size + i for i, name in enumerate(n for n in ("T_des", "J_des") if targets[n] is not None)}
-        T_des = targets["T_des"] if targets["T_des"] is not None else tg.temperature.symbolic(t)
-        J_des = targets["J_des"] if targets["J_des"] is not None else tg.potential.symbolic(t)
+        controller, p_value, slots, T_des, J_des = _thesis_controller(model, scenario, t)
     else:
         model = controller.model
         t = controller.time
@@ -217,18 +222,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     n, M = model.n, model.M
     t = ca.SX.sym("t")
     tg = scenario.targets
-    extra, values, targets = [], [], {}
-    for name, expr in (("T_des", tg.temperature), ("J_des", tg.potential)):
-        const = expr.constant_value()
-        targets[name] = None if const is None else ca.SX.sym(name)
-        if const is not None:
-            extra.append(targets[name])
-            values.append(const)
-    outputs = thesis_outputs(model, scenario, t, targets["T_des"], targets["J_des"])
-    controller = build_virtual_controller(scenario, model, outputs, t, ca.vertcat(*extra) if extra else None)
-    base = parameter_vector(model, scenario)
-    p_model = np.concatenate([base, np.asarray(values, float)])
-    slots = {name: base.size + i for i, name in enumerate(n for n in ("T_des", "J_des") if targets[n] is not None)}
+    controller, p_model, slots, T_des, J_des = _thesis_controller(model, scenario, t)
     inter = scenario.interaction
     aux = None
     if inter.cutoff is not None:
@@ -265,8 +259,6 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     zs, ps = ca.SX.sym("z", 2 * n * M), ca.SX.sym("p", n_p)
     sub = lambda e: ca.substitute(e, ca.vertcat(ca.vec(model.x), ca.vec(model.v), controller.parameters),  # noqa: E731
                                   ca.vertcat(zs, ps[: p_model.size]))
-    T_des = targets["T_des"] if targets["T_des"] is not None else tg.temperature.symbolic(t)
-    J_des = targets["J_des"] if targets["J_des"] is not None else tg.potential.symbolic(t)
     out_fn = ca.Function(
         "outputs", [zs, t, ps],
         [sub(model.centre), ca.vertcat(*[e.symbolic(t) for e in tg.centre]), sub(model.temperature), sub(T_des),
