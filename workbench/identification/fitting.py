@@ -4,6 +4,7 @@ estimates, problem construction, the scaled Levenberg-Marquardt call, goodness o
 * channel noise ``sigma_c``: MAD of second differences / sqrt(6) (robust to the signal's
   curvature at camera rates), floored at 1e-9 of the channel's range;
 * the scaled decision vector ``[p_free / |p0|; q_1; ...; q_E]`` of (157)/(156) output error;
+* Huber's loss by iteratively reweighted least squares (:func:`fit_huber`);
 * the second starting point: data smoothed by a cubic Savitzky-Golay filter over ~0.2 s.
 """
 
@@ -11,13 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from workbench.identification import statistics as st
 from workbench.identification.data import Dataset
+from workbench.identification.equation_error import huber_weights, robust_sigma
+from workbench.identification.grid import change_flags, piece_for, refined_grid, speed_switch_flags
+from workbench.identification.multiple_shooting import multiple_shooting
+from workbench.identification.options import DEFAULT_EPS, Shooting  # noqa: F401 (DEFAULT_EPS re-exported)
 from workbench.identification.output_error import Problem, levenberg_marquardt
 from workbench.identification.results import ExperimentFit, FitSummary
 from workbench.identification.simulate import nuisance_names
-
-DEFAULT_EPS = 0.05  # rad/s, width of tanh(omega/eps) replacing sgn(omega) in (157)
 
 
 def noise_estimate(data: Dataset) -> np.ndarray:
@@ -51,17 +56,31 @@ def summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=Tru
                       per, iterations, converged)
 
 
-def make_problem(data, geometry, eps, n_sub, free, lo, hi, weights):
+def make_problem(data, geometry, eps, n_sub, free, lo, hi, weights, grids=None):
     g = geometry.as_list() if geometry is not None and data.model == "wmr" else []
-    return Problem(data.model, data.output, data.experiments, g, eps, n_sub, free, lo, hi, weights)
+    return Problem(data.model, data.output, data.experiments, g, eps, n_sub, free, lo, hi,
+                   np.asarray(weights, float), grids)
 
 
 def initial_q(data: Dataset):
     return [e.y[:, 0].copy() if data.output != "omega" else np.zeros(0) for e in data.experiments]
 
 
-def fit_lm(problem: Problem, p0, Q0, max_iter):
-    """LM over ``[p_free/scale; q...]``; returns p, Q, r, J (unscaled columns), iterations, converged."""
+@dataclass(frozen=True)
+class OutputErrorFit:
+    """An output-error solution: parameters ``p``, nuisances ``Q``, the weighted residual ``r``
+    and its Jacobian ``J`` (unscaled columns: free parameters, then the nuisances)."""
+
+    p: np.ndarray
+    Q: list
+    r: np.ndarray
+    J: np.ndarray
+    iterations: int
+    converged: bool
+
+
+def fit_lm(problem: Problem, p0, Q0, max_iter) -> OutputErrorFit:
+    """Levenberg-Marquardt over ``[p_free/scale; q...]`` (single shooting)."""
     free = np.flatnonzero(problem.free)
     scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
     nq, E = problem.nq, len(Q0)
@@ -82,9 +101,106 @@ def fit_lm(problem: Problem, p0, Q0, max_iter):
     z0 = np.concatenate([np.asarray(p0, float)[free] / scale[free]] + [np.asarray(q, float) for q in Q0])
     lo = np.concatenate([problem.lo[free] / scale[free], np.full(E * nq, -np.inf)])
     hi = np.concatenate([problem.hi[free] / scale[free], np.full(E * nq, np.inf)])
-    z, r, J, it, ok = levenberg_marquardt(fun, z0, lo, hi, max_iter=max_iter)
-    p, Q = unpack(z)
-    return p, Q, r, J / colscale, it, ok, scale
+    res = levenberg_marquardt(fun, z0, lo, hi, max_iter=max_iter)
+    p, Q = unpack(res.z)
+    return OutputErrorFit(p, Q, res.r, res.J / colscale, res.iterations, res.converged)
+
+
+def jacobian_at(problem: Problem, p, Q, iterations=0, converged=True) -> OutputErrorFit:
+    """Residual and (free-parameter, nuisance) Jacobian at a given solution, without iterating."""
+    free = np.flatnonzero(problem.free)
+    cols = np.concatenate([free, problem.spec.np + np.arange(len(Q) * problem.nq)]).astype(int)
+    r, J = problem.residuals(p, Q)
+    return OutputErrorFit(np.asarray(p, float), list(Q), r, J[:, cols], iterations, converged)
+
+
+def solve(problem: Problem, p0, Q0, max_iter, shooting: Shooting, interval: float) -> OutputErrorFit:
+    """One output-error solve by the chosen transcription."""
+    if shooting == Shooting.MULTIPLE:
+        ms = multiple_shooting(problem, p0, Q0, interval, max_iter=max(max_iter, 200))
+        return jacobian_at(problem, ms.p, ms.Q, ms.iterations, ms.converged)
+    return fit_lm(problem, p0, Q0, max_iter)
+
+
+@dataclass(frozen=True)
+class RobustInfo:
+    """Huber IRLS outcome: per-channel robust scale and the frames it down-weighted."""
+
+    delta: float
+    sigma: dict
+    downweighted: int
+    frames: int
+    outliers: tuple          # ({"experiment", "t", "channel", "residual", "weight"}, ...)
+    outer_iterations: int
+
+    def to_dict(self) -> dict:
+        return {"loss": "huber", "delta": self.delta, "sigma": self.sigma, "downweighted_frames": self.downweighted,
+                "frames": self.frames, "outlier_threshold_sigma": OUTLIER_SIGMA,
+                "outliers": list(self.outliers), "irls_iterations": self.outer_iterations}
+
+
+OUTLIER_SIGMA = 4.0  # frames with a residual beyond this many robust std devs are listed as outliers
+MAX_LISTED = 200
+
+
+def huber_update(problem: Problem, p, Q, delta: float, names) -> tuple[np.ndarray, list]:
+    """Set the channel weights to 1/sigma_c (robust per-channel scale of the residuals) and the
+    frame weights to the square roots of Huber's IRLS weights; returns (sigma, raw residuals)."""
+    raw = problem.raw_residuals(p, Q)
+    allr = np.hstack(raw)
+    sigma = np.array([robust_sigma(allr[c]) for c in range(allr.shape[0])])
+    problem.weights = 1.0 / sigma
+    problem.frame_weights = [np.sqrt(huber_weights(r / sigma[:, None], delta)) for r in raw]
+    return sigma, raw
+
+
+def fit_huber(problem: Problem, p0, Q0, max_iter, shooting, interval, delta, names, max_outer=30):
+    """Huber's M-estimate by iteratively reweighted least squares around :func:`solve`."""
+    p, Q = np.asarray(p0, float), Q0
+    its, prev = 0, None
+    for outer in range(1, max_outer + 1):
+        sigma, _ = huber_update(problem, p, Q, delta, names)
+        fw = np.concatenate([f.ravel() for f in problem.frame_weights])
+        change = np.inf if prev is None or prev.shape != fw.shape else float(np.max(np.abs(fw - prev)))
+        prev = fw
+        if change < 1e-4:
+            break
+        fit = solve(problem, p, Q, max_iter, shooting if outer == 1 else Shooting.SINGLE, interval)
+        its += fit.iterations
+        if np.max(np.abs(fit.p - p) / (1e-12 + np.abs(p))) < 1e-9 and outer > 1:
+            p, Q = fit.p, fit.Q
+            break
+        p, Q = fit.p, fit.Q
+    sigma, raw = huber_update(problem, p, Q, delta, names)
+    problem.frame_weights = None   # r, J of the standardised residuals, for the sandwich covariance
+    fit = jacobian_at(problem, p, Q, its, True)
+    return fit, robust_summary(problem, raw, sigma, delta, outer)
+
+
+def robust_summary(problem: Problem, raw, sigma, delta, outer) -> RobustInfo:
+    down, frames, listed = 0, 0, []
+    chans = _channel_names(problem)
+    for e, r in zip(problem.experiments, raw):
+        u = r / sigma[:, None]
+        frames += e.n
+        down += int(np.any(np.abs(u) > delta, axis=0).sum())
+        for c, k in zip(*np.nonzero(np.abs(u) > OUTLIER_SIGMA)):
+            if len(listed) < MAX_LISTED:
+                listed.append({"experiment": e.name, "t": float(e.t[k]), "channel": chans[c],
+                               "residual": float(r[c, k]), "weight": float(delta / abs(u[c, k]))})
+    return RobustInfo(delta, {c: float(s) for c, s in zip(chans, sigma)}, down, frames, tuple(listed), outer)
+
+
+def _channel_names(problem: Problem):
+    return ("x", "y", "theta") if problem.model == "wmr" else (problem.output,)
+
+
+def accurate_grids(problem, p) -> tuple:
+    """Grids refined at input changes and where a simulated speed switches sign at ``p``."""
+    speeds = problem.speeds(p)
+    piece = piece_for(max(float(np.max(e.dt)) for e in problem.experiments), problem.n_sub)
+    return tuple(refined_grid(e, change_flags(e) | speed_switch_flags(s, e.u), piece)
+                 for e, s in zip(problem.experiments, speeds))
 
 
 def cost(problem: Problem, p, Q) -> float:

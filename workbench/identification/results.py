@@ -8,7 +8,8 @@
      "identifiability": {"names", "correlation", "condition_number", "warnings"},
      "per_experiment_fits": {exp: {"parameters", "fit", "identifiability"}},
      "averaged": {name: {"value", "min", "max", "std"}},
-     "equation_error": {name: value} (output error only: the thesis's estimate beside it),
+     "equation_error": {name: value} (output error only: its robust equation-error start),
+     "robust": {...} (Huber loss only: scale, down-weighted frames, outliers),
      "validation": {...} or null, "data": {...}, "settings": {...}}
 """
 
@@ -127,6 +128,7 @@ class IdentificationResult:
     data: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     equation_error: dict | None = None
+    robust: dict | None = None
 
     def values(self) -> dict:
         """Parameter values by name."""
@@ -145,6 +147,7 @@ class IdentificationResult:
                                     for k, r in self.per_experiment_fits.items()},
             "averaged": {k: {n: _f(x) for n, x in v.items()} for k, v in self.averaged.items()},
             "equation_error": self.equation_error,
+            "robust": self.robust,
             "validation": self.validation,
             "data": self.data,
             "settings": self.settings,

@@ -5,8 +5,12 @@ With the weighted residual ``r`` and its Jacobian ``J`` with respect to the free
 ``s^2 = r^T r / (N - n)``.  The parameter block of it already accounts for the nuisances (the
 initial angles/poses).  Correlations come from that block; the condition number is that of the
 nuisance-reduced Jacobian with columns scaled by the parameter values (a dimensionless,
-relative sensitivity).  Standard errors assume white residuals and are optimistic otherwise
-(see the residual autocorrelation plot of ``--report``).
+relative sensitivity).  Standard errors assume white residuals (see the residual
+autocorrelation plot of ``--report``).
+
+With Huber's loss the covariance is the M-estimator sandwich
+``(J^T D J)^-1 (J^T diag(psi^2) J) (J^T D J)^-1 * N/(N - n)`` on the standardised residuals
+``u`` (``psi(u) = clip(u, -delta, delta)``, ``D = diag(|u| <= delta)``) -- Huber (1981), Sec. 7.6.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
     n, k = J.shape
     dof = max(n - k, 1)
     s2 = float(r @ r) / dof
+    if not (np.all(np.isfinite(J)) and np.isfinite(s2)):
+        return np.full((k, k), np.inf), dof
     _, sv, Vt = np.linalg.svd(J, full_matrices=False)
     tol = (sv.max() if sv.size else 0.0) * max(n, k) * np.finfo(float).eps
     good = sv > tol
@@ -36,6 +42,30 @@ def covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, int]:
         null = np.abs(Vt[~good]).max(0) > 1e-8
         cov[np.diag_indices(k)] = np.where(null, np.inf, np.diag(cov))
     return s2 * cov, dof
+
+
+def _pinv_sym(A: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh((A + A.T) / 2)
+    tol = max(float(np.max(np.abs(w), initial=0.0)), 1e-300) * A.shape[0] * np.finfo(float).eps * 10
+    good = w > tol
+    return (V[:, good] / w[good]) @ V[:, good].T
+
+
+def huber_covariance(J: np.ndarray, u: np.ndarray, delta: float) -> tuple[np.ndarray, int]:
+    """Sandwich covariance of Huber's M-estimate; ``J`` is the Jacobian of the standardised
+    residual ``u`` (unit robust scale), so the result is in the parameters' units."""
+    n, k = J.shape
+    dof = max(n - k, 1)
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(u))):
+        return np.full((k, k), np.inf), dof
+    psi = np.clip(u, -delta, delta)
+    inside = (np.abs(u) <= delta).astype(float)
+    Ainv = _pinv_sym(J.T @ (inside[:, None] * J))
+    B = J.T @ ((psi ** 2)[:, None] * J)
+    cov = Ainv @ B @ Ainv * n / dof
+    null = np.diag(Ainv) <= 0
+    cov[np.diag_indices(k)] = np.where(null, np.inf, np.diag(cov))
+    return cov, dof
 
 
 def confidence(value: float, se: float, dof: int) -> tuple[float, float]:
@@ -110,7 +140,7 @@ def warnings_for(names, values, se, corr, dt: float, method: str, at_bounds=()) 
         tau = 1.0 / v
         if tau < SAMPLES_PER_TIME_CONSTANT * dt:
             extra = (" and the central differences of the equation-error method smear every transient, "
-                     "biasing it") if method == "equation-error" else ""
+                     "biasing it") if method != "output-error" else ""
             out.append(f"camera rate {1 / dt:.3g} Hz (sample time {dt:.3g} s) is too slow for the fitted time "
                        f"constant 1/{n} = {tau:.3g} s ({tau / dt:.2g} samples per time constant, fewer than "
                        f"{SAMPLES_PER_TIME_CONSTANT:g}): {n} rests on the few samples of each transient{extra}")

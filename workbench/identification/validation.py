@@ -6,14 +6,26 @@ import numpy as np
 
 from workbench.errors import InputError
 from workbench.identification.data import Dataset, Geometry
-from workbench.identification.fitting import DEFAULT_EPS, fit_lm, initial_q, make_problem, noise_estimate, summaries
+from workbench.identification.fitting import accurate_grids, fit_lm, initial_q, make_problem, noise_estimate, summaries
+from workbench.identification.options import DEFAULT_EPS, EPS_START
 from workbench.identification.output_error import substeps_for
 from workbench.identification.results import IdentificationResult
 from workbench.identification.simulate import SPECS, nuisance_names
 
 
-def validate(result: IdentificationResult, data: Dataset, geometry: Geometry | None = None,
-             eps: float | None = None) -> dict:
+def _problem(result, data, geometry, weights):
+    names = SPECS[data.model].param_names
+    p = np.array([result.parameters[n].value for n in names])
+    eps = result.settings.get("epsilon", DEFAULT_EPS)
+    n_sub = result.settings.get("substeps") or substeps_for([e.dt for e in data.experiments], p, data.model,
+                                                              result.settings.get("epsilon_start", EPS_START))
+    args = (data, geometry, eps, n_sub, np.zeros(len(names), bool), np.full(len(names), -np.inf),
+            np.full(len(names), np.inf), weights)
+    base = make_problem(*args)
+    return p, make_problem(*args, accurate_grids(base, p))
+
+
+def validate(result: IdentificationResult, data: Dataset, geometry: Geometry | None = None) -> dict:
     """Simulate the fitted model on held-out data and report NRMSE.
 
     Only the nuisance initial angle/pose of each held-out experiment is fitted; the model
@@ -24,16 +36,11 @@ def validate(result: IdentificationResult, data: Dataset, geometry: Geometry | N
         raise InputError("--validate", f"{data.source} holds {data.model} data but the fit is of a {result.model}")
     if data.model == "wmr" and geometry is None:
         raise InputError("geometry", "validating a WMR needs its geometry")
-    names = SPECS[data.model].param_names
-    p = np.array([result.parameters[n].value for n in names])
-    eps = result.settings.get("epsilon", DEFAULT_EPS) if eps is None else eps
-    n_sub = substeps_for([e.dt for e in data.experiments], p, data.model, eps)
     w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
-    prob = make_problem(data, geometry, eps, n_sub, np.zeros(len(names), bool), np.full(len(names), -np.inf),
-                         np.full(len(names), np.inf), w)
+    p, prob = _problem(result, data, geometry, w)
     Q = initial_q(data)
     if prob.nq:
-        _, Q, *_ = fit_lm(prob, p, Q, 100)
+        Q = fit_lm(prob, p, Q, 100).Q
     fit = summaries(prob, p, Q, data)
     d = fit.to_dict()
     d.pop("iterations"), d.pop("converged")
@@ -48,12 +55,7 @@ def predictions(result: IdentificationResult, data: Dataset, geometry: Geometry 
     with ``fit_nuisance=True``, e.g. held-out data) fits only those nuisances.  Returns
     ``{name: Yhat (ny, n)}``.
     """
-    names = SPECS[data.model].param_names
-    p = np.array([result.parameters[n].value for n in names])
-    eps = result.settings.get("epsilon", DEFAULT_EPS)
-    n_sub = result.settings.get("substeps") or substeps_for([e.dt for e in data.experiments], p, data.model, eps)
-    prob = make_problem(data, geometry, eps, n_sub, np.zeros(len(names), bool), np.full(len(names), -np.inf),
-                         np.full(len(names), np.inf), np.ones(len(data.output_names)))
+    p, prob = _problem(result, data, geometry, np.ones(len(data.output_names)))
     qn = nuisance_names(data.model, data.output)
     per = result.fit.per_experiment
     if not fit_nuisance and all(e.name in per for e in data.experiments):
@@ -62,5 +64,5 @@ def predictions(result: IdentificationResult, data: Dataset, geometry: Geometry 
         prob.weights = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
         Q = initial_q(data)
         if prob.nq:
-            _, Q, *_ = fit_lm(prob, p, Q, 100)
+            Q = fit_lm(prob, p, Q, 100).Q
     return {e.name: Y for e, (Y, _) in zip(data.experiments, prob.simulate(p, Q))}
