@@ -168,7 +168,7 @@ def test_wmr_json_names_and_table(files, capsys):
     assert list(doc["parameters"]) == ["a1_R", "a2_R", "a3_R", "a1_L", "a2_L", "a3_L"]
     assert doc["settings"]["geometry"] == {"R_R": 0.033, "R_L": 0.033, "L": 0.12}
     rc, out, _ = run(["identify", files["servo_pair"], "--no-per-experiment"], capsys)
-    assert rc == 0 and "a1 and a3 cannot be separated" in out and "eq.-error" in out
+    assert rc == 0 and "a1 and a3 cannot be separated" in out and "EE start" in out
 
 
 def test_generate_then_identify_then_report(tmp_path, capsys, files):

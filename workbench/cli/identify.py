@@ -32,11 +32,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data", metavar="DATA.csv", help="servo (t,U,angle|omega) or WMR (t,U_R,U_L,x,y,theta) CSV")
     parser.add_argument("--model", choices=("servo", "wmr"), help="default: detected from the columns")
     parser.add_argument("--output", choices=("angle", "omega"), help="servo measurement to fit (default: angle if present)")
-    parser.add_argument("--method", default="output-error", choices=("output-error", "equation-error"))
+    parser.add_argument("--method", default="output-error", choices=("output-error", "equation-error", "thesis"),
+                        help="output-error (default); thesis: the literal (159)-(161); equation-error: its "
+                             "ZOH-consistent improvement")
     parser.add_argument("--shooting", default="single", choices=("single", "multiple"))
-    parser.add_argument("--interval", type=float, default=1.0, metavar="S", help="multiple-shooting node spacing (s)")
-    parser.add_argument("--epsilon", type=float, default=0.05, metavar="EPS",
-                        help="sgn(w) -> tanh(w/EPS) in the output-error model, rad/s (default 0.05)")
+    parser.add_argument("--interval", type=float, metavar="S",
+                        help="multiple-shooting node spacing (s, default 1; only with --shooting multiple)")
+    parser.add_argument("--loss", default="least-squares", metavar="LOSS",
+                        help="least-squares (default) or huber[:DELTA] (DELTA in robust std devs, default 1.345)")
+    parser.add_argument("--epsilon", type=float, default=1e-3, metavar="EPS",
+                        help="sgn(w) -> tanh(w/EPS) in the output-error model, rad/s; reached by continuation "
+                             "from 0.05 (default 1e-3)")
     parser.add_argument("--substeps", type=int, metavar="N", help="RK4 substeps per sample (default: automatic)")
     parser.add_argument("--fix", action="append", metavar="NAME=VALUE", help="hold a parameter fixed, e.g. a3=0")
     parser.add_argument("--bounds", action="append", metavar="NAME=LO:HI", help="bound a parameter, e.g. a2=0:100")
@@ -60,9 +66,18 @@ def format_table(res: dict) -> str:
     lines.append(f"{res['model']} identification, {res['method']}{shooting}: {len(d['experiments'])} experiment(s), "
                  f"{d['samples']} samples, median sample time {d['sample_time_median']:.4g} s")
     ee = res.get("equation_error") or {}
+    if res.get("robust"):
+        r = res["robust"]
+        lines.append(f"loss huber:{r['delta']:g}: {r['downweighted_frames']} of {r['frames']} frames down-weighted, "
+                     f"{len(r['outliers'])} outlier residual(s) beyond {r['outlier_threshold_sigma']:g} robust std devs")
+        for o in r["outliers"][:10]:
+            lines.append(f"  outlier: experiment {o['experiment']} t={o['t']:.4g} s {o['channel']} residual "
+                         f"{o['residual']:+.4g}")
+    for name, g in d.get("gaps", {}).items():
+        lines.append(f"dropped frames in {name}: {g['missing_frames']} in {g['count']} gap(s), longest {g['longest']:.4g} s")
     head = f"{'parameter':<10}{'value':>12}{'std error':>12}{'ci95 low':>12}{'ci95 high':>12}"
     head += f"{'avg per-exp':>12}" if res["averaged"] else ""
-    head += f"{'eq.-error':>12}" if ee else ""
+    head += f"{'EE start':>12}" if ee else ""
     lines += ["", head]
     for name, p in res["parameters"].items():
         row = f"{name:<10}{_fmt(p['value'])}{_fmt(p['std_error'])}{_fmt(p['ci95'][0])}{_fmt(p['ci95'][1])}"
@@ -89,16 +104,18 @@ def format_table(res: dict) -> str:
 
 
 def run(args) -> int:
-    from workbench.identification import identify, load_data, validate
+    from workbench.identification import IdentifyOptions, Loss, identify, load_data, validate
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments, parse_bounds
 
+    options = IdentifyOptions(method=args.method, shooting=args.shooting, interval=args.interval,
+                              loss=Loss.parse(args.loss), eps=args.epsilon, substeps=args.substeps,
+                              fix=parse_assignments("--fix", args.fix), bounds=parse_bounds(args.bounds),
+                              initial=parse_assignments("--initial", args.initial),
+                              per_experiment=not args.no_per_experiment)
+    geometry = geometry_from(args)
     data = load_data(args.data, args.model, args.output)
     names = SPECS[data.model].param_names
-    fix = parse_assignments("--fix", args.fix, names)
-    bounds = parse_bounds(args.bounds, names)
-    initial = parse_assignments("--initial", args.initial, names)
-    geometry = geometry_from(args)
     if data.model == "wmr" and geometry is None:
         from workbench.errors import InputError
 
@@ -107,11 +124,16 @@ def run(args) -> int:
     held_out = load_data(args.validate, data.model) if args.validate else None
     for w in data.warnings + (held_out.warnings if held_out else ()):
         print(f"workbench identify: warning: {w}", file=sys.stderr)
-    result = identify(data, args.method, geometry, fix, bounds, initial, args.epsilon, args.shooting,
-                      args.interval, args.substeps, not args.no_per_experiment)
-    if held_out is not None:
-        from dataclasses import replace
+    from dataclasses import replace
 
+    options = replace(options, geometry=geometry)
+    options.parameter_setup(names)
+    result = identify(data, options)
+    if result.robust:
+        r = result.robust
+        print(f"workbench identify: warning: Huber loss down-weighted {r['downweighted_frames']} of {r['frames']} "
+              f"frames; {len(r['outliers'])} beyond {r['outlier_threshold_sigma']:g} robust std devs", file=sys.stderr)
+    if held_out is not None:
         result = replace(result, validation=validate(result, held_out, geometry))
     if args.report:
         from workbench.reports.identification import write_report

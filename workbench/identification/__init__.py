@@ -3,7 +3,8 @@
 Public entry points:
 
 * :func:`load_data` -- read and validate a servo or WMR CSV (:mod:`.data`);
-* :func:`identify` -- equation-error (157)-(162) or output-error fit (:mod:`.api`);
+* :func:`identify` -- the thesis's equation error (159)-(161), its improved variant, or the
+  output-error fit (:mod:`.api`), configured by :class:`IdentifyOptions`;
 * :func:`validate` -- simulate a fitted model on held-out data;
 * :func:`generate` -- synthetic camera data for the thesis's experiments (:mod:`.synthetic`).
 
@@ -14,10 +15,11 @@ figures, so it lives outside the computing library).
 from workbench.identification.data import Dataset, Experiment, Geometry, load_data, make_geometry
 from workbench.identification.experiments import DEFAULT_PARAMETERS, EXPERIMENTS, PRESETS
 from workbench.identification.api import identify, validate
+from workbench.identification.options import IdentifyOptions, Loss, LossKind, Method, Model, Shooting
 from workbench.identification.results import IdentificationResult
 from workbench.identification.synthetic import generate
 
 
 __all__ = ["Dataset", "Experiment", "Geometry", "load_data", "make_geometry", "identify", "validate",
            "generate", "IdentificationResult", "DEFAULT_PARAMETERS", "EXPERIMENTS",
-           "PRESETS"]
+           "PRESETS", "IdentifyOptions", "Loss", "LossKind", "Method", "Model", "Shooting"]

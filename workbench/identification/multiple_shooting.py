@@ -5,8 +5,8 @@ seconds of each experiment become variables (scaled by the trajectory's magnitud
 is simulated from its node by the RK4 ``mapaccum`` of :mod:`.simulate` on the experiment's
 (refined) grid; the gaps ``x_end(segment k) - node(k+1)`` are equality constraints; the objective
 is ``1/2 |r|^2`` of the weighted output residuals; the Hessian of the Lagrangian given to IPOPT is
-the Gauss-Newton matrix ``sigma J^T J`` (the constraint curvature is dropped).  The first node of
-each experiment is rest.  Nodes start from the simulation at the initial guess.
+the Gauss-Newton matrix ``sigma J^T J`` (the constraint curvature is dropped).  Each experiment is
+at rest until its input first acts; the first segment starts there from rest.  Nodes start from the simulation at the initial guess.
 
 The result is not polished: the caller takes the covariance from the single-shooting Jacobian at
 the solution (equal to the reduced multiple-shooting one once the gaps are closed).
@@ -58,14 +58,22 @@ def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> 
         lbv.append(np.full(nq, -np.inf))
         ubv.append(np.full(nq, np.inf))
         step = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
-        starts = list(range(0, e.n, step))
+        # the state is exactly rest until the input first acts (tanh 0 = 0): the first segment
+        # starts there.  Simulating the rest period would overflow the adjoints of reverse-mode
+        # derivatives (with Table 4's a3 < 0 the smoothed rest state is unstable), and a node
+        # there would be hugely sensitive.
+        on = int(np.flatnonzero(np.any(e.u != 0, axis=0))[0])
+        starts = [on] + list(range(on + step, e.n, step))
         if e.n - starts[-1] < 2 and len(starts) > 1:
             starts.pop()
+        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
+        if on > 0:
+            Yr = output_map(problem.model, problem.output, ca.MX.zeros(nx, on), q)
+            res.append(ca.vec(ca.DM(w[:, :on]) * (ca.DM(e.y[:, :on]) - Yr)))
         bounds = [int(grid.samples[s]) for s in starts] + [grid.m]
         Xg = np.asarray(segment_function(problem.model, grid.m, problem.n_sub)(
             np.zeros(nx), p0, g, problem.eps, grid.u, grid.dt)[0])
         xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
-        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
         x_start, prev_end = ca.DM.zeros(nx), None
         for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
             if j > 0:

@@ -47,6 +47,8 @@ def parse_assignments(option: str, values, names=None) -> dict:
         x = _number(option, item, value)
         if not math.isfinite(x):
             raise InputError(option, f"malformed {item!r}: the value must be finite")
+        if name in out and out[name] != x:
+            raise InputError(name, f"given twice in {option} with different values ({out[name]:g} and {x:g})")
         out[name] = x
     return out
 
@@ -63,5 +65,7 @@ def parse_bounds(values, names=None) -> dict:
         hi = _number("--bounds", item, hi_s) if hi_s.strip() else math.inf
         if not lo < hi:
             raise InputError("--bounds", f"malformed {item!r}: the lower bound must be below the upper bound")
+        if name in out and out[name] != (lo, hi):
+            raise InputError(name, f"given twice in --bounds with different ranges")
         out[name] = (lo, hi)
     return out

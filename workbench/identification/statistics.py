@@ -91,7 +91,8 @@ def correlation(cov: np.ndarray) -> np.ndarray:
     d = np.sqrt(np.abs(np.diag(cov)))
     with np.errstate(invalid="ignore", divide="ignore"):
         c = cov / np.outer(d, d)
-    c = np.where(np.isfinite(c), c, 1.0)
+    inf = ~np.isfinite(d)
+    c = np.where(np.isfinite(c) & ~inf[:, None] & ~inf[None, :], c, 1.0)  # an unbounded direction: undetermined
     np.fill_diagonal(c, 1.0)
     return np.clip(c, -1.0, 1.0)
 
