@@ -125,12 +125,14 @@ def test_fix_and_bounds_are_honoured(files):
 
 
 def test_multiple_shooting_agrees_with_single(files):
-    data = load_data(files["servo_pair"]).subset(["IC1"])
+    """Issue 12: multiple shooting (nlpsol, gap constraints) gives the single-shooting answer to 1e-6."""
+    data = load_data(files["servo_multi"])
     s = identify(data, per_experiment=False)
     m = identify(data, shooting="multiple", interval=2.0, per_experiment=False)
-    assert m.settings["shooting"] == "multiple"
-    assert m.fit.residual_rms == pytest.approx(s.fit.residual_rms, rel=1e-3)
-    assert m.parameters["a2"].value == pytest.approx(s.parameters["a2"].value, rel=1e-3)
+    assert m.settings["shooting"] == "multiple" and m.fit.converged
+    for k in s.parameters:
+        assert m.parameters[k].value == pytest.approx(s.parameters[k].value, rel=1e-6)
+        assert m.parameters[k].std_error == pytest.approx(s.parameters[k].std_error, rel=1e-4)
 
 
 def test_validation_nrmse_on_held_out_ic3(files):

@@ -50,22 +50,34 @@ class Problem:
         self.nq = len(nuisance_names(self.model, self.output))
         if self.grids is None:
             self.grids = tuple(sample_grid(e) for e in self.experiments)
-        self.functions = [trajectory_function(self.model, self.output, g.m, self.n_sub) for g in self.grids]
-        self._rows = []
         ny = self.experiments[0].y.shape[0]
-        for g in self.grids:
-            self._rows.append((g.samples[:, None] * ny + np.arange(ny)).ravel())
+        # each experiment is exactly at rest until its input first acts (tanh 0 = 0): simulate from there
+        self._on, self._sim, self._rows, self.functions = [], [], [], []
+        for e, g in zip(self.experiments, self.grids):
+            on = int(np.flatnonzero(np.any(e.u != 0, axis=0))[0])
+            a = int(g.samples[on])
+            sim = SimulationGrid(g.u[:, a:], g.dt[:, a:], g.samples[on:] - a)
+            self._on.append(on)
+            self._sim.append(sim)
+            self._rows.append((sim.samples[:, None] * ny + np.arange(ny)).ravel())
+            self.functions.append(trajectory_function(self.model, self.output, sim.m, self.n_sub))
 
     def simulate(self, p, Q):
         """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
         out = []
-        for F, g, q, rows in zip(self.functions, self.grids, Q, self._rows):
+        for F, g, q, rows, on in zip(self.functions, self._sim, Q, self._rows, self._on):
             Y, dY = F(p, q, self.geometry, self.eps, g.u, g.dt)
-            Y = np.atleast_2d(Y.full())
+            Y, dY = np.atleast_2d(Y.full()), dY.full()
             if g.refined:
-                out.append((Y[:, g.samples], dY.full()[rows]))
-            else:
-                out.append((Y, dY.full()))
+                Y, dY = Y[:, g.samples], dY[rows]
+            if on:
+                ny = Y.shape[0]
+                rest = np.tile(np.asarray(q, float).reshape(-1, 1)[:ny], (1, on)) if self.nq else np.zeros((ny, on))
+                drest = np.zeros((ny * on, dY.shape[1]))
+                if self.nq:
+                    drest[:, self.spec.np:] = np.tile(np.eye(ny, self.nq), (on, 1))
+                Y, dY = np.hstack([rest, Y]), np.vstack([drest, dY])
+            out.append((Y, dY))
         return out
 
     def speeds(self, p) -> list:
