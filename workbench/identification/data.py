@@ -11,6 +11,7 @@ gives their count; a cell that is present but not a number is an error.
 from __future__ import annotations
 
 import difflib
+import io
 import math
 import tomllib
 from dataclasses import dataclass
@@ -160,6 +161,17 @@ def _numeric(frame: pd.DataFrame, col: str) -> np.ndarray:
     return values
 
 
+def _header(text: str):
+    """The header's column names as written (stripped), before pandas renames duplicates."""
+    import csv
+
+    for line in text.splitlines():
+        line = line.split("#")[0]
+        if line.strip():
+            return [c.strip() for c in next(csv.reader([line]), [])]
+    return None
+
+
 def load_data(path, model: str | None = None, output: str | None = None) -> Dataset:
     """Read and validate an identification CSV.
 
@@ -184,14 +196,37 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
         experiment, fewer than 10 samples, an input zero throughout.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "is a directory, not a data file")
     try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True, comment="#")
+        text = path.read_bytes().decode("utf-8")
+        frame = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, skipinitialspace=True,
+                            comment="#")
     except FileNotFoundError:
         raise InputError(str(path), "data file not found") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(str(path), f"cannot be read as CSV ({str(exc).splitlines()[0]})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(str(path), f"is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError, OverflowError) as exc:
+        raise InputError(str(path), f"cannot be read as CSV ({(str(exc).splitlines() or [''])[0]})") from None
+    except OSError as exc:
+        raise InputError(str(path), f"cannot be read ({exc.strerror or exc})") from None
     frame.columns = [str(c).strip() for c in frame.columns]
     cols = list(frame.columns)
+    seen = set()
+    cols_raw = _header(text)
+    if cols_raw is not None and len(cols_raw) == len(cols):
+        cols_check = cols_raw
+    else:
+        cols_check = cols
+    for c in cols_check:
+        if c in seen:
+            raise InputError(c, "duplicate column (after stripping whitespace); every column name must be unique")
+        seen.add(c)
+    seen = set()
+    for c in cols:
+        if c in seen:
+            raise InputError(c, "duplicate column (after stripping whitespace); every column name must be unique")
+        seen.add(c)
     if model is None:
         model = "wmr" if any(c in cols for c in WMR_INPUTS + WMR_OUTPUTS) else "servo"
     if model not in ("servo", "wmr"):
@@ -215,7 +250,8 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
         raise InputError(str(path), "no data rows")
     used = ("t",) + inputs + outputs
     values = {c: _numeric(frame, c) for c in used}
-    labels = frame["experiment"].str.strip().to_numpy() if "experiment" in cols else np.full(len(frame), "1", dtype=object)
+    labels = (frame["experiment"].str.strip().to_numpy() if "experiment" in cols
+              else np.full(len(frame), "1", dtype=object))
     nan_rows = np.zeros(len(frame), bool)
     for c in used:
         nan_rows |= np.isnan(values[c])
@@ -229,11 +265,18 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
     keep = ~nan_rows
     rownum = frame.index.to_numpy() + 2
     experiments = []
-    order = list(dict.fromkeys(labels[keep]))
-    if not order:
+    codes, order = pd.factorize(pd.Series(labels[keep], dtype=object), sort=False)
+    if not len(order):
         raise InputError(str(path), "no complete data rows")
-    for name in order:
-        sel = keep & (labels == name)
+    from workbench.identification.options import MAX_EXPERIMENTS
+
+    if len(order) > MAX_EXPERIMENTS:
+        raise InputError("experiment", f"{len(order)} experiment labels; at most {MAX_EXPERIMENTS} are supported "
+                         f"(each brings its own nuisance parameters and fit)")
+    kept = np.flatnonzero(keep)
+    groups = np.split(kept[np.argsort(codes, kind="stable")], np.cumsum(np.bincount(codes))[:-1])
+    for name, rows in zip(order, groups):
+        sel = rows
         t = values["t"][sel]
         label = f"experiment {name!r}" if "experiment" in cols else "the file"
         if t.size < MIN_SAMPLES:

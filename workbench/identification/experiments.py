@@ -84,6 +84,8 @@ def parse_experiment(spec: str, model: str) -> ExperimentDef:
         values = tuple(float(a) for a in amps.split(","))
     except ValueError:
         raise InputError("--experiment", f"amplitudes in {spec!r} must be numbers") from None
+    if not all(np.isfinite(values)):
+        raise InputError("--experiment", f"amplitudes in {spec!r} must be finite numbers")
     if len(values) != nu:
         raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model}")
     if not any(values):
@@ -91,10 +93,93 @@ def parse_experiment(spec: str, model: str) -> ExperimentDef:
     return ExperimentDef(f"{kind}:{'/'.join(f'{v:g}' for v in values)}", model, kind, values)
 
 
-def expand(specs, model: str) -> list[ExperimentDef]:
-    """Expand presets and parse every experiment spec."""
+@dataclass(frozen=True)
+class Schedule:
+    """A piecewise-constant input schedule (``workbench design-experiment``, ``--schedule FILE``):
+    level ``levels[j]`` (one value per input) is held on ``[times[j], times[j+1])``; the last time
+    ends the schedule.  Experiments from a schedule start from rest at the origin."""
+
+    name: str
+    model: str
+    times: tuple
+    levels: tuple
+    pose0: tuple = (0.0, 0.0, 0.0)
+    source: str = ""
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def inputs(self, t: np.ndarray) -> np.ndarray:
+        """Held input samples (nu, N) at times ``t``."""
+        j = np.clip(np.searchsorted(np.asarray(self.times), t, side="right") - 1, 0, len(self.levels) - 1)
+        return np.asarray(self.levels, float)[j].T
+
+    def rows(self) -> list:
+        """``[[t, U...], ...]``, the last row ``[duration, 0...]`` (input off at the end)."""
+        nu = len(self.levels[0])
+        return [[float(t), *map(float, lv)] for t, lv in zip(self.times[:-1], self.levels)] + \
+            [[self.duration] + [0.0] * nu]
+
+
+SCHEDULE_COLUMNS = {"servo": ("U",), "wmr": ("U_R", "U_L")}
+
+
+def load_schedule(path, model: str) -> Schedule:
+    """Read a schedule CSV (``t,U`` or ``t,U_R,U_L``; the last row ends it)."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    path = Path(path)
+    key = str(path)
+    if path.is_dir():
+        raise InputError(key, "is a directory, not a schedule file")
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True, comment="#")
+    except FileNotFoundError:
+        raise InputError(key, "schedule file not found") from None
+    except UnicodeDecodeError:
+        raise InputError(key, "is not UTF-8 text") from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError, OSError) as exc:
+        raise InputError(key, f"cannot be read as CSV ({(str(exc).splitlines() or [''])[0]})") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
+    need = ("t",) + SCHEDULE_COLUMNS[model]
+    for c in need:
+        if c not in frame.columns:
+            raise InputError(c, f"missing column in {key}; a {model} schedule has columns {', '.join(need)}")
+    if len(set(frame.columns)) != len(frame.columns):
+        raise InputError(key, "duplicate column names")
+    vals = {}
+    for c in need:
+        v = pd.to_numeric(frame[c].str.strip(), errors="coerce").to_numpy(float)
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(c, f"{frame[c].iloc[i]!r} in row {i + 2} of {key} is not a finite number")
+        vals[c] = v
+    t = vals["t"]
+    if t.size < 2:
+        raise InputError(key, "a schedule needs at least two rows (the last one ends it)")
+    if abs(t[0]) > 1e-12:
+        raise InputError("t", f"a schedule starts at t = 0, got {t[0]:g}")
+    if np.any(np.diff(t) <= 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise InputError("t", f"time is not strictly increasing in {key} (row {k + 3})")
+    levels = np.column_stack([vals[c] for c in SCHEDULE_COLUMNS[model]])[:-1]
+    if not np.any(levels):
+        raise InputError(SCHEDULE_COLUMNS[model][0], "the schedule's input is zero throughout")
+    return Schedule(f"schedule:{path.stem}", model, tuple(map(float, t)), tuple(map(tuple, levels)),
+                    source=key)
+
+
+def expand(specs, model: str) -> list:
+    """Expand presets and parse every experiment spec (a :class:`Schedule` passes through)."""
     out = []
     for s in specs:
+        if isinstance(s, (Schedule, ExperimentDef)):
+            out.append(s)
+            continue
         for item in PRESETS.get(s, (s,)):
             out.append(parse_experiment(item, model))
     names = [e.name for e in out]

@@ -18,7 +18,7 @@ import pandas as pd
 
 from workbench.errors import InputError
 from workbench.identification.data import Geometry
-from workbench.identification.experiments import DEFAULT_PARAMETERS, expand
+from workbench.identification.experiments import DEFAULT_PARAMETERS, Schedule, expand
 from workbench.identification.simulate import SPECS, trajectory_function
 
 
@@ -41,8 +41,9 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
     Parameters
     ----------
     model : {"servo", "wmr"}
-    experiments : list of str
-        Experiment names, presets or specs (see :mod:`.experiments`).
+    experiments : list of str or Schedule
+        Experiment names, presets or specs (see :mod:`.experiments`), or input schedules (each
+        of its own duration).
     parameters : dict, optional
         Truth overrides, e.g. ``{"a3": 0.5}``; the rest are Table 4 / Table 9.
     noise, noise_theta : float
@@ -62,9 +63,18 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
     if model == "wmr" and geometry is None:
         raise InputError("geometry", "a WMR needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left) "
                          "and --axle-length")
-    for name, v in (("--noise", noise), ("--rate", rate), ("--duration", duration)):
-        if not math.isfinite(v) or v < 0 or (name != "--noise" and v == 0):
-            raise InputError(name, f"must be {'non-negative' if name == '--noise' else 'positive'}, got {v}")
+    checks = [("--noise", noise), ("--rate", rate), ("--duration", duration)]
+    if noise_theta is not None:
+        checks.append(("--noise-theta", noise_theta))
+    for name, v in checks:
+        nonneg = name.startswith("--noise")
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (not nonneg and v == 0):
+            raise InputError(name, f"must be a {'non-negative' if nonneg else 'positive'} number, got {v}")
+    if noise_theta is not None and model != "wmr":
+        raise InputError("--noise-theta", "is the WMR heading noise; a servo has no theta")
+    if duration * rate > 2_000_000:
+        raise InputError("--duration", f"{duration:g} s at {rate:g} Hz is {duration * rate:.3g} samples per experiment; "
+                         f"at most 2e6 are supported")
     n = int(round(duration * rate)) + 1
     if n < 10:
         raise InputError("--duration", f"{duration} s at {rate} Hz gives {n} samples; at least 10 are needed")
@@ -72,14 +82,18 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
     p = [truth[k] for k in SPECS[model].param_names]
     g = geometry.as_list() if geometry is not None else []
     rng = np.random.default_rng(seed)
-    t = np.arange(n) / rate
-    dt = np.full((1, n), 1.0 / rate)
     n_sub = max(1, math.ceil((1.0 / rate) / h))
     out_kind = output if model == "servo" else "pose"
-    F = trajectory_function(model, out_kind, n, n_sub, jacobian=False)
     frames = []
     sig_th = noise if noise_theta is None else noise_theta
+    n0 = n
     for e in expand(experiments, model):
+        n = int(round(e.duration * rate)) + 1 if isinstance(e, Schedule) else n0
+        if n < 10:
+            raise InputError("--schedule", f"{e.duration:g} s at {rate:g} Hz gives {n} samples; at least 10 are needed")
+        t = np.arange(n) / rate
+        dt = np.full((1, n), 1.0 / rate)
+        F = trajectory_function(model, out_kind, n, n_sub, jacobian=False)
         u = e.inputs(t)
         if model == "servo":
             q = [rng.uniform(-np.pi, np.pi)] if output == "angle" else []
