@@ -9,16 +9,20 @@ from workbench.cli.identify import add_geometry_arguments, geometry_from
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", choices=("servo", "wmr"))
-    parser.add_argument("--experiment", nargs="+", required=True, metavar="NAME",
+    parser.add_argument("--experiment", nargs="+", metavar="NAME",
                         help="IC1 IC2 IC3 (servo), IC4 IC5 IC6 (wmr), presets servo-multi / wmr-multi, "
                              "step:A[,A_L], sine:A[,A_L]")
+    parser.add_argument("--schedule", metavar="FILE",
+                        help="replay an input schedule CSV (t,U or t,U_R,U_L, zero-order held; e.g. from "
+                             "design-experiment --out) instead of --experiment")
     parser.add_argument("--noise", type=float, default=0.01, metavar="SIGMA",
                         help="camera noise std: rad (angle), rad/s (omega) or m (x, y) (default 0.01)")
     parser.add_argument("--noise-theta", type=float, metavar="SIGMA", help="WMR theta noise std, rad (default --noise)")
     parser.add_argument("--seed", type=int, default=0, metavar="S")
     parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically)")
     parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
-    parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="length of each experiment (s)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="length of each experiment (s, default 15; a schedule has its own)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a true parameter")
     parser.add_argument("--motor", choices=("right", "left"), default="right", help="servo: Table 4 column")
     parser.add_argument("--output", choices=("angle", "omega"), default="angle", help="servo measurement")
@@ -33,9 +37,20 @@ def run(args) -> int:
     from workbench.identification.synthetic import true_parameters
     from workbench.io import atomic_write_csv
 
+    from workbench.errors import InputError
+    from workbench.identification.experiments import load_schedule
+
+    if args.schedule is None and not args.experiment:
+        raise InputError("--experiment", "give --experiment NAME [NAME ...] or --schedule FILE")
+    if args.schedule is not None and args.experiment:
+        raise InputError("--schedule", "replays its own inputs; it contradicts --experiment")
+    if args.schedule is not None and args.duration is not None:
+        raise InputError("--duration", "a schedule has its own length (its last row); drop --duration")
     overrides = parse_assignments("--set", args.set, SPECS[args.model].param_names)
     geometry = geometry_from(args)
-    frame = generate(args.model, args.experiment, overrides, args.noise, args.seed, args.rate, args.duration,
+    exps = [load_schedule(args.schedule, args.model)] if args.schedule else args.experiment
+    duration = 15.0 if args.duration is None else args.duration
+    frame = generate(args.model, exps, overrides, args.noise, args.seed, args.rate, duration,
                      geometry, args.output, args.noise_theta, args.wrap, args.motor)
     atomic_write_csv(args.out, frame)
     truth = true_parameters(args.model, overrides, args.motor)

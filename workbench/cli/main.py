@@ -19,6 +19,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "feasibility": ("workbench.cli.feasibility", "map the minimum allowable saturation u_sat_min(T, J) (Sec. 3.5)"),
     "identify": ("workbench.cli.identify", "identify servo or WMR parameters from a CSV (Ch. 4)"),
     "generate-data": ("workbench.cli.generate_data", "generate synthetic servo or WMR identification data (Ch. 4)"),
+    "design-experiment": ("workbench.cli.design_experiment", "D-optimal input schedule for identification (Ch. 4)"),
 }
 
 
