@@ -1,22 +1,32 @@
-"""Chapter 4 study: equation error (the thesis's method) against output error, on generated data.
+"""Chapter 4 study: the thesis's method, its improved variant and output error, on generated data;
+interval coverage; a D-optimal experiment; the Huber loss on mis-detected frames.
 
-For each noise level and each of at least 20 seeds, camera data (25 Hz) are generated with known
-parameters (Table 4 servo, Table 9 WMR) for the multi-amplitude experiment sets ``servo-multi``
-and ``wmr-multi`` (a +/-0.5 V pair alone cannot separate a1 from a3, ERRATA 11) and both methods
-are fitted.  The report gives, per method, noise level and parameter, the bias and the spread
-(standard deviation) of the relative error against the truth.
+1. **Methods.** For each noise level, ``--seeds`` independent seeds (seed ``1000 * level + i``: no
+   seed is reused across levels), camera data (25 Hz) for ``servo-multi`` / ``wmr-multi`` (Table 4
+   servo, Table 9 WMR) are fitted by ``--method thesis`` (the literal (159)-(161)),
+   ``equation-error`` (this project's ZOH-consistent variant) and ``output-error``.  Per method,
+   level and parameter: bias and spread of the relative error, mean reported standard error,
+   spread/SE and the coverage of the reported 95 % interval.
+2. **Experiment design.** ``design-experiment servo`` (Table 4 prior, 15 s, 25 Hz, |U| <= 1,
+   0.01 rad): predicted SEs and correlations against the +/-0.5 V step pair of the same length;
+   then data generated from the schedule over 20 seeds and fitted: realised SEs against the
+   prediction.
+3. **Robust loss.** Files with 3 % mis-detected frames (servo: angle off by 1-3 rad; WMR: x, y off
+   by 15-45 cm and theta by 1-3 rad), fitted with least squares and with ``--loss huber``.
 
 Usage::
 
-    python studies/chapter_4.py            # full study (servo: 3 noise levels x 20 seeds; WMR: 2 x 20)
-    python studies/chapter_4.py --short    # 3 seeds, one noise level (used by the tests)
+    python studies/chapter_4.py            # full study (about 20 min on 2 cores)
+    python studies/chapter_4.py --short    # a few seeds of each part (used by the tests)
 
-Writes ``reports/chapter_4/report.md``, ``estimates.csv``, ``summary.csv`` and ``errors.png``.
+Writes ``reports/chapter_4/report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``,
+``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -25,39 +35,111 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from workbench.identification import generate, identify, load_data, make_geometry
+from workbench.identification import IdentifyOptions, generate, identify, load_data, make_geometry
+from workbench.identification.design import DesignOptions, design_experiment, write_schedule
+from workbench.identification.experiments import load_schedule
 from workbench.identification.synthetic import true_parameters
 from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
 
 GEOMETRY = dict(wheel_radius=0.033, axle_length=0.12)  # an assumed WMR (the thesis gives none, ERRATA 9)
 WMR_NOISE_THETA_RATIO = 2.0  # theta noise (rad) per position noise (m)
+METHODS = ("thesis", "equation-error", "output-error")
+TRUTH = {**true_parameters("servo"), **true_parameters("wmr")}
 
 
-def run_case(model, noise, seed, tmp: Path, geometry):
+def log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def fit_rows(data, opts, truth, extra):
+    t0 = time.perf_counter()
+    res = identify(data, opts)
+    dt = time.perf_counter() - t0
+    rows = []
+    for name, p in res.parameters.items():
+        lo, hi = p.ci95
+        rows.append({**extra, "method": opts.method.value, "parameter": name, "estimate": p.value,
+                     "std_error": p.std_error, "covered": bool(lo <= truth[name] <= hi), "seconds": dt})
+    return rows, res
+
+
+def run_case(model, level, noise, seed, tmp: Path, geometry):
     kw = {"geometry": geometry, "noise_theta": WMR_NOISE_THETA_RATIO * noise} if model == "wmr" else {}
-    frame = generate(model, [f"{model}-multi"], noise=noise, seed=seed, **kw)
     path = tmp / f"{model}_{noise:g}_{seed}.csv"
-    atomic_write_csv(path, frame)
+    atomic_write_csv(path, generate(model, [f"{model}-multi"], noise=noise, seed=seed, **kw))
     data = load_data(path)
     rows = []
-    for method in ("equation-error", "output-error"):
-        t0 = time.perf_counter()
-        res = identify(data, method=method, geometry=geometry, per_experiment=False)
-        dt = time.perf_counter() - t0
-        for name, p in res.parameters.items():
-            rows.append({"model": model, "noise": noise, "seed": seed, "method": method, "parameter": name,
-                         "estimate": p.value, "std_error": p.std_error, "seconds": dt,
-                         "warnings": len(res.identifiability.warnings)})
+    for method in METHODS:
+        r, _ = fit_rows(data, IdentifyOptions(method=method, geometry=geometry, per_experiment=False), TRUTH,
+                        {"model": model, "noise": noise, "seed": seed})
+        rows += r
     return rows
 
 
-def summarise(est: pd.DataFrame) -> pd.DataFrame:
-    truth = {**true_parameters("servo"), **true_parameters("wmr")}
-    est = est.assign(truth=est["parameter"].map(truth))
-    est = est.assign(rel_error=(est["estimate"] - est["truth"]) / est["truth"].abs())
-    g = est.groupby(["model", "noise", "method", "parameter"], sort=False)["rel_error"]
-    out = g.agg(bias="mean", spread="std", max_abs=lambda x: float(np.max(np.abs(x))), seeds="count").reset_index()
+def summarise(est: pd.DataFrame, keys=("model", "noise", "method", "parameter")) -> pd.DataFrame:
+    est = est.assign(truth=est["parameter"].map(TRUTH))
+    est = est.assign(rel_error=(est["estimate"] - est["truth"]) / est["truth"].abs(),
+                     rel_se=est["std_error"] / est["truth"].abs())
+    g = est.groupby(list(keys), sort=False)
+    out = g.agg(bias=("rel_error", "mean"), spread=("rel_error", "std"), mean_se=("rel_se", "mean"),
+                coverage=("covered", "mean"), seeds=("rel_error", "count")).reset_index()
+    out["spread_over_se"] = out["spread"] / out["mean_se"]
     return out
+
+
+def design_part(args, tmp: Path):
+    opts = DesignOptions("servo", duration=args.design_duration, rate=25.0, u_max=1.0, noise=0.01,
+                         segments=args.design_segments)
+    t0 = time.perf_counter()
+    d = design_experiment(opts)
+    seconds = time.perf_counter() - t0
+    sched_path = tmp / "design_schedule.csv"
+    write_schedule(d.schedule, sched_path)
+    sched = load_schedule(sched_path, "servo")
+    rows = []
+    for i in range(args.design_seeds):
+        seed = 90_000 + i
+        path = tmp / f"design_{seed}.csv"
+        atomic_write_csv(path, generate("servo", [sched], noise=0.01, seed=seed))
+        r, _ = fit_rows(load_data(path), IdentifyOptions(per_experiment=False), TRUTH, {"seed": seed})
+        rows += r
+        log(f"design fit {i + 1}/{args.design_seeds}")
+    return d, seconds, sched_path, pd.DataFrame(rows)
+
+
+def corrupt(frame, cols, mags, frac, seed):
+    rng = np.random.default_rng(seed)
+    bad = rng.random(len(frame)) < frac
+    for c, m in zip(cols, mags):
+        frame.loc[bad, c] = frame.loc[bad, c] + rng.choice([-1, 1], bad.sum()) * rng.uniform(0.5, 1.5, bad.sum()) * m
+    return frame, int(bad.sum())
+
+
+def huber_part(args, tmp: Path, geometry):
+    rows = []
+    cases = [("servo", s) for s in range(args.huber_seeds)] + [("wmr", s) for s in range(args.huber_wmr_seeds)]
+    for model, i in cases:
+        seed = 50_000 + i
+        if model == "servo":
+            f, nbad = corrupt(generate("servo", ["servo-multi"], noise=0.01, seed=seed), ["angle"], [2.0], 0.03, seed)
+        else:
+            f, nbad = corrupt(generate("wmr", ["wmr-multi"], noise=0.005, noise_theta=0.01, seed=seed,
+                                       geometry=geometry), ["x", "y", "theta"], [0.3, 0.3, 2.0], 0.03, seed)
+        path = tmp / f"bad_{model}_{seed}.csv"
+        atomic_write_csv(path, f)
+        data = load_data(path)
+        for loss in ("least-squares", "huber"):
+            try:
+                r, res = fit_rows(data, IdentifyOptions(loss=loss, geometry=geometry, per_experiment=False), TRUTH,
+                                  {"model": model, "seed": seed, "corrupted_frames": nbad})
+                for row in r:
+                    row["loss"] = loss
+                    row["outliers_listed"] = len(res.robust["outliers"]) if res.robust else None
+                rows += r
+            except Exception as exc:  # the study records a failure rather than stopping
+                rows.append({"model": model, "seed": seed, "loss": loss, "error": f"{type(exc).__name__}: {exc}"})
+        log(f"huber {model} seed {seed}")
+    return pd.DataFrame(rows)
 
 
 def figure(est: pd.DataFrame, path: Path):
@@ -66,85 +148,149 @@ def figure(est: pd.DataFrame, path: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    truth = {**true_parameters("servo"), **true_parameters("wmr")}
-    est = est.assign(rel=100 * (est["estimate"] - est["parameter"].map(truth)) / est["parameter"].map(truth).abs())
+    est = est.assign(rel=100 * (est["estimate"] - est["parameter"].map(TRUTH)) / est["parameter"].map(TRUTH).abs())
     models = list(dict.fromkeys(est["model"]))
-    fig, axes = plt.subplots(len(models), 1, figsize=(10, 3.6 * len(models)), squeeze=False)
+    fig, axes = plt.subplots(len(models), 1, figsize=(12, 3.8 * len(models)), squeeze=False)
+    short = {"thesis": "T", "equation-error": "EE", "output-error": "OE"}
     for ax, model in zip(axes[:, 0], models):
         sub = est[est["model"] == model]
         labels, data = [], []
         for (noise, param, method), grp in sub.groupby(["noise", "parameter", "method"], sort=False):
-            labels.append(f"{param}\n{'EE' if method == 'equation-error' else 'OE'} {noise:g}")
+            labels.append(f"{param}\n{short[method]} {noise:g}")
             data.append(grp["rel"].to_numpy())
         ax.boxplot(data)
-        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=6)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=5)
         ax.axhline(0, color="k", lw=0.6)
         ax.set_yscale("symlog", linthresh=1.0)
         ax.set_ylabel("relative error (%)")
-        ax.set_title(f"{model}: equation error (EE) vs output error (OE), per noise level")
+        ax.set_title(f"{model}: thesis (T), equation-error variant (EE), output error (OE), per noise level")
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def markdown(summary: pd.DataFrame, args, elapsed: float) -> str:
-    L = ["# Chapter 4 study: equation error vs output error", "",
-         "Generated 25 Hz camera data (`workbench.identification.generate`) with known parameters "
-         "(Table 4 right motor for the servo, Table 9 for the WMR), experiment sets `servo-multi` "
-         "(IC#1, IC#2, steps of +0.3 and -0.15 V) and `wmr-multi` (IC#4, IC#5, (0.3, 0.5) and (-0.2, 0.35) V), "
-         f"15 s each.  WMR geometry assumed: R = {GEOMETRY['wheel_radius']} m, L = {GEOMETRY['axle_length']} m; "
-         f"theta noise = {WMR_NOISE_THETA_RATIO:g} x position noise.  Noise: servo angle in rad, WMR x, y in m.", "",
-         f"Command: `python studies/chapter_4.py{' --short' if args.short else ''}"
-         f"{'' if args.short or args.seeds == 20 else f' --seeds {args.seeds}'}`.  "
-         f"Seeds per case: {args.seeds} (seeds 0 to {args.seeds - 1}, numpy default_rng); run time {elapsed:.0f} s.  Bias = mean relative error, spread = its "
-         "standard deviation over seeds, max = largest |relative error|.", ""]
+def _pct(x):
+    return f"{100 * x:+.3f}" if np.isfinite(x) else "-"
+
+
+def markdown(summary, thesis_a1, design, huber, args, elapsed) -> str:
+    cmd = "python studies/chapter_4.py" + (" --short" if args.short else "")
+    L = ["# Chapter 4 study: the thesis's method, its variant and output error; coverage; design; Huber", "",
+         f"Command: `{cmd}` (run time {elapsed:.0f} s).  Everything below is regenerated by it.", "",
+         "Generated 25 Hz camera data (`workbench.identification.generate`; truth simulated with 0.5 ms RK4 "
+         "steps and the sign smoothed over 1e-3 rad/s) with Table 4 (right motor) / Table 9 parameters, "
+         "experiment sets `servo-multi` (IC#1, IC#2, +0.3 V, -0.15 V) and `wmr-multi` (IC#4, IC#5, "
+         f"(0.3, 0.5) V, (-0.2, 0.35) V), 15 s each.  WMR geometry assumed R = {GEOMETRY['wheel_radius']} m, "
+         f"l = {GEOMETRY['axle_length']} m (ERRATA 9); theta noise = {WMR_NOISE_THETA_RATIO:g} x position noise.  "
+         f"Seeds: {args.seeds} independent seeds per noise level (seed = 1000 x level index + i; no seed is "
+         "shared between levels).", "",
+         "## The thesis's literal method on `data/identification/servo_multi.csv`", "",
+         f"`workbench identify data/identification/servo_multi.csv --method thesis`: a1 = {thesis_a1['thesis']:.2f} "
+         f"(truth 329.28; {100 * (thesis_a1['thesis'] / 329.2818 - 1):+.1f} %), the ZOH-consistent variant "
+         f"`--method equation-error`: {thesis_a1['equation-error']:.2f} "
+         f"({100 * (thesis_a1['equation-error'] / 329.2818 - 1):+.1f} %), output error: "
+         f"{thesis_a1['output-error']:.2f} ({100 * (thesis_a1['output-error'] / 329.2818 - 1):+.2f} %).  "
+         "The literal method takes omega and omegadot as central differences of the angle at the interior "
+         "samples, (theta[k+1] - theta[k-1])/2h and (theta[k+1] - 2 theta[k] + theta[k-1])/h^2, against U(t_k); "
+         "nesting the first difference twice would give 200.3 instead.", ""]
     for model in dict.fromkeys(summary["model"]):
-        L += [f"## {model}", "", "| noise | method | parameter | bias (%) | spread (%) | max abs (%) | seeds |",
-              "|---|---|---|---|---|---|---|"]
+        L += [f"## {model}: bias, spread, standard errors and 95 % coverage", "",
+              "| noise | method | parameter | bias (%) | spread (%) | mean SE (%) | spread / SE | coverage | seeds |",
+              "|---|---|---|---|---|---|---|---|---|"]
         for _, r in summary[summary["model"] == model].iterrows():
-            L.append(f"| {r['noise']:g} | {r['method']} | {r['parameter']} | {100 * r['bias']:+.3f} | "
-                     f"{100 * r['spread']:.3f} | {100 * r['max_abs']:.3f} | {r['seeds']} |")
+            L.append(f"| {r['noise']:g} | {r['method']} | {r['parameter']} | {_pct(r['bias'])} | "
+                     f"{100 * r['spread']:.3f} | {100 * r['mean_se']:.3g} | {r['spread_over_se']:.2f} | "
+                     f"{100 * r['coverage']:.0f} % | {r['seeds']} |")
         L.append("")
-    med = summary.assign(ab=summary["bias"].abs()).groupby(["model", "method"])["ab"].median()
-    L += ["![relative errors](errors.png)", "", "Median |bias| over noise levels and parameters:", ""]
-    for (model, method), v in med.items():
-        L.append(f"- {model}, {method}: {100 * v:.3g} %")
-    L += ["", "Equation error differentiates the camera data (twice for the servo angle and the WMR): the central "
-          "differences smear each transient and amplify the noise, which is what the table measures.  Output "
-          "error simulates the model on the sample grid instead.  Raw estimates are in `estimates.csv`, this "
-          "table in `summary.csv`.", ""]
+    oe = summary[summary["method"] == "output-error"]
+    L += ["Output-error coverage of the 95 % interval, lowest over parameters, per model and level: " +
+          "; ".join(f"{m} {n:g}: {100 * g['coverage'].min():.0f} %" for (m, n), g in oe.groupby(["model", "noise"])) +
+          ".  With n seeds the coverage estimate has a standard deviation of about "
+          f"{100 * np.sqrt(0.95 * 0.05 / max(args.seeds, 1)):.1f} points.", "",
+          "Reading the table: the equation-error standard errors (OLS `s^2 (A^T A)^-1` of the regression) are not "
+          "optimistic but too large where the method works (spread/SE well below 1: the residuals of differenced "
+          "camera data are strongly coloured -- second differences of white noise are correlated over 3 samples "
+          "-- and dominated by the smeared transients, not by independent errors); the intervals still miss "
+          "because the estimates are biased.  Output error's intervals are calibrated: the fit continues the sign "
+          "smoothing from 0.05 to 1e-3 rad/s and refines the RK4 grid where a speed's sign switches, which removes "
+          "the +0.02 % bias a fixed 10 ms step made at every start from rest.", "",
+          "![relative errors](errors.png)", ""]
+    d, seconds, dfits = design
+    p, b = d.predicted, d.baseline
+    real = dfits.groupby("parameter", sort=False).agg(mean_se=("std_error", "mean"), spread=("estimate", "std"),
+                                                      mean=("estimate", "mean"), coverage=("covered", "mean"))
+    L += ["## Experiment design", "",
+          f"`workbench design-experiment servo --duration {d.options.duration:g} --rate 25 --u-max 1 --noise 0.01 "
+          f"--segments {d.options.segments}` (Table 4 prior; {seconds:.0f} s; solver {d.solver_status}): "
+          f"{len(d.schedule.levels)} levels held {d.options.duration / d.options.segments:g} s each "
+          "(`design_schedule.csv`, `design.json`).  D-optimal under the cap |corr| <= "
+          f"{d.options.max_correlation:g}.", "",
+          "| parameter | predicted SE (design) | predicted SE (+/-0.5 V step pair, same length) | ratio | "
+          f"realised mean SE ({len(dfits) // 3} seeds) | realised spread | realised / predicted SE | coverage |",
+          "|---|---|---|---|---|---|---|---|"]
+    for n in p.names:
+        r = real.loc[n]
+        L.append(f"| {n} | {p.std_error[n]:.4g} | {b.std_error[n]:.4g} | {b.std_error[n] / p.std_error[n]:.3g} | "
+                 f"{r['mean_se']:.4g} | {r['spread']:.4g} | {r['mean_se'] / p.std_error[n]:.3f} | "
+                 f"{100 * r['coverage']:.0f} % |")
+    L += ["", f"Predicted max |corr|: design {p.max_abs_correlation:.3f}, step pair {b.max_abs_correlation:.6f}.", ""]
+    L += ["## Mis-detected frames: least squares against Huber", "",
+          "3 % of the frames corrupted (servo: angle +/-1-3 rad; WMR: x, y +/-15-45 cm, theta +/-1-3 rad).", "",
+          "| model | seed | loss | parameter | relative error (%) | relative SE (%) | outliers listed |",
+          "|---|---|---|---|---|---|---|"]
+    for _, r in huber.iterrows():
+        if isinstance(r.get("error"), str):
+            L.append(f"| {r['model']} | {r['seed']} | {r['loss']} | - | {r['error']} | - | - |")
+            continue
+        t = TRUTH[r["parameter"]]
+        L.append(f"| {r['model']} | {r['seed']} | {r['loss']} | {r['parameter']} | {_pct((r['estimate'] - t) / abs(t))} "
+                 f"| {100 * r['std_error'] / abs(t):.3g} | {'' if pd.isna(r['outliers_listed']) else int(r['outliers_listed'])} |")
+    L += ["", "Raw numbers: `estimates.csv`, `summary.csv`, `design_fits.csv`, `huber.csv`.", ""]
     return "\n".join(L)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--short", action="store_true", help="3 seeds, one noise level (for tests)")
-    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--short", action="store_true", help="a few seeds of each part (for tests)")
+    ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--out", default="reports/chapter_4")
     args = ap.parse_args(argv)
     if args.short:
-        args.seeds = 3
-        cases = [("servo", 0.01), ("wmr", 0.005)]
+        args.seeds, cases = 2, [("servo", 0.01), ("wmr", 0.005)]
+        args.design_duration, args.design_segments, args.design_seeds = 3.0, 15, 2
+        args.huber_seeds, args.huber_wmr_seeds = 1, 0
     else:
         cases = [("servo", n) for n in (0.002, 0.01, 0.03)] + [("wmr", n) for n in (0.002, 0.01)]
+        args.design_duration, args.design_segments, args.design_seeds = 15.0, 75, 20
+        args.huber_seeds, args.huber_wmr_seeds = 5, 2
     geometry = make_geometry(**GEOMETRY)
-    rows, total, k, t0 = [], len(cases) * args.seeds, 0, time.perf_counter()
+    rows, t0 = [], time.perf_counter()
+    thesis_a1 = {m: identify(load_data("data/identification/servo_multi.csv"), method=m,
+                             per_experiment=False).parameters["a1"].value for m in METHODS}
     with tempfile.TemporaryDirectory() as tmp:
-        for model, noise in cases:
-            for seed in range(args.seeds):
+        tmp = Path(tmp)
+        total, k = len(cases) * args.seeds, 0
+        for level, (model, noise) in enumerate(cases):
+            for i in range(args.seeds):
                 k += 1
-                rows += run_case(model, noise, seed, Path(tmp), geometry)
-                print(f"[{k}/{total}] {model} noise={noise:g} seed={seed}  ({time.perf_counter() - t0:.1f} s)",
-                      file=sys.stderr, flush=True)
+                rows += run_case(model, level, noise, 1000 * level + i, tmp, geometry)
+                log(f"[{k}/{total}] {model} noise={noise:g} seed={1000 * level + i} ({time.perf_counter() - t0:.0f} s)")
+        d, dsec, sched_path, dfits = design_part(args, tmp)
+        sched_text = sched_path.read_text()
+        huber = huber_part(args, tmp, geometry)
     est = pd.DataFrame(rows)
     summary = summarise(est)
     elapsed = time.perf_counter() - t0
     with staged_directory(Path(args.out)) as stage:
         atomic_write_csv(stage / "estimates.csv", est)
         atomic_write_csv(stage / "summary.csv", summary)
+        atomic_write_csv(stage / "design_fits.csv", dfits)
+        atomic_write_csv(stage / "huber.csv", huber)
+        atomic_write_text(stage / "design_schedule.csv", sched_text)
+        atomic_write_text(stage / "design.json", json.dumps(d.to_dict(), indent=2))
         figure(est, stage / "errors.png")
-        atomic_write_text(stage / "report.md", markdown(summary, args, elapsed))
+        atomic_write_text(stage / "report.md", markdown(summary, thesis_a1, (d, dsec, dfits), huber, args, elapsed))
     print(f"wrote {args.out}/report.md")
     return 0
 

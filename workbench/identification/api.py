@@ -222,11 +222,11 @@ def _start(data, opts, setup, w) -> np.ndarray:
     return cands[int(np.argmin(costs))], starts[0]
 
 
-def _stage(prob, p, Q, opts, setup, refit_weights: bool):
+def _stage(prob, p, Q, opts, setup, refit_weights: bool, final: bool = True):
     """One continuation stage: a solve (or Huber IRLS) at the problem's eps."""
     if opts.loss.robust:
         fit, info = fit_huber(prob, p, Q, opts.max_iter, opts.shooting, opts.node_interval, opts.loss.delta,
-                              setup.names)
+                              setup.names, max_outer=12 if final else 3)
         return fit, info
     fit = solve(prob, p, Q, opts.max_iter, opts.shooting, opts.node_interval)
     if refit_weights:
@@ -246,7 +246,7 @@ def _output_error(data, opts, setup) -> _Core:
     its, stages = 0, []
     if opts.eps_start > opts.eps:
         prob1 = make_problem(data, opts.geometry, opts.eps_start, n_sub, free, setup.lo, setup.hi, w)
-        fit, _ = _stage(prob1, p0, Q0, opts, setup, data.model == "wmr")
+        fit, _ = _stage(prob1, p0, Q0, opts, setup, data.model == "wmr", final=False)
         p0, Q0, w, its = fit.p, fit.Q, prob1.weights, fit.iterations
         stages.append(opts.eps_start)
     base = make_problem(data, opts.geometry, opts.eps, n_sub, free, setup.lo, setup.hi, w)

@@ -292,7 +292,9 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
         u = np.vstack([values[c][sel] for c in inputs])
         y = np.vstack([values[c][sel] for c in outputs])
         for i, c in enumerate(outputs):
-            if c in ("angle", "theta"):
+            # unwrap only what a camera wrapped: values within [-pi, pi] (continuous data are left
+            # alone, so a mis-detected frame cannot shift every later sample by 2 pi)
+            if c in ("angle", "theta") and np.all(np.abs(y[i]) <= np.pi + 1e-9):
                 y[i] = np.unwrap(y[i])
         if model == "servo" and not np.any(u[0]):
             raise InputError("U", f"input is zero throughout {label}: it carries no information about a1, a2, a3")

@@ -54,11 +54,11 @@ class DesignOptions:
     noise: float = 0.01
     noise_theta: float | None = None
     prior: dict | None = None
-    segments: int = 60
+    segments: int = 75
     max_correlation: float = 0.85
     geometry: object = None
-    starts: int = 2
-    max_iter: int = 150
+    starts: int = 1
+    max_iter: int = 120
 
     def __post_init__(self):
         if self.model not in SPECS:

@@ -154,23 +154,25 @@ def huber_update(problem: Problem, p, Q, delta: float, names) -> tuple[np.ndarra
     return sigma, raw
 
 
-def fit_huber(problem: Problem, p0, Q0, max_iter, shooting, interval, delta, names, max_outer=30):
-    """Huber's M-estimate by iteratively reweighted least squares around :func:`solve`."""
+def fit_huber(problem: Problem, p0, Q0, max_iter, shooting, interval, delta, names, max_outer=12):
+    """Huber's M-estimate by iteratively reweighted least squares around :func:`solve` (the first
+    pass by the chosen transcription, the reweighted passes by single shooting, warm-started)."""
     p, Q = np.asarray(p0, float), Q0
-    its, prev = 0, None
+    its, prev, outer = 0, None, 0
     for outer in range(1, max_outer + 1):
-        sigma, _ = huber_update(problem, p, Q, delta, names)
+        huber_update(problem, p, Q, delta, names)
         fw = np.concatenate([f.ravel() for f in problem.frame_weights])
-        change = np.inf if prev is None or prev.shape != fw.shape else float(np.max(np.abs(fw - prev)))
+        change = np.inf if prev is None else float(np.max(np.abs(fw - prev)))
         prev = fw
-        if change < 1e-4:
+        if change < 1e-3:
             break
-        fit = solve(problem, p, Q, max_iter, shooting if outer == 1 else Shooting.SINGLE, interval)
+        fit = solve(problem, p, Q, max_iter if outer == 1 else min(max_iter, 15),
+                    shooting if outer == 1 else Shooting.SINGLE, interval)
         its += fit.iterations
-        if np.max(np.abs(fit.p - p) / (1e-12 + np.abs(p))) < 1e-9 and outer > 1:
-            p, Q = fit.p, fit.Q
-            break
+        moved = float(np.max(np.abs(fit.p - p) / (1e-12 + np.abs(p))))
         p, Q = fit.p, fit.Q
+        if outer > 1 and moved < 1e-7:
+            break
     sigma, raw = huber_update(problem, p, Q, delta, names)
     problem.frame_weights = None   # r, J of the standardised residuals, for the sandwich covariance
     fit = jacobian_at(problem, p, Q, its, True)
