@@ -258,7 +258,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.short:
         args.seeds, cases = 2, [("servo", 0.01), ("wmr", 0.005)]
-        args.design_duration, args.design_segments, args.design_seeds = 3.0, 15, 2
+        args.design_duration, args.design_segments, args.design_seeds = 2.0, 10, 1
         args.huber_seeds, args.huber_wmr_seeds = 1, 0
     else:
         cases = [("servo", n) for n in (0.002, 0.01, 0.03)] + [("wmr", n) for n in (0.002, 0.01)]

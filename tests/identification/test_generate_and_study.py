@@ -65,7 +65,7 @@ def test_noise_level_and_seed(tmp_path):
 def test_epsilon_is_settable_and_recorded(files):
     data = load_data(files["servo_multi"])
     r = identify(data, eps=0.2, per_experiment=False)
-    assert r.settings["epsilon"] == 0.2
+    assert r.settings["epsilon"] == 0.2 and r.settings["epsilon_continuation"] == [0.2]
     assert r.parameters["a2"].value == pytest.approx(12.0678, rel=0.02)
 
 
@@ -93,7 +93,11 @@ def test_study_short(tmp_path):
     assert mod.main(["--short", "--out", str(tmp_path / "ch4")]) == 0
     assert (tmp_path / "ch4" / "report.md").exists() and (tmp_path / "ch4" / "errors.png").exists()
     s = pd.read_csv(tmp_path / "ch4" / "summary.csv")
-    assert set(s["method"]) == {"equation-error", "output-error"}
-    assert set(s["seeds"]) == {3}
+    assert set(s["method"]) == {"thesis", "equation-error", "output-error"}
+    assert {"coverage", "spread_over_se", "mean_se"} <= set(s.columns)
     oe = s[(s["method"] == "output-error") & (s["model"] == "servo")].set_index("parameter")
     assert (oe["bias"].abs() < 0.02).all()
+    text = (tmp_path / "ch4" / "report.md").read_text()
+    assert "a1 = 227.73" in text and "## Experiment design" in text and "Huber" in text
+    est = pd.read_csv(tmp_path / "ch4" / "estimates.csv")
+    assert est.groupby("noise")["seed"].unique().map(tuple).is_unique  # independent seeds per level

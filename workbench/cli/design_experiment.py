@@ -22,6 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--segments", type=int, default=None, metavar="K", help="number of held levels")
     parser.add_argument("--max-correlation", type=float, default=0.85, metavar="R",
                         help="cap on every predicted |correlation| (default 0.85)")
+    parser.add_argument("--max-iter", type=int, default=120, metavar="N", help="IPOPT iteration limit (default 120)")
     parser.add_argument("--out", metavar="FILE", help="write the schedule CSV (t,U or t,U_R,U_L; zero-order held)")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     add_geometry_arguments(parser)
@@ -52,7 +53,7 @@ def run(args) -> int:
     prior = parse_prior(args.prior, args.model)
     kw = {} if args.segments is None else {"segments": args.segments}
     opts = DesignOptions(args.model, args.duration, args.rate, args.u_max, args.noise, args.noise_theta, prior,
-                         geometry=geometry, max_correlation=args.max_correlation, **kw)
+                         geometry=geometry, max_correlation=args.max_correlation, max_iter=args.max_iter, **kw)
     if args.out:
         from workbench.io import atomic_write_text  # noqa: F401 (fail early on a bad path below)
     result = design_experiment(opts)

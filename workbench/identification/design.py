@@ -69,6 +69,8 @@ class DesignOptions:
                 raise InputError(key, f"must be a positive number, got {v!r}")
         if self.noise_theta is not None and not (math.isfinite(self.noise_theta) and self.noise_theta > 0):
             raise InputError("--noise-theta", f"must be a positive number, got {self.noise_theta!r}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise InputError("--max-iter", f"must be a positive integer, got {self.max_iter!r}")
         if not (isinstance(self.max_correlation, (int, float)) and 0 < self.max_correlation <= 1):
             raise InputError("--max-correlation", f"must be in (0, 1], got {self.max_correlation!r}")
         if isinstance(self.segments, bool) or not isinstance(self.segments, int) or self.segments < 1:
