@@ -200,7 +200,7 @@ def test_console_script_subprocess(tmp_path, files):
                        env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert "zero throughout" in r.stderr
-    r = subprocess.run(cmd + ["identify", str(files["servo_pair"]), "--json", "--no-per-experiment"],
+    r = subprocess.run(cmd + ["identify", str(files["servo_multi"]), "--json", "--no-per-experiment"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["model"] == "servo"

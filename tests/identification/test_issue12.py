@@ -86,12 +86,15 @@ def test_huber_fits_mis_detected_frames(tmp_path, capsys):
     assert rc in (0, 2) and "Traceback" not in err_text
 
 
-def test_irregular_stamps_and_dropped_frames_fit_and_are_reported(files):
-    res = identify(load_data(files["servo_irregular"]), per_experiment=False)
-    truth = {"a1": 150.0, "a2": 6.0, "a3": 0.8}
-    assert all(abs(res.parameters[k].value / v - 1) < (0.1 if k == "a3" else 0.02) for k, v in truth.items())
-    gaps = res.to_dict()["data"]["gaps"]
-    assert gaps and sum(g["missing_frames"] for g in gaps.values()) > 10
+def test_dropped_frames_are_reported(files):
+    """The fit on irregular data with 15 % dropped frames is test_general_data_irregular_wrapped_other_truth;
+    here: the gaps it reports (``data.gaps`` of the JSON)."""
+    from workbench.identification.api import data_gaps
+
+    data = load_data(files["servo_irregular"])
+    gaps = data_gaps(data, float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments]))))
+    n_missing = sum(g["missing_frames"] for g in gaps.values())
+    assert gaps and 0.1 * data.n_samples < n_missing < 0.25 * data.n_samples
 
 
 def test_design_experiment_json_and_schedule_replay(tmp_path, capsys):

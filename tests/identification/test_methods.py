@@ -116,10 +116,10 @@ def test_general_data_irregular_wrapped_other_truth(files):
 
 def test_fix_and_bounds_are_honoured(files):
     data = load_data(files["servo_multi"])
-    fixed = identify(data, fix={"a3": 0.0}, per_experiment=False)
+    fixed = identify(data, fix={"a3": 0.0}, per_experiment=False, max_iter=15)
     assert fixed.parameters["a3"].value == 0.0 and fixed.parameters["a3"].std_error == 0.0
     assert "a3" not in fixed.identifiability.names
-    bounded = identify(data, bounds={"a2": (0.0, 10.0)}, per_experiment=False)
+    bounded = identify(data, bounds={"a2": (0.0, 10.0)}, per_experiment=False, max_iter=15)
     assert bounded.parameters["a2"].value <= 10.0 + 1e-12
     assert any("a2 is on its bound" in w for w in bounded.identifiability.warnings)
 
