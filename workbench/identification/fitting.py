@@ -166,7 +166,7 @@ def fit_huber(problem: Problem, p0, Q0, max_iter, shooting, interval, delta, nam
         prev = fw
         if change < 1e-3:
             break
-        fit = solve(problem, p, Q, max_iter if outer == 1 else min(max_iter, 15),
+        fit = solve(problem, p, Q, max_iter if outer == 1 else min(max_iter, 8),
                     shooting if outer == 1 else Shooting.SINGLE, interval)
         its += fit.iterations
         moved = float(np.max(np.abs(fit.p - p) / (1e-12 + np.abs(p))))

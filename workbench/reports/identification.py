@@ -84,9 +84,18 @@ def _markdown(doc, motors, figs, val_figs, frame) -> str:
          f"{doc['data']['samples']} samples, median sample time {doc['data']['sample_time_median']:.4g} s.", ""]
     for w in doc["data"]["warnings"]:
         L.append(f"- data warning: {w}")
+    for name, g in (doc["data"].get("gaps") or {}).items():
+        L.append(f"- dropped frames in {name}: {g['missing_frames']} in {g['count']} gap(s), longest {g['longest']:.4g} s")
+    if doc.get("robust"):
+        r = doc["robust"]
+        L += ["", f"Loss huber:{r['delta']:g}: {r['downweighted_frames']} of {r['frames']} frames down-weighted; "
+              f"{len(r['outliers'])} residual(s) beyond {r['outlier_threshold_sigma']:g} robust standard deviations "
+              "(likely mis-detections):", "", "| experiment | t (s) | channel | residual |", "|---|---|---|---|"]
+        L += [f"| {o['experiment']} | {o['t']:.4g} | {o['channel']} | {o['residual']:+.4g} |" for o in r["outliers"]]
+        L.append("")
     L += ["## Parameters", "",
           "Pooled fit over all experiments; the per-experiment average is the thesis's way (Tables 2-4, 8-9).", "",
-          "| parameter | value | std error | 95 % interval | per-experiment average | equation error |",
+          "| parameter | value | std error | 95 % interval | per-experiment average | equation-error start |",
           "|---|---|---|---|---|---|"]
     for _, r in frame.iterrows():
         L.append(f"| {r['parameter']} | {_g(r['value'])} | {_g(r['std_error'])} | [{_g(r['ci95_low'])}, "
