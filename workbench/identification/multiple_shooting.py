@@ -21,8 +21,8 @@ import numpy as np
 
 from workbench.identification.simulate import output_map, segment_function
 
-IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                 "ipopt.acceptable_tol": 1e-8, "ipopt.mu_strategy": "adaptive",
+IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+                 "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive",
                  "show_eval_warnings": False}
 
 

@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.identification.grid import SimulationGrid, sample_grid
-from workbench.identification.simulate import SPECS, nuisance_names, segment_function, trajectory_function
+from workbench.identification.simulate import (SPECS, jacobian_rows, nuisance_names, segment_function,
+                                               sensitivity_function)
 
 SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
 
@@ -60,14 +61,15 @@ class Problem:
             self._on.append(on)
             self._sim.append(sim)
             self._rows.append((sim.samples[:, None] * ny + np.arange(ny)).ravel())
-            self.functions.append(trajectory_function(self.model, self.output, sim.m, self.n_sub))
+            self.functions.append(sensitivity_function(self.model, self.output, sim.m, self.n_sub))
 
     def simulate(self, p, Q):
         """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
         out = []
         for F, g, q, rows, on in zip(self.functions, self._sim, Q, self._rows, self._on):
-            Y, dY = F(p, q, self.geometry, self.eps, g.u, g.dt)
-            Y, dY = np.atleast_2d(Y.full()), dY.full()
+            Y, H = F(p, q, self.geometry, self.eps, g.u, g.dt)
+            Y = np.atleast_2d(Y.full())
+            dY = jacobian_rows(H.full(), Y.shape[0], g.m)
             if g.refined:
                 Y, dY = Y[:, g.samples], dY[rows]
             if on:

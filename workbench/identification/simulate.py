@@ -172,3 +172,53 @@ def segment_residual_function(model: str, output: str, n: int, n_sub: int) -> ca
     z = ca.vertcat(x0, p, q)
     return ca.Function("segres", [x0, p, q, g, eps, U, dt],
                        [Y, xend, ca.jacobian(ca.vec(Y), z), ca.jacobian(xend, z)])
+
+
+@functools.lru_cache(maxsize=256)
+def sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
+    """Like :func:`trajectory_function` with ``jacobian=True``, but the sensitivities are
+    propagated with the state inside one SX step (``S+ = A S + B`` with ``A, B`` the exact
+    Jacobians of the RK4 step) instead of by forward AD of the MX graph -- several times faster.
+
+    Returns ``G(p, q, g, eps, U, dt) -> (Y[ny, n], H[ny, n*(np+nq)])`` where block ``k`` of ``H``
+    (columns ``k*(np+nq)`` to ``(k+1)*(np+nq)``) is ``dY[:, k]/d[p; q]``; :func:`jacobian_rows`
+    turns ``H`` into the row order of :func:`trajectory_function`'s Jacobian.
+    """
+    spec = SPECS[model]
+    nx, np_ = spec.nx, spec.np
+    nq = len(nuisance_names(model, output))
+    step = step_function(model, n_sub)
+    xs = ca.SX.sym("xs", nx * (1 + np_))
+    u = ca.SX.sym("u", spec.nu)
+    dt = ca.SX.sym("dt")
+    p = ca.SX.sym("p", np_)
+    g = ca.SX.sym("g", spec.n_geometry)
+    eps = ca.SX.sym("eps")
+    x = xs[:nx]
+    S = ca.reshape(xs[nx:], nx, np_)
+    xn = step(x, u, dt, p, g, eps)
+    Sn = ca.jacobian(xn, x) @ S + ca.jacobian(xn, p)
+    sens = ca.Function("sens", [xs, u, dt, p, g, eps], [ca.vertcat(xn, ca.vec(Sn))])
+    xo = ca.SX.sym("xo", nx * (1 + np_))
+    qo = ca.SX.sym("q", nq)
+    Xo = xo[:nx]
+    So = ca.reshape(xo[nx:], nx, np_)
+    y = output_map(model, output, Xo, qo)
+    dy = ca.horzcat(ca.jacobian(y, Xo) @ So, ca.jacobian(y, qo)) if nq else ca.jacobian(y, Xo) @ So
+    out = ca.Function("out", [xo, qo], [y, dy]).map(n)
+    Pm, Qm, Gm, Em = ca.MX.sym("p", np_), ca.MX.sym("q", nq), ca.MX.sym("g", spec.n_geometry), ca.MX.sym("eps")
+    Um, Dm = ca.MX.sym("U", spec.nu, n), ca.MX.sym("dt", 1, n)
+    acc = sens.mapaccum("acc", n - 1)
+    X = ca.horzcat(ca.DM.zeros(nx * (1 + np_)), acc(ca.DM.zeros(nx * (1 + np_)), Um[:, : n - 1], Dm[:, : n - 1],
+                                                  Pm, Gm, Em))
+    Y, H = out(X, ca.repmat(Qm, 1, n) if nq else ca.MX(0, n))
+    return ca.Function("traj_sens", [Pm, Qm, Gm, Em, Um, Dm], [Y, H])
+
+
+def jacobian_rows(H, ny: int, n: int):
+    """``H`` of :func:`sensitivity_function` as the Jacobian of ``vec(Y)`` (sample-major rows)."""
+    import numpy as np
+
+    H = np.asarray(H)
+    m = H.shape[1] // n
+    return H.reshape(ny, n, m).transpose(1, 0, 2).reshape(n * ny, m)
