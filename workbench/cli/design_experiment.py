@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--segments", type=int, default=None, metavar="K", help="number of held levels")
     parser.add_argument("--max-correlation", type=float, default=0.85, metavar="R",
                         help="cap on every predicted |correlation| (default 0.85)")
-    parser.add_argument("--max-iter", type=int, default=120, metavar="N", help="IPOPT iteration limit (default 120)")
+    parser.add_argument("--max-iter", type=int, default=150, metavar="N", help="IPOPT iteration limit per start (default 150)")
     parser.add_argument("--out", metavar="FILE", help="write the schedule CSV (t,U or t,U_R,U_L; zero-order held)")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     add_geometry_arguments(parser)

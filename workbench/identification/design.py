@@ -57,8 +57,8 @@ class DesignOptions:
     segments: int = 75
     max_correlation: float = 0.85
     geometry: object = None
-    starts: int = 1
-    max_iter: int = 120
+    starts: int = 3
+    max_iter: int = 150
 
     def __post_init__(self):
         if self.model not in SPECS:
@@ -298,6 +298,8 @@ def design_experiment(opts: DesignOptions) -> DesignResult:
         feasible = float(np.max(np.asarray(sol["g"]), initial=-1.0)) <= 1e-6
         if np.isfinite(f) and feasible and (best is None or f < best[0]):
             best = (f, np.asarray(sol["x"]).ravel(), solver.stats().get("return_status", ""))
+        if best is not None:
+            break
     if best is None:
         raise InputError("--max-correlation", f"no schedule of {K} segments found with every |correlation| <= "
                          f"{opts.max_correlation:g} at these prior parameters; allow more segments or a larger "
