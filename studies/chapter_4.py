@@ -254,6 +254,23 @@ def markdown(summary, thesis_a1, design, huber, args, elapsed) -> str:
     return "\n".join(L)
 
 
+class _Serial:
+    """In-process stand-in for an executor (``--workers 1``, and the tests' ``--short``)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *a):
+        from concurrent.futures import Future
+
+        f = Future()
+        f.set_result(fn(*a))
+        return f
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", action="store_true", help="a few seeds of each part (for tests)")
@@ -264,7 +281,7 @@ def main(argv=None) -> int:
     if args.short:
         args.seeds, cases = 2, [("servo", 0.01), ("wmr", 0.005)]
         args.design_duration, args.design_segments, args.design_seeds = 2.0, 10, 1
-        args.huber_seeds, args.huber_wmr_seeds = 1, 0
+        args.huber_seeds, args.huber_wmr_seeds, args.workers = 1, 0, 1
     else:
         cases = [("servo", n) for n in (0.002, 0.01, 0.03)] + [("wmr", n) for n in (0.002, 0.01)]
         args.design_duration, args.design_segments, args.design_seeds = 15.0, 75, 20
@@ -280,8 +297,9 @@ def main(argv=None) -> int:
         huber = huber_part(args, tmp, geometry)
         jobs = [(model, level, noise, 1000 * level + i) for level, (model, noise) in enumerate(cases)
                 for i in range(args.seeds)]
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
-            futures = [pool.submit(run_case, m, lv, n, s, tmp, geometry) for m, lv, n, s in jobs]
+        pool = ProcessPoolExecutor(max_workers=args.workers) if args.workers > 1 else None
+        with pool or _Serial() as ex:
+            futures = [ex.submit(run_case, m, lv, n, s, tmp, geometry) for m, lv, n, s in jobs]
             for k, fut in enumerate(futures, 1):
                 rows += fut.result()
                 log(f"[{k}/{len(jobs)}] {jobs[k - 1][0]} noise={jobs[k - 1][2]:g} seed={jobs[k - 1][3]} "
