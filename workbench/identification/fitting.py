@@ -213,10 +213,12 @@ def cost(problem: Problem, p, Q) -> float:
 
 
 def smoothed(data: Dataset) -> Dataset:
-    """The data smoothed by a cubic Savitzky-Golay filter over ~0.2 s (at least 5 samples), used
-    only for a second equation-error starting point of the output-error fit."""
+    """The data smoothed by a running median over 5 samples (robust to isolated mis-detected
+    frames) and then a cubic Savitzky-Golay filter over ~0.2 s (at least 5 samples), used only
+    for a second equation-error starting point of the output-error fit."""
     from dataclasses import replace
 
+    from scipy.ndimage import median_filter
     from scipy.signal import savgol_filter
 
     exps = []
@@ -225,5 +227,6 @@ def smoothed(data: Dataset) -> Dataset:
         if m >= e.n:
             exps.append(e)
             continue
-        exps.append(replace(e, y=np.vstack([savgol_filter(y, m, 3) for y in e.y])))
+        exps.append(replace(e, y=np.vstack([savgol_filter(median_filter(y, size=5, mode="nearest"), m, 3)
+                                            for y in e.y])))
     return replace(data, experiments=tuple(exps))
