@@ -10,14 +10,15 @@ tables it comes from (``source``).  Built-in scenarios live in ``workbench/confi
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from workbench._toml import tomllib
 from workbench.config import validate as V
+from workbench.config.limits import check_run_size
 from workbench.config.expressions import TimeExpression
 from workbench.config.settings import AllocationMethod, Integrator, QPSolver, Switching
 from workbench.errors import InputError
@@ -137,11 +138,28 @@ class SimulationSettings:
 
     @property
     def n_steps(self) -> int:
+        """N with N·dt = t_final (validated to 1e-9)."""
         return int(round(self.t_final / self.dt))
 
     @property
     def steady_state_start(self) -> float:
         return self.steady_state_fraction * self.t_final
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """What counts as a near-collision: two members closer than ``threshold``.
+
+    The default is half the balance distance δ of the interaction family (g_a(δ) = g_r(δ);
+    δ = B/A for (93)-(94)); ``[safety] threshold = ...`` sets it explicitly.
+    """
+
+    threshold: float
+    balance_distance: float | None = None
+
+
+#: the most integration steps a scenario may ask for (t_final/dt)
+MAX_STEPS = 10**8
 
 
 @dataclass(frozen=True)
@@ -157,7 +175,12 @@ class Scenario:
     sliding: SlidingSettings
     allocation: AllocationSettings
     simulation: SimulationSettings
+    safety: SafetySettings = SafetySettings(0.5)
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+    #: where it came from: a built-in name, or the path of the TOML file as given
+    origin: str = field(default="", compare=False)
+    #: the dotted-key overrides applied to ``origin``, in order
+    overrides: tuple[tuple[str, Any], ...] = field(default=(), repr=False, compare=False)
 
     @property
     def M(self) -> int:
@@ -169,7 +192,14 @@ class Scenario:
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
         """A new validated scenario with dotted-key overrides applied to the raw tables."""
-        return from_dict(apply_overrides(self.raw, overrides), name=self.name)
+        s = from_dict(apply_overrides(self.raw, overrides), name=self.name)
+        return replace(s, origin=self.origin, overrides=self.overrides + _items(overrides))
+
+    def to_toml(self) -> str:
+        """The resolved scenario (overrides applied) as a TOML file that loads to the same scenario."""
+        import tomli_w
+
+        return tomli_w.dumps(self.raw)
 
     def with_allocation(self, **changes) -> "Scenario":
         return replace(self, allocation=replace(self.allocation, **changes))
@@ -180,33 +210,71 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
 
 
+#: largest scenario file read
+MAX_FILE_BYTES = 1 << 20
+
+
 def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, and apply overrides."""
-    path = Path(name_or_path)
-    if str(name_or_path) in builtin_names():
-        path = BUILTIN_DIR / f"{name_or_path}.toml"
-    if not path.is_file():
-        raise InputError("scenario", f"{str(name_or_path)!r} is neither a built-in ({', '.join(builtin_names())}) nor a file")
+    """Load a built-in scenario by name, or a TOML file by path, and apply overrides.
+
+    Every problem with the file (missing, a folder, unreadable, not UTF-8, not TOML, a bad
+    value) is an :class:`InputError` naming the file or the key.
+    """
+    if not isinstance(name_or_path, (str, Path)) or not str(name_or_path):
+        raise InputError("scenario", f"expected a built-in name or a TOML path, got {name_or_path!r}")
+    builtin = str(name_or_path) in builtin_names()
+    path = BUILTIN_DIR / f"{name_or_path}.toml" if builtin else Path(name_or_path)
+    label = str(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        if path.is_dir():
+            raise InputError(label, "is a folder, not a scenario file")
+        if not path.is_file():
+            raise InputError("scenario", f"{label!r} is neither a built-in ({', '.join(builtin_names())}) nor a file")
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise InputError(label, f"larger than {MAX_FILE_BYTES >> 20} MiB; not a scenario file")
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(label, f"cannot be read ({exc.strerror or type(exc).__name__})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(label, f"not UTF-8 text (byte {exc.start})") from None
+    try:
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(str(path), f"not valid TOML: {exc}") from None
-    raw = apply_overrides(raw, overrides or {})
-    return from_dict(raw, name=raw.get("name", path.stem))
+        raise InputError(label, f"not valid TOML: {exc}") from None
+    except (RecursionError, MemoryError):
+        raise InputError(label, "not valid TOML: nested too deeply") from None
+    overrides = dict(overrides or {})
+    raw = apply_overrides(raw, overrides)
+    name = raw.get("name", path.stem)
+    scenario = from_dict(raw, name=name if isinstance(name, str) else path.stem)
+    return replace(scenario, origin=label if builtin else str(path), overrides=_items(overrides))
 
 
-def parse_set_options(items: list[str] | None) -> dict[str, Any]:
-    """Parse ``KEY=VALUE`` strings; VALUE is read as TOML (numbers, nan, inf, lists) or as text."""
+def _items(overrides: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
+    return tuple((ALIASES.get(k, k), v) for k, v in overrides.items())
+
+
+def parse_set_options(items: list[str] | None, option: str = "--set") -> dict[str, Any]:
+    """Parse ``KEY=VALUE`` strings; VALUE is read as a TOML value (numbers, nan, inf, lists,
+    strings) or else kept as text (an expression such as ``5*cos(t)``)."""
     result: dict[str, Any] = {}
     for item in items or []:
-        if "=" not in item:
-            raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
+        if not isinstance(item, str) or "=" not in item:
+            raise InputError(option, f"expected KEY=VALUE, got {item!r}")
         key, text = (s.strip() for s in item.split("=", 1))
         if not key:
-            raise InputError("--set", f"empty key in {item!r}")
+            raise InputError(option, f"empty key in {item!r}")
+        if not all(part.isidentifier() for part in key.split(".")):
+            raise InputError(option, f"{key!r} is not a dotted scenario key")
+        if any(c in text for c in "\n\r\x00"):
+            raise InputError(ALIASES.get(key, key), "the value spans lines or holds a NUL character")
         try:
             value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
+        except (tomllib.TOMLDecodeError, RecursionError, MemoryError):
+            value = text
+        except ValueError:  # e.g. a huge number that TOML refuses
             value = text
         result[ALIASES.get(key, key)] = value
     return result
@@ -214,24 +282,32 @@ def parse_set_options(items: list[str] | None) -> dict[str, Any]:
 
 def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
     """Copy of ``raw`` with dotted keys set; an unknown key is an error naming it."""
+    if not isinstance(raw, dict):
+        raise InputError("scenario", "expected a table of sections")
     out = _deepcopy(raw)
     for dotted, value in overrides.items():
+        if not isinstance(dotted, str) or not dotted:
+            raise InputError("--set", f"bad key {dotted!r}")
         key = ALIASES.get(dotted, dotted)
         parts = key.split(".")
         node = out
         for p in parts[:-1]:
+            if p not in node and f"{p}" in _OPTIONAL_SECTIONS:
+                node[p] = {}
             if not isinstance(node.get(p), dict):
                 raise InputError(dotted, "unknown key")
             node = node[p]
         if parts[-1] not in node and not _optional_key(key):
             raise InputError(dotted, "unknown key")
-        node[parts[-1]] = value
+        node[parts[-1]] = _deepcopy(value)
     return out
 
 
 _OPTIONAL = {"allocation.u_max", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
              "allocation.method", "allocation.weights", "simulation.output_every", "simulation.integrator",
-             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction"}
+             "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "safety.threshold",
+             "name", "source", "dimension"}
+_OPTIONAL_SECTIONS = {"allocation", "safety"}
 
 
 def _optional_key(key: str) -> bool:
@@ -247,10 +323,18 @@ def _deepcopy(d):
 
 
 # --------------------------------------------------------------------------- validation
+#: the dimensions the models, figures and thesis runs use (planar or spatial swarms)
+DIMENSIONS = (2, 3)
+#: the largest swarm accepted (the pairwise terms of (91) grow as M²)
+MAX_AGENTS = 200
+
+
 def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     """Validate raw TOML tables into a :class:`Scenario`; errors name the offending key."""
+    if not isinstance(raw, dict):
+        raise InputError("scenario", "expected a table of sections")
     V.no_unknown_keys(raw, {"name", "source", "dimension", "interaction", "agents", "targets", "sliding",
-                            "allocation", "simulation"}, "")
+                            "allocation", "simulation", "safety"}, "")
     for section in ("interaction", "agents", "targets", "sliding", "simulation"):
         if section not in raw:
             raise InputError(section, "missing section")
@@ -260,29 +344,53 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     x0 = agents_raw["x0"]
     if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
         raise InputError("agents.x0", "expected a list of M positions")
-    n = int(V.number(raw.get("dimension", len(x0[0])), "dimension", minimum=1))
+    n = V.integer(raw.get("dimension", len(x0[0])), "dimension")
+    if n not in DIMENSIONS:
+        raise InputError("dimension", f"must be 2 or 3, got {n}")
     M = len(x0)
     if M < 2:
         raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
+    if M > MAX_AGENTS:
+        raise InputError("agents.x0", f"M = {M} agents; at most {MAX_AGENTS} are accepted")
     simulation = _simulation(V.table(raw["simulation"], "simulation"))
+    check_run_size(simulation, M, n)
+    interaction = _interaction(V.table(raw["interaction"], "interaction"))
+    allocation = _allocation(V.table(raw.get("allocation", {}), "allocation"), M, simulation)
     scenario = Scenario(
-        name=str(raw.get("name", name)),
-        source=str(raw.get("source", "")),
+        name=V.string(raw.get("name", name), "name"),
+        source=V.string(raw.get("source", ""), "source"),
         dimension=n,
-        interaction=_interaction(V.table(raw["interaction"], "interaction")),
-        agents=_agents(agents_raw, n, M),
+        interaction=interaction,
+        agents=_agents(agents_raw, n, M, simulation),
         targets=_targets(V.table(raw["targets"], "targets"), n, simulation),
         sliding=_sliding(V.table(raw["sliding"], "sliding"), n),
-        allocation=_allocation(V.table(raw.get("allocation", {}), "allocation"), M),
+        allocation=allocation,
         simulation=simulation,
+        safety=_safety(V.table(raw.get("safety", {}), "safety"), interaction),
         raw=_deepcopy(raw),
     )
     return scenario
 
 
+def _safety(r: dict, interaction: InteractionSettings) -> SafetySettings:
+    V.no_unknown_keys(r, {"threshold"}, "safety")
+    if "threshold" in r:
+        return SafetySettings(V.number(r["threshold"], "safety.threshold", minimum=0, strict=True))
+    from workbench.models.interaction import FAMILIES
+
+    try:
+        delta = FAMILIES[interaction.family]().balance_distance(interaction.parameters)
+    except (ValueError, ZeroDivisionError):
+        delta = math.nan
+    if not (math.isfinite(delta) and delta > 0):
+        raise InputError("safety.threshold", f"the {interaction.family} interaction has no balance distance "
+                                             "(g_a = g_r nowhere); set safety.threshold")
+    return SafetySettings(0.5 * delta, balance_distance=delta)
+
+
 def _interaction(r: dict) -> InteractionSettings:
     family = r.get("family", "inverse-power")
-    if family not in INTERACTION_PARAMETERS:
+    if not isinstance(family, str) or family not in INTERACTION_PARAMETERS:
         raise InputError("interaction.family", f"must be one of {', '.join(INTERACTION_PARAMETERS)}, got {family!r}")
     names = INTERACTION_PARAMETERS[family]
     V.no_unknown_keys(r, {"family", *names}, "interaction")
@@ -294,7 +402,7 @@ def _interaction(r: dict) -> InteractionSettings:
     return InteractionSettings(family, tuple(values))
 
 
-def _agents(r: dict, n: int, M: int) -> AgentSettings:
+def _agents(r: dict, n: int, M: int, sim: SimulationSettings) -> AgentSettings:
     allowed = {"x0", "v0", "m", "h", "b", "beta", "omega_bar", "omega_tilde", "alpha", "disturbance"}
     V.no_unknown_keys(r, allowed, "agents")
     for k in allowed:
@@ -316,6 +424,9 @@ def _agents(r: dict, n: int, M: int) -> AgentSettings:
         raise InputError("agents.disturbance", f"expected {n} expressions (one per axis), or {M} such lists")
     disturbance = tuple(tuple(TimeExpression.of(e, f"agents.disturbance[{i + 1}][{j + 1}]") for j, e in enumerate(row))
                         for i, row in enumerate(dist))
+    for row in disturbance:
+        for e in row:
+            e.check_finite(t=_horizon(sim))
     if len(set(map(tuple, x0))) < M:
         raise InputError("agents.x0", "two agents start at the same position: the repulsion (94) is singular there")
     return AgentSettings(x0, v0, m, h, b, beta, w_bar, w_tilde, alpha, disturbance)
@@ -332,17 +443,22 @@ def _targets(r: dict, n: int, sim: SimulationSettings) -> TargetSettings:
     centre_t = tuple(TimeExpression.of(e, f"targets.centre[{j + 1}]") for j, e in enumerate(centre))
     T = TimeExpression.of(r["T_des"], "targets.T_des")
     J = TimeExpression.of(r["J_des"], "targets.J_des")
-    samples = np.linspace(0.0, sim.t_final, 201)
-    t_vals = [T(s) for s in samples]
-    j_vals = [J(s) for s in samples]
-    if not all(math.isfinite(v) and v >= 0 for v in t_vals):
-        raise InputError("targets.T_des", f"must be >= 0 on [0, t_final], got min {min(t_vals):g}")
-    if not all(math.isfinite(v) and v > 0 for v in j_vals):
-        raise InputError("targets.J_des", f"must be > 0 on [0, t_final], got min {min(j_vals):g}")
-    for e in centre_t:
-        if not all(math.isfinite(e(s)) for s in samples):
-            raise InputError(e.key, "not finite on [0, t_final]")
+    samples = _horizon(sim)
+    for e in (*centre_t, T, J):
+        e.check_finite(t=samples)
+    t_vals, j_vals = T.values(t=samples), J.values(t=samples)
+    if not (t_vals >= 0).all():
+        raise InputError("targets.T_des", f"must be >= 0 on [0, t_final], got min {t_vals.min():g}")
+    if not (j_vals > 0).all():
+        raise InputError("targets.J_des", f"must be > 0 on [0, t_final], got min {j_vals.min():g}")
     return TargetSettings(centre_t, T, J)
+
+
+def _horizon(sim: SimulationSettings) -> np.ndarray:
+    """The times at which expressions are checked: every step start up to 20 001 samples of
+    [0, t_final] (the step times themselves when there are fewer)."""
+    count = min(sim.n_steps + 1, 20001)
+    return np.linspace(0.0, sim.t_final, count)
 
 
 def _sliding(r: dict, n: int) -> SlidingSettings:
@@ -365,7 +481,7 @@ def _sliding(r: dict, n: int) -> SlidingSettings:
     )
 
 
-def _allocation(r: dict, M: int) -> AllocationSettings:
+def _allocation(r: dict, M: int, sim: SimulationSettings) -> AllocationSettings:
     V.no_unknown_keys(r, {"method", "u_max", "u_max_transient", "t_transient", "solver", "weights"}, "allocation")
     method = V.choice(r.get("method", "pinv"), "allocation.method", AllocationMethod)
     u_max = V.number(r.get("u_max", math.inf), "allocation.u_max", minimum=0, strict=True, allow_inf=True)
@@ -375,8 +491,19 @@ def _allocation(r: dict, M: int) -> AllocationSettings:
     t_tr = None if t_tr is None else V.number(t_tr, "allocation.t_transient", minimum=0)
     if u_tr is not None and t_tr is None:
         raise InputError("allocation.t_transient", "required when u_max_transient is set")
+    if t_tr is not None and u_tr is None:
+        raise InputError("allocation.t_transient", "has no effect without allocation.u_max_transient")
+    if t_tr is not None and t_tr > sim.t_final:
+        raise InputError("allocation.t_transient", f"{t_tr:g} is after t_final = {sim.t_final:g}")
+    if method is AllocationMethod.PSEUDO_INVERSE:
+        for k, v in (("u_max", u_max), ("u_max_transient", u_tr)):
+            if v is not None and math.isfinite(v):
+                raise InputError(f"allocation.{k}", "the pseudo-inverse (145) applies no bound; "
+                                                    "use allocation.method = saturated (146) for a bound")
     w = r.get("weights", 1.0)
-    if isinstance(w, (int, float)) and not isinstance(w, bool):
+    if isinstance(w, bool):
+        raise InputError("allocation.weights", f"expected a number, a list or a matrix, got {w!r}")
+    if isinstance(w, (int, float)):
         W = tuple(tuple(V.number(w, "allocation.weights", minimum=0, strict=True) if i == j else 0.0
                         for j in range(M)) for i in range(M))
     elif isinstance(w, list) and w and not isinstance(w[0], list):
@@ -385,6 +512,8 @@ def _allocation(r: dict, M: int) -> AllocationSettings:
     else:
         W = V.matrix(w, "allocation.weights", M, M)
     Wa = np.asarray(W)
+    if not np.isfinite(Wa).all() or np.abs(Wa).max() > 1e150:
+        raise InputError("allocation.weights", "entries must be finite and below 1e150")
     if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
         raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
     return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "qpoases"), "allocation.solver", QPSolver), W)
@@ -398,9 +527,17 @@ def _simulation(r: dict) -> SimulationSettings:
     dt = V.number(r.get("dt", 1e-3), "simulation.dt", minimum=0, strict=True)
     if dt > t_final:
         raise InputError("simulation.dt", f"must not exceed t_final = {t_final:g}")
-    every = r.get("output_every", 10)
-    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-        raise InputError("simulation.output_every", f"must be a whole number >= 1, got {every!r}")
+    steps = t_final / dt
+    if not math.isfinite(steps) or steps > MAX_STEPS:
+        raise InputError("simulation.t_final", f"t_final/dt = {steps:.3g} steps; at most {MAX_STEPS:.0e} are accepted")
+    N = round(steps)
+    if abs(N * dt - t_final) > 1e-9 * max(1.0, t_final):
+        lo, hi = math.floor(steps) * dt, math.ceil(steps) * dt
+        raise InputError("simulation.t_final", f"{t_final:g} is not a multiple of dt = {dt:g} "
+                                               f"({steps:.6g} steps); use t_final = {lo:.10g} or {hi:.10g}")
+    every = V.integer(r.get("output_every", 10), "simulation.output_every", minimum=1)
+    if every > N:
+        raise InputError("simulation.output_every", f"{every} is more than the {N} steps of the run")
     frac = V.number(r.get("steady_state_fraction", 0.5), "simulation.steady_state_fraction", minimum=0)
     if frac >= 1:
         raise InputError("simulation.steady_state_fraction", "must be < 1")

@@ -12,8 +12,11 @@ def number(value: Any, key: str, *, minimum: float | None = None, strict: bool =
            allow_inf: bool = False, nonzero: bool = False) -> float:
     """A finite real number, optionally bounded below (strictly if ``strict``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(key, f"expected a number, got {value!r}")
-    value = float(value)
+        raise InputError(key, f"expected a number, got {_short(value)}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise InputError(key, "number too large") from None
     if math.isnan(value):
         raise InputError(key, "must be a number, got nan")
     if math.isinf(value) and not allow_inf:
@@ -28,12 +31,38 @@ def number(value: Any, key: str, *, minimum: float | None = None, strict: bool =
     return value
 
 
+def integer(value: Any, key: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
+    """A whole number (an integral float such as ``1e3`` is accepted; ``2.7`` is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(key, f"expected a whole number, got {_short(value)}")
+    if isinstance(value, float):
+        if not math.isfinite(value) or not value.is_integer():
+            raise InputError(key, f"must be a whole number, got {value!r}")
+        value = int(value)
+    if minimum is not None and value < minimum:
+        raise InputError(key, f"must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise InputError(key, f"must be <= {maximum}, got {value}")
+    return value
+
+
+def string(value: Any, key: str) -> str:
+    if not isinstance(value, str):
+        raise InputError(key, f"expected a string, got {_short(value)}")
+    return value
+
+
+def _short(value: Any, width: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 4] + " ..."
+
+
 def vector(value: Any, key: str, length: int, **kw) -> tuple[float, ...]:
     """A list of ``length`` numbers, or one number broadcast to that length."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = [value] * length
     if not isinstance(value, (list, tuple)):
-        raise InputError(key, f"expected a number or a list of {length} numbers, got {value!r}")
+        raise InputError(key, f"expected a number or a list of {length} numbers, got {_short(value)}")
     if len(value) != length:
         raise InputError(key, f"expected {length} values, got {len(value)}")
     return tuple(number(v, f"{key}[{i + 1}]", **kw) for i, v in enumerate(value))
@@ -53,16 +82,18 @@ def _row_error(key: str, i: int, cols: int):
 
 def choice(value: Any, key: str, enum_type):
     """One member of ``enum_type``, given by its value string."""
+    allowed = ", ".join(m.value for m in enum_type)
+    if not isinstance(value, str):
+        raise InputError(key, f"must be one of {allowed}, got {_short(value)}")
     try:
         return enum_type(value)
     except ValueError:
-        allowed = ", ".join(m.value for m in enum_type)
-        raise InputError(key, f"must be one of {allowed}, got {value!r}") from None
+        raise InputError(key, f"must be one of {allowed}, got {_short(value)}") from None
 
 
 def table(raw: dict, key: str) -> dict:
     if not isinstance(raw, dict):
-        raise InputError(key, "expected a table")
+        raise InputError(key, f"expected a table, got {_short(raw)}")
     return raw
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import difflib
 import math
-import tomllib
+from workbench._toml import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
