@@ -1,7 +1,10 @@
-"""Atomic file output shared by every verb.
+"""File output shared by every verb: atomic files and the output-folder rules.
 
 A result file is either complete or absent: it is written to a temporary file in the same folder
-and renamed into place.  :func:`staged_directory` does the same for a whole output folder.
+and renamed into place.  :class:`OutputFolder` applies the output-folder rules of every verb
+(checked and locked before computing, never written when not empty without ``--force``, replaced
+atomically, unique default names, sanitised names); :func:`staged_directory` is the report
+folder of a study; :func:`check_output_file` checks a single result file (``generate-data``).
 """
 
 from __future__ import annotations
@@ -9,10 +12,14 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
+
+from workbench.errors import InputError
 
 
 def _umask() -> int:
@@ -63,29 +70,292 @@ def _json_default(obj: Any):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-@contextlib.contextmanager
-def staged_directory(final: str | os.PathLike) -> Iterator[Path]:
-    """Build an output folder in a hidden sibling and move it into place on success.
+# --------------------------------------------------------------------------- output folders
+#: the provenance file every run folder gets; its presence marks a folder a run wrote
+RUN_RECORD = "run.json"
+_LOCK_HINT = "another run is writing it"
 
-    If the body raises, the staging folder is removed and ``final`` is left as it was, so no
-    half-written output folder is ever visible.  If ``final`` exists, its files are replaced one by
-    one by the staged ones (other files in it are kept).
-    """
-    final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
-    os.chmod(stage, 0o777 & ~_umask())
+
+def safe_name(name: str, fallback: str = "run", max_length: int = 80) -> str:
+    """``name`` made safe as one path component: letters, digits and ``_ . + -`` only, no leading
+    dot or dash, at most ``max_length`` characters (``../../x`` becomes ``x``)."""
+    text = re.sub(r"[^A-Za-z0-9_.+-]+", "_", str(name))
+    text = re.sub(r"\.{2,}", "_", text).lstrip(".-_")[:max_length].rstrip("._")
+    return text or fallback
+
+
+def run_record(argv: list[str] | None = None, **extra) -> dict:
+    """The content of ``run.json``: the command line, working folder, versions and time."""
+    import platform
+    import shlex
+    import time
+
+    from workbench import __version__
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    return {"command": shlex.join(["workbench", *args]), "argv": args, "cwd": os.getcwd(),
+            "workbench_version": __version__, "python": platform.python_version(),
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **extra}
+
+
+def _created_parents(path: Path, key: str) -> list[Path]:
+    """Create the missing ancestors of ``path``; returns those created (deepest last)."""
+    missing = []
+    anc = path.parent
+    while not anc.exists():
+        if anc.is_symlink():
+            raise InputError(key, f"{anc} is a dangling symbolic link")
+        missing.append(anc)
+        if anc == anc.parent:
+            break
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        raise InputError(key, f"{anc} is a file, not a folder")
+    created = []
+    for d in reversed(missing):
+        try:
+            d.mkdir()
+        except FileExistsError:
+            if not d.is_dir():
+                _remove_empty(created)
+                raise InputError(key, f"{d} is a file, not a folder") from None
+            continue
+        except OSError as exc:
+            _remove_empty(created)
+            raise InputError(key, f"cannot create {d} ({exc.strerror or type(exc).__name__})") from None
+        created.append(d)
+    return created
+
+
+def _remove_empty(folders) -> None:
+    for d in reversed(list(folders)):
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False if unsupported."""
     try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    if not final.exists():
-        os.replace(stage, final)
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
+    """--force replaces only a folder a run wrote (it has run.json) holding only regular files."""
+    entries = list(path.iterdir())
+    if not entries:
         return
-    for item in stage.iterdir():
-        target = final / item.name
-        if target.is_dir() and not target.is_symlink():
-            shutil.rmtree(target)
-        os.replace(item, target)
-    shutil.rmtree(stage, ignore_errors=True)
+    if require_record and not (path / RUN_RECORD).is_file():
+        raise InputError(key, f"{path} is not empty and was not written by workbench (no {RUN_RECORD}); "
+                              "--force replaces only run folders: remove it yourself or choose another --out")
+    for e in entries:
+        if e.is_symlink() or not e.is_file():
+            raise InputError(key, f"{path} holds {e.name!r}, which is not a file a run wrote; "
+                                  "--force will not delete it: remove it yourself or choose another --out")
+
+
+class OutputFolder:
+    """An output folder checked, created (or reserved) and locked before anything is computed.
+
+    Rules (every verb): the location is created first, so an unwritable ``--out`` (``/proc/x``, a
+    dangling symbolic link, a path under a file) is an :class:`InputError` before computing; a
+    non-empty folder is never written without ``force``; with ``force`` it is replaced at once
+    (atomically) and only if a run wrote it; the folder is locked (``fcntl.flock``) while this
+    object is open, so a second writer gets an InputError.  Two modes:
+
+    - :meth:`staged` builds the results in a hidden sibling ``.NAME.*.partial`` and moves it into
+      place on success (a complete folder or none; the sibling is removed on failure);
+    - :meth:`open_in_place` (durable, appending runs such as a feasibility grid) writes straight
+      into the folder; with ``keep=True`` (``--resume``) an existing folder is continued.
+
+    Use as a context manager: on exit, the lock is released and, if nothing was committed, what
+    this object created (the reserved folder, missing parents) is removed again.
+    """
+
+    def __init__(self, path: str | os.PathLike | None = None, *, force: bool = False, keep: bool = False,
+                 key: str = "--out", default: tuple[str | os.PathLike, str] | None = None,
+                 record: dict | None = None, require_record: bool = True,
+                 hint: str = "pass --force to replace it or choose another --out"):
+        import fcntl
+
+        self.key = key
+        self.force = force
+        self.record = record if record is not None else run_record()
+        self.require_record = require_record
+        self.committed = False
+        self._created: list[Path] = []
+        self._reserved = False
+        self._fd = None
+        if path is None:
+            if default is None:
+                raise ValueError("give a path or a default (parent, name)")
+            path = self._unique(Path(default[0]), safe_name(default[1]))
+        else:
+            path = Path(path)
+            if path.is_symlink() and not path.exists():
+                raise InputError(key, f"{path} is a dangling symbolic link")
+            if path.exists() and not path.is_dir():
+                raise InputError(key, f"{path} exists and is not a folder")
+            self._created = _created_parents(path, key)
+            if not path.exists():
+                self._mkdir(path)
+        self.path = path
+        try:
+            self._fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise InputError(key, f"{path} is locked: {_LOCK_HINT}") from None
+            self.nonempty = any(True for _ in path.iterdir())
+            if self.nonempty and not keep:
+                if not force:
+                    raise InputError(key, f"{path} is not empty; {hint}")
+                _replaceable(path, key, require_record)
+            self._probe()
+        except BaseException:
+            self.close()
+            raise
+
+    def _mkdir(self, path: Path) -> None:
+        try:
+            path.mkdir()
+        except FileExistsError:
+            return
+        except OSError as exc:
+            self.close()
+            raise InputError(self.key, f"cannot create {path} ({exc.strerror or type(exc).__name__})") from None
+        self._reserved = True
+
+    def _unique(self, parent: Path, stem: str) -> Path:
+        import time
+
+        self._created = _created_parents(parent / "x", self.key)
+        base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        for k in range(1, 1000):
+            cand = parent / (base if k == 1 else f"{base}-{k}")
+            try:
+                cand.mkdir()
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                self.close()
+                raise InputError(self.key, f"cannot create {cand} ({exc.strerror or type(exc).__name__})") from None
+            self._reserved = True
+            return cand
+        raise InputError(self.key, f"no free name {base}-N in {parent}")  # pragma: no cover
+
+    def _probe(self) -> None:
+        """Prove that files can be created where the results go."""
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".probe", dir=self.path.parent)
+            os.close(fd)
+            os.unlink(tmp)
+            fd, tmp = tempfile.mkstemp(prefix=".probe.", dir=self.path)
+            os.close(fd)
+            os.unlink(tmp)
+        except OSError as exc:
+            raise InputError(self.key, f"cannot write in {self.path} ({exc.strerror or type(exc).__name__})") from None
+
+    # ------------------------------------------------------------------ writing
+    @contextlib.contextmanager
+    def staged(self) -> Iterator[Path]:
+        """A hidden sibling folder to fill; moved into place (atomically) when the body succeeds."""
+        stage = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+        os.chmod(stage, 0o777 & ~_umask())
+        try:
+            yield stage
+            atomic_write_json(stage / RUN_RECORD, self.record)
+            if self.nonempty:
+                if not _exchange(stage, self.path):
+                    old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+                    os.replace(self.path, old / "old")
+                    os.replace(stage, self.path)
+                    stage = old
+            else:
+                os.replace(stage, self.path)  # replaces the empty (reserved) folder
+            self.committed = True
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+    def open_in_place(self) -> Path:
+        """The folder itself, emptied first if ``force`` replaced it; run.json is written now."""
+        if self.nonempty and self.force:
+            fresh = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+            os.chmod(fresh, 0o777 & ~_umask())
+            try:
+                if not _exchange(fresh, self.path):
+                    for e in self.path.iterdir():
+                        e.unlink()
+                    fresh.rmdir()
+                    fresh = None
+            finally:
+                if fresh is not None:
+                    shutil.rmtree(fresh, ignore_errors=True)
+            self.nonempty = False
+        previous = None
+        if (self.path / RUN_RECORD).is_file():
+            with contextlib.suppress(OSError, ValueError):
+                previous = json.loads((self.path / RUN_RECORD).read_text(encoding="utf-8"))
+        record = dict(self.record)
+        if previous is not None:
+            record["previous"] = previous
+        atomic_write_json(self.path / RUN_RECORD, record)
+        self.committed = True
+        return self.path
+
+    # ------------------------------------------------------------------ closing
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # releases the lock
+            self._fd = None
+        if not self.committed:
+            if self._reserved:
+                with contextlib.suppress(OSError):
+                    self.path.rmdir()
+                self._reserved = False
+            _remove_empty(self._created)
+            self._created = []
+
+    def __enter__(self) -> "OutputFolder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def check_output_file(path: str | os.PathLike, *, force: bool = False, key: str = "--out") -> Path:
+    """Check, before computing, that a result file can be written at ``path`` (the parents are
+    created); a folder, a dangling link or (without ``force``) an existing file is an InputError."""
+    path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise InputError(key, f"{path} is a dangling symbolic link")
+    if path.is_dir():
+        raise InputError(key, f"{path} is a folder, not a file")
+    if path.exists() and not force:
+        raise InputError(key, f"{path} exists; pass --force to replace it")
+    created = _created_parents(path, key)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        _remove_empty(created)
+        raise InputError(key, f"cannot write in {path.parent} ({exc.strerror or type(exc).__name__})") from None
+    return path
+
+
+@contextlib.contextmanager
+def staged_directory(final: str | os.PathLike, record: dict | None = None) -> Iterator[Path]:
+    """Build a report folder in a hidden sibling and move it into place on success, replacing
+    ``final`` (studies regenerate their ``reports/<name>/``).  If the body raises, ``final`` is left
+    as it was.  A folder holding anything but files is never replaced."""
+    with OutputFolder(final, force=True, key=str(final), record=record, require_record=False) as out:
+        with out.staged() as stage:
+            yield stage

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.io import atomic_write_csv, atomic_write_json
+from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text
 
 
 def _rms(a: np.ndarray) -> float:
@@ -95,9 +95,12 @@ class SimulationResult:
             "residual_max": finite_max(self.step_residual[sw]),
         }
 
-    def summary(self) -> dict:
+    def summary(self, scenario=None) -> dict:
+        """The content of ``summary.json``.  With the ``scenario`` that made the run, it also has
+        the safety diagnostics at its threshold and the provenance (source, overrides,
+        allocation, T_des, J_des, version)."""
         ss = self.steady_state() if self.completed else None
-        return {
+        out = {
             "scenario": self.scenario,
             "M": self.M,
             "dt": self.dt,
@@ -108,6 +111,16 @@ class SimulationResult:
             "best_effort_steps": self.best_effort_steps,
             "wall_time_s": self.wall_time_s,
         }
+        if len(self.t):
+            from workbench.diagnostics import safety_report
+
+            out["safety"] = safety_report(self.t, self.x, None if scenario is None else
+                                          scenario.safety.threshold).to_dict()
+        if scenario is not None:
+            from workbench.provenance import scenario_provenance
+
+            out.update(scenario_provenance(scenario))
+        return out
 
     def swarm_frame(self):
         """``swarm.csv``: t, xbar, ybar(, zbar), desired centre, T, J, rho, residual, u_inf, T_des, J_des."""
@@ -138,12 +151,15 @@ class SimulationResult:
             data[f"u{a}"] = self.u[:, :, j].ravel()
         return pd.DataFrame(data)
 
-    def write(self, folder: str | Path) -> None:
-        """Write swarm.csv, agents.csv and summary.json into ``folder``."""
+    def write(self, folder: str | Path, scenario=None) -> None:
+        """Write swarm.csv, agents.csv and summary.json (and, given the ``scenario``, the resolved
+        scenario.toml) into ``folder``."""
         folder = Path(folder)
         atomic_write_csv(folder / "swarm.csv", self.swarm_frame())
         atomic_write_csv(folder / "agents.csv", self.agents_frame())
-        atomic_write_json(folder / "summary.json", self.summary())
+        atomic_write_json(folder / "summary.json", self.summary(scenario))
+        if scenario is not None:
+            atomic_write_text(folder / "scenario.toml", scenario.to_toml())
 
 
 def _axis_names(n: int) -> list[str]:

@@ -1,33 +1,29 @@
-"""Helpers shared by the CLI verbs (progress on stderr)."""
+"""Helpers shared by the CLI verbs: output folders and progress, one mechanism each.
+
+Both live in the library (:class:`workbench.io.OutputFolder`, :class:`workbench.progress.Progress`);
+these helpers only add the options and fill in the command line.
+"""
 
 from __future__ import annotations
 
-import sys
-import time
+from workbench.io import OutputFolder, run_record
+from workbench.progress import Progress
 
 
-class Progress:
-    """A one-line progress indicator on stderr: fraction done, elapsed time and ETA."""
+def add_force_argument(parser) -> None:
+    parser.add_argument("--force", action="store_true",
+                        help="replace the output if it exists (only a folder a run wrote; replaced atomically)")
 
-    def __init__(self, label: str, enabled: bool = True, min_interval: float = 0.5):
-        self.label = label
-        self.enabled = enabled
-        self.start = time.perf_counter()
-        self.last = 0.0
-        self.min_interval = min_interval
 
-    def __call__(self, done: float, total: float) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self.last < self.min_interval and done < total:
-            return
-        self.last = now
-        frac = 0.0 if total <= 0 else min(1.0, done / total)
-        elapsed = now - self.start
-        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}%  {elapsed:6.1f}s  ETA {eta:6.1f}s")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def output_folder(args, path, *, default=None, keep: bool = False, **kw) -> OutputFolder:
+    """The verb's output folder, checked, created and locked now (before computing)."""
+    return OutputFolder(path, force=getattr(args, "force", False), keep=keep, default=default,
+                        record=run_record(getattr(args, "_argv", None), verb=getattr(args, "verb", None)), **kw)
+
+
+def progress(args, total: float, label: str, **kw) -> Progress:
+    """A progress bar on stderr, off with ``--quiet``."""
+    return Progress(total, label, enabled=not getattr(args, "quiet", False), **kw)
+
+
+__all__ = ["add_force_argument", "output_folder", "progress", "Progress"]

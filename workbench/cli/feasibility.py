@@ -38,24 +38,29 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from workbench.config.scenario import load_scenario, parse_set_options
     from workbench.errors import InputError
+    from workbench.cli._common import output_folder
     from workbench.feasibility import FeasibilitySettings, parse_spec, run_grid
+    from workbench.feasibility.grid import RESUME_HINT, check_grid_size
 
-    _sigterm_as_interrupt()
     if not args.grid:
         raise InputError("--grid", "required (the map over a grid is the only mode)")
     T_values = parse_spec(args.T_spec, "--T", "T")
     J_values = parse_spec(args.J_spec, "--J", "J")
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers", f"must be >= 1, got {args.workers}")
+    if args.resume and args.force:
+        raise InputError("--resume", "give either --resume or --force, not both")
     scenario = load_scenario(args.scenario, parse_set_options(args.overrides))
     settings = FeasibilitySettings.from_scenario(scenario, u_upper=args.u_upper, tolerance=args.tolerance,
                                                  transient_bound=args.u_transient)
-    grid = run_grid(settings, T_values, J_values, args.out, workers=args.workers, scheduler=args.scheduler,
-                    resume=args.resume, force=args.force, progress=not args.quiet)
-    if not args.no_plots:
-        from workbench.plots.feasibility import write_map_figures
+    check_grid_size(T_values, J_values, settings)
+    with output_folder(args, args.out, keep=args.resume, hint=RESUME_HINT) as out:
+        grid = run_grid(settings, T_values, J_values, out, workers=args.workers, scheduler=args.scheduler,
+                        resume=args.resume, force=args.force, progress=not args.quiet)
+        if not args.no_plots:
+            from workbench.plots.feasibility import write_map_figures
 
-        write_map_figures(grid.results, grid.fit, grid.out)
+            write_map_figures(grid.results, grid.fit, grid.out)
     if args.json:
         _print_json(grid)
     else:
@@ -71,19 +76,6 @@ def _print_json(grid) -> None:
            "computed": len(grid.computed), "taken_from_file": len(grid.skipped),
            "failed": [{"T_des": T, "J_des": J, "message": msg} for T, J, msg in grid.failed]}
     print(json.dumps(doc, indent=2))
-
-
-def _sigterm_as_interrupt() -> None:
-    """SIGTERM (a batch system's stop) ends the run like Ctrl-C: workers stopped, results kept."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        signal.signal(signal.SIGTERM, handler)
-    except (ValueError, OSError):  # not the main thread
-        pass
 
 
 def _fmt(v) -> str:

@@ -30,9 +30,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from workbench import __version__
+
     parser = _Parser(prog="workbench", description="Energetic swarm control workbench")
+    parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
-    sub.required = True
     for verb, (module_name, help_text) in VERBS.items():
         p = sub.add_parser(verb, help=help_text, description=help_text)
         try:
@@ -47,9 +49,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _sigterm_as_interrupt() -> None:
+    """SIGTERM (a batch system's stop, ``kill``) ends any verb like Ctrl-C: a simulation keeps
+    what it computed, a feasibility grid stops its workers and keeps every finished point."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except (ValueError, OSError):  # not the main thread
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        print(f"usage: workbench [--version] VERB [options]  (VERB: {', '.join(VERBS)}; "
+              "workbench VERB --help)", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
+    if args.verb is None:
+        parser.print_usage(sys.stderr)
+        return 2
+    args._argv = argv
+    _sigterm_as_interrupt()
     if args._module is None:
         print(f"workbench: error: '{args.verb}' is not implemented yet", file=sys.stderr)
         return 2
@@ -61,6 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"workbench {args.verb}: interrupted; results computed so far were kept", file=sys.stderr)
         return 130
+    except OSError as exc:  # a disk full or a folder removed under the run: one line, no traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"workbench {args.verb}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

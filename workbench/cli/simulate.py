@@ -5,15 +5,18 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
 from pathlib import Path
 
-from workbench.cli._common import Progress
+from workbench.cli._common import add_force_argument, output_folder, progress
+
+#: statuses of a run that reached t_final
+_COMPLETED = ("completed", "completed_best_effort")
 
 
 def add_arguments(p) -> None:
     p.add_argument("scenario", nargs="?", default="thesis-3.4", help="built-in name or TOML path (default thesis-3.4)")
     p.add_argument("--out", type=Path, help="output folder (default ./runs/<scenario>-<timestamp>/)")
+    add_force_argument(p)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. T_des=40, dt=1e-3, agents.m=[...] (repeatable)")
     p.add_argument("--allocation", choices=["pinv", "saturated"], help="allocation (145) or (146)")
@@ -26,8 +29,17 @@ def add_arguments(p) -> None:
 
 def _overrides(args) -> dict:
     from workbench.config.scenario import parse_set_options
+    from workbench.errors import InputError
 
     ov = parse_set_options(args.overrides)
+    if args.allocation == "pinv":
+        for flag, value in (("--u-max", args.u_max), ("--u-max-transient", args.u_max_transient),
+                            ("--t-transient", args.t_transient)):
+            if value is not None:
+                raise InputError(flag, "the pseudo-inverse (145) applies no bound: --allocation pinv contradicts it "
+                                       "(use --allocation saturated)")
+    if args.t_transient is not None and args.u_max_transient is None:
+        raise InputError("--t-transient", "has no effect without --u-max-transient")
     if args.allocation:
         ov["allocation.method"] = args.allocation
     if args.u_max is not None:
@@ -41,10 +53,12 @@ def _overrides(args) -> dict:
     return ov
 
 
+def _status(result) -> str:
+    return str(getattr(result.status, "value", result.status))
+
+
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
-    from workbench.errors import InputError
-    from workbench.io import staged_directory
     from workbench.simulation import ClosedLoop
 
     overrides = _overrides(args)
@@ -52,24 +66,29 @@ def run(args) -> int:
         base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
     scenario = load_scenario(args.scenario, overrides)
-    out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", f"{out} exists and is not a folder")
-    loop = ClosedLoop(scenario)
-    result = loop.run(Progress(f"simulate {scenario.name}", enabled=not args.quiet))
-    with staged_directory(out) as stage:
-        result.write(stage)
-        if not args.no_plots:
-            from workbench.plots.swarm import all_figures
+    with output_folder(args, args.out, default=("runs", scenario.name)) as out:
+        loop = ClosedLoop(scenario)
+        with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
+            result = loop.run(bar)
+        with out.staged() as stage:
+            result.write(stage, scenario)
+            if not args.no_plots:
+                from workbench.plots.swarm import all_figures
 
-            alloc = scenario.allocation
-            bound = alloc.bound_at if math.isfinite(alloc.u_max) or alloc.u_max_transient is not None else None
-            all_figures(result, stage, bound=bound)
-    summary = result.summary()
-    summary["out"] = str(out)
+                alloc = scenario.allocation
+                bound = alloc.bound_at if math.isfinite(alloc.u_max) or alloc.u_max_transient is not None else None
+                all_figures(result, stage, bound=bound)
+        summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
+    summary["out"] = str(out.path)
     print(json.dumps(summary, indent=2))
-    if not result.completed:
-        print(f"workbench simulate: run {result.status}: {result.message}; results up to then are in {out}",
+    status = _status(result)
+    steps = summary.get("best_effort_steps") or 0
+    if status == "completed_best_effort" or (status == "completed" and steps):
+        print(f"workbench simulate: warning: {steps} of {scenario.simulation.n_steps} steps were best effort: the "
+              "bound made (146) infeasible there and the virtual inputs were not met (see residual in swarm.csv)",
               file=sys.stderr)
-        return 130 if result.status == "interrupted" else 1
+    if status not in _COMPLETED:
+        print(f"workbench simulate: run {status}: {result.message}; results up to then are in {out.path}",
+              file=sys.stderr)
+        return 130 if status == "interrupted" else 1
     return 0

@@ -27,18 +27,56 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _silence_worker_stdout() -> None:
-    """Worker initializer: a worker's stdout goes to /dev/null for good.
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG), so a
+    killed run (even SIGKILL) leaves no worker behind; elsewhere a no-op."""
+    import ctypes
+    import signal
 
-    The parent's stdout carries the verb's result (a table or JSON); solver text from workers
-    (qpOASES writes some outside any call, e.g. at exit) must never reach it.  stderr is kept.
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Worker initializer.
+
+    - A worker's stdout goes to /dev/null for good: the parent's stdout carries the verb's result
+      (a table or JSON); solver text from workers (qpOASES writes some outside any call, e.g. at
+      exit) must never reach it.  stderr is kept.
+    - Ctrl-C is the parent's to handle (it stops the workers); a worker ignores SIGINT, so it
+      prints no traceback of its own.
+    - The worker dies with its parent (:func:`_die_with_parent`).
     """
+    import signal
     import sys
 
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
     os.close(devnull)
     sys.stdout = open(os.devnull, "w")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(parent_pid)
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace: float = 2.0) -> None:
+    """Stop a process pool now: queued work dropped, workers terminated (SIGTERM, then SIGKILL
+    after ``grace`` seconds).  The worker list is taken *before* ``shutdown``, which clears it."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(Exception):
+            proc.join(grace)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(grace)
 
 
 @contextlib.contextmanager
@@ -48,17 +86,33 @@ def local_executor(workers: int | None = None) -> Iterator[Executor]:
     if n < 1:
         raise InputError("--workers", f"must be >= 1, got {n}")
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_silence_worker_stdout)
+                               initializer=_worker_init, initargs=(os.getpid(),))
     try:
         yield pool
     except BaseException:
-        # interrupted (Ctrl-C) or failed: drop queued points and stop the workers now rather
-        # than letting them finish points nobody will record
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
+        # interrupted (Ctrl-C, SIGTERM) or failed: drop queued points and stop the workers now
+        # rather than letting them finish points nobody will record
+        stop_pool(pool)
         raise
     pool.shutdown(wait=True)
+
+
+def _check_address(address: str) -> None:
+    """Refuse a malformed scheduler address before ``Client`` sees it: a Client that fails inside
+    its constructor hangs 10 s in ``__del__`` and prints a traceback at exit."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, location = parse_address(address)
+        if scheme not in backends:
+            raise ValueError(f"unknown scheme {scheme!r} (known: {', '.join(sorted(backends))})")
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            host, port = parse_host_port(location)
+            if not host or not 0 < int(port) < 65536:
+                raise ValueError("expected HOST:PORT with a port in 1..65535")
+    except (ValueError, TypeError) as exc:
+        raise InputError("--scheduler", f"bad address {address!r}: {exc}") from None
 
 
 @contextlib.contextmanager
@@ -68,6 +122,7 @@ def dask_executor(address: str, timeout: float = CONNECT_TIMEOUT_S) -> Iterator[
         from distributed import Client
     except ImportError:  # pragma: no cover - dask is an optional extra
         raise InputError("--scheduler", "needs dask[distributed] (pip install 'workbench[dask]')") from None
+    _check_address(address)
     try:
         client = Client(address, timeout=timeout, set_as_default=False)
     except (OSError, TimeoutError) as exc:

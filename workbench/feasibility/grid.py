@@ -6,8 +6,13 @@ Folder layout (``DIR``)::
     feasibility.csv    one row per finished point, appended and flushed as each one finishes
     fit.json           planes (150) fitted to the grid's points, written at the end
 
-An existing DIR with results is never overwritten: pass ``resume=True`` to continue it (points
-already in the file are not recomputed) or ``force=True`` to start again.
+    run.json           the command line of the run (and of the runs it resumed)
+
+DIR follows the output-folder rules of every verb (:class:`workbench.io.OutputFolder`): it is
+created and locked before any point is computed (a second writer gets an InputError); a
+non-empty DIR is never written unless ``resume=True`` continues it (points already in the file
+are not recomputed; it must hold ``settings.json`` equal to this run's, and well-formed rows
+without duplicates) or ``force=True`` replaces it.
 """
 
 from __future__ import annotations
@@ -24,15 +29,16 @@ from workbench.errors import InputError
 from workbench.feasibility.executors import grid_executor
 from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointResult, compute_point
-from workbench.feasibility.progress import GridProgress
 from workbench.feasibility.settings import FeasibilitySettings
 from workbench.feasibility.store import FILENAME, ResultLog, point_key, read_results
-from workbench.io import atomic_write_json
+from workbench.io import OutputFolder, atomic_write_json
+from workbench.progress import Progress
 
 SETTINGS_FILE = "settings.json"
 FIT_FILE = "fit.json"
-#: files a run owns in DIR (removed by force=True)
-OWNED = (FILENAME, FIT_FILE, SETTINGS_FILE, "surface.png", "contour.png")
+RESUME_HINT = "pass --resume to continue it or --force to replace it"
+#: the most grid points a map may have (each is a bisection of closed-loop runs)
+MAX_POINTS = 2500
 
 
 @dataclass(frozen=True)
@@ -59,27 +65,46 @@ class GridRun:
     failed: tuple[tuple[float, float, str], ...]
 
 
-def _check_folder(out: Path, settings: FeasibilitySettings, resume: bool, force: bool) -> None:
-    if resume and force:
-        raise InputError("--resume", "give either --resume or --force, not both")
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", f"{out} exists and is not a folder")
-    has_results = out.is_dir() and any((out / f).exists() for f in (FILENAME, FIT_FILE))
-    if has_results and not (resume or force):
-        raise InputError("--out", f"{out} already holds results; pass --resume to continue them or --force to replace them")
-    if resume and (out / SETTINGS_FILE).exists():
-        try:
-            old = json.loads((out / SETTINGS_FILE).read_text(encoding="utf-8"))
-        except json.JSONDecodeError:
-            raise InputError(str(out / SETTINGS_FILE), "unreadable; cannot check that --resume continues the same map") from None
-        new = json.loads(json.dumps(settings.identity()))
-        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-        if diff:
-            raise InputError("--resume", f"{out} was computed with other settings ({', '.join(diff)} differ); "
-                                         "use another --out or --force")
-    if force:
-        for name in OWNED:
-            (out / name).unlink(missing_ok=True)
+def _check_resume(out: Path, settings: FeasibilitySettings) -> None:
+    """--resume continues DIR only if its settings.json says it was computed with ``settings``."""
+    path = out / SETTINGS_FILE
+    if not path.is_file():
+        if (out / FILENAME).exists():
+            raise InputError("--resume", f"{out} has {FILENAME} but no {SETTINGS_FILE}: cannot check that it was "
+                                         "computed with these settings; use another --out or --force")
+        return
+    try:
+        old = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+        raise InputError(str(path), "unreadable; cannot check that --resume continues the same map") from None
+    if not isinstance(old, dict):
+        raise InputError(str(path), "not a settings object; cannot check that --resume continues the same map")
+    new = json.loads(json.dumps(settings.identity()))
+    diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    if diff:
+        raise InputError("--resume", f"{out} was computed with other settings ({', '.join(diff)} differ); "
+                                     "use another --out or --force")
+
+
+def check_grid_size(T_values, J_values, settings: FeasibilitySettings | None = None) -> None:
+    """Refuse a grid that cannot finish: more than :data:`MAX_POINTS` points, with an estimate."""
+    points = len(T_values) * len(J_values)
+    if points <= MAX_POINTS:
+        return
+    key = "--T" if len(T_values) >= len(J_values) else "--J"
+    estimate = ""
+    if settings is not None:
+        sim = settings.scenario_raw.get("simulation", {})
+        steps = float(sim.get("t_final", 20.0)) / float(sim.get("dt", 1e-3))
+        probes = 2 + 2 * math.ceil(math.log2(max(2.0, settings.u_upper / settings.tolerance)))
+        hours = points * probes * steps * _STEP_SECONDS / 3600
+        estimate = f", about {hours:.3g} CPU hours at {probes} runs of {steps:.0f} steps a point"
+    raise InputError(key, f"{len(T_values)} x {len(J_values)} = {points} grid points{estimate}; "
+                          f"at most {MAX_POINTS} are accepted")
+
+
+#: rough cost of one saturated closed-loop step, for the size estimate only
+_STEP_SECONDS = 1e-4
 
 
 def grid_points(T_values, J_values) -> list[tuple[float, float]]:
@@ -102,14 +127,15 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
     ----------
     settings : FeasibilitySettings
     T_values, J_values : sequence of float (> 0)
-    out : path
-        The folder DIR.
+    out : path or OutputFolder
+        The folder DIR, or one already opened (and locked) by the caller, e.g. to write figures
+        into it under the same lock.
     workers : int, optional
         Local processes (default: all cores).  Exclusive with ``scheduler``.
     scheduler : str, optional
         Address of a Dask scheduler; points then run on its workers.
     resume, force : bool
-        Continue an existing DIR / replace its results.
+        Continue an existing DIR / replace it.
     progress : bool
         Progress bar on stderr.
     on_point : callable, optional
@@ -121,8 +147,20 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
         bad = [v for v in values if not (math.isfinite(v) and v > 0)]
         if bad:
             raise InputError(name, f"{name[2:]} must be > 0, got {bad[0]:g}")
-    out = Path(out)
-    _check_folder(out, settings, resume, force)
+    check_grid_size(T_values, J_values, settings)
+    if resume and force:
+        raise InputError("--resume", "give either --resume or --force, not both")
+    with contextlib.ExitStack() as stack:
+        folder = out if isinstance(out, OutputFolder) else stack.enter_context(
+            OutputFolder(out, force=force, keep=resume, hint=RESUME_HINT))
+        return _run(settings, T_values, J_values, folder, stack, workers, scheduler, resume, progress, on_point)
+
+
+def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, scheduler, resume, progress,
+         on_point) -> GridRun:
+    out = folder.path
+    if resume:
+        _check_resume(out, settings)
     points = grid_points(T_values, J_values)
     csv_path = out / FILENAME
     existing = {point_key(r.T_des, r.J_des): r for r in read_results(csv_path, repair=True)} if resume else {}
@@ -130,38 +168,37 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
     skipped = tuple(pt for pt in points if point_key(*pt) in existing)
     computed, failed = [], []
     new: dict = {}
-    with contextlib.ExitStack() as stack:
-        # connect first: an unreachable scheduler fails before DIR is touched
-        pool = stack.enter_context(grid_executor(workers, scheduler)) if todo else None
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / SETTINGS_FILE, settings.identity())
-        bar = GridProgress(len(points), already=len(skipped), enabled=progress)
-        bar.start()
-        if todo:
-            log = stack.enter_context(ResultLog(csv_path))
-            futures = {pool.submit(compute_point, settings, T, J): (T, J) for T, J in todo}
-            try:
-                for fut in as_completed(futures):
-                    T, J = futures[fut]
-                    try:
-                        r = fut.result()
-                    except CancelledError:
-                        continue
-                    except Exception as exc:  # a point that raised: report, keep going
-                        failed.append((T, J, f"{type(exc).__name__}: {exc}"))
-                        bar.advance(f"T={T:g} J={J:g} FAILED: {exc}")
-                        continue
-                    log.append(r)
-                    new[point_key(T, J)] = r
-                    computed.append((T, J))
-                    shown = "out of reach" if r.u_sat_min is None else f"u_sat_min={r.u_sat_min:.2f}"
-                    bar.advance(f"T={T:g} J={J:g} {shown}")
-                    if on_point is not None:
-                        on_point(r)
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
+    # connect first: an unreachable scheduler fails before DIR is touched
+    pool = stack.enter_context(grid_executor(workers, scheduler)) if todo else None
+    folder.open_in_place()
+    atomic_write_json(out / SETTINGS_FILE, settings.identity())
+    bar = stack.enter_context(Progress(len(points), "feasibility", unit=" points", initial=len(skipped),
+                                       enabled=progress))
+    if todo:
+        log = stack.enter_context(ResultLog(csv_path))
+        futures = {pool.submit(compute_point, settings, T, J): (T, J) for T, J in todo}
+        try:
+            for fut in as_completed(futures):
+                T, J = futures[fut]
+                try:
+                    r = fut.result()
+                except CancelledError:
+                    continue
+                except Exception as exc:  # a point that raised: report, keep going
+                    failed.append((T, J, f"{type(exc).__name__}: {exc}"))
+                    bar.advance(note=f"T={T:g} J={J:g} FAILED: {exc}")
+                    continue
+                log.append(r)
+                new[point_key(T, J)] = r
+                computed.append((T, J))
+                shown = "out of reach" if r.u_sat_min is None else f"u_sat_min={r.u_sat_min:.2f}"
+                bar.advance(note=f"T={T:g} J={J:g} {shown}")
+                if on_point is not None:
+                    on_point(r)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
     allrows = {**existing, **new}
     results = tuple(allrows[point_key(*pt)] for pt in points if point_key(*pt) in allrows)
     fit = fit_results(results)

@@ -15,6 +15,10 @@ import numpy as np
 from workbench.errors import InputError
 
 
+#: most values one SPEC may give (the grid's size is checked again as a whole)
+MAX_COUNT = 1_000_000
+
+
 def _number(text: str, option: str, what: str) -> float:
     try:
         value = float(text)
@@ -53,6 +57,8 @@ def parse_spec(text: str, option: str = "SPEC", quantity: str = "value") -> tupl
             raise InputError(option, f"count {c!r} is not a whole number") from None
         if count < 1:
             raise InputError(option, f"count must be >= 1, got {count}")
+        if count > MAX_COUNT:
+            raise InputError(option, f"count must be <= {MAX_COUNT}, got {count}")
         if count == 1:
             values = (start,)
         else:
@@ -61,6 +67,8 @@ def parse_spec(text: str, option: str = "SPEC", quantity: str = "value") -> tupl
             values = tuple(float(v) for v in np.linspace(start, stop, count))
     else:
         items = s.split(",")
+        if len(items) > MAX_COUNT:
+            raise InputError(option, f"more than {MAX_COUNT} values")
         if any(not it.strip() for it in items):
             raise InputError(option, f"{s!r}: empty item in the comma list")
         values = tuple(_number(it, option, "value") for it in items)

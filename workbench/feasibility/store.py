@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 
 from workbench.errors import InputError
+from workbench.feasibility import point as _point
 from workbench.feasibility.point import PointResult
 
 COLUMNS = ("T_des", "J_des", "u_sat_min", "u_sat_min_transient", "u_lp_steady_max", "u_pinv_steady_max",
@@ -41,25 +42,57 @@ def format_row(r: PointResult) -> str:
     return buf.getvalue()
 
 
-def _float(text: str) -> float | None:
-    return float(text) if text != "" else None
+#: the statuses a row may carry
+STATUSES = frozenset(str(getattr(v, "value", v)) for v in (_point.OK, _point.OUT_OF_REACH,
+                                                          _point.TRANSIENT_OUT_OF_REACH, _point.DIVERGED))
+
+
+def _float(text: str, column: str, *, empty: bool = True, positive: bool = False) -> float | None:
+    if text == "" and empty:
+        return None
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{column} = {text!r} is not a number") from None
+    if not math.isfinite(v) or (positive and v <= 0) or v < 0:
+        raise ValueError(f"{column} = {text!r} is out of range")
+    return v
 
 
 def parse_row(row: dict) -> PointResult:
+    """One CSV row as a :class:`PointResult`; ValueError naming the column if malformed."""
+    if None in row or any(v is None for v in row.values()):
+        raise ValueError(f"expected {len(COLUMNS)} cells")
+    nb = row["n_bisection"]
+    if not nb.isdigit():
+        raise ValueError(f"n_bisection = {nb!r} is not a whole number >= 0")
+    if row["status"] not in STATUSES:
+        raise ValueError(f"status = {row['status']!r} is not one of {', '.join(sorted(STATUSES))}")
     return PointResult(
-        T_des=float(row["T_des"]), J_des=float(row["J_des"]),
-        u_sat_min=_float(row["u_sat_min"]), u_sat_min_transient=_float(row["u_sat_min_transient"]),
-        u_lp_steady_max=_float(row["u_lp_steady_max"]), u_pinv_steady_max=_float(row["u_pinv_steady_max"]),
-        n_bisection=int(row["n_bisection"]), status=row["status"], wall_s=float(row["wall_s"]),
+        T_des=_float(row["T_des"], "T_des", empty=False, positive=True),
+        J_des=_float(row["J_des"], "J_des", empty=False, positive=True),
+        u_sat_min=_float(row["u_sat_min"], "u_sat_min"),
+        u_sat_min_transient=_float(row["u_sat_min_transient"], "u_sat_min_transient"),
+        u_lp_steady_max=_float(row["u_lp_steady_max"], "u_lp_steady_max"),
+        u_pinv_steady_max=_float(row["u_pinv_steady_max"], "u_pinv_steady_max"),
+        n_bisection=int(nb), status=row["status"], wall_s=_float(row["wall_s"], "wall_s", empty=False),
     )
 
 
 def read_results(path: str | os.PathLike, repair: bool = False) -> list[PointResult]:
-    """Rows of a ``feasibility.csv``; with ``repair``, a truncated last line is cut off the file."""
+    """Rows of a ``feasibility.csv``; with ``repair``, a truncated last line is cut off the file.
+
+    A malformed row, or a point that appears twice, is an InputError naming the file and line.
+    """
     path = Path(path)
     if not path.exists():
         return []
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(str(path), f"not UTF-8 text (byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(str(path), f"cannot be read ({exc.strerror})") from None
     if text and not text.endswith("\n"):
         cut = text.rfind("\n") + 1
         text = text[:cut]
@@ -71,10 +104,23 @@ def read_results(path: str | os.PathLike, repair: bool = False) -> list[PointRes
     reader = csv.DictReader(io.StringIO(text))
     if tuple(reader.fieldnames or ()) != COLUMNS:
         raise InputError(str(path), f"not a feasibility.csv (columns {reader.fieldnames})")
+    rows, seen = [], {}
     try:
-        return [parse_row(r) for r in reader]
-    except (KeyError, ValueError, TypeError) as exc:
-        raise InputError(str(path), f"unreadable row: {exc}") from None
+        for row in reader:
+            line = reader.line_num
+            try:
+                r = parse_row(row)
+            except ValueError as exc:
+                raise InputError(f"{path}:{line}", f"malformed row: {exc}") from None
+            key = point_key(r.T_des, r.J_des)
+            if key in seen:
+                raise InputError(f"{path}:{line}", f"duplicate row: T_des={r.T_des:g}, J_des={r.J_des:g} is "
+                                                   f"already on line {seen[key]}")
+            seen[key] = line
+            rows.append(r)
+    except csv.Error as exc:
+        raise InputError(str(path), f"not a CSV file ({exc})") from None
+    return rows
 
 
 class ResultLog:
