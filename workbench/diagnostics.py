@@ -52,7 +52,8 @@ def pairwise_distances(x: np.ndarray) -> np.ndarray:
     """‖x_i − x_j‖ for every pair i < j: shape (K, M(M−1)/2) for positions ``x`` of shape (K, M, n)."""
     x = np.asarray(x, float)
     i, j = np.triu_indices(x.shape[1], k=1)
-    return np.linalg.norm(x[:, i, :] - x[:, j, :], axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.linalg.norm(x[:, i, :] - x[:, j, :], axis=-1)
 
 
 def safety_report(t, x, threshold: float | None = None, chunk_rows: int = 4096) -> SafetyReport:

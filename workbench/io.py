@@ -323,6 +323,10 @@ class OutputFolder:
             _remove_empty(self._created)
             self._created = []
 
+    def __del__(self):  # a folder never closed (an error on the way) releases what it reserved
+        with contextlib.suppress(Exception):
+            self.close()
+
     def __enter__(self) -> "OutputFolder":
         return self
 

@@ -88,7 +88,9 @@ def test_console_script_bad_input_no_traceback(tmp_path):
 
 def test_divergence_exits_1_and_keeps_results(tmp_path, capsys):
     out = tmp_path / "div"
-    code = main(["simulate", "--set", 'agents.disturbance=["exp(400*t)", "0"]', "--set", "t_final=2",
+    # finite over the horizon (an input check), but too large for the state to stay finite
+    code = main(["simulate", "--set", 'agents.disturbance=["1e200*t**20", "0"]', "--set", "t_final=2",
+                 "--set", "output_every=1",
                  "--out", str(out), "--quiet", "--no-plots"])
     err = capsys.readouterr().err
     assert code == 1 and "non-finite state" in err

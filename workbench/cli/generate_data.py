@@ -16,7 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera noise std: rad (angle), rad/s (omega) or m (x, y) (default 0.01)")
     parser.add_argument("--noise-theta", type=float, metavar="SIGMA", help="WMR theta noise std, rad (default --noise)")
     parser.add_argument("--seed", type=int, default=0, metavar="S")
-    parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically; checked first)")
+    parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
     parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="length of each experiment (s)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a true parameter")
@@ -31,10 +32,11 @@ def run(args) -> int:
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments
     from workbench.identification.synthetic import true_parameters
-    from workbench.io import atomic_write_csv
+    from workbench.io import atomic_write_csv, check_output_file
 
     overrides = parse_assignments("--set", args.set, SPECS[args.model].param_names)
     geometry = geometry_from(args)
+    check_output_file(args.out, force=args.force)
     frame = generate(args.model, args.experiment, overrides, args.noise, args.seed, args.rate, args.duration,
                      geometry, args.output, args.noise_theta, args.wrap, args.motor)
     atomic_write_csv(args.out, frame)

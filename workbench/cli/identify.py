@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 
+from workbench.cli._common import add_force_argument, output_folder
+
 
 def add_geometry_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("WMR geometry (always required for a WMR; never assumed)")
@@ -42,7 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bounds", action="append", metavar="NAME=LO:HI", help="bound a parameter, e.g. a2=0:100")
     parser.add_argument("--initial", action="append", metavar="NAME=VALUE", help="initial value (output error)")
     parser.add_argument("--validate", metavar="OTHER.csv", help="held-out data: simulate the fit and report NRMSE")
-    parser.add_argument("--report", metavar="DIR", help="write plots and tables to DIR")
+    parser.add_argument("--report", metavar="DIR", help="write plots and tables to DIR (checked before fitting)")
+    add_force_argument(parser)
     parser.add_argument("--no-per-experiment", action="store_true", help="skip the per-experiment fits")
     parser.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
     add_geometry_arguments(parser)
@@ -105,6 +108,7 @@ def run(args) -> int:
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
                          " and --axle-length, or --geometry FILE.toml")
     held_out = load_data(args.validate, data.model) if args.validate else None
+    report = output_folder(args, args.report) if args.report else None  # checked before fitting
     for w in data.warnings + (held_out.warnings if held_out else ()):
         print(f"workbench identify: warning: {w}", file=sys.stderr)
     result = identify(data, args.method, geometry, fix, bounds, initial, args.epsilon, args.shooting,
@@ -116,7 +120,8 @@ def run(args) -> int:
     if args.report:
         from workbench.reports.identification import write_report
 
-        write_report(result, data, args.report, geometry=geometry, validation_data=held_out)
+        write_report(result, data, report, geometry=geometry, validation_data=held_out)
+        report.close()
     doc = result.to_dict()
     if args.json:
         print(json.dumps(doc, indent=2, allow_nan=False))

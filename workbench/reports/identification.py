@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text, staged_directory
+from workbench.io import OutputFolder, atomic_write_csv, atomic_write_json, atomic_write_text, staged_directory
 
 
 def _safe(name: str) -> str:
@@ -43,13 +43,21 @@ def parameter_frame(doc: dict) -> pd.DataFrame:
 
 
 def write_report(result, data, out_dir, geometry=None, validation_data=None) -> Path:
-    """Write the report folder for ``result`` fitted on ``data``; returns its path."""
+    """Write the report folder for ``result`` fitted on ``data``; returns its path.
+
+    ``out_dir`` is an :class:`~workbench.io.OutputFolder` opened before the fit (the CLI's
+    ``--report``: checked and locked before computing) or a path, replaced like a study's report.
+    """
     from workbench.identification.validation import predictions
     from workbench.plots import identification as plots
 
     doc = result.to_dict()
-    out_dir = Path(out_dir)
-    with staged_directory(out_dir) as stage:
+    if isinstance(out_dir, OutputFolder):
+        staging, out_dir = out_dir.staged(), out_dir.path
+    else:
+        out_dir = Path(out_dir)
+        staging = staged_directory(out_dir)
+    with staging as stage:
         yh = predictions(result, data, geometry)
         figs = []
         for e in data.experiments:
