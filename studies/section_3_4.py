@@ -2,8 +2,16 @@
 
 Runs the base case (T_des = J_des = 5), T_des ∈ {10, 20, 40} with J_des = 5, and J_des ∈
 {10, 20, 40} with T_des = 5, on the built-in ``thesis-3.4`` scenario, and writes
-``reports/section_3_4/report.md`` with the figures, a table of steady-state errors and swarm
-sizes, and the CSVs behind them.
+``reports/section_3_4/report.md`` with the figures, a table of steady-state errors, swarm
+sizes and safety diagnostics (closest approach of two members), and the CSVs behind them.
+
+Then the disturbance rejection that Section 3.4 cannot show: its d_i is the same for every member,
+so it moves the centre only and never reaches T (97) or J (101).  The built-in
+``thesis-3.4-heterogeneous`` pushes every member differently (unequal amplitudes and phases,
+|d_i| < β_i).  The study shows (a) with the controller off (u^ext = 0, open loop (88)) that this
+disturbance changes T and J while the homogeneous one does not, (b) T and J regulated against it,
+and (c) by halving dt, which part of each error is sampling error (the controller is sampled
+and held over dt).
 
 Usage: python studies/section_3_4.py [--out reports/section_3_4] [--short]
 
@@ -19,23 +27,87 @@ import sys
 import time
 from pathlib import Path
 
+import casadi as ca
+import numpy as np
 import pandas as pd
 
 from workbench.config.scenario import load_scenario
+from workbench.control.virtual import parameter_vector
 from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
+from workbench.models.interaction import FAMILIES
+from workbench.models.swarm import SwarmModel
 from workbench.plots import swarm as figs
 from workbench.simulation import ClosedLoop
+from workbench.simulation.integrators import STRATEGIES
 
 CASES = [("base", 5.0, 5.0, "Figs. 1-5"),
          ("T10", 10.0, 5.0, "Fig. 6"), ("T20", 20.0, 5.0, "Fig. 7"), ("T40", 40.0, 5.0, "Fig. 8"),
          ("J10", 5.0, 10.0, "Fig. 9"), ("J20", 5.0, 20.0, "Fig. 10"), ("J40", 5.0, 40.0, "Fig. 11")]
 
 
-def run_case(name, T_des, J_des, t_final):
+def run_case(name, T_des, J_des, t_final, scenario="thesis-3.4", dt=None):
     over = {"targets.T_des": T_des, "targets.J_des": J_des}
     if t_final is not None:
         over["simulation.t_final"] = t_final
-    return ClosedLoop(load_scenario("thesis-3.4", over)).run()
+    if dt is not None:
+        over["simulation.dt"] = dt
+    sc = load_scenario(scenario, over)
+    return sc, ClosedLoop(sc).run()
+
+
+def open_loop(scenario, disturbance: str = "scenario"):
+    """The swarm with the controller off: (88) with u^ext = 0, integrated like the closed loop
+    (the scenario's integrator and dt).  ``disturbance``: ``"scenario"`` (the scenario's d_i),
+    ``"none"`` (d = 0) or ``"homogeneous"`` (agent 1's d_1 applied to every member).
+    Returns (t, T, J) at the scenario's output rows."""
+    n, M = scenario.dimension, scenario.M
+    model = SwarmModel(n, M, FAMILIES[scenario.interaction.family]())
+    p = parameter_vector(model, scenario)
+    t = ca.SX.sym("t")
+    rows = scenario.agents.disturbance
+    if disturbance == "none":
+        d = ca.SX.zeros(n, M)
+    else:
+        rows = [rows[0]] * M if disturbance == "homogeneous" else rows
+        d = ca.horzcat(*[ca.vertcat(*[e.symbolic(t) for e in row]) for row in rows])
+    z = ca.SX.sym("z", 2 * n * M)
+    acc = ca.Function("acc", [model.x, model.v, model.u, model.d, model.parameters], [model.acceleration()])
+    d_fn = ca.Function("d", [t], [d])
+
+    def rhs(zz, uu, tt):
+        xx, vv = ca.reshape(zz[: n * M], n, M), ca.reshape(zz[n * M :], n, M)
+        return ca.vertcat(ca.vec(vv), ca.vec(acc(xx, vv, ca.SX.zeros(n, M), d_fn(tt), p)))
+
+    sim = scenario.simulation
+    step = ca.Function("step", [z, t], [STRATEGIES[sim.integrator](rhs, z, ca.SX.zeros(n * M), t, sim.dt)])
+    xs, vs = ca.vec(model.x), ca.vec(model.v)
+    outs = ca.Function("TJ", [z, model.parameters], [ca.substitute(ca.vertcat(model.temperature, model.potential),
+                                                                   ca.vertcat(xs, vs), z)])
+    every = sim.output_every
+    chunk = step.mapaccum("chunk", every)
+    ag = scenario.agents
+    state = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
+    ts, TJ = [0.0], [np.asarray(outs(state, p)).ravel()]
+    for k in range(0, sim.n_steps, every):
+        times = sim.dt * (k + np.arange(every))
+        state = np.asarray(chunk(state, times.reshape(1, -1)))[:, -1]
+        ts.append(sim.dt * (k + every))
+        TJ.append(np.asarray(outs(state, p)).ravel())
+    TJ = np.asarray(TJ)
+    return np.asarray(ts), TJ[:, 0], TJ[:, 1]
+
+
+def _case_row(name, fig, T_des, J_des, sc, r):
+    ss = r.steady_state()
+    w = r.t >= r.steady_state_start
+    safety = r.summary(sc)["safety"]
+    return {"case": name, "thesis_figure": fig, "T_des": T_des, "J_des": J_des,
+            "T_rms_rel_error": ss["T_rms_rel_error"], "J_rms_rel_error": ss["J_rms_rel_error"],
+            "centre_rms_error": ss["centre_rms_error"], "rho_mean": float(r.rho[w].mean()),
+            "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"],
+            "min_distance": safety["min_distance"], "t_min_distance": safety["t_min_distance"],
+            "pairs_below": len(safety["pairs_below"]), "safety_threshold": safety["threshold"],
+            "status": str(getattr(r.status, "value", r.status))}
 
 
 def main(argv=None) -> int:
@@ -48,13 +120,8 @@ def main(argv=None) -> int:
     with staged_directory(args.out) as out:
         for k, (name, T_des, J_des, fig) in enumerate(CASES, 1):
             start = time.perf_counter()
-            r = run_case(name, T_des, J_des, t_final)
-            ss = r.steady_state()
-            w = r.t >= r.steady_state_start
-            rows.append({"case": name, "thesis_figure": fig, "T_des": T_des, "J_des": J_des,
-                         "T_rms_rel_error": ss["T_rms_rel_error"], "J_rms_rel_error": ss["J_rms_rel_error"],
-                         "centre_rms_error": ss["centre_rms_error"], "rho_mean": float(r.rho[w].mean()),
-                         "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"], "status": r.status})
+            sc, r = run_case(name, T_des, J_des, t_final)
+            rows.append(_case_row(name, fig, T_des, J_des, sc, r))
             atomic_write_csv(out / f"{name}_swarm.csv", r.swarm_frame())
             figs.trajectories(r, out / f"{name}_trajectories.png",
                               title=f"T_des = {T_des:g}, J_des = {J_des:g} (cf. {fig})")
@@ -64,35 +131,158 @@ def main(argv=None) -> int:
                 figs.temperature(r, out / "base_temperature.png")
                 figs.potential(r, out / "base_potential.png")
                 figs.inputs(r, out / "base_inputs.png")
-            print(f"[{k}/{len(CASES)}] {name}: T err {ss['T_rms_rel_error']:.2e}, J err {ss['J_rms_rel_error']:.2e}, "
-                  f"rho_mean {rows[-1]['rho_mean']:.2f} ({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
+            print(f"[{k}/{len(CASES)}] {name}: T err {rows[-1]['T_rms_rel_error']:.2e}, J err "
+                  f"{rows[-1]['J_rms_rel_error']:.2e}, rho_mean {rows[-1]['rho_mean']:.2f}, min distance "
+                  f"{rows[-1]['min_distance']:.3g} ({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
         table = pd.DataFrame(rows)
         atomic_write_csv(out / "steady_state.csv", table)
-        atomic_write_text(out / "report.md", _report(table, args))
+        hetero, sampling, contrast = _heterogeneous(out, t_final)
+        atomic_write_text(out / "report.md", _report(table, hetero, sampling, contrast, args))
     print(f"wrote {args.out / 'report.md'}")
     return 0
 
 
-def _report(table: pd.DataFrame, args) -> str:
+#: the disturbance-rejection runs: (case, scenario, dt)
+HETERO = [("base", "thesis-3.4", 1e-3), ("base_dt/2", "thesis-3.4", 5e-4),
+          ("heterogeneous", "thesis-3.4-heterogeneous", 1e-3), ("heterogeneous_dt/2", "thesis-3.4-heterogeneous", 5e-4)]
+
+
+def _heterogeneous(out: Path, t_final):
+    """Open-loop contrast, closed-loop regulation and dt halving for thesis-3.4-heterogeneous."""
+    over = {} if t_final is None else {"simulation.t_final": t_final}
+    sc = load_scenario("thesis-3.4-heterogeneous", over)
+    # (a) controller off
+    t, T0, J0 = open_loop(sc, "none")
+    _, Th, Jh = open_loop(sc, "homogeneous")
+    _, Tx, Jx = open_loop(sc, "scenario")
+    contrast = pd.DataFrame([
+        {"disturbance": "homogeneous (d_1 for every member)", "max_abs_dT": float(np.abs(Th - T0).max()),
+         "max_abs_dJ": float(np.abs(Jh - J0).max()), "rel_dT_rms": _rel(Th, T0), "rel_dJ_rms": _rel(Jh, J0)},
+        {"disturbance": "heterogeneous (thesis-3.4-heterogeneous)", "max_abs_dT": float(np.abs(Tx - T0).max()),
+         "max_abs_dJ": float(np.abs(Jx - J0).max()), "rel_dT_rms": _rel(Tx, T0), "rel_dJ_rms": _rel(Jx, J0)}])
+    atomic_write_csv(out / "open_loop_contrast.csv", contrast)
+    atomic_write_csv(out / "open_loop.csv", pd.DataFrame({"t": t, "T_undisturbed": T0, "J_undisturbed": J0,
+                                                          "T_homogeneous": Th, "J_homogeneous": Jh,
+                                                          "T_heterogeneous": Tx, "J_heterogeneous": Jx}))
+    _open_loop_figure(t, (T0, Th, Tx), (J0, Jh, Jx), out / "open_loop.png")
+    # (b), (c) controller on, dt and dt/2
+    rows, result = [], None
+    for name, scenario, dt in HETERO:
+        start = time.perf_counter()
+        s2, r = run_case(name, 5.0, 5.0, t_final, scenario=scenario, dt=dt)
+        row = _case_row(name, "", 5.0, 5.0, s2, r)
+        row.update(scenario=scenario, dt=dt)
+        rows.append(row)
+        if name == "heterogeneous":
+            result = r
+            atomic_write_csv(out / "heterogeneous_swarm.csv", r.swarm_frame())
+            figs.temperature(r, out / "heterogeneous_temperature.png")
+            figs.potential(r, out / "heterogeneous_potential.png")
+        print(f"[{name}] T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
+              f"({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
+    hetero = pd.DataFrame(rows)[["case", "scenario", "dt", "T_rms_rel_error", "J_rms_rel_error", "centre_rms_error",
+                                 "u_inf_max", "min_distance", "t_min_distance", "pairs_below", "status"]]
+    atomic_write_csv(out / "disturbance_rejection.csv", hetero)
+    sampling = []
+    for case in ("base", "heterogeneous"):
+        a = hetero[hetero["case"] == case].iloc[0]
+        b = hetero[hetero["case"] == f"{case}_dt/2"].iloc[0]
+        for q in ("T_rms_rel_error", "J_rms_rel_error"):
+            # an error e(dt) = e0 + c dt: halving dt removes half of c dt, so c dt = 2 (e(dt) - e(dt/2))
+            sampled = min(1.0, max(0.0, 2 * (a[q] - b[q]) / a[q])) if a[q] > 0 else 0.0
+            sampling.append({"case": case, "quantity": q.split("_")[0], "error_dt": a[q], "error_dt_half": b[q],
+                             "ratio": a[q] / b[q] if b[q] > 0 else float("nan"), "sampling_share": sampled})
+    sampling = pd.DataFrame(sampling)
+    atomic_write_csv(out / "sampling_error.csv", sampling)
+    return hetero, sampling, contrast
+
+
+def _verdict(ratio: float) -> str:
+    if ratio >= 1.6:
+        return "mostly sampling error (it halves with dt)"
+    if ratio >= 1.15:
+        return "partly sampling error"
+    return "not sampling error (it does not shrink with dt)"
+
+
+def _rel(a, b) -> float:
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+
+
+def _open_loop_figure(t, Ts, Js, path):
+    import matplotlib.pyplot as plt
+
+    from workbench.plots._common import save_figure
+
+    fig, axes = plt.subplots(2, 1, figsize=(6, 4.8), sharex=True)
+    labels = ("d = 0", "homogeneous d (Section 3.4)", "heterogeneous d")
+    styles = ("k-", "C0--", "C3-")
+    for ax, ys, name in ((axes[0], Ts, "T (97)"), (axes[1], Js, "J (101)")):
+        for y, lab, st in zip(ys, labels, styles):
+            ax.plot(t, y, st, lw=1, label=lab)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Controller off (u^ext = 0): what the disturbance does to T and J")
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel("t [s]")
+    save_figure(fig, path)
+
+
+def _pct(v) -> str:
+    return f"{100 * v:.3f} %"
+
+
+def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, contrast: pd.DataFrame, args) -> str:
     cmd = "python studies/section_3_4.py" + (" --short" if args.short else "")
-    fmt = table.copy()
+    fmt = table.drop(columns=["safety_threshold"]).copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
-        fmt[c] = fmt[c].map(lambda v: f"{100 * v:.3f} %")
-    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max"):
+        fmt[c] = fmt[c].map(_pct)
+    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max", "min_distance", "t_min_distance"):
         fmt[c] = fmt[c].map(lambda v: f"{v:.3f}")
+    hf = hetero.copy()
+    for c in ("T_rms_rel_error", "J_rms_rel_error"):
+        hf[c] = hf[c].map(_pct)
+    for c in ("centre_rms_error", "u_inf_max", "min_distance", "t_min_distance"):
+        hf[c] = hf[c].map(lambda v: f"{v:.3f}")
+    hf["dt"] = hf["dt"].map(lambda v: f"{v:g}")
+    sf = sampling.copy()
+    for c in ("error_dt", "error_dt_half"):
+        sf[c] = sf[c].map(_pct)
+    sf["ratio"] = sf["ratio"].map(lambda v: f"{v:.2f}")
+    sf["sampling_share"] = sf["sampling_share"].map(lambda v: f"{100 * v:.0f} %")
+    cf = contrast.copy()
+    for c in ("max_abs_dT", "max_abs_dJ"):
+        cf[c] = cf[c].map(lambda v: f"{v:.3g}")
+    for c in ("rel_dT_rms", "rel_dJ_rms"):
+        cf[c] = cf[c].map(lambda v: f"{100 * v:.3g} %")
+    threshold = table["safety_threshold"].iloc[0]
+    het = hetero.set_index("case")
+    base_T, het_T = het.loc["base", "T_rms_rel_error"], het.loc["heterogeneous", "T_rms_rel_error"]
+    het_J = het.loc["heterogeneous", "J_rms_rel_error"]
+    s = sampling.set_index(["case", "quantity"])
     lines = [
         "# Section 3.4 — energetic swarm simulation", "",
         f"Command: `{cmd}`. Scenario: built-in `thesis-3.4` (A = B = 0.2, d_i = [2 sin t, 2 sin t], β_i = 3 per "
         "ERRATA 7, x_des = [5 cos t, 5 sin t], Table 11 states and coefficients, Table 12 sliding parameters, "
-        "pseudo-inverse allocation (145), RK4 with dt = 1e-3). Deterministic: no seeds are involved.",
+        "pseudo-inverse allocation (145), RK4 with dt = 1e-3), and `thesis-3.4-heterogeneous` (below). "
+        "Deterministic: no seeds are involved.",
         "", "Steady-state window: the second half of the run. Errors are rms(y − y_des)/rms(y_des); "
-        "ρ is the swarm size (100).", "",
+        "ρ is the swarm size (100). Safety: `min_distance` is the closest approach of two members over the run "
+        f"(at the output rows, every 0.01 s), at `t_min_distance`; `pairs_below` counts the pairs that came closer "
+        f"than {threshold:g}, half the balance distance B/A = {2 * threshold:g} of (93)-(94).", "",
         fmt.to_markdown(index=False) if _has_tabulate() else _markdown_table(fmt), "",
         "Data: `steady_state.csv`; each case's time series is `<case>_swarm.csv`.", "",
+        "Nothing in the three controllers bounds the distance between two members: the repulsion (94) only makes "
+        "a close pass costly. In the base case two members pass within "
+        f"{table.set_index('case').loc['base', 'min_distance']:.3g} of each other at "
+        f"t = {table.set_index('case').loc['base', 't_min_distance']:.3g} s, during the transient.", "",
         "## Base case (T_des = J_des = 5)", "",
         "![trajectories](base_trajectories.png)", "", "![size](base_size.png)", "",
         "![centre](base_centre.png)", "", "![temperature](base_temperature.png)", "",
-        "![potential](base_potential.png)", "", "![inputs](base_inputs.png)", "",
+        "![potential](base_potential.png)", "",
+        "Inputs of the base run, unsaturated (pseudo-inverse (145), no bound), and its allocation residual (zero "
+        "to rounding). The saturated runs of Figs. 12-13 are in Section 3.5's report.", "",
+        "![inputs](base_inputs.png)", "",
         "## Higher temperature (J_des = 5)", "",
         *[f"![{c}]({c}_trajectories.png)" for c in ("T10", "T20", "T40")], "",
         "## Higher potential (T_des = 5)", "",
@@ -102,6 +292,32 @@ def _report(table: pd.DataFrame, args) -> str:
         "the spread, stays fixed; raising J_des enlarges the swarm (ρ grows roughly like √J_des for equal "
         "α_i). The centre error is set by the boundary layer ε_c = 1 of Table 12 and the disturbance, not by "
         "T_des or J_des.", "",
+        "## A disturbance that reaches T and J", "",
+        "Section 3.4's d_i is the same for every member. It moves the centre and nothing else: T (97) and J (101) "
+        "are measured relative to the centre, so the rejection designed into (121) and (130) is never exercised, "
+        "and the T and J errors above are not disturbance errors. The built-in `thesis-3.4-heterogeneous` "
+        "pushes each member differently: d_i = a_i [sin(t + φ_i), cos(t + φ_i)] with a = (2.0, 1.2, 0.5, 1.6, "
+        "0.8, 2.1) and φ_i = (i − 1)π/3, so |d_i| = a_i ≤ 2.1 < β_i = 3; everything else is `thesis-3.4`.", "",
+        "**Controller off** (u^ext = 0 in (88), same initial state, integrator and dt; `open_loop.csv`): the "
+        "change of T and J against the undisturbed swarm.", "",
+        cf.to_markdown(index=False) if _has_tabulate() else _markdown_table(cf), "",
+        "![open loop](open_loop.png)", "",
+        "The homogeneous disturbance leaves T and J unchanged (to rounding); the heterogeneous one changes them.", "",
+        "**Controller on**, with dt = 1e-3 and dt/2 (`disturbance_rejection.csv`):", "",
+        hf.to_markdown(index=False) if _has_tabulate() else _markdown_table(hf), "",
+        "![temperature](heterogeneous_temperature.png)", "", "![potential](heterogeneous_potential.png)", "",
+        f"Against the heterogeneous disturbance the steady-state T and J errors are {_pct(het_T)} and "
+        f"{_pct(het_J)} RMS (target: within 2 %), against {_pct(base_T)} and "
+        f"{_pct(het.loc['base', 'J_rms_rel_error'])} in the base case.", "",
+        "**Which part is sampling error** (`sampling_error.csv`). The controller is sampled and held over dt, so "
+        "part of each error shrinks with dt. If e(dt) = e0 + c·dt, then c·dt = 2(e(dt) − e(dt/2)): "
+        "`sampling_share` is that part of e(dt).", "",
+        sf.to_markdown(index=False) if _has_tabulate() else _markdown_table(sf), "",
+        *[f"- {case}, {q}: error {_pct(s.loc[(case, q), 'error_dt'])} at dt, ratio e(dt)/e(dt/2) = "
+          f"{s.loc[(case, q), 'ratio']:.2f}: {_verdict(s.loc[(case, q), 'ratio'])}."
+          for case in ("base", "heterogeneous") for q in ("T", "J")], "",
+        "An error that does not shrink with dt is set by the boundary layers ε_T = ε_J = 0.5 of Table 12 "
+        "(saturated switching (122), (131)), inside which a disturbance is attenuated, not rejected exactly.", "",
     ]
     return "\n".join(lines)
 

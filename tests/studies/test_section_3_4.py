@@ -3,17 +3,29 @@
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+import pytest
 
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "section_3_4.py"
 
 
-def test_short_study_writes_report(tmp_path):
+def _study():
     spec = importlib.util.spec_from_file_location("section_3_4", STUDY)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    out = tmp_path / "report"
-    assert mod.main(["--short", "--out", str(out)]) == 0
+    return mod
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("s34") / "report"
+    assert _study().main(["--short", "--out", str(out)]) == 0
+    return out
+
+
+def test_short_study_writes_report(report):
+    out = report
     table = pd.read_csv(out / "steady_state.csv")
     assert list(table["case"]) == ["base", "T10", "T20", "T40", "J10", "J20", "J40"]
     assert (table["status"] == "completed").all()
@@ -23,3 +35,26 @@ def test_short_study_writes_report(tmp_path):
     text = (out / "report.md").read_text()
     for case in table["case"]:
         assert f"{case}_trajectories.png" in text and (out / f"{case}_trajectories.png").exists()
+    # safety diagnostics in the table and the report
+    assert {"min_distance", "t_min_distance", "pairs_below"} <= set(table.columns)
+    assert "min_distance" in text and (table["min_distance"] > 0).all()
+    # base_inputs.png is the unsaturated run, not Figs. 12-13
+    assert "unsaturated" in text
+
+
+def test_open_loop_contrast(report):
+    """Controller off: the homogeneous d of Section 3.4 leaves T and J unchanged (to rounding,
+    1e-9 relative), the heterogeneous one changes them by more than 1 % RMS."""
+    c = pd.read_csv(report / "open_loop_contrast.csv").set_index("disturbance")
+    hom = c[c.index.str.startswith("homogeneous")].iloc[0]
+    het = c[c.index.str.startswith("heterogeneous")].iloc[0]
+    assert hom["rel_dT_rms"] < 1e-9 and hom["rel_dJ_rms"] < 1e-9
+    assert het["rel_dT_rms"] > 0.01 and het["rel_dJ_rms"] > 0.01
+    ol = pd.read_csv(report / "open_loop.csv")
+    assert np.allclose(ol["T_homogeneous"], ol["T_undisturbed"], rtol=1e-9, atol=1e-12)
+
+
+def test_sampling_table(report):
+    s = pd.read_csv(report / "sampling_error.csv")
+    assert set(s["case"]) == {"base", "heterogeneous"} and set(s["quantity"]) == {"T", "J"}
+    assert ((s["sampling_share"] >= 0) & (s["sampling_share"] <= 1)).all()
