@@ -83,14 +83,23 @@ def contour(results, path: Path) -> Path:
                         cmap="viridis", s=80)
         if have:
             fig.colorbar(sc, ax=ax, label="u_sat_min")
+    out_of_reach = [r for r in results if r.u_sat_min is None]
     for r in results:
-        if r.u_sat_min is None:
-            ax.plot(r.T_des, r.J_des, "rx")
-        else:
-            ax.annotate(f"{r.u_sat_min:.1f}", (r.T_des, r.J_des), fontsize=7, ha="center", va="bottom")
+        if r.u_sat_min is not None:
+            # labels at the grid's corners stay inside the axes: the margins below make room
+            ax.annotate(f"{r.u_sat_min:.1f}", (r.T_des, r.J_des), fontsize=7, ha="center", va="bottom",
+                        annotation_clip=False)
+    if out_of_reach:
+        ax.plot([r.T_des for r in out_of_reach], [r.J_des for r in out_of_reach], "rx", label="out of reach")
+        ax.legend(fontsize=7, loc="best")
+    for values, setter in (([r.T_des for r in results], ax.set_xlim), ([r.J_des for r in results], ax.set_ylim)):
+        if values:
+            lo, hi = min(values), max(values)
+            pad = 0.08 * (hi - lo) if hi > lo else 0.5
+            setter(lo - pad, hi + 1.6 * pad)  # room for the labels above the top row
     ax.set_xlabel("T_des")
     ax.set_ylabel("J_des")
-    ax.set_title("u_sat_min(T, J)  (x: out of reach)")
+    ax.set_title("u_sat_min(T, J)")
     return _save(fig, path)
 
 
