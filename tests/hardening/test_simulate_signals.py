@@ -1,0 +1,25 @@
+"""Issue 11, case 8: SIGTERM on simulate kept nothing, whereas SIGINT kept the results."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+
+@pytest.mark.slow
+def test_sigterm_keeps_the_results(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "simulate", "--out", str(out), "--no-plots",
+                             "--set", "t_final=200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)  # imports, setup, then some seconds of simulated time
+    proc.send_signal(signal.SIGTERM)
+    stdout, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted" and (out / "swarm.csv").exists()
+    assert json.loads(stdout)["status"] == "interrupted"
+    assert "\r" not in err and "nan" not in err  # progress into a pipe: plain lines, no nan ETA
