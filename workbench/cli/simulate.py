@@ -23,6 +23,8 @@ def add_arguments(p) -> None:
     p.add_argument("--u-max", type=float, help="symmetric input bound ±U of (146) (implies --allocation saturated)")
     p.add_argument("--u-max-transient", type=float, help="bound used for t < --t-transient (Fig. 14)")
     p.add_argument("--t-transient", type=float, help="end of the transient window [s] (default t_final/2)")
+    p.add_argument("--jit", action="store_true",
+                   help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -59,6 +61,7 @@ def _status(result) -> str:
 
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
+    from workbench.config.settings import Compile
     from workbench.simulation import ClosedLoop
 
     overrides = _overrides(args)
@@ -67,7 +70,7 @@ def run(args) -> int:
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
     scenario = load_scenario(args.scenario, overrides)
     with output_folder(args, args.out, default=("runs", scenario.name)) as out:
-        loop = ClosedLoop(scenario)
+        loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
             result = loop.run(bar)
         with out.staged() as stage:
