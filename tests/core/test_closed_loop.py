@@ -38,7 +38,8 @@ def test_two_stage_limits():
 
 
 def test_divergence_stops_with_message_and_keeps_results():
-    sc = _short(**{"agents.disturbance": ["exp(t*400)", "0"]})
+    # finite over the horizon (an input check), too large for the state to stay finite
+    sc = _short(**{"agents.disturbance": ["exp(t*354)", "0"], "simulation.t_final": 2.0})
     r = ClosedLoop(sc).run()
     assert r.status == "diverged" and "non-finite" in r.message
     assert len(r.t) >= 2 and np.all(np.isfinite(r.x))
