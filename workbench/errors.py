@@ -21,4 +21,9 @@ class InputError(ValueError):
     def __init__(self, key: str, message: str):
         self.key = key
         self.message = message
-        super().__init__(f"{key}: {message}")
+        super().__init__(f"{_one_line(str(key))}: {_one_line(str(message))}")
+
+
+def _one_line(text: str) -> str:
+    """``text`` with control characters escaped, so that the error prints on one line."""
+    return text if text.isprintable() else repr(text)[1:-1]

@@ -38,3 +38,45 @@ def test_booleans_and_lists_are_rejected():
     for bad in (True, [1, 2], None):
         with pytest.raises(InputError):
             TimeExpression.of(bad, "k")
+
+
+@pytest.mark.parametrize("text, words", [
+    ("1/0", "division by zero"), ("9**9**9", "overflows"), ("(-1)**0.5", "not real"), ("log(0)", "undefined"),
+    ("asin(2)", "undefined"), ("t/0", "division by zero"), ("-" * 1998 + "5", "nested deeper"),
+    ("sin(" * 70 + "t" + ")" * 70, "nested deeper"), ("10**400", "overflows"), ("1" * 400, "too large"),
+])
+def test_constants_are_evaluated_safely(text, words):
+    """Issue 11 case 4: these raised ZeroDivisionError, OverflowError, complex results, RecursionError."""
+    with pytest.raises(InputError) as exc:
+        TimeExpression(text, "targets.T_des")
+    assert exc.value.key == "targets.T_des" and words in exc.value.message
+
+
+def test_finite_over_a_horizon():
+    import numpy as np
+
+    e = TimeExpression("1/(t - 1)", "targets.J_des")
+    e.check_finite(t=np.linspace(0, 0.5, 11))  # fine before t = 1
+    with pytest.raises(InputError, match="not finite at t = 1"):
+        e.check_finite(t=np.linspace(0, 2, 21))
+
+
+def test_named_variables():
+    """A caller names the variables (Chapter 2: a profile sigma(y) of the state)."""
+    import numpy as np
+
+    from workbench.config.expressions import Expression
+
+    sigma = Expression("exp(-y**2/2) + 0*x", "profile", ("y", "x"))
+    y, x = ca.SX.sym("y"), ca.SX.sym("x")
+    f = ca.Function("f", [y, x], [sigma.symbolic(y=y, x=x)])
+    assert float(f(1.0, 3.0)) == pytest.approx(math.exp(-0.5), rel=1e-15)
+    assert np.allclose(sigma.values(y=[0.0, 2.0], x=[0.0, 0.0]), [1.0, math.exp(-2)])
+    with pytest.raises(InputError) as exc:
+        Expression("sigma(t)", "profile", ("y",))
+    assert "unknown function" in exc.value.message
+    with pytest.raises(InputError) as exc:
+        Expression("t + 1", "profile", ("y",))
+    assert exc.value.key == "profile" and "'t'" in exc.value.message and "allowed: y, pi, e" in exc.value.message
+    with pytest.raises(InputError):
+        Expression("1", "profile", ("pi",))  # a constant's name cannot be a variable
