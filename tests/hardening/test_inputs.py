@@ -105,3 +105,16 @@ def test_usage_and_version(capsys):
     from workbench import __version__
 
     assert capsys.readouterr().out.strip() == f"workbench {__version__}"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--workers", "1000"], "at most"),
+    (["--tolerance", "1e-300"], "bisection steps"),
+    (["--u-upper", "nan"], "--u-upper"),
+    (["--set", "simulation.dt=3"], "not a multiple"),
+    (["--scenario", "/nonexistent.toml"], "neither a built-in"),
+])
+def test_feasibility_held_back_kinds(tmp_path, capsys, args, words):
+    out = tmp_path / "map"
+    line = one_line(main(["feasibility", "--grid", "--T", "5", "--J", "5", "--out", str(out), *args]), capsys)
+    assert words in line and not out.exists()

@@ -16,6 +16,8 @@ from typing import Iterator
 
 from workbench.errors import InputError
 
+#: local worker processes allowed per core
+MAX_WORKERS_PER_CORE = 4
 #: how long a scheduler may take to answer before the run fails
 CONNECT_TIMEOUT_S = 5.0
 
@@ -85,6 +87,9 @@ def local_executor(workers: int | None = None) -> Iterator[Executor]:
     n = default_workers() if workers is None else workers
     if n < 1:
         raise InputError("--workers", f"must be >= 1, got {n}")
+    if n > MAX_WORKERS_PER_CORE * default_workers():
+        raise InputError("--workers", f"{n} processes on {default_workers()} core(s); at most "
+                                      f"{MAX_WORKERS_PER_CORE * default_workers()} (each loads CasADi)")
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(),))
     try:

@@ -15,6 +15,8 @@ DEFAULT_SCENARIO = "thesis-3.4"  # ERRATA 8
 DEFAULT_U_UPPER = 200.0
 DEFAULT_TOLERANCE = 0.1
 DEFAULT_RESIDUAL_TOLERANCE = 1e-6
+#: the finest bisection tolerance, relative to u_upper (about 30 steps)
+MIN_RELATIVE_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,10 @@ class FeasibilitySettings:
                        ("residual_tolerance", self.residual_tolerance)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(key, f"must be a finite number > 0, got {v!r}")
+        if self.tolerance < MIN_RELATIVE_TOLERANCE * self.u_upper:
+            raise InputError("--tolerance", f"{self.tolerance:g} asks for more than "
+                                            f"{math.ceil(math.log2(1 / MIN_RELATIVE_TOLERANCE))} bisection steps on "
+                                            f"[0, {self.u_upper:g}]; at least {MIN_RELATIVE_TOLERANCE * self.u_upper:g}")
         if self.transient_bound is not None and not (math.isfinite(self.transient_bound) and self.transient_bound > 0):
             raise InputError("--u-transient", f"must be a finite number > 0, got {self.transient_bound!r}")
 
