@@ -194,10 +194,14 @@ class Expression:
             raise InputError(self.key, f"expected a number or an expression of {', '.join(self.variables)}")
         if len(self.text) > MAX_LENGTH:
             raise InputError(self.key, f"expression longer than {MAX_LENGTH} characters")
+        if (self.text, self.variables) in _VALID:  # the same text again (e.g. one row per agent)
+            return
         clash = [v for v in self.variables if v in CONSTANTS or v in _FUNCTIONS or not v.isidentifier()]
         if clash:
             raise InputError(self.key, f"{clash[0]!r} cannot be a variable name")
         self.symbolic(**{v: ca.SX.sym(v) for v in self.variables})  # errors surface at load time
+        if len(_VALID) < 100_000:
+            _VALID.add((self.text, self.variables))
 
     @classmethod
     def of(cls, value, key: str, variables: tuple[str, ...] = ("t",)) -> "Expression":
@@ -284,6 +288,10 @@ class TimeExpression(Expression):
     def on_horizon(self, t_final: float, samples: int = 2001) -> np.ndarray:
         """Values at ``samples`` equally spaced times of [0, t_final]."""
         return self.values(t=np.linspace(0.0, t_final, samples))
+
+
+#: texts already parsed without error, per variable names
+_VALID: set[tuple[str, tuple[str, ...]]] = set()
 
 
 def _num(x: float) -> str:

@@ -45,10 +45,18 @@ INTERACTION_PARAMETERS = {"inverse-power": ("A", "B"), "gaussian": ("a", "b", "c
 
 @dataclass(frozen=True)
 class InteractionSettings:
-    """The g_a, g_r family of (92) and its parameters (Section 3.4: A = B = 0.2)."""
+    """The g_a, g_r family of (92) and its parameters (Section 3.4: A = B = 0.2).
+
+    ``cutoff`` (optional): pairs farther apart than this do not interact; the swarm is then
+    simulated with neighbour lists (O(M) work per step), refreshed with a Verlet ``skin``, each
+    agent holding at most ``max_neighbours``.
+    """
 
     family: str
     values: tuple[tuple[str, float], ...]
+    cutoff: float | None = None
+    skin: float | None = None
+    max_neighbours: int = 64
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -114,7 +122,7 @@ class AllocationSettings:
     u_max_transient: float | None = None
     t_transient: float | None = None
     solver: QPSolver = QPSolver.DUAL
-    weights: tuple[tuple[float, ...], ...] = ()
+    weights: tuple = ()  # (M,) diagonal w_ii, or M × M
 
     @property
     def strategy(self) -> AllocationStrategy:
@@ -193,7 +201,15 @@ class Scenario:
 
     def weight_matrix(self) -> np.ndarray:
         """The nM × nM weighting W of (144): blocks w_ij I_n."""
-        return np.kron(np.asarray(self.allocation.weights, float), np.eye(self.dimension))
+        w = np.asarray(self.allocation.weights, float)
+        return np.kron(np.diag(w) if w.ndim == 1 else w, np.eye(self.dimension))
+
+    def weights(self) -> np.ndarray:
+        """W of (144) for the engine: its diagonal (nM,) when W is diagonal, else the full matrix."""
+        w = np.asarray(self.allocation.weights, float)
+        if w.ndim == 1:
+            return np.repeat(w, self.dimension)
+        return self.weight_matrix()
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
         """A new validated scenario with dotted-key overrides applied to the raw tables."""
@@ -217,19 +233,27 @@ def builtin_names() -> list[str]:
 
 #: largest scenario file read
 MAX_FILE_BYTES = 1 << 20
+#: the model kind of a scenario file without a ``kind`` key
+DEFAULT_KIND = "energetic-swarm"
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path, and apply overrides.
-
-    Every problem with the file (missing, a folder, unreadable, not UTF-8, not TOML, a bad
-    value) is an :class:`InputError` naming the file or the key.
-    """
+def _locate(name_or_path) -> tuple[Path, str, bool]:
+    """(path, label as given, is a built-in) of a scenario name or path."""
     if not isinstance(name_or_path, (str, Path)) or not str(name_or_path):
         raise InputError("scenario", f"expected a built-in name or a TOML path, got {name_or_path!r}")
     builtin = str(name_or_path) in builtin_names()
     path = BUILTIN_DIR / f"{name_or_path}.toml" if builtin else Path(name_or_path)
-    label = str(name_or_path)
+    return path, str(name_or_path), builtin
+
+
+def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[dict, str]:
+    """The raw tables of a built-in scenario (by name) or a TOML file (by path), with dotted-key
+    overrides applied, and the scenario's name.  Any model kind (see :func:`scenario_kind`).
+
+    Every problem with the file (missing, a folder, unreadable, not UTF-8, not TOML) is an
+    :class:`InputError` naming the file.
+    """
+    path, label, builtin = _locate(name_or_path)
     try:
         if path.is_dir():
             raise InputError(label, "is a folder, not a scenario file")
@@ -250,10 +274,27 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
         raise InputError(label, f"not valid TOML: {exc}") from None
     except (RecursionError, MemoryError):
         raise InputError(label, "not valid TOML: nested too deeply") from None
-    overrides = dict(overrides or {})
-    raw = apply_overrides(raw, overrides)
+    raw = apply_overrides(raw, dict(overrides or {}))
     name = raw.get("name", path.stem)
-    scenario = from_dict(raw, name=name if isinstance(name, str) else path.stem)
+    return raw, name if isinstance(name, str) else path.stem
+
+
+def scenario_kind(raw: dict) -> str:
+    """The model kind a scenario names (``kind = "..."``; default the energetic swarm of Ch. 3)."""
+    kind = raw.get("kind", DEFAULT_KIND)
+    if not isinstance(kind, str):
+        raise InputError("kind", f"expected a name, got {kind!r}")
+    return kind
+
+
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load an energetic-swarm scenario (built-in name or TOML path) and apply overrides.
+
+    The scenario records where it came from (``origin``) and the overrides (provenance)."""
+    overrides = dict(overrides or {})
+    raw, name = read_scenario(name_or_path, overrides)
+    path, label, builtin = _locate(name_or_path)
+    scenario = from_dict(raw, name=name)
     return replace(scenario, origin=label if builtin else str(path), overrides=_items(overrides))
 
 
@@ -311,8 +352,8 @@ def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
 _OPTIONAL = {"allocation.u_max", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
              "allocation.method", "allocation.weights", "simulation.output_every", "simulation.integrator",
              "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "safety.threshold",
-             "simulation.compile",
-             "name", "source", "dimension"}
+             "simulation.compile", "interaction.cutoff", "interaction.skin", "interaction.max_neighbours",
+             "agents.count", "agents.seed", "name", "source", "dimension", "kind"}
 _OPTIONAL_SECTIONS = {"allocation", "safety"}
 
 
@@ -331,15 +372,15 @@ def _deepcopy(d):
 # --------------------------------------------------------------------------- validation
 #: the dimensions the models, figures and thesis runs use (planar or spatial swarms)
 DIMENSIONS = (2, 3)
-#: the largest swarm accepted (the pairwise terms of (91) grow as M²)
-MAX_AGENTS = 200
 
 
 def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     """Validate raw TOML tables into a :class:`Scenario`; errors name the offending key."""
     if not isinstance(raw, dict):
         raise InputError("scenario", "expected a table of sections")
-    V.no_unknown_keys(raw, {"name", "source", "dimension", "interaction", "agents", "targets", "sliding",
+    if scenario_kind(raw) != DEFAULT_KIND:
+        raise InputError("kind", f"this is a {scenario_kind(raw)!r} scenario, not an {DEFAULT_KIND!r} one")
+    V.no_unknown_keys(raw, {"name", "kind", "source", "dimension", "interaction", "agents", "targets", "sliding",
                             "allocation", "simulation", "safety"}, "")
     for section in ("interaction", "agents", "targets", "sliding", "simulation"):
         if section not in raw:
@@ -348,16 +389,21 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     if "x0" not in agents_raw:
         raise InputError("agents.x0", "missing")
     x0 = agents_raw["x0"]
-    if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
-        raise InputError("agents.x0", "expected a list of M positions")
-    n = V.integer(raw.get("dimension", len(x0[0])), "dimension")
-    if n not in DIMENSIONS:
-        raise InputError("dimension", f"must be 2 or 3, got {n}")
-    M = len(x0)
-    if M < 2:
-        raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
-    if M > MAX_AGENTS:
-        raise InputError("agents.x0", f"M = {M} agents; at most {MAX_AGENTS} are accepted")
+    if "count" in agents_raw:  # the generator: M agents drawn from a seed
+        M = V.integer(agents_raw["count"], "agents.count", minimum=2)
+        n = V.integer(raw.get("dimension", 2), "dimension")
+        if n not in DIMENSIONS:
+            raise InputError("dimension", f"must be 2 or 3, got {n}")
+        agents_raw = _generate_agents(agents_raw, n, M)
+    else:
+        if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
+            raise InputError("agents.x0", "expected a list of M positions (or a table with agents.count)")
+        n = V.integer(raw.get("dimension", len(x0[0])), "dimension")
+        if n not in DIMENSIONS:
+            raise InputError("dimension", f"must be 2 or 3, got {n}")
+        M = len(x0)
+        if M < 2:
+            raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
     simulation = _simulation(V.table(raw["simulation"], "simulation"))
     check_run_size(simulation, M, n)
     interaction = _interaction(V.table(raw["interaction"], "interaction"))
@@ -399,13 +445,57 @@ def _interaction(r: dict) -> InteractionSettings:
     if not isinstance(family, str) or family not in INTERACTION_PARAMETERS:
         raise InputError("interaction.family", f"must be one of {', '.join(INTERACTION_PARAMETERS)}, got {family!r}")
     names = INTERACTION_PARAMETERS[family]
-    V.no_unknown_keys(r, {"family", *names}, "interaction")
+    V.no_unknown_keys(r, {"family", *names, "cutoff", "skin", "max_neighbours"}, "interaction")
     values = []
     for k in names:
         if k not in r:
             raise InputError(f"interaction.{k}", "missing")
         values.append((k, V.number(r[k], f"interaction.{k}", minimum=0, strict=True)))
-    return InteractionSettings(family, tuple(values))
+    cutoff = None if r.get("cutoff") is None else V.number(r["cutoff"], "interaction.cutoff", minimum=0, strict=True)
+    skin = None if r.get("skin") is None else V.number(r["skin"], "interaction.skin", minimum=0, strict=True)
+    if skin is not None and cutoff is None:
+        raise InputError("interaction.skin", "needs interaction.cutoff")
+    cap = r.get("max_neighbours", 64)
+    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
+        raise InputError("interaction.max_neighbours", f"must be a whole number >= 1, got {cap!r}")
+    return InteractionSettings(family, tuple(values), cutoff, skin, cap)
+
+
+def _draw(spec, key: str, n: int, M: int, rng) -> list[list[float]]:
+    """M points from ``{box = [[lo, hi], ...]}`` (uniform) or ``{disc = {centre, radius}}``
+    (uniform in the n-ball)."""
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in ("box", "disc"):
+        raise InputError(key, "with agents.count, expected {box = [[lo, hi], ...]} or {disc = {centre = [...], radius = r}}")
+    kind, value = next(iter(spec.items()))
+    if kind == "box":
+        box = V.matrix(value, f"{key}.box", n, 2)
+        lo, hi = np.array(box).T
+        if np.any(hi < lo):
+            raise InputError(f"{key}.box", "every [lo, hi] needs lo <= hi")
+        return (lo + (hi - lo) * rng.random((M, n))).tolist()
+    value = V.table(value, f"{key}.disc")
+    V.no_unknown_keys(value, {"centre", "radius"}, f"{key}.disc")
+    centre = np.array(V.vector(value.get("centre", 0.0), f"{key}.disc.centre", n))
+    radius = V.number(value.get("radius"), f"{key}.disc.radius", minimum=0, strict=True)
+    direction = rng.normal(size=(M, n))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return (centre + radius * direction * rng.random((M, 1)) ** (1.0 / n)).tolist()
+
+
+def _generate_agents(r: dict, n: int, M: int) -> dict:
+    """The [agents] table with x0, v0 drawn from ``seed`` (per-agent coefficients broadcast)."""
+    V.no_unknown_keys(r, {"count", "seed", "x0", "v0", "m", "h", "b", "beta", "omega_bar", "omega_tilde", "alpha",
+                          "disturbance"}, "agents")
+    seed = r.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError("agents.seed", f"must be a whole number >= 0, got {seed!r}")
+    if M > 100_000:
+        raise InputError("agents.count", f"at most 100000 agents, got {M}")
+    rng = np.random.default_rng(seed)
+    out = {k: v for k, v in r.items() if k not in ("count", "seed")}
+    out["x0"] = _draw(r.get("x0"), "agents.x0", n, M, rng)
+    out["v0"] = _draw(r.get("v0"), "agents.v0", n, M, rng) if isinstance(r.get("v0"), dict) else r.get("v0")
+    return out
 
 
 def _agents(r: dict, n: int, M: int, sim: SimulationSettings) -> AgentSettings:
@@ -430,9 +520,12 @@ def _agents(r: dict, n: int, M: int, sim: SimulationSettings) -> AgentSettings:
         raise InputError("agents.disturbance", f"expected {n} expressions (one per axis), or {M} such lists")
     disturbance = tuple(tuple(TimeExpression.of(e, f"agents.disturbance[{i + 1}][{j + 1}]") for j, e in enumerate(row))
                         for i, row in enumerate(dist))
+    samples, checked = _horizon(sim), set()
     for row in disturbance:
         for e in row:
-            e.check_finite(t=_horizon(sim))
+            if e.text not in checked:  # a broadcast disturbance is checked once
+                e.check_finite(t=samples)
+                checked.add(e.text)
     if len(set(map(tuple, x0))) < M:
         raise InputError("agents.x0", "two agents start at the same position: the repulsion (94) is singular there")
     return AgentSettings(x0, v0, m, h, b, beta, w_bar, w_tilde, alpha, disturbance)
@@ -509,19 +602,15 @@ def _allocation(r: dict, M: int, sim: SimulationSettings) -> AllocationSettings:
     w = r.get("weights", 1.0)
     if isinstance(w, bool):
         raise InputError("allocation.weights", f"expected a number, a list or a matrix, got {w!r}")
-    if isinstance(w, (int, float)):
-        W = tuple(tuple(V.number(w, "allocation.weights", minimum=0, strict=True) if i == j else 0.0
-                        for j in range(M)) for i in range(M))
-    elif isinstance(w, list) and w and not isinstance(w[0], list):
-        d = V.vector(w, "allocation.weights", M, minimum=0, strict=True)
-        W = tuple(tuple(d[i] if i == j else 0.0 for j in range(M)) for i in range(M))
+    if isinstance(w, (int, float)) or (isinstance(w, list) and w and not isinstance(w[0], list)):
+        W = V.vector(w, "allocation.weights", M, minimum=0, strict=True)  # w_ii: W diagonal, kept compact
     else:
         W = V.matrix(w, "allocation.weights", M, M)
-    Wa = np.asarray(W)
-    if not np.isfinite(Wa).all() or np.abs(Wa).max() > 1e150:
-        raise InputError("allocation.weights", "entries must be finite and below 1e150")
-    if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
-        raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
+        Wa = np.asarray(W)
+        if not np.isfinite(Wa).all() or np.abs(Wa).max() > 1e150:
+            raise InputError("allocation.weights", "entries must be finite and below 1e150")
+        if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
+            raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
     return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W)
 
 
