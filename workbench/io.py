@@ -154,11 +154,11 @@ def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
         return
     if require_record and not (path / RUN_RECORD).is_file():
         raise InputError(key, f"{path} is not empty and was not written by workbench (no {RUN_RECORD}); "
-                              "--force replaces only run folders: remove it yourself or choose another --out")
+                              f"--force replaces only run folders: remove it yourself or choose another {key}")
     for e in entries:
         if e.is_symlink() or not e.is_file():
             raise InputError(key, f"{path} holds {e.name!r}, which is not a file a run wrote; "
-                                  "--force will not delete it: remove it yourself or choose another --out")
+                                  f"--force will not delete it: remove it yourself or choose another {key}")
 
 
 class OutputFolder:
@@ -182,10 +182,11 @@ class OutputFolder:
     def __init__(self, path: str | os.PathLike | None = None, *, force: bool = False, keep: bool = False,
                  key: str = "--out", default: tuple[str | os.PathLike, str] | None = None,
                  record: dict | None = None, require_record: bool = True,
-                 hint: str = "pass --force to replace it or choose another --out"):
+                 hint: str | None = None):
         import fcntl
 
         self.key = key
+        hint = hint or f"pass --force to replace it or choose another {key}"
         self.force = force
         self.record = record if record is not None else run_record()
         self.require_record = require_record

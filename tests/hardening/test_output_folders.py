@@ -164,3 +164,19 @@ def test_best_effort_run_says_so(tmp_path, capsys):
     assert code == 0 and s["best_effort_steps"] > 0
     assert "warning" in err and "best effort" in err and len(err.strip().splitlines()) == 1
     assert s["status"] in ("completed_best_effort", "completed")  # the engine's distinct status (issue 7)
+
+
+@pytest.mark.slow
+def test_identify_report_follows_the_rules(tmp_path, capsys):
+    """identify --report: checked before fitting, never into a non-empty folder without --force."""
+    data = Path(__file__).resolve().parents[2] / "data" / "identification" / "servo_ic3.csv"
+    rep = tmp_path / "report"
+    rep.mkdir()
+    (rep / "notes.txt").write_text("mine")
+    line = one_line(main(["identify", str(data), "--method", "equation-error", "--report", str(rep)]), capsys)
+    assert "--report" in line and (rep / "notes.txt").read_text() == "mine"
+    new = tmp_path / "new"
+    assert main(["identify", str(data), "--method", "equation-error", "--report", str(new)]) == 0
+    assert (new / "report.md").exists() and (new / RUN_RECORD).exists()
+    assert main(["identify", str(data), "--method", "equation-error", "--report", str(new), "--force"]) == 0
+    assert not leftovers(tmp_path)

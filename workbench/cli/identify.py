@@ -108,7 +108,7 @@ def run(args) -> int:
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
                          " and --axle-length, or --geometry FILE.toml")
     held_out = load_data(args.validate, data.model) if args.validate else None
-    report = output_folder(args, args.report) if args.report else None  # checked before fitting
+    report = output_folder(args, args.report, key="--report") if args.report else None  # checked before fitting
     for w in data.warnings + (held_out.warnings if held_out else ()):
         print(f"workbench identify: warning: {w}", file=sys.stderr)
     result = identify(data, args.method, geometry, fix, bounds, initial, args.epsilon, args.shooting,
