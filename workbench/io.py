@@ -183,8 +183,6 @@ class OutputFolder:
                  key: str = "--out", default: tuple[str | os.PathLike, str] | None = None,
                  record: dict | None = None, require_record: bool = True,
                  hint: str | None = None):
-        import fcntl
-
         self.key = key
         hint = hint or f"pass --force to replace it or choose another {key}"
         self.force = force
@@ -209,11 +207,7 @@ class OutputFolder:
                 self._mkdir(path)
         self.path = path
         try:
-            self._fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-            try:
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise InputError(key, f"{path} is locked: {_LOCK_HINT}") from None
+            self._lock()
             self.nonempty = any(True for _ in path.iterdir())
             if self.nonempty and not keep:
                 if not force:
@@ -234,10 +228,30 @@ class OutputFolder:
             raise InputError(self.key, f"cannot create {path} ({exc.strerror or type(exc).__name__})") from None
         self._reserved = True
 
+    def _mkdir_parent(self, parent: Path) -> None:
+        try:
+            parent.mkdir()
+        except FileExistsError:
+            return
+        except OSError as exc:
+            raise InputError(self.key, f"cannot create {parent} ({exc.strerror or type(exc).__name__})") from None
+        self._created.append(parent)
+
+    def _lock(self) -> None:
+        import fcntl
+
+        self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(self.key, f"{self.path} is locked: {_LOCK_HINT}") from None
+
     def _unique(self, parent: Path, stem: str) -> Path:
         import time
 
-        self._created = _created_parents(parent / "x", self.key)
+        self._created = _created_parents(parent / stem, self.key)  # parent and its missing ancestors
+        if not parent.is_dir():
+            self._mkdir_parent(parent)
         base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
         for k in range(1, 1000):
             cand = parent / (base if k == 1 else f"{base}-{k}")
@@ -300,6 +314,9 @@ class OutputFolder:
                 if fresh is not None:
                     shutil.rmtree(fresh, ignore_errors=True)
             self.nonempty = False
+            os.close(self._fd)  # the lock was on the old folder: lock the new one
+            self._fd = None
+            self._lock()
         previous = None
         if (self.path / RUN_RECORD).is_file():
             with contextlib.suppress(OSError, ValueError):
