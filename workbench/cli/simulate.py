@@ -103,26 +103,30 @@ def run(args) -> int:
 
 
 def _run_kind(args, kind: str) -> int:
-    """``simulate`` for a model kind other than the energetic swarm (see :mod:`workbench.systems`)."""
+    """``simulate`` for a model kind other than the energetic swarm (see :mod:`workbench.systems`),
+    with the same output-folder rules, progress and provenance."""
+    import tomli_w
+
     from workbench.config.scenario import parse_set_options, read_scenario
     from workbench.config.settings import Compile
-    from workbench.io import staged_directory
+    from workbench.io import atomic_write_text
     from workbench.systems import kind_module
 
     module = kind_module(kind)
     raw, name = read_scenario(args.scenario, parse_set_options(args.overrides))
     settings = module.load(raw, name)
-    out = args.out or Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    result = module.simulate(settings, compile=Compile.JIT if args.jit else None,
-                             progress=Progress(f"simulate {name}", enabled=not args.quiet))
-    with staged_directory(out) as stage:
-        result.write(stage)
-        if not args.no_plots:
-            import importlib
+    with output_folder(args, args.out, default=("runs", name)) as out:
+        with progress(args, 1.0, f"simulate {name}", unit="s") as bar:  # the run sets the total
+            result = module.simulate(settings, compile=Compile.JIT if args.jit else None, progress=bar)
+        with out.staged() as stage:
+            result.write(stage)
+            atomic_write_text(stage / "scenario.toml", tomli_w.dumps(raw))
+            if not args.no_plots:
+                import importlib
 
-            plots = importlib.import_module("workbench.plots." + module.__name__.rsplit(".", 1)[-1])
-            plots.figures(result, stage)
+                plots = importlib.import_module("workbench.plots." + module.__name__.rsplit(".", 1)[-1])
+                plots.figures(result, stage)
     summary = result.summary()
-    summary["out"] = str(out)
+    summary["out"] = str(out.path)
     print(json.dumps(summary, indent=2))
     return 0 if result.completed else 1

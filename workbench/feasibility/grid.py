@@ -6,6 +6,7 @@ Folder layout (``DIR``)::
     feasibility.csv    one row per finished point, appended and flushed as each one finishes
     fit.json           planes (150) fitted to the grid's points, written at the end
 
+    scenario.toml      the resolved scenario (overrides applied)
     run.json           the command line of the run (and of the runs it resumed)
 
 DIR follows the output-folder rules of every verb (:class:`workbench.io.OutputFolder`): it is
@@ -31,10 +32,12 @@ from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointResult, compute_point
 from workbench.feasibility.settings import FeasibilitySettings
 from workbench.feasibility.store import FILENAME, ResultLog, point_key, read_results
-from workbench.io import OutputFolder, atomic_write_json
+from workbench.io import OutputFolder, atomic_write_json, atomic_write_text
 from workbench.progress import Progress
 
 SETTINGS_FILE = "settings.json"
+#: the resolved scenario of the map (T_des, J_des and the bound are set per point)
+SCENARIO_FILE = "scenario.toml"
 FIT_FILE = "fit.json"
 RESUME_HINT = "pass --resume to continue it or --force to replace it"
 #: the most grid points a map may have (each is a bisection of closed-loop runs)
@@ -107,6 +110,13 @@ def check_grid_size(T_values, J_values, settings: FeasibilitySettings | None = N
 _STEP_SECONDS = 1e-4
 
 
+def _scenario_toml(settings: FeasibilitySettings) -> str:
+    import tomli_w
+
+    return ("# The scenario of this map; each point sets targets.T_des, targets.J_des and the bound of (146).\n"
+            + tomli_w.dumps(settings.scenario_raw))
+
+
 def grid_points(T_values, J_values) -> list[tuple[float, float]]:
     """Grid order: T outer, J inner."""
     return [(float(T), float(J)) for T in T_values for J in J_values]
@@ -172,6 +182,7 @@ def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, sch
     pool = stack.enter_context(grid_executor(workers, scheduler)) if todo else None
     folder.open_in_place()
     atomic_write_json(out / SETTINGS_FILE, settings.identity())
+    atomic_write_text(out / SCENARIO_FILE, _scenario_toml(settings))
     bar = stack.enter_context(Progress(len(points), "feasibility", unit=" points", initial=len(skipped),
                                        enabled=progress))
     if todo:
