@@ -33,6 +33,7 @@ import pandas as pd
 
 from workbench.config.scenario import load_scenario
 from workbench.control.virtual import parameter_vector
+from workbench.diagnostics import pairwise_distances
 from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
 from workbench.models.interaction import FAMILIES
 from workbench.models.swarm import SwarmModel
@@ -106,6 +107,7 @@ def _case_row(name, fig, T_des, J_des, sc, r):
             "centre_rms_error": ss["centre_rms_error"], "rho_mean": float(r.rho[w].mean()),
             "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"],
             "min_distance": safety["min_distance"], "t_min_distance": safety["t_min_distance"],
+            "min_distance_median_ss": float(np.median(pairwise_distances(r.x[w]).min(axis=1))),
             "pairs_below": len(safety["pairs_below"]), "safety_threshold": safety["threshold"],
             "status": str(getattr(r.status, "value", r.status))}
 
@@ -181,7 +183,8 @@ def _heterogeneous(out: Path, t_final):
         print(f"[{name}] T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
               f"({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
     hetero = pd.DataFrame(rows)[["case", "scenario", "dt", "T_rms_rel_error", "J_rms_rel_error", "centre_rms_error",
-                                 "u_inf_max", "min_distance", "t_min_distance", "pairs_below", "status"]]
+                                 "u_inf_max", "min_distance", "t_min_distance", "pairs_below",
+                                 "min_distance_median_ss", "status"]]
     atomic_write_csv(out / "disturbance_rejection.csv", hetero)
     sampling = []
     for case in ("base", "heterogeneous"):
@@ -237,12 +240,13 @@ def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, c
     fmt = table.drop(columns=["safety_threshold"]).copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
         fmt[c] = fmt[c].map(_pct)
-    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max", "min_distance", "t_min_distance"):
+    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max", "min_distance", "t_min_distance",
+              "min_distance_median_ss"):
         fmt[c] = fmt[c].map(lambda v: f"{v:.3f}")
     hf = hetero.copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
         hf[c] = hf[c].map(_pct)
-    for c in ("centre_rms_error", "u_inf_max", "min_distance", "t_min_distance"):
+    for c in ("centre_rms_error", "u_inf_max", "min_distance", "t_min_distance", "min_distance_median_ss"):
         hf[c] = hf[c].map(lambda v: f"{v:.3f}")
     hf["dt"] = hf["dt"].map(lambda v: f"{v:g}")
     sf = sampling.copy()
@@ -269,7 +273,8 @@ def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, c
         "", "Steady-state window: the second half of the run. Errors are rms(y − y_des)/rms(y_des); "
         "ρ is the swarm size (100). Safety: `min_distance` is the closest approach of two members over the run "
         f"(at the output rows, every 0.01 s), at `t_min_distance`; `pairs_below` counts the pairs that came closer "
-        f"than {threshold:g}, half the balance distance B/A = {2 * threshold:g} of (93)-(94).", "",
+        f"than {threshold:g}, half the balance distance B/A = {2 * threshold:g} of (93)-(94); "
+        "`min_distance_median_ss` is the median over the steady window of the closest pair's distance.", "",
         fmt.to_markdown(index=False) if _has_tabulate() else _markdown_table(fmt), "",
         "Data: `steady_state.csv`; each case's time series is `<case>_swarm.csv`.", "",
         "Nothing in the three controllers bounds the distance between two members: the repulsion (94) only makes "
@@ -308,7 +313,11 @@ def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, c
         "![temperature](heterogeneous_temperature.png)", "", "![potential](heterogeneous_potential.png)", "",
         f"Against the heterogeneous disturbance the steady-state T and J errors are {_pct(het_T)} and "
         f"{_pct(het_J)} RMS (target: within 2 %), against {_pct(base_T)} and "
-        f"{_pct(het.loc['base', 'J_rms_rel_error'])} in the base case.", "",
+        f"{_pct(het.loc['base', 'J_rms_rel_error'])} in the base case. Safety: the closest pair is typically "
+        f"{het.loc['heterogeneous', 'min_distance_median_ss']:.2f} apart in the steady window (median), but members "
+        f"pass within {het.loc['heterogeneous', 'min_distance']:.3g} of each other at "
+        f"t = {het.loc['heterogeneous', 't_min_distance']:.3g} s and {int(het.loc['heterogeneous', 'pairs_below'])} "
+        "pairs come closer than the threshold: regulating T and J does not keep the members apart.", "",
         "**Which part is sampling error** (`sampling_error.csv`). The controller is sampled and held over dt, so "
         "part of each error shrinks with dt. If e(dt) = e0 + c·dt, then c·dt = 2(e(dt) − e(dt/2)): "
         "`sampling_share` is that part of e(dt).", "",
