@@ -225,7 +225,7 @@ def _open_loop_figure(t, Ts, Js, path):
             ax.plot(t, y, st, lw=1, label=lab)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    axes[0].set_title("Controller off (u^ext = 0): what the disturbance does to T and J")
+    axes[0].set_title("Controller off (u^ext = 0): T and J under each disturbance")
     axes[0].legend(fontsize=7)
     axes[1].set_xlabel("t [s]")
     save_figure(fig, path)
