@@ -202,6 +202,8 @@ class OutputFolder:
                 raise InputError(key, f"{path} is a dangling symbolic link")
             if path.exists() and not path.is_dir():
                 raise InputError(key, f"{path} exists and is not a folder")
+            if path.is_symlink():  # a link to a folder: the results go into the folder it names
+                path = path.resolve()
             self._created = _created_parents(path, key)
             if not path.exists():
                 self._mkdir(path)
