@@ -205,8 +205,7 @@ class OutputFolder:
             if path.is_symlink():  # a link to a folder: the results go into the folder it names
                 path = path.resolve()
             self._created = _created_parents(path, key)
-            if not path.exists():
-                self._mkdir(path)
+            self._reserved = self._new_dir(path)
         self.path = path
         try:
             self._lock()
@@ -220,24 +219,16 @@ class OutputFolder:
             self.close()
             raise
 
-    def _mkdir(self, path: Path) -> None:
+    def _new_dir(self, path: Path) -> bool:
+        """Create ``path``; False if it exists already (InputError if it cannot be created)."""
         try:
             path.mkdir()
         except FileExistsError:
-            return
+            return False
         except OSError as exc:
             self.close()
             raise InputError(self.key, f"cannot create {path} ({exc.strerror or type(exc).__name__})") from None
-        self._reserved = True
-
-    def _mkdir_parent(self, parent: Path) -> None:
-        try:
-            parent.mkdir()
-        except FileExistsError:
-            return
-        except OSError as exc:
-            raise InputError(self.key, f"cannot create {parent} ({exc.strerror or type(exc).__name__})") from None
-        self._created.append(parent)
+        return True
 
     def _lock(self) -> None:
         import fcntl
@@ -252,20 +243,12 @@ class OutputFolder:
         import time
 
         self._created = _created_parents(parent / stem, self.key)  # parent and its missing ancestors
-        if not parent.is_dir():
-            self._mkdir_parent(parent)
         base = f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
         for k in range(1, 1000):
             cand = parent / (base if k == 1 else f"{base}-{k}")
-            try:
-                cand.mkdir()
-            except FileExistsError:
-                continue
-            except OSError as exc:
-                self.close()
-                raise InputError(self.key, f"cannot create {cand} ({exc.strerror or type(exc).__name__})") from None
-            self._reserved = True
-            return cand
+            if self._new_dir(cand):  # mkdir is the atomic reservation of the name
+                self._reserved = True
+                return cand
         raise InputError(self.key, f"no free name {base}-N in {parent}")  # pragma: no cover
 
     def _probe(self) -> None:
