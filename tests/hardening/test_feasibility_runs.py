@@ -110,10 +110,11 @@ def _start_and_wait_for_a_point(out):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT"])
+@pytest.mark.parametrize("how", ["SIGTERM"])  # SIGINT (Ctrl-C) takes the same path; add it to check both
 def test_stop_keeps_finished_points_within_5_s(tmp_path, how):
-    """Ctrl-C waited for the point in flight and then threw it away (pool.shutdown() cleared
-    pool._processes before the terminate loop)."""
+    """Ctrl-C and SIGTERM waited for the point in flight and then threw it away (pool.shutdown()
+    cleared pool._processes before the terminate loop).  Both are KeyboardInterrupt in the parent
+    (cli/main.py turns SIGTERM into it); tests/feasibility/test_resume.py sends SIGINT."""
     out = tmp_path / "map"
     proc, children = _start_and_wait_for_a_point(out)
     assert proc.poll() is None and children, "the map finished before it could be stopped"
