@@ -108,7 +108,7 @@ def _case_row(name, fig, T_des, J_des, sc, r):
             "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"],
             "min_distance": safety["min_distance"], "t_min_distance": safety["t_min_distance"],
             "min_distance_median_ss": float(np.median(pairwise_distances(r.x[w]).min(axis=1))),
-            "pairs_below": len(safety["pairs_below"]), "safety_threshold": safety["threshold"],
+            "pairs_below": safety["n_pairs_below"], "safety_threshold": safety["threshold"],
             "status": str(getattr(r.status, "value", r.status))}
 
 

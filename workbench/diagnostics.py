@@ -41,11 +41,15 @@ class SafetyReport:
     threshold: float | None
     pairs_below: tuple[ClosePair, ...]
 
+    #: pairs listed in ``summary.json`` (closest first); ``n_pairs_below`` counts them all
+    LISTED = 20
+
     def to_dict(self) -> dict:
-        """The ``"safety"`` entry of ``summary.json``."""
+        """The ``"safety"`` entry of ``summary.json`` (at most :attr:`LISTED` pairs listed)."""
         return {"min_distance": self.min_distance, "t_min_distance": self.t_min_distance,
                 "agents": list(self.agents), "threshold": self.threshold,
-                "pairs_below": [p.to_dict() for p in self.pairs_below]}
+                "n_pairs_below": len(self.pairs_below),
+                "pairs_below": [p.to_dict() for p in self.pairs_below[: self.LISTED]]}
 
 
 def pairwise_distances(x: np.ndarray) -> np.ndarray:
@@ -56,7 +60,11 @@ def pairwise_distances(x: np.ndarray) -> np.ndarray:
         return np.linalg.norm(x[:, i, :] - x[:, j, :], axis=-1)
 
 
-def safety_report(t, x, threshold: float | None = None, chunk_rows: int = 4096) -> SafetyReport:
+#: pair distances held in memory at once (rows × pairs)
+_BLOCK = 2_000_000
+
+
+def safety_report(t, x, threshold: float | None = None, chunk_rows: int | None = None) -> SafetyReport:
     """Safety diagnostics of positions ``x`` (K, M, n) at times ``t`` (K,).
 
     Parameters
@@ -65,8 +73,8 @@ def safety_report(t, x, threshold: float | None = None, chunk_rows: int = 4096) 
     x : array (K, M, n)
     threshold : float, optional
         Pairs whose distance ever falls below it are listed (closest first).
-    chunk_rows : int
-        Rows per block (memory stays O(chunk_rows · M²)).
+    chunk_rows : int, optional
+        Rows per block; by default as many as keep about 2e6 pair distances in memory.
     """
     t = np.asarray(t, float)
     x = np.asarray(x, float)
@@ -74,6 +82,7 @@ def safety_report(t, x, threshold: float | None = None, chunk_rows: int = 4096) 
     if K == 0 or M < 2:
         raise ValueError("need at least one row of at least two members")
     iu, ju = np.triu_indices(M, k=1)
+    chunk_rows = chunk_rows or max(1, _BLOCK // iu.size)
     best = np.full(iu.size, np.inf)
     best_t = np.full(iu.size, np.nan)
     for start in range(0, K, chunk_rows):
