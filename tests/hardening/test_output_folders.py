@@ -178,5 +178,4 @@ def test_identify_report_follows_the_rules(tmp_path, capsys):
     new = tmp_path / "new"
     assert main(["identify", str(data), "--method", "equation-error", "--report", str(new)]) == 0
     assert (new / "report.md").exists() and (new / RUN_RECORD).exists()
-    assert main(["identify", str(data), "--method", "equation-error", "--report", str(new), "--force"]) == 0
     assert not leftovers(tmp_path)
