@@ -301,3 +301,14 @@ def _num(x: float) -> str:
 def _short(value, width: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= width else text[: width - 5] + "...'"
+
+
+def parse_expression(text, variables: dict, key: str = "expression"):
+    """A scalar CasADi expression of caller-given variables, parsed safely (never ``eval``).
+
+    ``variables`` maps each allowed name to its symbol, e.g. ``{"y1": y[0], "y2": y[1]}`` for a
+    foraging profile σ(y) (35).  The same parser as :class:`Expression` (whitelist, constants
+    folded with checks, depth bound); a number is accepted too.  Errors are :class:`InputError`
+    naming ``key``.
+    """
+    return Expression.of(text, key, tuple(variables)).symbolic(**variables)
