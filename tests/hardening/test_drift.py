@@ -79,3 +79,25 @@ def test_progress_on_a_terminal_uses_tqdm():
         bar.advance(note="T=5 J=5 u_sat_min=13.00")
     text = out.getvalue()
     assert "1/4 points" in text and "T=5 J=5" in text and "nan" not in text
+
+
+def test_python_3_10_reads_toml_through_tomli(monkeypatch):
+    """On Python 3.10 there is no tomllib: workbench._toml falls back to tomli (declared in
+    pyproject.toml for python_version < 3.11).  Simulated by hiding tomllib."""
+    import importlib
+    import sys
+
+    import pytest
+
+    pytest.importorskip("tomli")
+    import workbench._toml as compat
+
+    monkeypatch.setitem(sys.modules, "tomllib", None)  # "import tomllib" now fails as on 3.10
+    try:
+        importlib.reload(compat)
+        assert compat.tomllib.__name__ == "tomli"
+        assert compat.tomllib.loads("a = 1") == {"a": 1}
+    finally:
+        monkeypatch.undo()
+        importlib.reload(compat)
+    assert compat.tomllib.__name__ == "tomllib"
