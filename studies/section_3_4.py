@@ -46,14 +46,19 @@ CASES = [("base", 5.0, 5.0, "Figs. 1-5"),
          ("J10", 5.0, 10.0, "Fig. 9"), ("J20", 5.0, 20.0, "Fig. 10"), ("J40", 5.0, 40.0, "Fig. 11")]
 
 
-def run_case(name, T_des, J_des, t_final, scenario="thesis-3.4", dt=None):
+def case_scenario(T_des, J_des, t_final, scenario="thesis-3.4", dt=None):
+    """The scenario of one case: ``scenario`` with the targets (and horizon, dt) set."""
     over = {"targets.T_des": T_des, "targets.J_des": J_des}
     if t_final is not None:
         over["simulation.t_final"] = t_final
     if dt is not None:
         over["simulation.dt"] = dt
-    sc = load_scenario(scenario, over)
-    return sc, ClosedLoop(sc).run()
+    return load_scenario(scenario, over)
+
+
+def run_case(name, T_des, J_des, t_final, scenario="thesis-3.4", dt=None):
+    """One case's closed-loop run (a :class:`~workbench.results.SimulationResult`)."""
+    return ClosedLoop(case_scenario(T_des, J_des, t_final, scenario, dt)).run()
 
 
 def open_loop(scenario, disturbance: str = "scenario"):
@@ -122,7 +127,8 @@ def main(argv=None) -> int:
     with staged_directory(args.out) as out:
         for k, (name, T_des, J_des, fig) in enumerate(CASES, 1):
             start = time.perf_counter()
-            sc, r = run_case(name, T_des, J_des, t_final)
+            sc = case_scenario(T_des, J_des, t_final)
+            r = ClosedLoop(sc).run()
             rows.append(_case_row(name, fig, T_des, J_des, sc, r))
             atomic_write_csv(out / f"{name}_swarm.csv", r.swarm_frame())
             figs.trajectories(r, out / f"{name}_trajectories.png",
@@ -171,7 +177,8 @@ def _heterogeneous(out: Path, t_final):
     rows, result = [], None
     for name, scenario, dt in HETERO:
         start = time.perf_counter()
-        s2, r = run_case(name, 5.0, 5.0, t_final, scenario=scenario, dt=dt)
+        s2 = case_scenario(5.0, 5.0, t_final, scenario=scenario, dt=dt)
+        r = ClosedLoop(s2).run()
         row = _case_row(name, "", 5.0, 5.0, s2, r)
         row.update(scenario=scenario, dt=dt)
         rows.append(row)
