@@ -76,12 +76,29 @@ def test_a_locked_folder_is_refused(tmp_path):
 
 def test_bad_scheduler_is_one_line_without_hang_or_traceback(tmp_path):
     """A bad --scheduler gave a good message, then a 10 s hang and a Client.__del__ traceback."""
-    start = time.monotonic()
     rc, out, err = run_workbench("feasibility", "--grid", "--T", "5", "--J", "5", "--out", str(tmp_path / "o"),
                                  "--scheduler", "foo://bar", timeout=60)
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
-    assert "--scheduler" in err and time.monotonic() - start < 8
+    assert "--scheduler" in err and "__del__" not in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("address", ["foo://bar", "garbage", "tcp://host", "tcp://host:99999", "tcp://:8786"])
+def test_malformed_address_never_reaches_the_client(monkeypatch, address):
+    """The hang and the traceback came from a Client that failed inside its constructor: a
+    malformed address is refused before any Client exists (checked on the mechanism)."""
+    import distributed
+
+    from workbench.feasibility import executors
+
+    def no_client(*a, **k):
+        raise AssertionError("Client constructed for a malformed address")
+
+    monkeypatch.setattr(distributed, "Client", no_client)
+    with pytest.raises(InputError) as exc:
+        with executors.dask_executor(address):
+            pass
+    assert exc.value.key == "--scheduler" and "bad address" in exc.value.message
 
 
 def _rows(path):
