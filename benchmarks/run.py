@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 QUICK = {"bench_simulate.py": ["--quick"], "bench_feasibility.py": ["--quick"],
-         "bench_identify.py": [], "bench_allocation.py": ["--quick"]}
+         "bench_identify.py": [], "bench_allocation.py": ["--quick"],
+         "bench_wmr.py": ["--t-final", "2", "--repeats", "1"]}
 
 
 def main() -> int:
