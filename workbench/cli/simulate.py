@@ -68,6 +68,7 @@ def _status(result) -> str:
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
     from workbench.config.settings import Compile
+    from workbench.errors import InputError
     from workbench.simulation import ClosedLoop
 
     overrides = _overrides(args)
@@ -81,6 +82,10 @@ def run(args) -> int:
         base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
     scenario = load_scenario(args.scenario, overrides)
+    ignored = scenario.allocation.unapplied_bound
+    if ignored is not None:
+        raise InputError(f"allocation.{ignored}", "the pseudo-inverse (145) applies no bound: allocation.method = "
+                                                  "pinv contradicts it (use saturated (146), or drop the bound)")
     with output_folder(args, args.out, default=("runs", scenario.name)) as out:
         loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:

@@ -129,6 +129,17 @@ class AllocationSettings:
     def strategy(self) -> AllocationStrategy:
         return AllocationStrategy.of(self.method, self.solver)
 
+    @property
+    def unapplied_bound(self) -> str | None:
+        """The bound key that (145) would ignore (``u_max`` or ``u_max_transient`` set with the
+        pseudo-inverse), else None.  Library callers may keep a bound beside (145) (e.g. to check
+        that u stayed inside it); the CLI refuses it as a contradiction."""
+        if self.method is AllocationMethod.PSEUDO_INVERSE:
+            for k, v in (("u_max", self.u_max), ("u_max_transient", self.u_max_transient)):
+                if v is not None and math.isfinite(v):
+                    return k
+        return None
+
     def bound_at(self, t: float) -> float:
         if self.u_max_transient is not None and t < self.transient_end:
             return self.u_max_transient
@@ -603,11 +614,6 @@ def _allocation(r: dict, M: int, sim: SimulationSettings) -> AllocationSettings:
         raise InputError("allocation.t_transient", "has no effect without allocation.u_max_transient")
     if t_tr is not None and t_tr > sim.t_final:
         raise InputError("allocation.t_transient", f"{t_tr:g} is after t_final = {sim.t_final:g}")
-    if method is AllocationMethod.PSEUDO_INVERSE:
-        for k, v in (("u_max", u_max), ("u_max_transient", u_tr)):
-            if v is not None and math.isfinite(v):
-                raise InputError(f"allocation.{k}", "the pseudo-inverse (145) applies no bound; "
-                                                    "use allocation.method = saturated (146) for a bound")
     w = r.get("weights", 1.0)
     if isinstance(w, bool):
         raise InputError("allocation.weights", f"expected a number, a list or a matrix, got {w!r}")
