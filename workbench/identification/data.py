@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 import io
 import math
-import tomllib
+from workbench._toml import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
