@@ -3,8 +3,8 @@
 Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--jit]
 
 Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
-at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp,
-workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
+at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp, the LP of
+workbench.allocation.linf; for M = 6000 by bisection on DAQP's feasibility) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
 residual of the dual solver's answer.
@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from machine import describe  # noqa: E402
 
-from tests.allocation.test_dual import instance, kkt_residual  # noqa: E402
+from tests.allocation.test_dual import instance, kkt_residual, swarm_B  # noqa: E402
 from workbench.allocation import allocate  # noqa: E402
 
 
@@ -65,6 +65,26 @@ def osqp_solve(B, nu, U):
     return run
 
 
+def large_instance(seed, M, frac=0.5):
+    """As tests.allocation.test_dual.instance, but u_lp by bisection on DAQP's feasibility (to
+    1e-4 relative): HiGHS takes minutes on the u_lp LP at N = 12 000."""
+    import daqp
+
+    rng = np.random.default_rng(seed)
+    B = swarm_B(rng, M)
+    nu = rng.normal(size=4) * np.array([5.0, 5.0, 20.0, 20.0])
+    hi = float(np.abs(B.T @ np.linalg.solve(B @ B.T, nu)).max())
+    N = B.shape[1]
+    sense = np.r_[np.zeros(N), np.full(4, 5)].astype(np.int32)
+    lo_u, hi_u = 0.0, hi
+    while hi_u - lo_u > 1e-4 * hi:
+        mid = 0.5 * (lo_u + hi_u)
+        x, _, flag, _ = daqp.solve(np.eye(N), np.zeros(N), B, np.r_[np.full(N, mid), nu], np.r_[np.full(N, -mid), nu], sense)
+        feasible = flag == 1 and np.linalg.norm(B @ np.asarray(x) - nu) <= 1e-8 * max(1.0, np.linalg.norm(nu))
+        lo_u, hi_u = (lo_u, mid) if feasible else (mid, hi_u)
+    return B, nu, hi_u + frac * (hi - hi_u), hi_u
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="M = 6, 60 only, 5 repeats")
@@ -79,7 +99,7 @@ def main(argv=None) -> int:
            f"{'x qpOASES':>9s} {'x DAQP':>7s} {'x OSQP':>7s} {'max|du|':>9s} {'KKT':>8s} {'its':>4s}"
     print(head)
     for M in sizes:
-        B, nu, U, _ = instance(2026 + M, M=M)
+        B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
         N = B.shape[1]
         r = allocate(B, nu, -U, U, jit=args.jit)
         t_dual = median_time(lambda: allocate(B, nu, -U, U, jit=args.jit), repeats)
@@ -89,11 +109,11 @@ def main(argv=None) -> int:
             u_ref = q.u
             t_qp = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), repeats if M < 600 else 3)
         d = daqp_solve(B, nu, U)
-        t_daqp = median_time(d, repeats) if M <= 6000 else float("nan")
+        t_daqp = median_time(d, repeats if M < 600 else 3)
         if M > 600:
             u_ref = np.asarray(d()[0])
         o = osqp_solve(B, nu, U)
-        t_osqp = median_time(o, max(3, repeats // 3))
+        t_osqp = median_time(o, repeats if M < 600 else 5)
         kkt = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
         du = float(np.abs(r.u - u_ref).max())
         print(f"{M:5d} {N:6d} {t_dual * 1e6:10.1f} {t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} "

@@ -10,12 +10,12 @@ both; the lexicographic best effort by BVLS's p* = B u_bvls followed by qpOASES 
 import casadi as ca
 import numpy as np
 import pytest
-from scipy.optimize import lsq_linear
+import scipy.sparse as sp
+from scipy.optimize import linprog, lsq_linear
 
 from tests.core import reference as ref
 from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, SaturatedAllocator, allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
-from workbench.allocation.linf import u_lp
 from workbench.config.settings import QPSolver
 from workbench.errors import InputError
 
@@ -27,12 +27,25 @@ def swarm_B(rng, M, n=2):
     return np.vstack([ref.B_c(p, n), ref.B_T(v, p)[None], ref.B_J(x, p)[None]])
 
 
+def least_linf(B, nu):
+    """u_lp = min ‖u‖∞ s.t. Bu = ν, the primal LP of workbench.allocation.linf assembled sparse
+    (that module builds it densely: too large at N = 12 000); HiGHS."""
+    k, N = B.shape
+    eye, one = sp.eye(N, format="csr"), sp.csr_matrix(np.ones((N, 1)))
+    A_ub = sp.vstack([sp.hstack([eye, -one]), sp.hstack([-eye, -one])]).tocsr()
+    A_eq = sp.hstack([sp.csr_matrix(B), sp.csr_matrix((k, 1))]).tocsr()
+    res = linprog(np.r_[np.zeros(N), 1.0], A_ub=A_ub, b_ub=np.zeros(2 * N), A_eq=A_eq, b_eq=nu,
+                  bounds=[(None, None)] * N + [(0, None)], method="highs")
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
 def instance(seed, M=6, frac=0.5):
     """A swarm-like instance; frac in (0, 1) puts U between u_lp and ‖pinv‖∞ (box active, feasible)."""
     rng = np.random.default_rng(seed)
     B = swarm_B(rng, M)
     nu = rng.normal(size=4) * np.array([5.0, 5.0, 20.0, 20.0])
-    lo, hi = u_lp(B, nu), np.abs(pseudo_inverse(B, nu)).max()
+    lo, hi = least_linf(B, nu), np.abs(B.T @ np.linalg.solve(B @ B.T, nu)).max()  # (145), W = I
     return B, nu, lo + frac * (hi - lo), lo
 
 
@@ -222,3 +235,9 @@ def test_symbolic_in_mapped_expanded_function_equals_numeric_api():
     for j in range(3):
         r = allocate(Bs[j], nus[j], -Us[j], Us[j], options=SMALL)
         np.testing.assert_allclose(np.asarray(out[0])[:, j], r.u, atol=1e-12)
+
+
+def test_least_linf_helper_matches_library_u_lp():
+    from workbench.allocation.linf import u_lp
+    B, nu, _, lo = instance(1)
+    assert lo == pytest.approx(u_lp(B, nu), rel=1e-9)

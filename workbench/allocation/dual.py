@@ -392,6 +392,10 @@ def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 
 
+#: up to this many variables the Newton iteration of :func:`stage_a_function` is expanded to SX
+SX_STEP_THRESHOLD = 200
+
+
 def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: bool = False) -> ca.Function:
     """Stage A of :func:`dual_allocation` (options.best_effort = False) with early exit, for the
     numeric entry point: an MX Function in which every Newton iteration is a Function called
@@ -409,8 +413,13 @@ def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: 
                                               ("lam", ca.Sparsity.dense(k, 1)), ("s", ca.Sparsity.dense(N, 1))]]
     Bq, Btq, tq, loq, upq, wiq, gq, lq, sq = syms
     dq = _Data(Bq, Btq, loq, upq, wiq, 1.0 / wiq, gq, k)
-    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=True)
+    # small N: the iteration expanded to SX (cheap instructions, no early exit inside it);
+    # large N: MX vector operations with the line-search bisection skipped on a full step
+    expand = N <= SX_STEP_THRESHOLD
+    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=not expand)
     step = ca.Function("newton_step", syms, [lam1, s1])
+    if expand:
+        step = step.expand()
     keep = ca.Function("converged", syms, [lq, sq])
     switch = ca.Function.if_else("iteration", keep, step)
     Bt = Bs.T
