@@ -85,15 +85,22 @@ def safe_name(name: str, fallback: str = "run", max_length: int = 80) -> str:
 
 
 def run_record(argv: list[str] | None = None, **extra) -> dict:
-    """The content of ``run.json``: the command line, working folder, versions and time."""
+    """The content of ``run.json``: the command line, working folder, versions and time.
+
+    ``argv``: the arguments of a ``workbench`` verb; without it, the command of this process."""
     import platform
     import shlex
     import time
 
     from workbench import __version__
 
-    args = list(sys.argv[1:] if argv is None else argv)
-    return {"command": shlex.join(["workbench", *args]), "argv": args, "cwd": os.getcwd(),
+    if argv is not None:  # a verb's arguments (cli/main.py passes them)
+        args, command = list(argv), shlex.join(["workbench", *argv])
+    elif Path(sys.argv[0]).name in ("workbench", "__main__.py"):
+        args, command = sys.argv[1:], shlex.join(["workbench", *sys.argv[1:]])
+    else:  # a script, e.g. a study: python studies/section_3_4.py --short
+        args, command = sys.argv[1:], shlex.join(["python", *sys.argv])
+    return {"command": command, "argv": args, "cwd": os.getcwd(),
             "workbench_version": __version__, "python": platform.python_version(),
             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **extra}
 
