@@ -14,9 +14,12 @@ def test_sigterm_keeps_the_results(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "simulate", "--out", str(out), "--no-plots",
                              "--set", "t_final=200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)  # imports, setup, then some seconds of simulated time
+    first = proc.stderr.readline()  # the first progress line: the run has started
+    assert first.startswith("simulate thesis-3.4:"), first
+    time.sleep(1)
     proc.send_signal(signal.SIGTERM)
     stdout, err = proc.communicate(timeout=60)
+    err = first + err
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     s = json.loads((out / "summary.json").read_text())
