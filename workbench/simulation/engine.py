@@ -693,7 +693,9 @@ class Engine:
                 k += n
                 if progress is not None:
                     progress(k, k1)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as exc:  # SIGTERM arrives as KeyboardInterrupt, or inside a
+            if isinstance(exc, SystemError) and not _interrupted(exc):  # CasADi call as a SystemError from it
+                raise
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         return parts.trajectory(self, k0, k, state, status, message, violation)
 
@@ -749,7 +751,9 @@ class Engine:
                     break
                 if progress is not None and (k - k0) % self.options.chunk_steps == 0:
                     progress(k, k1)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as exc:  # SIGTERM arrives as KeyboardInterrupt, or inside a
+            if isinstance(exc, SystemError) and not _interrupted(exc):  # CasADi call as a SystemError from it
+                raise
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         n = len(cols)
         log = StepLog.from_matrix(dt * (k0 + np.arange(n)), np.column_stack(cols) if cols else np.zeros((_NLOG, 0)))
@@ -807,6 +811,16 @@ class _FastCall:
             np.copyto(dst, np.ravel(src, order="F"))
         self._eval()
         return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether an exception was caused by a KeyboardInterrupt (raised inside a C call)."""
+    seen = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def _replace(traj: Trajectory, **kw) -> Trajectory:
