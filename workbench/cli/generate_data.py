@@ -21,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="S")
     parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically; checked first)")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="length of each experiment (s, default 15; a schedule has its own)")
@@ -52,8 +53,15 @@ def run(args) -> int:
     check_output_file(args.out, force=args.force)
     exps = [load_schedule(args.schedule, args.model)] if args.schedule else args.experiment
     duration = 15.0 if args.duration is None else args.duration
-    frame = generate(args.model, exps, overrides, args.noise, args.seed, args.rate, duration,
-                     geometry, args.output, args.noise_theta, args.wrap, args.motor)
+    from workbench.identification.experiments import expand
+    from workbench.progress import Progress
+
+    n_exps = len(list(expand(exps, args.model)))
+    with Progress(total=n_exps, label="generate-data", unit=" experiments", enabled=not args.quiet) as bar:
+        frame = generate(args.model, exps, overrides, args.noise, args.seed, args.rate, duration,
+                         geometry, args.output, args.noise_theta, args.wrap, args.motor,
+                         progress=lambda done, total, note: bar.update_to(done, note=note))
+        bar.update_to(n_exps)
     atomic_write_csv(args.out, frame)
     truth = true_parameters(args.model, overrides, args.motor)
     exps = list(dict.fromkeys(frame["experiment"]))

@@ -54,6 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_force_argument(parser)
     parser.add_argument("--no-per-experiment", action="store_true", help="skip the per-experiment fits")
     parser.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_geometry_arguments(parser)
 
 
@@ -132,7 +133,11 @@ def run(args) -> int:
 
     options = replace(options, geometry=geometry)
     options.parameter_setup(names)
-    result = identify(data, options)
+    from workbench.progress import Progress
+
+    n_fits = 1 + (len(data.experiments) if options.per_experiment and len(data.experiments) > 1 else 0)
+    with Progress(total=n_fits, label="identify", unit=" fits", enabled=not args.quiet) as bar:
+        result = identify(data, options, progress=lambda done, total, note: bar.update_to(done, note=note))
     if result.robust:
         r = result.robust
         print(f"workbench identify: warning: Huber loss down-weighted {r['downweighted_frames']} of {r['frames']} "

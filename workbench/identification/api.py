@@ -86,7 +86,8 @@ def _options(options, overrides) -> IdentifyOptions:
     return replace(opts, **overrides) if overrides else opts
 
 
-def identify(data: Dataset, options: IdentifyOptions | None = None, **overrides) -> IdentificationResult:
+def identify(data: Dataset, options: IdentifyOptions | None = None, progress=None,
+             **overrides) -> IdentificationResult:
     """Identify the servo (157) or WMR (156) parameters from validated data.
 
     Parameters
@@ -95,6 +96,9 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, **overrides)
         From :func:`~workbench.identification.data.load_data`.
     options : IdentifyOptions
         Method, loss, shooting, fixed/bounded/initial parameters, smoothing, geometry (WMR).
+    progress : callable, optional
+        ``progress(done, total, note)`` after the pooled fit and after each per-experiment fit
+        (the CLI's progress bar).
     **overrides
         Fields of :class:`IdentifyOptions` replacing those of ``options`` (convenience:
         ``identify(data, method="thesis")``).
@@ -114,6 +118,9 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, **overrides)
     except np.linalg.LinAlgError as exc:
         raise InputError(data.source or "data", f"the fit failed numerically ({exc}); if some frames are "
                          f"mis-detected, try --loss huber") from None
+    n_fits = 1 + (len(data.experiments) if opts.per_experiment and len(data.experiments) > 1 else 0)
+    if progress is not None:
+        progress(1, n_fits, "pooled fit")
     p = core.p
     se_all = np.zeros(len(names))
     se_free = np.sqrt(np.abs(np.diag(core.cov)))
@@ -141,8 +148,10 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, **overrides)
         sub = replace(opts, initial=start if opts.method == Method.OUTPUT_ERROR else {},
                       shooting=Shooting.SINGLE, interval=None, per_experiment=False, eps_start=opts.eps,
                       max_iter=min(opts.max_iter, PER_EXPERIMENT_MAX_ITER))
-        for e in data.experiments:
+        for j, e in enumerate(data.experiments):
             per[e.name] = identify(data.subset([e.name]), sub)
+            if progress is not None:
+                progress(2 + j, n_fits, f"experiment {e.name}")
         for n in names:
             v = np.array([r.parameters[n].value for r in per.values()])
             averaged[n] = {"value": float(v.mean()), "min": float(v.min()), "max": float(v.max()),

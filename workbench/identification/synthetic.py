@@ -35,7 +35,7 @@ def true_parameters(model: str, overrides: dict | None = None, motor: str = "rig
 def generate(model: str, experiments, parameters: dict | None = None, noise: float = 0.01,
              seed: int = 0, rate: float = 25.0, duration: float = 15.0, geometry: Geometry | None = None,
              output: str = "angle", noise_theta: float | None = None, wrap: bool = False,
-             motor: str = "right", h: float = 5e-4, eps: float = 1e-3) -> pd.DataFrame:
+             motor: str = "right", h: float = 5e-4, eps: float = 1e-3, progress=None) -> pd.DataFrame:
     """Simulate experiments and return a data frame in the identification CSV format.
 
     Parameters
@@ -57,6 +57,8 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
         Servo measurement.
     wrap : bool
         Wrap angles to (-pi, pi] as a camera would report them.
+    progress : callable, optional
+        ``progress(done, total, note)`` after each experiment (the CLI's progress bar).
     """
     if model not in SPECS:
         raise InputError("model", f"unknown model {model!r}; expected servo or wmr")
@@ -87,7 +89,10 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
     frames = []
     sig_th = noise if noise_theta is None else noise_theta
     n0 = n
-    for e in expand(experiments, model):
+    expanded = list(expand(experiments, model))
+    for j, e in enumerate(expanded):
+        if progress is not None and j:
+            progress(j, len(expanded), f"experiment {j}")
         n = int(round(e.duration * rate)) + 1 if isinstance(e, Schedule) else n0
         if n < 10:
             raise InputError("--schedule", f"{e.duration:g} s at {rate:g} Hz gives {n} samples; at least 10 are needed")
