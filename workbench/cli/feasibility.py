@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.feasibility.settings import DEFAULT_SCENARIO, DEFAULT_SPEC, DEFAULT_TOLERANCE, DEFAULT_U_UPPER
+from workbench.feasibility.settings import (DEFAULT_RESOLUTION, DEFAULT_SCAN_TOLERANCE, DEFAULT_SCENARIO, DEFAULT_SPEC,
+                                           DEFAULT_TOLERANCE, DEFAULT_U_UPPER)
 
 DEFAULT_OUT = Path("runs") / "feasibility"
 
@@ -26,8 +27,19 @@ def add_arguments(p) -> None:
                    help=f"largest bound searched; a point infeasible there is out of reach (default {DEFAULT_U_UPPER:g})")
     p.add_argument("--u-transient", type=float, metavar="U",
                    help="allowed bound before the steady-state window while it is searched (default --u-upper)")
-    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
-                   help=f"bisection tolerance on U (default {DEFAULT_TOLERANCE:g})")
+    p.add_argument("--method", choices=("scan", "bisection"), default="scan",
+                   help="scan: every U at --resolution, boundaries refined (default); bisection: today's map definition")
+    p.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION,
+                   help=f"step of the scan of U (default {DEFAULT_RESOLUTION:g})")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help=f"scan: width to which each boundary is refined (default {DEFAULT_SCAN_TOLERANCE:g}); "
+                        f"bisection: its tolerance (default {DEFAULT_TOLERANCE:g})")
+    p.add_argument("--t-settle", type=float, default=0.0, metavar="T",
+                   help="leave [0, T) out of the transient reading (it runs at the allowed bound there; default 0)")
+    p.add_argument("--shape-lower", metavar="VALUES", default=None,
+                   help="bounds at scan value U are U*lower <= u <= U*upper: lower as 1, M (per agent) or N "
+                        "(per input) comma-separated values <= 0 (default -1: the symmetric ±U)")
+    p.add_argument("--shape-upper", metavar="VALUES", default=None, help="upper, values >= 0 (default 1)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. simulation.t_final=10 (repeatable)")
     p.add_argument("--jit", action="store_true",
@@ -42,6 +54,7 @@ def run(args) -> int:
     from workbench.config.settings import Compile
     from workbench.errors import InputError
     from workbench.feasibility import FeasibilitySettings, parse_spec, run_grid
+    from workbench.feasibility.settings import BoundShape, Method
 
     _sigterm_as_interrupt()
     if not args.grid:
@@ -51,9 +64,14 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers", f"must be >= 1, got {args.workers}")
     scenario = load_scenario(args.scenario, parse_set_options(args.overrides))
+    shape = BoundShape(_values(args.shape_lower, "--shape-lower"), _values(args.shape_upper, "--shape-upper"))
+    N = scenario.dimension * scenario.M
+    shape.arrays(N)  # checked before anything runs
     settings = FeasibilitySettings.from_scenario(scenario, u_upper=args.u_upper, tolerance=args.tolerance,
                                                  transient_bound=args.u_transient,
-                                                 compile=Compile.JIT if args.jit else scenario.simulation.compile)
+                                                 compile=Compile.JIT if args.jit else scenario.simulation.compile,
+                                                 method=Method(args.method), resolution=args.resolution,
+                                                 t_settle=args.t_settle, shape=shape)
     grid = run_grid(settings, T_values, J_values, args.out, workers=args.workers, scheduler=args.scheduler,
                     resume=args.resume, force=args.force, progress=not args.quiet)
     if not args.no_plots:
@@ -67,11 +85,27 @@ def run(args) -> int:
     return 1 if grid.failed else 0
 
 
+def _values(text, key):
+    """A comma list of numbers (None: not given)."""
+    from workbench.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise InputError(key, f"expected comma-separated numbers, got {text!r}") from None
+    if not all(v == v and abs(v) != float("inf") for v in vals):
+        raise InputError(key, "values must be finite")
+    return vals
+
+
 def _print_json(grid) -> None:
     import dataclasses
     import json
 
-    doc = {"out": str(grid.out), "points": [dataclasses.asdict(r) for r in grid.results], "fit": grid.fit,
+    rows = [{k: v for k, v in dataclasses.asdict(r).items() if k not in ("scan", "scan_transient")} for r in grid.results]
+    doc = {"out": str(grid.out), "points": rows, "fit": grid.fit,
            "computed": len(grid.computed), "taken_from_file": len(grid.skipped),
            "failed": [{"T_des": T, "J_des": J, "message": msg} for T, J, msg in grid.failed]}
     print(json.dumps(doc, indent=2))
@@ -95,10 +129,12 @@ def _fmt(v) -> str:
 
 
 def _print_summary(grid) -> None:
-    print(f"{'T_des':>8} {'J_des':>8} {'u_sat_min':>10} {'transient':>10} {'u_lp_ss':>10} {'u_pinv_ss':>10}  status")
+    print(f"{'T_des':>8} {'J_des':>8} {'u_sat_min':>10} {'robust':>10} {'intervals':>9} {'tr_min':>10} {'tr_robust':>10} "
+          f"{'u_lp_ss':>10} {'u_pinv_ss':>10}  status")
     for r in grid.results:
-        print(f"{r.T_des:8.3g} {r.J_des:8.3g} {_fmt(r.u_sat_min):>10} {_fmt(r.u_sat_min_transient):>10} "
-              f"{_fmt(r.u_lp_steady_max):>10} {_fmt(r.u_pinv_steady_max):>10}  {r.status}")
+        print(f"{r.T_des:8.3g} {r.J_des:8.3g} {_fmt(r.u_sat_min):>10} {_fmt(r.u_sat_robust):>10} "
+              f"{'' if r.n_intervals is None else r.n_intervals:>9} {_fmt(r.u_sat_min_transient):>10} "
+              f"{_fmt(r.u_sat_robust_transient):>10} {_fmt(r.u_lp_steady_max):>10} {_fmt(r.u_pinv_steady_max):>10}  {r.status}")
     fit = grid.fit
     for name in ("tight", "least_squares", "thesis"):
         c = fit.get(name)

@@ -4,6 +4,7 @@ Folder layout (``DIR``)::
 
     settings.json      what every point was computed with (checked on --resume)
     feasibility.csv    one row per finished point, appended and flushed as each one finishes
+    points/T_J.csv     the scan behind a point: every U run (window, U, feasible, t_violation, ...)
     fit.json           planes (150) fitted to the grid's points, written at the end
 
 An existing DIR with results is never overwritten: pass ``resume=True`` to continue it (points
@@ -26,7 +27,7 @@ from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointResult, compute_point
 from workbench.feasibility.progress import GridProgress
 from workbench.feasibility.settings import FeasibilitySettings
-from workbench.feasibility.store import FILENAME, ResultLog, point_key, read_results
+from workbench.feasibility.store import FILENAME, POINTS_DIR, ResultLog, point_key, read_results, write_point_scan
 from workbench.io import atomic_write_json
 
 SETTINGS_FILE = "settings.json"
@@ -80,6 +81,9 @@ def _check_folder(out: Path, settings: FeasibilitySettings, resume: bool, force:
     if force:
         for name in OWNED:
             (out / name).unlink(missing_ok=True)
+        if (out / POINTS_DIR).is_dir():
+            for f in (out / POINTS_DIR).glob("*.csv"):
+                f.unlink()
 
 
 def grid_points(T_values, J_values) -> list[tuple[float, float]]:
@@ -87,16 +91,28 @@ def grid_points(T_values, J_values) -> list[tuple[float, float]]:
     return [(float(T), float(J)) for T in T_values for J in J_values]
 
 
-def fit_results(results) -> dict:
-    have = [r for r in results if r.u_sat_min is not None]
-    return fit_planes([r.T_des for r in have], [r.J_des for r in have], [r.u_sat_min for r in have],
+#: the readings the planes (150) are fitted to, besides u_sat_min (the top level of fit.json)
+READINGS = ("u_sat_robust", "u_sat_min_transient", "u_sat_robust_transient")
+
+
+def _fit_reading(results, key: str) -> dict:
+    have = [r for r in results if getattr(r, key) is not None]
+    return fit_planes([r.T_des for r in have], [r.J_des for r in have], [getattr(r, key) for r in have],
                       excluded=len(results) - len(have))
+
+
+def fit_results(results) -> dict:
+    """``fit.json``: the planes (150) of u_sat_min at the top level (as before), and of each other
+    reading the points have under ``readings``."""
+    out = _fit_reading(results, "u_sat_min")
+    out["readings"] = {k: _fit_reading(results, k) for k in READINGS if any(getattr(r, k) is not None for r in results)}
+    return out
 
 
 def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers: int | None = None,
              scheduler: str | None = None, resume: bool = False, force: bool = False, progress: bool = True,
              on_point: Callable[[PointResult], None] | None = None) -> GridRun:
-    """Compute ``u_sat_min`` at every (T, J) of the grid and write ``DIR``.
+    """Compute the readings at every (T, J) of the grid and write ``DIR`` (and ``DIR/points/`` for a scan).
 
     Parameters
     ----------
@@ -151,10 +167,12 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
                         failed.append((T, J, f"{type(exc).__name__}: {exc}"))
                         bar.advance(f"T={T:g} J={J:g} FAILED: {exc}")
                         continue
+                    write_point_scan(out, r)
                     log.append(r)
                     new[point_key(T, J)] = r
                     computed.append((T, J))
-                    shown = "out of reach" if r.u_sat_min is None else f"u_sat_min={r.u_sat_min:.2f}"
+                    shown = "out of reach" if r.u_sat_min is None else f"u_sat_min={r.u_sat_min:.2f}" + (
+                        "" if r.u_sat_robust is None else f" robust={r.u_sat_robust:.2f} intervals={r.n_intervals}")
                     bar.advance(f"T={T:g} J={J:g} {shown}")
                     if on_point is not None:
                         on_point(r)

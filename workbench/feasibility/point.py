@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
 
 from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
-from workbench.feasibility.settings import FeasibilitySettings
+from workbench.feasibility.scan import ScanResult, Verdict, scan
+from workbench.feasibility.settings import FeasibilitySettings, Method
 from workbench.feasibility.window import lp_floor, lp_max, probe_feasible
 from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
@@ -39,7 +41,15 @@ DIVERGED = "diverged"
 
 @dataclass(frozen=True)
 class PointResult:
-    """One row of ``feasibility.csv`` (None is an empty cell)."""
+    """One row of ``feasibility.csv`` (None is an empty cell).
+
+    Scan method: ``u_sat_min`` (least U shown to work), ``u_sat_robust`` (least U from which every
+    probed U up to ``--u-upper`` works), ``n_intervals`` (disjoint feasible intervals), the same
+    three for the transient window, and ``t_binding(_transient)``: the first violation time of the
+    largest failing probe below the robust reading.  The bisection method fills ``u_sat_min`` and
+    ``u_sat_min_transient`` only.  ``scan`` / ``scan_transient`` hold the record behind them
+    (written to ``points/T_J.csv``, not to the row).
+    """
 
     T_des: float
     J_des: float
@@ -47,9 +57,18 @@ class PointResult:
     u_sat_min_transient: float | None
     u_lp_steady_max: float | None
     u_pinv_steady_max: float | None
-    n_bisection: int
+    n_runs: int
     status: str
     wall_s: float
+    u_sat_robust: float | None = None
+    n_intervals: int | None = None
+    t_binding: float | None = None
+    u_sat_robust_transient: float | None = None
+    n_intervals_transient: int | None = None
+    t_binding_transient: float | None = None
+    method: str = "scan"
+    scan: ScanResult | None = field(default=None, repr=False, compare=False)
+    scan_transient: ScanResult | None = field(default=None, repr=False, compare=False)
 
 
 def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):
@@ -84,6 +103,13 @@ def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
 
 def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
     """Compute one grid point (a picklable top-level function, run in a worker)."""
+    if settings.method is Method.SCAN:
+        return compute_point_scan(settings, T_des, J_des)
+    return compute_point_bisection(settings, T_des, J_des)
+
+
+def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
+    """One point by bisection (today's map definition, kept for ``--method bisection``)."""
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
     scenario = loop.scenario
@@ -100,12 +126,13 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
                                  record_virtual=record)
 
     def done(**kw) -> PointResult:
-        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, **kw)
+        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method="bisection",
+                           **kw)
 
     ref = window(s0, 0, k_ss, settings.allowed_transient_bound, False)
     if ref.status is RunStatus.DIVERGED:
         return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
-                    n_bisection=0, status=DIVERGED)
+                    n_runs=0, status=DIVERGED)
     s_ss = ref.state_end
 
     # ---- steady window
@@ -150,4 +177,109 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     else:
         status = OK
     return done(u_sat_min=u_sat, u_sat_min_transient=u_tr, u_lp_steady_max=u_lp_ss, u_pinv_steady_max=u_pinv,
-                n_bisection=steady.n_probes, status=status)
+                n_runs=steady.n_probes, status=status)
+
+
+def _verdicts(trajs, Us, rtol: float, symmetric: bool) -> list[Verdict]:
+    """Verdicts of batch members; ``u_used`` (max|u|, the witness) only for symmetric boxes."""
+    out = []
+    for U, tr in zip(Us, trajs):
+        ok = probe_feasible(tr, rtol)
+        used = float(tr.log.u_inf.max()) if len(tr.log.t) and symmetric else None
+        t_v = None if tr.first_violation is None else tr.first_violation * tr.dt
+        if not ok and t_v is None:  # diverged (or interrupted): no violation instant, not feasible
+            t_v = tr.k_end * tr.dt
+        out.append(Verdict(float(U), ok, t_v, used))
+    return out
+
+
+#: steps per batched call of a scan (the granularity at which failed members leave the batch)
+SCAN_CHUNK_STEPS = 250
+
+
+def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
+    """One point by the scan (:mod:`workbench.feasibility.scan`), both windows.
+
+    Steady window [t_ss, t_final]: from the end state of the reference transient (at the allowed
+    transient bound); floor = max u_lp along the (145) continuation (sampled: a lower bound);
+    top = max|u| of that continuation.  Transient window [t_settle, t_ss): from the state the
+    run at ``--u-upper`` reaches at t_settle; floor = max u_lp along that run (sampled); top = its
+    max|u| over the window.  Every probe of a window runs in one batched engine call
+    (:meth:`~workbench.simulation.engine.Engine.run_batch`).
+    """
+    started = time.perf_counter()
+    loop = _loop_for(settings, T_des, J_des)
+    sim = loop.scenario.simulation
+    engine = loop.engine
+    N = engine.N
+    n_steps = sim.n_steps
+    k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
+    k_settle = min(k_ss, int(math.ceil(settings.t_settle / sim.dt - 1e-9)))
+    rtol, tol, upper, res = settings.residual_tolerance, settings.tolerance, settings.u_upper, settings.resolution
+    lo_shape, hi_shape = settings.shape.arrays(N)
+    c = settings.shape.scale(N)
+
+    def bounds(U: float) -> BoundSchedule:
+        if math.isinf(U):
+            return BoundSchedule.unbounded(N)
+        return BoundSchedule(U * lo_shape, U * hi_shape)
+
+    def window(state, k0, k1, U, stop, record=True) -> Trajectory:
+        return engine.run_window(state, k0, k1, bounds(U), stop_on_infeasible=stop, rtol=rtol, record_virtual=record)
+
+    def prober(state, k0, k1):
+        def probe(Us):
+            trajs = engine.run_batch(state, k0, k1, [bounds(U) for U in Us], stop_on_infeasible=True, rtol=rtol,
+                                     chunk_steps=SCAN_CHUNK_STEPS)
+            return _verdicts(trajs, Us, rtol, settings.shape.symmetric)
+        return probe
+
+    def done(**kw) -> PointResult:
+        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method="scan", **kw)
+
+    s0 = engine.initial_state(loop.initial_state())
+    allowed = settings.allowed_transient_bound
+    settle = window(s0, 0, k_settle, allowed, False, record=False) if k_settle > 0 else None
+    s_settle = s0 if settle is None else settle.state_end
+    ref = window(s_settle, k_settle, k_ss, allowed, False)
+    if ref.status is RunStatus.DIVERGED or (settle is not None and settle.status is RunStatus.DIVERGED):
+        return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
+                    n_runs=0, status=DIVERGED)
+    s_ss = ref.state_end
+
+    # ---- steady window
+    pinv = window(s_ss, k_ss, n_steps, math.inf, False)
+    pinv_ok = pinv.status is not RunStatus.DIVERGED
+    u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
+    floor = (lp_floor(pinv) or 0.0) / c if pinv_ok else 0.0
+    # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
+    top = u_pinv if (pinv_ok and probe_feasible(pinv, rtol) and settings.shape.symmetric) else None
+    steady = scan(prober(s_ss, k_ss, n_steps), floor, top, upper, res, tol)
+    u_lp_ss = None
+    if steady.u_sat_min is not None:
+        final = window(s_ss, k_ss, n_steps, steady.u_sat_min, True)
+        u_lp_ss = lp_max(final, rtol)
+
+    # ---- transient window [t_settle, t_ss)
+    tr_scan = None
+    if k_ss > k_settle:
+        tr_upper = ref if allowed == upper else window(s_settle, k_settle, k_ss, upper, False)
+        tr_floor = (lp_floor(tr_upper) or 0.0) / c
+        tr_top = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) and settings.shape.symmetric \
+            else None
+        tr_scan = scan(prober(s_settle, k_settle, k_ss), tr_floor, tr_top, upper, res, tol)
+    if steady.u_sat_min is None:
+        status = OUT_OF_REACH
+    elif tr_scan is not None and tr_scan.u_sat_min is None:
+        status = TRANSIENT_OUT_OF_REACH
+    else:
+        status = OK
+    return done(u_sat_min=steady.u_sat_min, u_sat_robust=steady.u_sat_robust, n_intervals=steady.n_intervals,
+                t_binding=steady.t_binding,
+                u_sat_min_transient=None if tr_scan is None else tr_scan.u_sat_min,
+                u_sat_robust_transient=None if tr_scan is None else tr_scan.u_sat_robust,
+                n_intervals_transient=None if tr_scan is None else tr_scan.n_intervals,
+                t_binding_transient=None if tr_scan is None else tr_scan.t_binding,
+                u_lp_steady_max=u_lp_ss, u_pinv_steady_max=u_pinv,
+                n_runs=steady.n_runs + (0 if tr_scan is None else tr_scan.n_runs), status=status,
+                scan=steady, scan_transient=tr_scan)

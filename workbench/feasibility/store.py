@@ -17,9 +17,13 @@ from pathlib import Path
 from workbench.errors import InputError
 from workbench.feasibility.point import PointResult
 
-COLUMNS = ("T_des", "J_des", "u_sat_min", "u_sat_min_transient", "u_lp_steady_max", "u_pinv_steady_max",
-           "n_bisection", "status", "wall_s")
+COLUMNS = ("T_des", "J_des", "u_sat_min", "u_sat_robust", "n_intervals", "t_binding", "u_sat_min_transient",
+           "u_sat_robust_transient", "n_intervals_transient", "t_binding_transient", "u_lp_steady_max",
+           "u_pinv_steady_max", "n_runs", "method", "status", "wall_s")
 FILENAME = "feasibility.csv"
+#: the per-point scan records: ``DIR/points/T_J.csv``
+POINTS_DIR = "points"
+POINT_COLUMNS = ("window", "U", "feasible", "t_violation", "u_used", "source")
 
 
 def point_key(T: float, J: float) -> tuple[float, float]:
@@ -45,13 +49,54 @@ def _float(text: str) -> float | None:
     return float(text) if text != "" else None
 
 
+def _int(text: str) -> int | None:
+    return int(text) if text != "" else None
+
+
+_FLOATS = ("u_sat_min", "u_sat_robust", "t_binding", "u_sat_min_transient", "u_sat_robust_transient",
+           "t_binding_transient", "u_lp_steady_max", "u_pinv_steady_max")
+
+
 def parse_row(row: dict) -> PointResult:
     return PointResult(
-        T_des=float(row["T_des"]), J_des=float(row["J_des"]),
-        u_sat_min=_float(row["u_sat_min"]), u_sat_min_transient=_float(row["u_sat_min_transient"]),
-        u_lp_steady_max=_float(row["u_lp_steady_max"]), u_pinv_steady_max=_float(row["u_pinv_steady_max"]),
-        n_bisection=int(row["n_bisection"]), status=row["status"], wall_s=float(row["wall_s"]),
+        T_des=float(row["T_des"]), J_des=float(row["J_des"]), **{k: _float(row[k]) for k in _FLOATS},
+        n_intervals=_int(row["n_intervals"]), n_intervals_transient=_int(row["n_intervals_transient"]),
+        n_runs=int(row["n_runs"]), method=row["method"], status=row["status"], wall_s=float(row["wall_s"]),
     )
+
+
+def point_filename(T: float, J: float) -> str:
+    """``T_J.csv`` with the shortest exact spelling of each number (``10_10.csv``, ``12.5_7.5.csv``)."""
+    return f"{float(T):g}_{float(J):g}.csv" if float(f"{T:g}") == T and float(f"{J:g}") == J else f"{T!r}_{J!r}.csv"
+
+
+def write_point_scan(folder: str | os.PathLike, r: PointResult) -> Path | None:
+    """``points/T_J.csv``: every U the scan ran (or implied), per window, sorted by U."""
+    if r.scan is None and r.scan_transient is None:
+        return None
+    path = Path(folder) / POINTS_DIR / point_filename(r.T_des, r.J_des)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(POINT_COLUMNS)
+    for name, sc in (("steady", r.scan), ("transient", r.scan_transient)):
+        for v in (sc.verdicts if sc is not None else ()):
+            w.writerow([name, _cell(v.U), int(v.feasible), _cell(v.t_violation), _cell(v.u_used), v.source])
+    from workbench.io import atomic_write_text
+
+    atomic_write_text(path, buf.getvalue())
+    return path
+
+
+def read_point_scan(path: str | os.PathLike) -> dict[str, list[dict]]:
+    """Rows of a ``points/T_J.csv`` by window: ``{"steady": [{U, feasible, t_violation, u_used, source}], ...}``."""
+    out: dict[str, list[dict]] = {"steady": [], "transient": []}
+    with open(path, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            out.setdefault(row["window"], []).append(
+                {"U": float(row["U"]), "feasible": row["feasible"] == "1", "t_violation": _float(row["t_violation"]),
+                 "u_used": _float(row["u_used"]), "source": row["source"]})
+    return out
 
 
 def read_results(path: str | os.PathLike, repair: bool = False) -> list[PointResult]:

@@ -691,6 +691,156 @@ class Engine:
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         return parts.trajectory(self, k0, k, state, status, message, violation)
 
+    # ------------------------------------------------------------------ many bound schedules at once
+    def run_batch(self, state0, k0: int, k1: int, bounds_list, *, stop_on_infeasible: bool = False,
+                  rtol: float = 1e-6, record_virtual: bool = False,
+                  chunk_steps: int | None = None) -> list[Trajectory]:
+        """:meth:`run_window` for many independent closed loops at once: one per bound schedule.
+
+        The members run side by side in one call per chunk: the row Function (compiled with JIT)
+        is ``map``-ped over the batch, and the map ``mapaccum``-ed over the rows of a chunk.  After
+        every chunk the members that stopped (ν not met with ``stop_on_infeasible``, or a
+        non-finite state) leave the batch, so a member costs only the steps it runs (to a chunk).
+        The mapped Functions are cached by (rows, batch size).  Each member's trajectory equals
+        the :meth:`run_window` of its schedule (same step Function, same numbers).
+
+        Parameters
+        ----------
+        state0 : array (state_size,) or (n, state_size)
+            One engine state for every member, or one per member.
+        bounds_list : sequence of BoundSchedule
+        chunk_steps : int, optional
+            Steps per call (the granularity of the stop check); default the engine's.
+
+        Returns
+        -------
+        list of Trajectory, in the order of ``bounds_list``.
+        """
+        bounds_list = list(bounds_list)
+        n = len(bounds_list)
+        if n == 0:
+            return []
+        for b in bounds_list:
+            if b.size != self.N:
+                raise ValueError(f"bounds have {b.size} entries, the system has {self.N} inputs")
+        states = np.asarray(state0, float)
+        states = np.tile(states.reshape(1, -1), (n, 1)) if states.ndim == 1 else states.reshape(n, -1)
+        if self.allocator is not None or self.system.auxiliary is not None or self._unrolled:
+            # the reference path (Python per step) and refreshed auxiliaries run member by member
+            return [self.run_window(s, k0, k1, b, stop_on_infeasible=stop_on_infeasible, rtol=rtol,
+                                    record_virtual=record_virtual) for s, b in zip(states, bounds_list)]
+        started = _time.perf_counter()
+        E = self.options.output_every
+        R_max = max(1, (chunk_steps or self.options.chunk_steps) // E)
+        dt, nz, K = self.dt, self.nz, self.k_virtual
+        bvecs = np.stack([b.vector() for b in bounds_list], axis=1)  # (4N+1, n)
+        parts = [_Parts() for _ in range(n)]
+        status = [RunStatus.COMPLETED] * n
+        message = [""] * n
+        violation: list[int | None] = [None] * n
+        k_end = [k1] * n
+        end_state = [None] * n
+        active = np.arange(n)
+        S = states.T.copy()  # (state_size, n)
+        k = int(k0)
+        try:
+            while k < k1 and active.size:
+                b = active.size
+                rows = min(R_max, (k1 - k) // E)
+                if rows >= 1:
+                    steps = rows * E
+                    ts = (dt * (k + np.arange(steps))).reshape(rows, 1, E)
+                    ts_all = np.repeat(ts, b, axis=1).reshape(1, -1)
+                    out = self._batch_chunk(rows, b, record_virtual)(S, ts_all, self.p, bvecs[:, active])
+                    acc = out[0]  # (ns, rows·b): member j after row r in column r·b + j
+                    ends = acc.reshape(-1, rows, b)
+                    logs = out[2].reshape(_NLOG, rows, b, E)
+                    u_first = out[1].reshape(self.N, rows, b)
+                    extra = [out[3].reshape(K * self.N, rows, b, E), out[4].reshape(K, rows, b, E)] if record_virtual else []
+                    new_S = ends[:, -1, :]
+                    starts = np.concatenate([S[:, None, :], ends[:, :-1, :]], axis=1)  # (ns, rows, b)
+                    member_logs = lambda j: logs[:, :, j, :].reshape(_NLOG, steps)  # noqa: E731
+                    member_rows = lambda j: (starts[:nz, :, j].T, u_first[:, :, j].T)  # noqa: E731
+                    member_extra = lambda j: [x[:, :, j, :].reshape(x.shape[0], steps) for x in extra]  # noqa: E731
+                else:  # fewer than output_every steps left: one mapped step at a time
+                    steps = k1 - k
+                    fn = self._batch_step(b, record_virtual)
+                    cols, xcols, s = [], [], S
+                    u0 = None
+                    for j in range(steps):
+                        o = fn(s, dt * (k + j), self.p, bvecs[:, active])
+                        if j == 0:
+                            u0 = o[1]
+                        cols.append(o[2])
+                        xcols.append(o[3:])
+                        s = o[0]
+                    new_S = s
+                    logs_r = np.stack(cols, axis=2)  # (6, b, steps)
+                    member_logs = lambda j: logs_r[:, j, :]  # noqa: E731
+                    member_rows = lambda j: (S[:nz, j][None, :], u0[:, j][None, :])  # noqa: E731
+                    member_extra = lambda j: [np.stack([x[i][:, j] for x in xcols], axis=1)  # noqa: E731
+                                              for i in range(len(xcols[0]))] if record_virtual else []
+                step_t = dt * (k + np.arange(steps))
+                keep = np.ones(b, bool)
+                for j, m in enumerate(active):
+                    log = StepLog.from_matrix(step_t, member_logs(j))
+                    z_rows, u_rows = member_rows(j)
+                    ex = member_extra(j)
+                    cut = _first_nonfinite(log, new_S[:, j])
+                    if cut is not None:
+                        status[m], message[m] = RunStatus.DIVERGED, f"non-finite state at t = {dt * (k + cut):.6g}"
+                    if stop_on_infeasible:
+                        unmet = np.flatnonzero(~log.met(rtol))
+                        if unmet.size and (cut is None or unmet[0] < cut):
+                            cut = int(unmet[0])
+                            status[m], violation[m] = RunStatus.INFEASIBLE, k + cut
+                            message[m] = f"ν not met at t = {dt * violation[m]:.6g}"
+                    if cut is not None:
+                        parts[m].add(z_rows, u_rows, log, ex, upto=cut, every=E)
+                        k_end[m] = k + cut
+                        end_state[m] = np.full(self.state_size, np.nan)
+                        keep[j] = False
+                    else:
+                        parts[m].add(z_rows, u_rows, log, ex)
+                S = new_S[:, keep].copy()
+                active = active[keep]
+                k += steps
+        except KeyboardInterrupt:
+            for m in active:
+                status[m], message[m] = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
+                k_end[m] = k
+        for j, m in enumerate(active):  # members that ran to the end (or were interrupted)
+            end_state[m] = S[:, j].copy()
+        wall = _time.perf_counter() - started
+        return [_replace(parts[m].trajectory(self, int(k0), k_end[m], end_state[m], status[m], message[m],
+                                             violation[m]), wall_time_s=wall) for m in range(n)]
+
+    def _batch_chunk(self, R: int, b: int, record_virtual: bool) -> "_FastCall":
+        """R rows of b members: ``(S[ns×b], ts[1×R·b·E], p, bounds[(4N+1)×b]) -> (S after each row
+        [ns×R·b], u at each row start [N×R·b], logs [6×R·b·E](, B, ν))`` (cached by (R, b))."""
+        key = ("batch", R, b, record_virtual)
+        if key not in self._chunks:
+            E = self.options.output_every
+            row = self._row(record_virtual).map(b)
+            acc = row.mapaccum("batch_rows", R, [0], [0])
+            S = ca.MX.sym("S", self.state_size, b)
+            ts = ca.MX.sym("ts", 1, E * b * R)
+            p, bounds = ca.MX.sym("p", self.p.size), ca.MX.sym("bounds", 4 * self.N + 1, b)
+            outs = acc(S, ts, ca.repmat(p, 1, b * R), ca.repmat(bounds, 1, R))
+            self._chunks[key] = _FastCall(ca.Function(f"batch{R}x{b}", [S, ts, p, bounds], list(outs)))
+        return self._chunks[key]
+
+    def _batch_step(self, b: int, record_virtual: bool) -> "_FastCall":
+        """One step of b members (the remainder of fewer than ``output_every`` steps)."""
+        key = ("batch_step", b, record_virtual)
+        if key not in self._chunks:
+            fn = self.step_function(record_virtual).map(b)
+            S = ca.MX.sym("S", self.state_size, b)
+            t, p, bounds = ca.MX.sym("t"), ca.MX.sym("p", self.p.size), ca.MX.sym("bounds", 4 * self.N + 1, b)
+            outs = fn(S, ca.repmat(t, 1, b), ca.repmat(p, 1, b), bounds)
+            self._chunks[key] = _FastCall(ca.Function(f"batch_step{b}", [S, t, p, bounds], list(outs)))
+        return self._chunks[key]
+
     def _python_allocation(self, z, t, bounds: BoundSchedule, warm):
         B, nu, u_p = self.control_pinv(z, t, self.p)
         B, nu, u_p = B.full(), nu.full().ravel(), u_p.full().ravel()
