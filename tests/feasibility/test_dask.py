@@ -22,7 +22,7 @@ def test_dask_equals_local(tmp_path):
     assert len(local.results) == len(dask.results) == 4
     for a, b in zip(local.results, dask.results):
         for key in ("T_des", "J_des", "u_sat_min", "u_sat_min_transient", "u_lp_steady_max", "u_pinv_steady_max",
-                    "n_bisection", "status"):
+                    "n_runs", "status"):
             va, vb = getattr(a, key), getattr(b, key)
             if isinstance(va, str) or va is None:
                 assert va == vb, key

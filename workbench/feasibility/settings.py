@@ -17,7 +17,7 @@ DEFAULT_SPEC = "5:20:7"
 DEFAULT_SCENARIO = "thesis-3.4"  # ERRATA 8
 DEFAULT_U_UPPER = 200.0
 DEFAULT_TOLERANCE = 0.1  # the bisection's (today's map definition)
-DEFAULT_SCAN_TOLERANCE = 0.01  # a scan boundary is refined to this
+DEFAULT_SCAN_TOLERANCE = 0.025  # a scan boundary is refined to this (one bisection step inside δ = 0.05)
 DEFAULT_RESOLUTION = 0.05
 DEFAULT_RESIDUAL_TOLERANCE = 1e-6
 
@@ -83,7 +83,7 @@ class FeasibilitySettings:
         Largest bound searched (``--u-upper``); a point infeasible even there is out of reach.
     tolerance : float
         Bisection tolerance on U (absolute; 0.1 for ``bisection``), or the width to which a
-        scan's boundaries are refined (0.01 for ``scan``; see :meth:`with_defaults`).
+        scan's boundaries are refined (0.025 for ``scan``: one bisection step inside δ).
     residual_tolerance : float
         A step meets ν when ‖Bu − ν‖ ≤ residual_tolerance · ‖ν‖ (1e-6 by the issue).
     transient_bound : float or None
