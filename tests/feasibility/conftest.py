@@ -22,3 +22,23 @@ def run_cli(*args, timeout=600, cwd=None):
 @pytest.fixture
 def cli():
     return run_cli
+
+
+#: horizon of the closed-loop acceptance tests (steady window [4, 8] s)
+T_FINAL = 8.0
+
+
+@pytest.fixture(scope="session")
+def grid(tmp_path_factory):
+    """The 2×2 map T, J ∈ {5, 20} by the scan (CLI, JIT, 8 s): (DIR, rows, {(T, J): row}, fit, stderr)."""
+    import csv
+    import json
+
+    out = tmp_path_factory.mktemp("accept") / "map"
+    rc, stdout, err = run_cli("--grid", "--T", "5,20", "--J", "5,20", "--out", str(out), "--workers", "2", "--jit",
+                              "--set", f"simulation.t_final={T_FINAL}")
+    assert rc == 0, err
+    with open(out / "feasibility.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    u = {(float(r["T_des"]), float(r["J_des"])): r for r in rows}
+    return out, rows, u, json.loads((out / "fit.json").read_text()), err

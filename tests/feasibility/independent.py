@@ -136,9 +136,14 @@ def pinv(B, nu):
     return B.T @ np.linalg.solve(B @ B.T, nu)
 
 
-def run(sw: IndependentSwarm, x, v, k0, k1, U, rtol=1e-6):
-    """Steps k0..k1-1 with bound U (inf: (145)); stops at the first unmet step. (ok, max|u|, x, v)."""
+def run(sw: IndependentSwarm, x, v, k0, k1, U, rtol=1e-6, record=False):
+    """Steps k0..k1-1 with bound ±U (inf: (145)); stops at the first unmet step.
+
+    Returns ``Run``: ok, max|u| over the steps run, the first violation step (or None), the end
+    state, and with ``record`` the (B, ν, max|u|) of every step run.
+    """
     umax, lam = 0.0, None
+    rec = []
     for k in range(k0, k1):
         t = k * sw.dt
         B, nu = sw.controller(x, v, t)
@@ -147,32 +152,49 @@ def run(sw: IndependentSwarm, x, v, k0, k1, U, rtol=1e-6):
         else:
             u, lam, _ = box_qp(B, nu, U, lam)
         if np.linalg.norm(B @ u - nu) > rtol * np.linalg.norm(nu):
-            return False, umax, x, v
+            return Run(False, umax, k, x, v, rec)
         umax = max(umax, float(np.abs(u).max()))
+        if record:
+            rec.append((B, nu, float(np.abs(u).max())))
         x, v = sw.step(x, v, u.reshape(sw.M, sw.n), t)
-    return True, umax, x, v
+    return Run(True, umax, None, x, v, rec)
 
 
-def u_sat_min(sw: IndependentSwarm, tol=0.25):
-    """(u_sat_min, u_pinv_steady_max) by plain bisection on the steady window.
+class Run:
+    def __init__(self, ok, umax, violation, x, v, rec):
+        self.ok, self.umax, self.violation, self.x, self.v, self.rec = ok, umax, violation, x, v, rec
 
-    The transient runs with (145) (the workbench's default transient bound 200 lies above its
-    max|u| on this scenario, so it is the same transient).  Bracket: [0.3·hi, hi] with hi the
-    max|u| of (145) over the steady window (feasible by construction).
-    """
+
+def u_lp_primal(B, nu):
+    """min ‖u‖∞ s.t. Bu = ν as the primal LP in (u, t), written here (HiGHS via scipy, not linf.py)."""
+    from scipy.optimize import linprog
+
+    k, N = B.shape
+    c = np.r_[np.zeros(N), 1.0]
+    A_ub = np.r_[np.c_[np.eye(N), -np.ones((N, 1))], np.c_[-np.eye(N), -np.ones((N, 1))]]
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * N), A_eq=np.c_[B, np.zeros((k, 1))], b_eq=nu,
+                  bounds=[(None, None)] * N + [(0, None)], method="highs")
+    assert res.status == 0, res.message
+    return float(res.x[-1])
+
+
+def lp_max(rec, every=1):
+    """max u_lp over recorded steps, exact: an LP only where max|u| (an upper bound of u_lp at a step
+    that met ν) exceeds the running maximum, largest bounds first."""
+    order = sorted(range(0, len(rec), every), key=lambda i: -rec[i][2])
+    best = 0.0
+    for i in order:
+        if rec[i][2] * (1 + 1e-6) <= best:
+            break
+        best = max(best, u_lp_primal(rec[i][0], rec[i][1]))
+    return best
+
+
+def steady_start(sw: IndependentSwarm):
+    """The state at t_ss after the transient with (145) (the workbench's transient at ±200 is that
+    run on this scenario: its max|u| stays below 200), and the step indices (k_ss, n)."""
     k_ss = int(math.ceil(sw.t_ss / sw.dt - 1e-9))
     n = int(round(sw.t_final / sw.dt))
-    ok, _, x, v = run(sw, sw.x0, sw.v0, 0, k_ss, math.inf)
-    assert ok
-    ok, hi, _, _ = run(sw, x, v, k_ss, n, math.inf)
-    assert ok
-    u_pinv = hi
-    lo = 0.3 * hi
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        ok, _, _, _ = run(sw, x, v, k_ss, n, mid)
-        if ok:
-            hi = mid
-        else:
-            lo = mid
-    return hi, u_pinv
+    r = run(sw, sw.x0, sw.v0, 0, k_ss, math.inf)
+    assert r.ok and r.umax < 200
+    return r.x, r.v, k_ss, n

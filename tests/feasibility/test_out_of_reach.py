@@ -18,7 +18,8 @@ def test_out_of_reach_is_an_empty_cell(cli, tmp_path):
     assert len(rows) == 2
     for r in rows:
         assert r["status"] == "out_of_reach"
-        assert r["u_sat_min"] == "" and r["u_sat_min_transient"] == "" and r["u_lp_steady_max"] == ""
+        assert r["u_sat_min"] == "" and r["u_sat_robust"] == "" and r["u_sat_min_transient"] == ""
+        assert r["u_lp_steady_max"] == "" and r["n_intervals"] == "0"
         assert float(r["u_pinv_steady_max"]) > 5
     fit = json.loads((out / "fit.json").read_text())
     assert fit["n_points"] == 0 and fit["n_excluded"] == 2 and fit["tight"] is None

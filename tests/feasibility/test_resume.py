@@ -74,7 +74,7 @@ def test_resume_refuses_other_settings_and_repairs_a_cut_line(tmp_path):
     out = tmp_path / "m"
     out.mkdir()
     atomic_write_json(out / SETTINGS_FILE, s.identity())
-    good = "5.0,5.0,13.0,18.0,12.5,19.4,3,ok,1.0\n"
+    good = "5.0,5.0,13.0,14.0,2,4.5,18.0,18.5,1,0.01,12.5,19.4,300,scan,ok,1.0\n"
     (out / "feasibility.csv").write_text(",".join(COLUMNS) + "\n" + good + "10.0,5.0,2")  # cut by a crash
     other = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=0.5)
     with pytest.raises(InputError, match="tolerance"):

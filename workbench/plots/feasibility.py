@@ -20,7 +20,7 @@ PLANES = (("tight", "tight LP plane", "tab:red"), ("least_squares", "least squar
           ("thesis", "thesis c0=12, c1=1.45, c2=-0.20", "tab:purple"))
 
 
-def _grid(results):
+def _grid(results, key: str = "u_sat_min"):
     """(T axis, J axis, U matrix with NaN where empty) if the rows form a full grid, else None."""
     Ts = sorted({r.T_des for r in results})
     Js = sorted({r.J_des for r in results})
@@ -28,19 +28,19 @@ def _grid(results):
         return None
     U = np.full((len(Js), len(Ts)), np.nan)
     for r in results:
-        if r.u_sat_min is not None:
-            U[Js.index(r.J_des), Ts.index(r.T_des)] = r.u_sat_min
+        if getattr(r, key) is not None:
+            U[Js.index(r.J_des), Ts.index(r.T_des)] = getattr(r, key)
     return np.asarray(Ts), np.asarray(Js), U
 
 
-def surface(results, fit: dict, path: Path) -> Path:
-    """u_sat_min over (T, J) with the planes (150) (cf. Fig. 15)."""
+def surface(results, fit: dict, path: Path, key: str = "u_sat_min") -> Path:
+    """A reading (u_sat_min or u_sat_robust) over (T, J) with its planes (150) (cf. Fig. 15)."""
     fig = plt.figure(figsize=(7, 5.2))
     ax = fig.add_subplot(projection="3d")
     T = np.array([r.T_des for r in results])
     J = np.array([r.J_des for r in results])
-    u = np.array([np.nan if r.u_sat_min is None else r.u_sat_min for r in results])
-    g = _grid(results)
+    u = np.array([np.nan if getattr(r, key) is None else getattr(r, key) for r in results])
+    g = _grid(results, key)
     if g is not None:
         Ts, Js, U = g
         TT, JJ = np.meshgrid(Ts, Js)
@@ -54,15 +54,15 @@ def surface(results, fit: dict, path: Path) -> Path:
             c = fit.get(name)
             if c:
                 ax.scatter(T, J, c["c0"] + c["c1"] * T + c["c2"] * J, color=colour, marker="x", label=label)
-    ax.scatter(T, J, u, color="k", s=12, label="u_sat_min")
-    out = [r for r in results if r.u_sat_min is None]
+    ax.scatter(T, J, u, color="k", s=12, label=key)
+    out = [r for r in results if getattr(r, key) is None]
     if out:
         ax.scatter([r.T_des for r in out], [r.J_des for r in out], [0] * len(out), color="r", marker="v",
                    label="out of reach")
     ax.set_xlabel("T_des")
     ax.set_ylabel("J_des")
-    ax.set_zlabel("u_sat_min")
-    ax.set_title("Minimum allowable saturation (cf. Fig. 15)")
+    ax.set_zlabel(key)
+    ax.set_title(f"{key}: minimum allowable saturation (cf. Fig. 15)")
     ax.view_init(elev=22, azim=-125)
     ax.legend(fontsize=7, loc="upper left")
     return _save(fig, path)
@@ -95,9 +95,57 @@ def contour(results, path: Path) -> Path:
 
 
 def write_map_figures(results, fit: dict, folder: Path) -> list[Path]:
-    """``surface.png`` and ``contour.png`` in ``folder``."""
+    """``surface.png``, ``contour.png`` and, when the points have it, ``surface_robust.png`` in ``folder``."""
     folder = Path(folder)
-    return [surface(results, fit, folder / "surface.png"), contour(results, folder / "contour.png")]
+    out = [surface(results, fit, folder / "surface.png"), contour(results, folder / "contour.png")]
+    robust_fit = (fit.get("readings") or {}).get("u_sat_robust")
+    if robust_fit is not None:
+        out.append(surface(results, robust_fit, folder / "surface_robust.png", key="u_sat_robust"))
+    return out
+
+
+def feasible_sets(scans: dict, path: Path, title: str | None = None) -> Path:
+    """The feasible set of U at a few points, from their scans (``points/T_J.csv``).
+
+    ``scans`` maps a label (e.g. ``"T=10, J=10"``) to ``{"steady": rows, "transient": rows}`` as
+    :func:`workbench.feasibility.store.read_point_scan` returns them.  One row of panels per point:
+    each probe is a tick at its U (green: works, red: fails), with the first violation time of the
+    failing ones; the U from which every probe works (u_sat_robust) is marked.
+    """
+    n = len(scans)
+    fig, axes = plt.subplots(n, 2, figsize=(10, 1.9 * n + 0.6), squeeze=False)
+    for i, (label, windows) in enumerate(scans.items()):
+        for j, name in enumerate(("steady", "transient")):
+            ax = axes[i, j]
+            rows = [r for r in windows.get(name, []) if r["source"] != "witness" or r["U"] < 150]
+            if not rows:
+                ax.set_visible(False)
+                continue
+            U = np.array([r["U"] for r in rows])
+            ok = np.array([r["feasible"] for r in rows])
+            tv = np.array([np.nan if r["t_violation"] is None else r["t_violation"] for r in rows])
+            ax.vlines(U[ok], 0, 1, colors="tab:green", lw=0.6, transform=ax.get_xaxis_transform(), label="works")
+            ax2 = ax.twinx()
+            ax2.plot(U[~ok], tv[~ok], "r.", ms=3, label="fails: first violation t")
+            ax2.set_ylabel("t_violation [s]", fontsize=7)
+            order = np.argsort(U)
+            Us, oks = U[order], ok[order]
+            bad = np.flatnonzero(~oks)
+            robust = Us[bad[-1] + 1] if bad.size and bad[-1] + 1 < len(Us) else (Us[0] if not bad.size else None)
+            if robust is not None:
+                ax.axvline(robust, color="k", ls="--", lw=0.9, label=f"u_sat_robust {robust:.2f}")
+            first_ok = Us[oks][0] if oks.any() else None
+            if first_ok is not None:
+                ax.axvline(first_ok, color="tab:blue", ls=":", lw=0.9, label=f"u_sat_min {first_ok:.2f}")
+            ax.set_xlim(U.min() - 0.2, min(U.max(), (robust if robust is not None else U.max()) + 3.0))
+            ax.set_yticks([])
+            ax.set_title(f"{label}: {name} window", fontsize=8)
+            ax.legend(fontsize=6, loc="lower right")
+            if i == n - 1:
+                ax.set_xlabel("U")
+    fig.suptitle(title or "Feasible set of U: every probe of the scan", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def saturated_inputs(result, path: Path, agent: int = 1, bounds=None, title: str | None = None) -> Path:
