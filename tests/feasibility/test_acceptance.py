@@ -63,7 +63,7 @@ def test_readings_are_the_scans(grid):
             U = np.array([x["U"] for x in vs])
             assert U[ok].min() == val(r, kmin)
             last_bad = np.flatnonzero(~ok)
-            assert U[last_bad[-1] + 1] == val(r, krob)
+            assert (U[last_bad[-1] + 1] if last_bad.size else U[0]) == val(r, krob)
             assert int(r[kn]) == int(np.sum(ok[1:] & ~ok[:-1]) + ok[0])
             scanned = np.sort([x["U"] for x in vs if x["source"] == "scan"])
             assert np.allclose(np.diff(scanned), 0.05)
