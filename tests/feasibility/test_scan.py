@@ -101,3 +101,10 @@ def test_batch_window_equals_one_window_per_member(loop):
         if ref.status.finished:
             np.testing.assert_allclose(tr.state_end, ref.state_end, rtol=0, atol=1e-12)
     assert len(stops) >= 2 and k1 in stops  # some ran to the end, some stopped early
+
+
+def test_a_floor_that_works_is_extended_below():
+    """The LP floor holds along the (145) run only: a floor inside a feasible interval is no lower end."""
+    r = scan(synthetic, floor=10.8, top=15.0, upper=200.0, resolution=0.05, tolerance=0.01)
+    assert 10.2 <= r.u_sat_min <= 10.21
+    assert min(v.U for v in r.verdicts) < 10.2 and not min(r.verdicts, key=lambda v: v.U).feasible

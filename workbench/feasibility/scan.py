@@ -22,6 +22,10 @@ Readings (Section 3.5, (149)):
 - ``intervals``: the disjoint feasible intervals, each ``(lo, hi)`` from the least to the largest
   probe shown to work inside it (the last one has ``hi = upper``).
 
+The floor is the LP bound along the (145) run; another bound's run may need less.  When the probe
+at the floor works, the scan therefore extends below it, δ at a time, until a probe fails (nothing
+is claimed below the lowest failing probe).
+
 Between two neighbouring probes nothing is claimed: an interval narrower than the resolution can
 be missed, and a refined boundary is the bisection's (it assumes one crossing inside the gap).
 """
@@ -31,6 +35,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
+
+#: values per batch when the scan extends below a floor that works
+EXTEND = 10
 
 
 @dataclass(frozen=True)
@@ -142,6 +149,12 @@ def scan(probe: Callable[[list[float]], list[Verdict]], floor: float, top: float
     if values:
         verdicts.extend(probe(values))
         n_runs += len(values)
+    # the floor is a bound along the (145) run, not along every run: while the lowest probe works,
+    # extend the scan below it (EXTEND values a batch) until a probe fails or U reaches 0
+    while (low := min(verdicts, key=lambda v: v.U)).feasible and low.U > resolution:
+        more = [low.U - j * resolution for j in range(1, EXTEND + 1) if low.U - j * resolution > 0]
+        verdicts.extend(probe(more))
+        n_runs += len(more)
     while gaps := _gaps(verdicts, tolerance):
         mids = [0.5 * (a.U + b.U) for a, b in gaps]
         new = probe(mids)
