@@ -122,9 +122,16 @@ def main(argv=None) -> int:
     # ---- the five points: scans at δ = 0.05 (from the map when it has them), figure, plain runs
     points = [pt for pt in FIVE if pt in {(r.T_des, r.J_des) for r in grid.results}] if args.short else list(FIVE)
     five_settings = FeasibilitySettings.from_scenario(base, compile=compile_)
-    five = _five_points(five_settings, grid, map_dir, points, out / "five", args.workers,
-                        reuse=args.resolution == five_settings.resolution and
-                        settings.tolerance == five_settings.tolerance)
+    extra = []
+    s_settle = None
+    if args.t_settle > 0 and not args.short:  # computed in the same pool as the five points
+        s_settle = FeasibilitySettings.from_scenario(base, compile=compile_, t_settle=args.t_settle)
+        which = list(FIVE) if args.settle_points == "all" else \
+            [tuple(float(x) for x in pt.split(",")) for pt in args.settle_points.split(";")]
+        extra = [(s_settle, pt) for pt in which if pt in FIVE]
+    five, settle = _five_points(five_settings, grid, map_dir, points, out / "five", args.workers,
+                                reuse=args.resolution == five_settings.resolution and
+                                settings.tolerance == five_settings.tolerance, extra=extra)
     scans = {f"T={T:g}, J={J:g}": read_point_scan(folder / "points" / point_filename(T, J))
              for (T, J), (_, folder) in five.items()}
     figs.feasible_sets(scans, out / "feasible_sets.png")
@@ -133,14 +140,6 @@ def main(argv=None) -> int:
                for pt in five}
     atomic_write_json(out / "confirmation.json", {f"{T:g}_{J:g}": rows for (T, J), rows in confirm.items()})
 
-    # ---- --t-settle: the transient readings without the first seconds
-    settle = {}
-    if args.t_settle > 0 and not args.short:
-        say(f"transient readings with --t-settle {args.t_settle:g} at the five points")
-        s_settle = FeasibilitySettings.from_scenario(base, compile=compile_, t_settle=args.t_settle)
-        which = list(five) if args.settle_points == "all" else \
-            [tuple(float(x) for x in pt.split(",")) for pt in args.settle_points.split(";")]
-        settle = _compute(s_settle, [pt for pt in which if pt in five], args.workers)
 
     # ---- Fig. 14: two-stage limits at T = J = 5
     p55 = next((r for r in grid.results if (r.T_des, r.J_des) == (5.0, 5.0)), None)
@@ -169,9 +168,10 @@ def _compute(settings, points, workers) -> dict:
         return {pt: f.result() for pt, f in futs.items()}
 
 
-def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool) -> dict:
-    """{(T, J): (PointResult, folder holding points/T_J.csv)}: the map's own scans when they are at the
-    same resolution, else computed here."""
+def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, extra=()) -> tuple[dict, dict]:
+    """({(T, J): (PointResult, folder holding points/T_J.csv)}, {(T, J): PointResult of ``extra``}): the
+    map's own scans when they are at the same resolution, else computed here; ``extra`` (settings,
+    point) pairs (the --t-settle comparison) run in the same pool."""
     have = {(r.T_des, r.J_des): r for r in grid.results}
     out, todo = {}, []
     for pt in points:
@@ -179,12 +179,18 @@ def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool) 
             out[pt] = (have[pt], map_dir)
         else:
             todo.append(pt)
-    if todo:
-        say(f"scans at δ = {settings.resolution:g} for {len(todo)} of the five points")
-        for pt, r in _compute(settings, todo, workers).items():
-            write_point_scan(folder, r)
-            out[pt] = (r, folder)
-    return {pt: out[pt] for pt in points}
+    settle = {}
+    if todo or extra:
+        say(f"scans at δ = {settings.resolution:g} for {len(todo)} of the five points, {len(extra)} with --t-settle")
+        with grid_executor(workers, None) as pool:
+            futs = {pt: pool.submit(compute_point, settings, *pt) for pt in todo}
+            sfuts = {pt: pool.submit(compute_point, s, *pt) for s, pt in extra}
+            for pt, f in futs.items():
+                r = f.result()
+                write_point_scan(folder, r)
+                out[pt] = (r, folder)
+            settle = {pt: f.result() for pt, f in sfuts.items()}
+    return {pt: out[pt] for pt in points}, settle
 
 
 def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM) -> list[dict]:
