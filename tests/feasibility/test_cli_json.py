@@ -8,7 +8,7 @@ import sys
 def test_json_stdout_is_clean(tmp_path):
     out = tmp_path / "map"
     proc = subprocess.run([sys.executable, "-m", "workbench", "feasibility", "--grid", "--T", "5", "--J", "5,20",
-                           "--set", "simulation.t_final=2", "--tolerance", "1", "--out", str(out), "--json",
+                           "--set", "simulation.t_final=2", "--tolerance", "1", "--resolution", "0.5", "--jit", "--out", str(out), "--json",
                            "--quiet", "--no-plots", "--workers", "2"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -8,13 +8,14 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from workbench.config.scenario import load_scenario  # noqa: E402
+from workbench.config.scenario import load_scenario
+from workbench.config.settings import Compile  # noqa: E402
 from workbench.feasibility import FeasibilitySettings, run_grid  # noqa: E402
 
 
 def test_dask_equals_local(tmp_path):
     settings = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}),
-                                                 tolerance=0.5)
+                                                 tolerance=0.5, resolution=0.5, compile=Compile.JIT)
     grid = ([5.0, 20.0], [5.0, 20.0])
     local = run_grid(settings, *grid, tmp_path / "local", workers=2, progress=False)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:

@@ -10,7 +10,7 @@ import json
 
 def test_out_of_reach_is_an_empty_cell(cli, tmp_path):
     out = tmp_path / "o"
-    rc, stdout, err = cli("--grid", "--T", "5", "--J", "5,20", "--u-upper", "5", "--out", str(out), "--workers", "1",
+    rc, stdout, err = cli("--grid", "--T", "5", "--J", "5,20", "--u-upper", "5", "--out", str(out), "--workers", "1", "--jit",
                           "--set", "simulation.t_final=3")
     assert rc == 0, err
     with open(out / "feasibility.csv", newline="") as fh:

@@ -10,7 +10,8 @@ import subprocess
 import sys
 import time
 
-ARGS = ["--grid", "--T", "5,10,15", "--J", "5", "--workers", "1", "--tolerance", "1.0", "--no-plots",
+ARGS = ["--grid", "--T", "5,10,15", "--J", "5", "--workers", "1", "--tolerance", "1.0", "--resolution", "0.5", "--jit",
+        "--no-plots",
         "--set", "simulation.t_final=3"]
 
 
