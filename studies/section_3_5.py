@@ -345,7 +345,7 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, map_wall, five, confir
                  "the state entering the steady window differs here; a residual above round-off after t_ss shows that the "
                  "two readings are not independent.\n")
     L.append("## What differs from the thesis, and why\n")
-    L.append(differences(grid, fit))
+    L.append(differences(grid, fit).replace("a scan of U at 0.05", f"a scan of U at {args.resolution:g}"))
     return "\n".join(L) + "\n"
 
 
@@ -354,10 +354,11 @@ def settle_text(five, settle, t_settle) -> str:
              settle[pt].u_sat_robust_transient is not None and
              abs(settle[pt].u_sat_robust_transient - r.u_sat_robust_transient) > 0.05]
     early = [pt for pt, (r, _) in five.items() if r.t_binding_transient is not None and r.t_binding_transient < t_settle]
+    n_set = len(settle)
     return (f"Without a settling window the transient's binding instant lies before t = {t_settle:g} s at {len(early)} of "
             f"{len(five)} points: there Table 11's initial state (T(0) ≈ 14.5), not (T_des, J_des), sets the transient "
             f"reading. Leaving [0, {t_settle:g}) s out (run at the allowed bound ±200 there) changes the transient robust "
-            f"reading by more than 0.05 at {len(moved)} of {len(five)} points; what is left is the cost of steering from "
+            f"reading by more than 0.05 at {len(moved)} of the {n_set} point(s) computed with it; what is left is the cost of steering from "
             "the settled state to the targets.\n")
 
 
