@@ -94,8 +94,9 @@ def test_plain_closed_loop_confirms_the_scan(grid, T, J):
     rng = np.random.default_rng(int(1000 * T + J))
     ok = [x for x in rows if x["feasible"]]
     bad = [x for x in rows if not x["feasible"]]
-    pick = [ok[i] for i in rng.choice(len(ok), min(10, len(ok)), replace=False)]
-    pick += [bad[i] for i in rng.choice(len(bad), min(20 - len(pick), len(bad)), replace=False)]
+    n_bad = min(10, len(bad))  # half failing where the scan has that many, the rest working
+    pick = [bad[i] for i in rng.choice(len(bad), n_bad, replace=False)]
+    pick += [ok[i] for i in rng.choice(len(ok), 20 - n_bad, replace=False)]
     assert len(pick) == 20
     sc = load_scenario("thesis-3.4", {"targets.T_des": T, "targets.J_des": J, "simulation.t_final": T_FINAL,
                                       "allocation.method": "saturated", "allocation.u_max": 1.0,
