@@ -123,8 +123,8 @@ def read_point_scan(path: str | os.PathLike) -> dict[str, list[dict]]:
     with open(path, newline="", encoding="utf-8") as fh:
         for row in csv.DictReader(fh):
             out.setdefault(row["window"], []).append(
-                {"U": float(row["U"]), "feasible": row["feasible"] == "1", "t_violation": _float(row["t_violation"]),
-                 "u_used": _float(row["u_used"]), "source": row["source"]})
+                {"U": float(row["U"]), "feasible": row["feasible"] == "1", "t_violation": _float(row["t_violation"], "t_violation"),
+                 "u_used": _float(row["u_used"], "u_used"), "source": row["source"]})
     return out
 
 
