@@ -4,8 +4,8 @@ hand-written numpy + DAQP loop; and a 1000-agent swarm.
 Usage: python benchmarks/bench_simulate.py [--repeats 5] [--t-final 20] [--quick]
 
 Each case is set up once (Functions built; with JIT compiled or loaded from the disk cache --
-setup is reported separately) and run ``--repeats`` times; the median of ``wall_time_s`` (the
-run itself) is reported, with µs per step.  The numpy + DAQP loop (benchmarks/reference_loop.py,
+setup is reported separately) and run ``--repeats`` times (once if a run takes over 2 s); the
+median of ``wall_time_s`` (the run itself) is reported, with µs per step.  The numpy + DAQP loop (benchmarks/reference_loop.py,
 the same model and controller formulas, DAQP through its own Python API) is timed in the same
 run; ratios are against it.
 """
@@ -44,7 +44,9 @@ def _case(name, over, t_final, compile, repeats):
     t0 = time.perf_counter()
     loop = ClosedLoop(sc, compile=compile)
     setup = time.perf_counter() - t0
-    times = [loop.run().wall_time_s for _ in range(repeats)]
+    times = [loop.run().wall_time_s]
+    if times[0] < 2.0:  # slow cases (several seconds a run) are run once
+        times += [loop.run().wall_time_s for _ in range(repeats - 1)]
     return setup, statistics.median(times), sc.simulation.n_steps
 
 
@@ -60,7 +62,7 @@ def main(argv=None) -> int:
     print(f"thesis-3.4, dt = 1e-3, t_final = {args.t_final:g} s, median of {args.repeats} runs (wall_time_s)")
     ref_times = []
     loop = ReferenceLoop(40.0)
-    for _ in range(max(1, min(3, args.repeats))):
+    for _ in range(1 if args.t_final > 5 else max(1, min(3, args.repeats))):
         t0 = time.perf_counter()
         loop.run(args.t_final)
         ref_times.append(time.perf_counter() - t0)

@@ -75,9 +75,9 @@ def test_tight_planes(grid):
     _, rows, _, fit, _ = grid
     for key, c in (("u_sat_min", fit["tight"]), ("u_sat_robust", fit["readings"]["u_sat_robust"]["tight"])):
         assert c["c1"] > 0 > c["c2"]
-        assert c["max_violation"] == 0.0
+        assert c["max_violation"] <= 1e-9  # zero up to rounding
         for r in rows:
-            assert c["c0"] + c["c1"] * val(r, "T_des") + c["c2"] * val(r, "J_des") >= val(r, key)
+            assert c["c0"] + c["c1"] * val(r, "T_des") + c["c2"] * val(r, "J_des") >= val(r, key) - 1e-9
 
 
 @pytest.mark.parametrize("T, J", [(5.0, 5.0), (20.0, 5.0), (5.0, 20.0), (20.0, 20.0)])

@@ -25,7 +25,7 @@ from workbench.io import OutputFolder, atomic_write_json
 
 ARGS = ["feasibility", "--grid", "--T", "5,10,15,20", "--J", "5", "--workers", "1", "--tolerance", "1.0",
         "--no-plots", "--set", "simulation.t_final=1"]
-ROW = "5.0,5.0,13.0,18.0,12.5,19.4,3,ok,1.0\n"
+ROW = "5.0,5.0,13.0,19.0,2,4.5,18.0,18.0,1,0.0,12.5,19.4,3,scan,ok,1.0\n"
 
 
 def settings():
@@ -50,10 +50,10 @@ def test_resume_refuses_a_folder_without_settings(tmp_path):
 
 @pytest.mark.parametrize("body, words", [
     (ROW + ROW, "duplicate row"),
-    (ROW + "10.0,5.0,x,18.0,12.5,19.4,3,ok,1.0\n", "u_sat_min = 'x'"),
-    (ROW + "10.0,5.0,13.0,18.0,12.5,19.4,3.5,ok,1.0\n", "n_bisection"),
-    (ROW + "10.0,5.0,13.0,18.0,12.5,19.4,3,fine,1.0\n", "status"),
-    (ROW + "-10.0,5.0,13.0,18.0,12.5,19.4,3,ok,1.0\n", "T_des"),
+    (ROW + "10.0,5.0,x,19.0,2,4.5,18.0,18.0,1,0.0,12.5,19.4,3,scan,ok,1.0\n", "u_sat_min = 'x'"),
+    (ROW + "10.0,5.0,13.0,19.0,2,4.5,18.0,18.0,1,0.0,12.5,19.4,3.5,scan,ok,1.0\n", "n_runs"),
+    (ROW + "10.0,5.0,13.0,19.0,2,4.5,18.0,18.0,1,0.0,12.5,19.4,3,scan,fine,1.0\n", "status"),
+    (ROW + "-10.0,5.0,13.0,19.0,2,4.5,18.0,18.0,1,0.0,12.5,19.4,3,scan,ok,1.0\n", "T_des"),
     (ROW + "10.0,5.0,13.0\n", "cells"),
 ])
 def test_resume_refuses_bad_rows_naming_the_row(tmp_path, body, words):
