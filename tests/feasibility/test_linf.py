@@ -76,3 +76,40 @@ def test_max_u_lp_is_exact_with_pruning():
     assert value == pytest.approx(exact.max(), rel=1e-9)
     assert arg == int(np.argmax(exact))
     assert max_u_lp(Bs, nus, np.full(400, np.inf))[0] == pytest.approx(exact.max(), rel=1e-9)
+
+
+@pytest.mark.parametrize("k,N", [(2, 5), (3, 7), (4, 12), (5, 8)])
+def test_facet_minors_equal_primal_lp(k, N):
+    """u_lp by maximal minors of [ν, B] (u_lp_facets; Laplace expansion for k = 4, LU otherwise)
+    equals HiGHS's primal LP, also where some facet column sets are degenerate (a repeated and a
+    parallel column)."""
+    from workbench.allocation.linf import u_lp_facets
+
+    rng = np.random.default_rng(k * 100 + N)
+    Bs = rng.normal(size=(40, k, N)) * rng.uniform(0.05, 5.0, size=(40, 1, 1))
+    Bs[::3, :, 1] = Bs[::3, :, 0]  # repeated column: every facet set holding both is degenerate
+    Bs[1::3, :, 2] = -2.5 * Bs[1::3, :, 0]
+    nus = rng.normal(size=(40, k)) * rng.uniform(0.1, 20.0, size=(40, 1))
+    lp = np.array([u_lp(B, n) for B, n in zip(Bs, nus)])
+    assert np.allclose(u_lp_facets(Bs, nus), lp, rtol=1e-9, atol=0)
+
+
+def test_face_upper_bounds_are_valid_and_tight_along_a_smooth_window():
+    """The bounds from the samples' optimal faces never fall below u_lp (they are ‖u‖∞ of inputs
+    meeting ν), and along a smooth B(t), ν(t) they equal it wherever the face does not change."""
+    from workbench.allocation.linf import face_upper_bounds
+
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 2.0, 600)
+    B0, B1 = rng.normal(size=(2, 4, 12))
+    n0, n1 = rng.normal(size=(2, 4))
+    Bs = B0[None] + 0.5 * np.sin(t)[:, None, None] * B1[None]
+    nus = 5 * (n0[None] + np.cos(2 * t)[:, None] * n1[None])
+    exact = np.array([u_lp(B, n) for B, n in zip(Bs, nus)])
+    bound = face_upper_bounds(Bs, nus, np.arange(0, 600, 25))
+    assert np.all(bound >= exact * (1 - 1e-9))
+    assert np.mean(bound <= exact * (1 + 1e-7)) > 0.9
+    # random, unrelated instants: still valid (loose or inf), and max_u_lp still exact
+    Bs2, nus2 = rng.normal(size=(200, 4, 12)), rng.normal(size=(200, 4))
+    exact2 = np.array([u_lp(B, n) for B, n in zip(Bs2, nus2)])
+    assert np.all(face_upper_bounds(Bs2, nus2, np.arange(0, 200, 25)) >= exact2 * (1 - 1e-9))

@@ -28,6 +28,8 @@ other inconsistent system (ν outside the range of a rank-deficient B) also give
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from math import comb
 
 import numpy as np
 import scipy.sparse as sp
@@ -130,62 +132,107 @@ def _dual_block(Bs: np.ndarray, nus: np.ndarray) -> np.ndarray | None:
     return np.einsum("ki,ki->k", nus, y) / np.maximum(1.0, l1)
 
 
-#: largest number of facet normals C(N, k-1) for which :func:`u_lp_facets` is used
+#: largest number of facets C(N, k-1) for which :func:`u_lp_facets` is used
 MAX_FACETS = 4096
+#: a facet counts when its support exceeds this fraction of the instant's largest (else: degenerate)
+FACET_TOLERANCE = 1e-12
 
 
-def _facet_normals(Bs: np.ndarray, combos: np.ndarray) -> np.ndarray:
-    """Normals of the hyperplanes spanned by k-1 columns of each B: generalised cross products.
-
-    ``Bs`` (K, k, N), ``combos`` (F, k-1) column indices -> (K, F, k), the i-th entry
-    (-1)^i det(G without row i), G the k × (k-1) matrix of the chosen columns.
-    """
-    K, k, _ = Bs.shape
-    G = Bs[:, :, combos]  # (K, k, F, k-1)
-    G = np.transpose(G, (0, 2, 1, 3))  # (K, F, k, k-1)
-    normals = np.empty(G.shape[:2] + (k,))
-    for i in range(k):
-        rows = [r for r in range(k) if r != i]
-        if k == 4:  # 3 × 3 minors as triple products (much faster than batched LU)
-            a, b, c = G[:, :, rows[0]], G[:, :, rows[1]], G[:, :, rows[2]]
-            det = (a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
-                   - a[..., 1] * (b[..., 0] * c[..., 2] - b[..., 2] * c[..., 0])
-                   + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0]))
-        else:
-            det = np.linalg.det(G[:, :, rows])
-        normals[..., i] = (-1) ** i * det
-    return normals
-
-
-def u_lp_facets(Bs, nus) -> np.ndarray:
-    """Exact u_lp at many instants of full-row-rank B, vectorised: the gauge of ν with respect to
-    the zonotope Z = B[-1, 1]^N.
-
-    Every facet of Z has a normal w orthogonal to k-1 columns of B, and the support of Z in
-    direction w is h(w) = Σ_j |b_jᵀw|, so ``u_lp = max_w |wᵀν| / h(w)`` over those normals
-    (C(N, k-1) of them).  For the thesis's swarm (k = 4, N = 12) that is 220 normals per instant,
-    far cheaper than one LP each.  Instants where every normal vanishes (rank-deficient B) get nan.
-    """
+@lru_cache(maxsize=16)
+def _subset_index(n: int, r: int) -> dict[tuple[int, ...], int]:
+    """Position of every r-subset of range(n) in lexicographic order."""
     from itertools import combinations
 
+    return {c: i for i, c in enumerate(combinations(range(n), r))}
+
+
+@lru_cache(maxsize=16)
+def _laplace_plan(n: int) -> tuple[np.ndarray, ...]:
+    """For the 4-subsets (a, b, c, d) of n columns: the column pairs of the 2 × 2 minors and, per
+    subset, the six (top pair, bottom pair, sign) terms of the Laplace expansion along rows (0, 1)."""
+    pairs = _subset_index(n, 2)
+    pa, pb = (np.array(x) for x in zip(*pairs))
+    terms = (((0, 1), (2, 3), 1.0), ((0, 2), (1, 3), -1.0), ((0, 3), (1, 2), 1.0),
+             ((1, 2), (0, 3), 1.0), ((1, 3), (0, 2), -1.0), ((2, 3), (0, 1), 1.0))
+    subsets = list(_subset_index(n, 4))
+    top = np.array([[pairs[(s[i], s[j])] for (i, j), _, _ in terms] for s in subsets]).T  # (6, S)
+    bot = np.array([[pairs[(s[i], s[j])] for _, (i, j), _ in terms] for s in subsets]).T
+    sign = np.array([sg for _, _, sg in terms])
+    return pa, pb, top, bot, sign
+
+
+def _maximal_minors(C: np.ndarray) -> np.ndarray:
+    """det C[:, s] for every k-subset s of the columns of C (k = rows of C), lexicographic order,
+    batched: ``C`` (K, k, n) -> (S, K), one row per subset.
+
+    For k = 4 by Laplace expansion along rows (0, 1): each 4 × 4 determinant is a signed sum of
+    six products of 2 × 2 minors, computed once per column pair (far cheaper than batched LU);
+    other k through :func:`numpy.linalg.det`.
+    """
+    K, k, n = C.shape
+    if k != 4:
+        subsets = np.array(list(_subset_index(n, k)))
+        return np.linalg.det(np.transpose(C[:, :, subsets], (0, 2, 1, 3))).T
+    pa, pb, top_i, bot_i, sign = _laplace_plan(n)
+    Ct = np.transpose(C, (1, 2, 0))  # (4, n, K): instants contiguous, so every gather copies rows
+    top = Ct[0, pa] * Ct[1, pb] - Ct[1, pa] * Ct[0, pb]  # (pairs, K)
+    bot = Ct[2, pa] * Ct[3, pb] - Ct[3, pa] * Ct[2, pb]
+    D = top[top_i[0]] * bot[bot_i[0]]
+    for t in range(1, 6):
+        prod = top[top_i[t]] * bot[bot_i[t]]
+        D = D + prod if sign[t] > 0 else D - prod
+    return D
+
+
+def u_lp_facets(Bs, nus, return_facet: bool = False):
+    r"""Exact u_lp at many instants of full-row-rank B, vectorised: the gauge of ν with respect to
+    the zonotope Z = B[-1, 1]^N.
+
+    Every facet of Z has a normal w orthogonal to k-1 columns B_F of B, and the support of Z in
+    direction w is h(w) = Σ_j |b_jᵀw|, so ``u_lp = max_F |wᵀν| / h(w)`` over those C(N, k-1)
+    column sets.  With w the generalised cross product of B_F, ``b_jᵀw = det[b_j, B_F]`` and
+    ``νᵀw = det[ν, B_F]``: the ratio is one of maximal minors of ``[ν, B]`` only,
+
+    .. math:: u_{lp} = \max_F \frac{|\det[ν, B_F]|}{\sum_{j \notin F} |\det[b_j, B_F]|}
+
+    (the scale of w cancels).  For the thesis's swarm (k = 4, N = 12) that is the 715 4 × 4 minors
+    of a 4 × 13 matrix and 220 ratios per instant.  Instants where every facet is degenerate
+    (rank-deficient B) get nan.  With ``return_facet`` also the index of the maximising facet in
+    ``itertools.combinations(range(N), k - 1)`` order (-1 where nan).
+    """
     Bs = np.asarray(Bs, float)
     nus = np.asarray(nus, float)
     K, k, N = Bs.shape
-    combos = np.array(list(combinations(range(N), k - 1)), dtype=int)
+    with_nu, others = _facet_plan(N, k)
     out = np.full(K, np.nan)
-    step = max(1, int(2e6 // max(1, len(combos) * k * k)))
+    arg = np.full(K, -1)
+    step = max(1, int(4e6 // max(1, comb(N + 1, k) * 8 + others.size)))
     for start in range(0, K, step):
-        B, nu = Bs[start : start + step], nus[start : start + step]
-        w = _facet_normals(B, combos)  # (K', F, k)
-        scale = np.linalg.norm(w, axis=2, keepdims=True)
-        w = w / np.where(scale > 0, scale, 1.0)
-        h = np.abs(np.matmul(w, B)).sum(axis=2)  # (K', F)
-        num = np.abs(np.matmul(w, nu[:, :, None])[..., 0])
-        valid = (scale[..., 0] > 1e-12 * np.linalg.norm(B, axis=(1, 2))[:, None]) & (h > 0)
+        C = np.concatenate([nus[start : start + step, :, None], Bs[start : start + step]], axis=2)
+        D = np.abs(_maximal_minors(C))  # (S, K')
+        h = D[others].sum(axis=0)  # (F, K'): support of Z along each facet's normal
+        num = D[with_nu]
+        valid = h > FACET_TOLERANCE * h.max(axis=0, keepdims=True)
         ratio = np.where(valid, num / np.where(valid, h, 1.0), -np.inf)
-        best = ratio.max(axis=1)
-        out[start : start + step] = np.where(np.isfinite(best), best, np.nan)
-    return out
+        best = ratio.max(axis=0)
+        good = np.isfinite(best) & valid.any(axis=0)
+        out[start : start + step] = np.where(good, best, np.nan)
+        arg[start : start + step] = np.where(good, ratio.argmax(axis=0), -1)
+    return (out, arg) if return_facet else out
+
+
+@lru_cache(maxsize=16)
+def _facet_plan(N: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each facet column set F (k-1 columns of B, i.e. columns 1..N of [ν, B]): the index of
+    the subset {ν} ∪ F and of the N-k+1 subsets {b_j} ∪ F among the k-subsets of [ν, B]."""
+    from itertools import combinations
+
+    index = _subset_index(N + 1, k)
+    facets = list(combinations(range(1, N + 1), k - 1))
+    with_nu = np.array([index[(0,) + F] for F in facets])
+    others = np.array([[index[tuple(sorted(F + (j,)))] for j in range(1, N + 1) if j not in F]
+                       for F in facets]).T  # (N-k+1, F)
+    return with_nu, others
 
 
 def u_lp_many(Bs, nus, chunk: int = CHUNK) -> np.ndarray:
@@ -223,13 +270,57 @@ def u_lp_many(Bs, nus, chunk: int = CHUNK) -> np.ndarray:
     return out
 
 
+def face_upper_bounds(Bs, nus, samples) -> np.ndarray:
+    """Upper bounds of u_lp at every instant from the optimal faces found at ``samples``.
+
+    At a sample with optimal facet F (k-1 columns) the LP optimum is u_j = u_lp σ_j off F, with
+    σ_j = sign(b_jᵀw) sign(wᵀν) (w ⟂ B_F), and u_F free in the box.  At a nearby instant t the
+    same pattern gives a k × k system ``[B_F, B_{∉F} σ] (u_F, c) = ν_t``; its solution is an input
+    meeting ν_t with ‖u‖∞ = max(‖u_F‖∞, |c|), hence a valid upper bound of u_lp(t) -- and the exact
+    value while the face does not change.  Each instant takes the lesser bound of the samples
+    just before and after it; ``inf`` where neither gives one.
+    """
+    from itertools import combinations
+
+    Bs = np.asarray(Bs, float)
+    nus = np.asarray(nus, float)
+    K, k, N = Bs.shape
+    out = np.full(K, np.inf)
+    samples = np.asarray(samples, int)
+    if K == 0 or samples.size == 0 or k < 2 or comb(N, k - 1) > MAX_FACETS:
+        return out
+    vals, facet = u_lp_facets(Bs[samples], nus[samples], return_facet=True)
+    keep = np.isfinite(vals)
+    samples, facet = samples[keep], facet[keep]
+    if samples.size == 0:
+        return out
+    cols = np.array(list(combinations(range(N), k - 1)))[facet]  # (S, k-1)
+    BF = np.take_along_axis(Bs[samples], cols[:, None, :], axis=2)  # (S, k, k-1)
+    w = np.linalg.svd(np.transpose(BF, (0, 2, 1)))[2][:, -1, :]  # (S, k): the facet normal
+    sigma = np.sign(np.einsum("skn,sk->sn", Bs[samples], w)) * np.sign(np.einsum("sk,sk->s", nus[samples], w))[:, None]
+    np.put_along_axis(sigma, cols, 0.0, axis=1)
+    after = np.searchsorted(samples, np.arange(K))
+    for cand in (np.clip(after - 1, 0, samples.size - 1), np.clip(after, 0, samples.size - 1)):
+        M = np.concatenate([np.take_along_axis(Bs, cols[cand][:, None, :], axis=2),
+                            np.einsum("tkn,tn->tk", Bs, sigma[cand])[:, :, None]], axis=2)
+        regular = np.abs(np.linalg.det(M)) > 1e-12 * np.prod(np.linalg.norm(M, axis=1), axis=1)
+        M[~regular] = np.eye(k)
+        x = np.linalg.solve(M, nus[:, :, None])[..., 0]
+        met = np.linalg.norm(np.einsum("tij,tj->ti", M, x) - nus, axis=1) <= 1e-12 * np.maximum(
+            1.0, np.linalg.norm(nus, axis=1))
+        bound = np.where(regular & met, np.abs(x).max(axis=1) * (1 + 1e-9), np.inf)
+        out = np.minimum(out, bound)
+    return out
+
+
 def max_u_lp(Bs, nus, upper, sample_every: int = 25) -> tuple[float, int]:
     """Exact ``max_k u_lp(B_k, ν_k)`` over a window, solving as few LPs as it can.
 
     ``upper[k]`` must be an upper bound of u_lp at instant k (e.g. ‖u_k‖∞ of an input that meets
     Bu = ν there; ``inf`` where none is known).  Every ``sample_every``-th instant is solved
-    first; then instants whose upper bound exceeds the running maximum are solved in decreasing
-    order of that bound until none can exceed it.  Returns ``(max, argmax)``; ``(nan, -1)`` for
+    first; the optimal faces found there bound u_lp at the other instants too
+    (:func:`face_upper_bounds`, usually tight); then instants whose bound exceeds the running
+    maximum are solved in decreasing order of that bound until none can exceed it.  Returns ``(max, argmax)``; ``(nan, -1)`` for
     an empty window.
     """
     Bs = np.asarray(Bs, float)
@@ -241,6 +332,7 @@ def max_u_lp(Bs, nus, upper, sample_every: int = 25) -> tuple[float, int]:
     known = np.full(K, np.nan)
     first = np.unique(np.r_[np.arange(0, K, max(1, sample_every)), np.argmax(upper)])
     known[first] = u_lp_many(Bs[first], nus[first])
+    upper = np.minimum(upper, face_upper_bounds(Bs, nus, first))
     best = np.nanmax(known)
     order = np.argsort(-upper, kind="stable")
     order = order[np.isnan(known[order])]

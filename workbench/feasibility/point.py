@@ -30,7 +30,7 @@ from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
 from workbench.feasibility.scan import ScanResult, Verdict, scan
 from workbench.feasibility.settings import FeasibilitySettings, Method
-from workbench.feasibility.window import lp_floor, lp_max, probe_feasible
+from workbench.feasibility.window import lp_max, probe_feasible
 from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
 OK = "ok"
@@ -139,7 +139,7 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
     pinv = window(s_ss, k_ss, n_steps, math.inf, False)
     pinv_ok = pinv.status is not RunStatus.DIVERGED
     u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
-    floor = lp_floor(pinv) if pinv_ok else None
+    floor = lp_max(pinv, rtol) if pinv_ok else None
     final: dict[str, Trajectory] = {}
     pinv_feasible = pinv_ok and probe_feasible(pinv, rtol)
     if pinv_feasible:
@@ -161,7 +161,7 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
     u_tr = None
     if k_ss > 0:
         tr_upper = ref if settings.allowed_transient_bound == upper else window(s0, 0, k_ss, upper, False)
-        tr_floor = lp_floor(tr_upper) or 0.0
+        tr_floor = lp_max(tr_upper, rtol) or 0.0
 
         def transient_probe(U: float):
             r = window(s0, 0, k_ss, U, True, record=False)
@@ -201,9 +201,9 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     """One point by the scan (:mod:`workbench.feasibility.scan`), both windows.
 
     Steady window [t_ss, t_final]: from the end state of the reference transient (at the allowed
-    transient bound); floor = max u_lp along the (145) continuation (sampled: a lower bound);
+    transient bound); floor = max u_lp along the (145) continuation (exact);
     top = max|u| of that continuation.  Transient window [t_settle, t_ss): from the state the
-    run at ``--u-upper`` reaches at t_settle; floor = max u_lp along that run (sampled); top = its
+    run at ``--u-upper`` reaches at t_settle; floor = max u_lp along that run (exact); top = its
     max|u| over the window.  Every probe of a window runs in one batched engine call
     (:meth:`~workbench.simulation.engine.Engine.run_batch`).
     """
@@ -251,7 +251,7 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     pinv = window(s_ss, k_ss, n_steps, math.inf, False)
     pinv_ok = pinv.status is not RunStatus.DIVERGED
     u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
-    floor = (lp_floor(pinv) or 0.0) / c if pinv_ok else 0.0
+    floor = (lp_max(pinv, rtol) or 0.0) / c if pinv_ok else 0.0
     # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
     top = u_pinv if (pinv_ok and probe_feasible(pinv, rtol) and settings.shape.symmetric) else None
     steady = scan(prober(s_ss, k_ss, n_steps), floor, top, upper, res, tol)
@@ -264,7 +264,7 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     tr_scan = None
     if k_ss > k_settle:
         tr_upper = ref if allowed == upper else window(s_settle, k_settle, k_ss, upper, False)
-        tr_floor = (lp_floor(tr_upper) or 0.0) / c
+        tr_floor = (lp_max(tr_upper, rtol) or 0.0) / c
         tr_top = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) and settings.shape.symmetric \
             else None
         tr_scan = scan(prober(s_settle, k_settle, k_ss), tr_floor, tr_top, upper, res, tol)

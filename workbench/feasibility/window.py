@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from workbench.allocation.linf import max_u_lp, u_lp_many
+from workbench.allocation.linf import max_u_lp
 from workbench.simulation.engine import Trajectory
 
 
@@ -34,13 +34,3 @@ def lp_max(traj: Trajectory, rtol: float) -> float | None:
         return None
     value, _ = max_u_lp(traj.B, traj.nu, lp_upper_bounds(traj, rtol))
     return value if math.isfinite(value) else None
-
-
-def lp_floor(traj: Trajectory, every: int = 20) -> float | None:
-    """A lower bound of the window's max u_lp from every ``every``-th step: the bisection's floor
-    (a bracket end, so a lower bound is all it needs; the exact maximum is :func:`lp_max`)."""
-    if traj.B is None or len(traj.B) == 0:
-        return None
-    vals = u_lp_many(traj.B[::every], traj.nu[::every])
-    vals = vals[np.isfinite(vals)]
-    return float(vals.max()) if vals.size else None
