@@ -106,9 +106,7 @@ def internal_inputs(x, family: InteractionFamily, params):
     for i in range(M):
         for j in range(i + 1, M):
             y = x[:, i] - x[:, j]
-            r = ca.sqrt(ca.sumsqr(y))
-            g_a, g_r = family.magnitudes(r, params)
-            force = -y * (g_a - g_r)  # g(x_i - x_j) of (92), acting on i
+            force = -y * family.difference(ca.sumsqr(y), params)  # g(x_i - x_j) of (92), acting on i
             columns[i] = columns[i] + force
             columns[j] = columns[j] - force
     return ca.horzcat(*columns)

@@ -4,9 +4,11 @@ State ``z = [vec(x); vec(v)]`` (positions then velocities, one column an agent, 
 dynamics (88) with u^ext held over the step and d(t), u^in evaluated inside the integrator;
 allocation problem ``Bu = ν`` from the virtual controllers (139)-(142).
 
-Constant targets T_des and J_des enter as *parameters* (appended to p), not as constants baked
-into the expressions: every point of the feasibility map then shares one step Function, and so
-one compiled library.
+Constant targets T_des and J_des enter as *parameters* (p), not as constants baked into the
+expressions: every point of the feasibility map then shares one step Function, and so one compiled
+library.  The agent and interaction parameters, fixed for a scenario, are folded into the graphs
+as constants (:func:`_fold_constants`): CasADi then drops the products and divisions by unit
+masses and gains and computes the sums of weights once.
 """
 
 from __future__ import annotations
@@ -155,11 +157,36 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
          sub(model.potential), J_des, sub(model.size)],
         ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
     )
+    (dynamics, virtual, outputs), p_value, slots = _fold_constants((dynamics, virtual, outputs), p_value, slots)
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
                     allocation=AllocationProblem(virtual, scenario.weights()))
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
     return EnergeticSwarm(system, model, controller, outputs, z0, slots)
+
+
+def _fold_constants(functions, p_value: np.ndarray, slots: dict):
+    """The scenario's agent and interaction parameters (88)-(94) as constants of the graphs; p keeps
+    only the entries that change between runs of one system (the constant targets, ``slots``).
+
+    CasADi folds the constants: terms such as ``h_i (u^in + u) / m_i`` with h = m = 1 lose their
+    products and divisions, and sums such as Σ ω̄_i are computed once -- about a fifth fewer
+    operations per step for thesis-3.4, and a faster compiled step.  A scenario with other
+    parameter values builds (and compiles) its own step.
+    """
+    keep = sorted(slots.values())
+    p_run = ca.SX.sym("p", len(keep))
+    full = ca.SX(ca.DM(p_value))
+    for j, i in enumerate(keep):
+        full[i] = p_run[j]
+    folded = []
+    for fn in functions:
+        args = fn.sx_in()
+        outs = fn(*args[:-1], full)
+        outs = outs if isinstance(outs, (list, tuple)) else [outs]
+        folded.append(ca.Function(fn.name(), [*args[:-1], p_run], ca.cse(list(outs)), fn.name_in(), fn.name_out()))
+    new_slots = {name: keep.index(i) for name, i in slots.items()}
+    return tuple(folded), np.asarray(p_value, float)[keep], new_slots
 
 
 # ----------------------------------------------------------------------------- large swarms
