@@ -62,8 +62,8 @@ def test_weighted_allocation_shifts_effort():
     loop_eq = ClosedLoop(s)
     loop_w = ClosedLoop(s.with_overrides({"allocation.weights": [100, 1, 1, 1, 1, 1]}))
     z = loop_eq.initial_state()
-    u_eq = loop_eq.allocate(z, 0.0)[0]
-    u_w = loop_w.allocate(z, 0.0)[0]
+    u_eq = loop_eq.allocate(z, 0.0).u
+    u_w = loop_w.allocate(z, 0.0).u
     assert np.linalg.norm(u_w[:2]) < 0.2 * np.linalg.norm(u_eq[:2])
 
 

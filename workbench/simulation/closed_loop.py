@@ -12,6 +12,7 @@ everything computed before it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -31,6 +32,18 @@ def engine_options(scenario: Scenario, compile: Compile | None = None, **changes
                 compile=sim.compile if compile is None else compile, output_every=sim.output_every)
     opts.update(changes)
     return EngineOptions(**opts)
+
+
+@dataclass(frozen=True)
+class InstantAllocation:
+    """One instant's allocation: u, ‖Bu − ν‖, max|u|, the number of active bounds, B and ν."""
+
+    u: np.ndarray
+    residual: float
+    u_inf: float
+    active: int
+    B: np.ndarray
+    nu: np.ndarray
 
 
 class ClosedLoop:
@@ -71,11 +84,12 @@ class ClosedLoop:
         """The plant state z(0) = [vec(x0); vec(v0)] (Table 11 for thesis-3.4)."""
         return self.swarm.z0.copy()
 
-    def allocate(self, z: np.ndarray, t: float):
-        """Virtual inputs and allocation at one instant: ``(u, residual, u_inf, active, B, ν)``."""
+    def allocate(self, z: np.ndarray, t: float) -> "InstantAllocation":
+        """Virtual inputs (139)-(142) and their allocation at one instant, as the step makes it."""
         B, nu, _ = self.engine.control_pinv(z, t, self.p)
         u, log = self.engine.allocate_at(self.engine.initial_state(z), t, self.bounds)
-        return u, float(log[0]), float(log[1]), int(log[2]), B.full(), nu.full().ravel()
+        return InstantAllocation(u=u, residual=float(log[0]), u_inf=float(log[1]), active=int(log[2]),
+                                 B=B.full(), nu=nu.full().ravel())
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> SimulationResult:
         """Simulate ``[0, t_final]``; ``progress(t, t_final)`` is called after every chunk."""
@@ -127,4 +141,4 @@ def simulate(scenario: Scenario, progress=None, compile: Compile | None = None) 
     return ClosedLoop(scenario, compile=compile).run(progress)
 
 
-__all__ = ["ClosedLoop", "simulate", "engine_options", "RunStatus"]
+__all__ = ["ClosedLoop", "InstantAllocation", "simulate", "engine_options", "RunStatus"]
