@@ -15,14 +15,14 @@ needs a diagonal W); ``AllocationOutcome.solver`` says which solver ran.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import DualOptions, dual_allocation, stage_a_function, warm_size
+from workbench.allocation.dual import DualOptions, Loop, dual_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -83,63 +83,30 @@ class AllocationOutcome:
         return self.status is AllocationStatus.OPTIMAL
 
 
-#: above this many variables the dual Function is built from MX (vector operations)
-MX_THRESHOLD = 400
 #: iteration settings of the numeric entry point: more than inside a closed-loop step
 NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15)
 
 
-#: Newton iterations of the first, stage-A-only call (see :func:`allocate`)
-FIRST_TRY_ITERATIONS = 10
-
-
 @lru_cache(maxsize=32)
-def dual_function(k: int, N: int, options: DualOptions = NUMERIC_OPTIONS, jit: bool = False) -> ca.Function:
-    """``dual(B, nu, lower, upper, w_inv, warm) -> (u, warm_out, multipliers, iterations, converged,
-    feasible, residual)``, built once per (k, N, options, jit): SX for N ≤ MX_THRESHOLD, else MX.
+def _kernel(k: int, N: int, options: DualOptions, jit: bool):
+    """The dual solver for :func:`allocate`: one LOOPED :func:`~workbench.allocation.dual.dual_function`
+    behind ``(Bᵀ, ν, l, ū, w⁻¹, warm) -> [u; warm_out; λ; iterations; converged; feasible;
+    residual; valid]``, called through the buffer interface (``FastCall``), compiled if ``jit``.
 
-    ``jit=True`` compiles it with the machine's C compiler through CasADi (seconds, once)."""
-    sym = ca.SX if N <= MX_THRESHOLD else ca.MX
-    B = sym.sym("B", k, N)
-    nu, lo, up, wi = sym.sym("nu", k), sym.sym("lower", N), sym.sym("upper", N), sym.sym("w_inv", N)
-    warm = sym.sym("warm", warm_size(k))
-    r = dual_allocation(B, nu, lo, up, wi, warm, options)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
-    return ca.Function("dual_allocation", [B, nu, lo, up, wi, warm],
-                       [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
-                       ["B", "nu", "lower", "upper", "w_inv", "warm"],
-                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
+    B enters transposed (N × k, column-major) so that a C-ordered numpy B is passed without a copy;
+    ``valid`` checks the numbers inside the call (B and ν finite, no NaN bound, l ≤ ū) so that the
+    Python side only re-checks them, for the error message, when it is 0."""
+    from workbench.simulation.compile import FastCall
+    from workbench.simulation.compile import jit as compile_jit
 
-
-class _BufferedCall:
-    """A Function called through CasADi's buffer interface: numpy arrays bound once, inputs copied
-    into them per call, no DM conversion (the Python overhead of a call is ~1 µs)."""
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self._buf, self._trigger = fn.buffer()
-        self.args = [np.zeros(fn.sparsity_in(i).nnz()) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.sparsity_out(i).nnz()) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
-
-    def __call__(self, *values):
-        for dst, v in zip(self.args, values):
-            dst[:] = np.ravel(v, order="F")
-        self._trigger()
-        return [r.copy() for r in self.res]
-
-
-@lru_cache(maxsize=32)
-def _stage_a(k: int, N: int, options: DualOptions, jit: bool) -> _BufferedCall:
-    return _BufferedCall(stage_a_function(k, N, options, jit))
-
-
-@lru_cache(maxsize=32)
-def _full(k: int, N: int, options: DualOptions, jit: bool) -> _BufferedCall:
-    return _BufferedCall(dual_function(k, N, options, jit))
+    M = ca.MX
+    Bt, nu, lo, up = M.sym("Bt", N, k), M.sym("nu", k), M.sym("lower", N), M.sym("upper", N)
+    wi, warm = M.sym("w_inv", N), M.sym("warm", warm_size(k))
+    outs = dual_function(k, N, options, Loop.LOOPED)(Bt.T, nu, lo, up, wi, warm)
+    finite = ca.sum1(ca.vec(ca.fabs(Bt) < ca.inf)) + ca.sum1(ca.fabs(nu) < ca.inf)
+    valid = (finite == (N + 1) * k) * (ca.sum1((lo == lo) * (up == up) * (lo <= up)) == N)
+    fn = ca.Function(f"allocate_dual_{k}x{N}", [Bt, nu, lo, up, wi, warm], [ca.vertcat(*outs, valid)])
+    return FastCall(compile_jit(fn) if jit else fn)
 
 
 @lru_cache(maxsize=8)
@@ -159,19 +126,34 @@ def _solver(method) -> AllocationSolver:
 
 
 def _vector(name, value, N) -> np.ndarray:
+    """A bound or weight as an array of N entries, or of one (a scalar: broadcast by the callee)."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
-        return np.full(N, float(arr))
+        return arr.reshape(1)
     arr = arr.reshape(-1)
     if arr.size != N:
         raise InputError(name, f"has {arr.size} entries, B has {N} columns")
     return arr
 
 
+def _check_values(B, nu, lo, up) -> None:
+    """The InputErrors of bad numbers (the dual kernel checks them itself: this runs for the
+    other solvers, and for the dual's message when its check fails)."""
+    if not np.all(np.isfinite(B)):
+        raise InputError("B", "must be finite")
+    if not np.all(np.isfinite(nu)):
+        raise InputError("v", "must be finite")
+    if np.any(np.isnan(lo)) or np.any(np.isnan(up)):
+        raise InputError("lower", "bounds must not be NaN")
+    bad = np.broadcast_to(lo > up, (max(lo.size, up.size),))
+    if np.any(bad):
+        raise InputError("lower", f"exceeds upper at index {int(np.argmax(bad))}")
+
+
 def _weights(weights, N):
     """(w as a vector or None, W as a matrix)."""
     if weights is None:
-        return np.ones(N), None
+        return np.ones(1), None
     W = np.asarray(weights, dtype=float)
     if W.ndim <= 1:
         w = _vector("weights", W, N)
@@ -214,13 +196,13 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     jit : bool
         Compile the dual solver's Functions with the C compiler (once per size; dual only).
 
-    The dual solver is called in two steps from Python: first stage A alone (``(146)`` itself,
-    ``FIRST_TRY_ITERATIONS`` Newton iterations, with early exit:
-    :func:`~workbench.allocation.dual.stage_a_function`); only if that does not meet (146) the
-    full solver (stages A, B, C of :mod:`~workbench.allocation.dual`) from the same warm start.
-    Both give the answer of the full solver: stage A is its first stage.
+    The dual solver is one LOOPED Function (:class:`~workbench.allocation.dual.Loop`): stage A,
+    then -- only when (146) is not met -- stages B and C; converged iterations are skipped.  It is
+    built once per (k, N, options, jit) and cached; ``jit=True`` compiles it with the C compiler
+    (disk-cached, :func:`workbench.simulation.compile.jit`).  See ``docs/allocation.md`` for which
+    backend runs when.
     """
-    solver = _solver(method)
+    solver = method if isinstance(method, AllocationSolver) else _solver(method)
     B = np.asarray(B, dtype=float)
     if B.ndim == 1:
         B = B[None, :]
@@ -230,16 +212,27 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     nu = np.asarray(v, dtype=float).reshape(-1)
     if nu.size != k:
         raise InputError("v", f"has {nu.size} entries, B has {k} rows")
-    if not np.all(np.isfinite(B)):
-        raise InputError("B", "must be finite")
-    if not np.all(np.isfinite(nu)):
-        raise InputError("v", "must be finite")
     lo, up = _vector("lower", lower, N), _vector("upper", upper, N)
-    if np.any(np.isnan(lo)) or np.any(np.isnan(up)):
-        raise InputError("lower", "bounds must not be NaN")
-    if np.any(lo > up):
-        raise InputError("lower", f"exceeds upper at index {int(np.argmax(lo > up))}")
     w, W = _weights(weights, N)
+    if solver is AllocationSolver.DUAL and W is None:
+        if warm_start is None:
+            warm = 0.0
+        else:
+            warm = np.asarray(warm_start, float).reshape(-1)
+            if warm.size != warm_size(k):
+                raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
+        out = _kernel(k, N, options, bool(jit))(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
+        if not out[-1]:
+            _check_values(B, nu, lo, up)
+        j = N + 3 * k
+        feasible, converged = out[j + 2], out[j + 1]
+        status = (AllocationStatus.OPTIMAL if feasible else
+                  AllocationStatus.BEST_EFFORT if converged else AllocationStatus.MAX_ITERATIONS)
+        return AllocationOutcome(out[:N], float(out[j + 3]), status, int(out[j]), out[N + 2 * k : j],
+                                 out[N : N + 2 * k], solver)
+    _check_values(B, nu, lo, up)
+    lo, up = np.broadcast_to(lo, (N,)).copy(), np.broadcast_to(up, (N,)).copy()
+    w = np.broadcast_to(w, (N,))
 
     if solver is AllocationSolver.PINV:
         Wm = np.diag(w) if W is None else W
@@ -248,18 +241,6 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         ok = res <= options.feasibility_tolerance * max(1.0, float(np.linalg.norm(nu)))
         return AllocationOutcome(u, res, AllocationStatus.OPTIMAL if ok else AllocationStatus.BEST_EFFORT, 0,
                                  None, None, solver)
-    if solver is AllocationSolver.DUAL and W is None:
-        warm = np.zeros(warm_size(k)) if warm_start is None else np.asarray(warm_start, float).reshape(-1)
-        if warm.size != warm_size(k):
-            raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
-        first = replace(options, best_effort=False, max_iterations=min(FIRST_TRY_ITERATIONS, options.max_iterations))
-        args = (B, nu, lo, up, 1.0 / w, warm)
-        u, warm_out, lam, iters, conv, feas, res = _stage_a(k, N, first, jit)(*args)
-        if not (conv[0] and feas[0]):
-            u, warm_out, lam, iters, conv, feas, res = _full(k, N, options, jit)(*args)
-        status = (AllocationStatus.OPTIMAL if feas[0] else
-                  AllocationStatus.BEST_EFFORT if conv[0] else AllocationStatus.MAX_ITERATIONS)
-        return AllocationOutcome(u, float(res[0]), status, int(iters[0]), lam, warm_out, solver)
     # the conic reference path (and the fallback for a general SPD W)
     qp = QPSolver.IPOPT if solver is AllocationSolver.IPOPT else QPSolver.QPOASES
     Wm = np.diag(w) if W is None else W

@@ -63,9 +63,12 @@ from λ = 0 is the pseudo-inverse (145) when 0 is inside the box).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from workbench.errors import InputError
 
@@ -197,42 +200,30 @@ def _clip(z, lower, upper):
     return ca.fmin(ca.fmax(z, lower), upper)
 
 
-def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps=None, centre=None):
-    """``iterations`` frozen-after-convergence Newton steps on F(λ) = B u(λ) − target + ε⊙λ.
-
-    ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
-    ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
-    δ ≫ ε would shrink every step to δ/ε of what is needed).
-
-    Returns (λ, u(λ), iterations before convergence, converged).
-    """
+def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
+    """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
     s = ca.mtimes(data.Bt, lam)
-    count = 0
-    for _ in range(iterations):
-        lam, s, done = _newton_step(data, target, lam, s, options, eps, centre)
-        count = count + (1 - done)
-    u, F, converged = _evaluate(data, target, lam, s, options, eps, centre)
-    return lam, u, count, converged
-
-
-def _evaluate(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None):
-    """u(λ), F(λ) and the convergence test, from s = Bᵀλ."""
     z = s * data.w_inv if centre is None else centre + s * data.w_inv
     u = _clip(z, data.lower, data.upper)
     F = ca.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
     tol = options.tolerance * (1.0 + ca.norm_2(target)) + _ROUNDING * data.gscale * ca.norm_2(lam)
-    return u, F, ca.norm_2(F) <= tol
+    return s, u, F, ca.norm_2(F) <= tol
 
 
-def _newton_step(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None,
+def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
                  short_circuit: bool = False):
-    """One frozen-after-convergence Newton step: (λ, s = Bᵀλ) -> (λ⁺, s⁺, done)."""
+    """One semismooth Newton step on F(λ) = B u(λ) − target + ε⊙λ from (λ, s = Bᵀλ, F(λ)):
+    returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`).
+
+    ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
+    ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
+    δ ≫ ε would shrink every step to δ/ε of what is needed).
+    """
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + ca.norm_2(target)
     curvature = data.gscale if eps is None else ca.mmin(eps)
     eps_v = 0.0 if eps is None else eps
     z = s * w_inv if centre is None else centre + s * w_inv
-    u, F, done = _evaluate(data, target, lam, s, options, eps, centre)
     nF = ca.norm_2(F)
     free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
@@ -240,7 +231,119 @@ def _newton_step(data: _Data, target, lam, s, options: DualOptions, eps=None, ce
     d = _spd_solve(J, -F, data.k)
     g = ca.mtimes(data.Bt, d)
     t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
-    return ca.if_else(done, lam, lam + t * d), ca.if_else(done, s, s + t * g), done
+    lam_next = lam + t * d
+    s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
+    return lam_next, s_next, F_next, done
+
+
+class Loop(str, Enum):
+    """How the Newton iterations of :func:`dual_allocation` enter the graph (the same iteration,
+    :func:`_newton_step`, and the same stages either way; the answers agree to rounding).
+
+    - ``UNROLLED``: every iteration inlined, frozen with ``if_else`` once converged.  Plain
+      expressions: works on SX, MX and DM and can be ``expand()``ed and ``map``ped, but the graph
+      grows with the iteration count and (on SX) with N, and every iteration is always computed.
+    - ``LOOPED``: one iteration is a Function (SX up to :data:`SX_BODY_MAX` variables, else MX
+      with the line-search bisection behind a short-circuit ``if_else``), called once per
+      iteration through ``Function.if_else``: a converged iteration is skipped, and stages B and C
+      are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
+      the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
+    """
+
+    UNROLLED = "unrolled"
+    LOOPED = "looped"
+
+
+#: up to this many variables the LOOPED iteration is an SX Function (cheap scalar instructions);
+#: above it MX (vector operations: graph size independent of N)
+SX_BODY_MAX = 200
+
+
+class _Unrolled:
+    """Every iteration inlined (:attr:`Loop.UNROLLED`)."""
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """n frozen-after-convergence iterations: (λ, u(λ), iterations before convergence, converged)."""
+        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        count = 0
+        for _ in range(n):
+            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, options, eps, centre)
+            lam, s, F = ca.if_else(done, lam, lam1), ca.if_else(done, s, s1), ca.if_else(done, F, F1)
+            count = count + (1 - done)
+            done = ca.logic_or(done, done1)
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper), count, done
+
+    def unless(self, skip, block, *args):
+        """``block(*args)``, always evaluated (the caller selects its result with ``if_else``)."""
+        return block(*args)
+
+
+class _Looped:
+    """One iteration Function, called per iteration and skipped once converged (:attr:`Loop.LOOPED`).
+
+    ``w_inv`` given (a DM) is baked into the iteration Functions (the closed-loop step, whose
+    weights are fixed); None makes it an input.
+    """
+
+    def __init__(self, k: int, N: int, options: DualOptions, w_inv=None):
+        self.k, self.N, self.options, self.w_inv = k, N, options, w_inv
+        self._switches = {}
+
+    def _switch(self, proximal: bool) -> ca.Function:
+        """``(done, acc, B, Bᵀ, target, lo, hi[, w⁻¹][, centre, ε]) -> acc``, acc = [λ; s; F; count;
+        done]: one Newton step unless ``done`` (then acc unchanged)."""
+        if proximal in self._switches:
+            return self._switches[proximal]
+        k, N = self.k, self.N
+        S = ca.SX if N <= SX_BODY_MAX else ca.MX
+        acc = S.sym("acc", 2 * k + N + 2)
+        B, Bt, target = S.sym("B", k, N), S.sym("Bt", N, k), S.sym("target", k)
+        lo, hi = S.sym("lo", N), S.sym("hi", N)
+        ins = [acc, B, Bt, target, lo, hi]
+        if self.w_inv is None:
+            w_inv = S.sym("w_inv", N)
+            ins.append(w_inv)
+            gscale = ca.mmax(w_inv)
+        else:
+            w_inv = self.w_inv
+            gscale = float(ca.mmax(w_inv))
+        centre = eps = None
+        if proximal:
+            centre, eps = S.sym("centre", N), S.sym("eps", k)
+            ins += [centre, eps]
+        data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+        lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
+        lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
+                                           short_circuit=S is ca.MX)
+        name = "dual_prox_iteration" if proximal else "dual_iteration"
+        step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        keep = ca.Function(name + "_done", ins, [acc])
+        self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
+        return self._switches[proximal]
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
+        k, N = self.k, self.N
+        s, _, F, done = _evaluate(data, target, lam, options, eps, centre)
+        acc = ca.vertcat(lam, s, F, 0, done)
+        params = [data.B, data.Bt, target, data.lower, data.upper]
+        params += [data.w_inv] if self.w_inv is None else []
+        params += [] if eps is None else [centre, eps]
+        switch = self._switch(eps is not None)
+        for _ in range(n):
+            acc = switch(acc[-1], acc, *params)
+        lam, s = acc[:k], acc[k : k + N]
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper), acc[2 * k + N], acc[-1]
+
+    def unless(self, skip, block, *args):
+        """``block(*args)`` as a Function, not evaluated when ``skip`` holds (zeros then)."""
+        syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+        outs = [ca.MX(o) for o in block(*syms)]
+        run = ca.Function("best_effort", syms, outs)
+        zeros = ca.Function("best_effort_skipped", syms, [ca.MX.zeros(o.sparsity()) for o in outs])
+        return ca.Function.if_else("best_effort_unless_met", zeros, run)(skip, *args)
 
 
 def _spd_solve(J, b, k: int):
@@ -323,7 +426,8 @@ def _unit_rows(B, nu):
     return B * ca.repmat(scale, 1, N), nu * scale, scale
 
 
-def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions()) -> DualAllocation:
+def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions(),
+                    loop: Loop = Loop.UNROLLED) -> DualAllocation:
     """Solve (146) with W = diag(1 / w_inv), or give its best effort; CasADi expressions.
 
     Parameters
@@ -333,10 +437,12 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     lower, upper : (N, 1)
         Bounds l, ū (may be ±inf; l ≤ ū).
     w_inv : (N, 1)
-        Diagonal of W⁻¹ (positive).
+        Diagonal of W⁻¹ (positive); a DM is baked into the LOOPED iteration Functions.
     warm : (warm_size(k), 1)
         ``DualAllocation.warm`` of the previous call, or zeros.
     options : DualOptions
+    loop : Loop
+        UNROLLED (any type) or LOOPED (MX inputs; see :class:`Loop`).
 
     Returns
     -------
@@ -346,6 +452,11 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     k, N = B.size1(), B.size2()
     if warm.numel() != warm_size(k):
         raise ValueError(f"warm has {warm.numel()} entries, warm_size({k}) = {warm_size(k)}")
+    loop = Loop(loop)
+    if loop is Loop.LOOPED:
+        runner = _Looped(k, N, options, w_inv if isinstance(w_inv, ca.DM) else None)
+    else:
+        runner = _Unrolled()
     Bs, nus, scale = _unit_rows(B, nu)
     w_inv = ca.vec(w_inv)
     lower, upper = ca.vec(lower), ca.vec(upper)
@@ -353,31 +464,41 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
-    lam_a, u_a, it_a, conv_a = _newton(data, nus, lam0, options.max_iterations, options)
+    lam_a, u_a, it_a, conv_a = runner.newton(data, nus, lam0, options.max_iterations, options)
     if not options.best_effort:
         return _result(B, nu, lower, upper, u_a, lam_a, ca.vertcat(lam_a, mu0), it_a, conv_a, scale, options)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
     n2 = ca.sum2(B * B) * (scale > 0)
     omega = ca.if_else(scale > 0, ca.mmax(n2) / ca.fmax(n2, 1e-300), 1.0)
-    centre = ca.DM.zeros(N, 1)
-    y, it_b, conv_b = mu0, 0, 1
-    for weight in options.residual_weights:
-        eps = weight * data.gscale * omega
-        mu, u_b, it_pass, conv_b = _newton(data, nus, y / eps, options.residual_iterations, options, eps, centre)
-        centre = u_b
-        y = eps * mu
-        it_b = it_b + it_pass
-    p_hat = ca.mtimes(Bs, u_b)
-    # C: least energy among the least-residual inputs
-    lam_c, u_c, it_c, conv_c = _newton(data, p_hat, lam0, options.max_iterations, options)
 
-    # if C did not converge, B's least-residual u (right residual, not the least energy)
-    u = ca.if_else(conv_a, u_a, ca.if_else(conv_c, u_c, u_b))
+    baked = isinstance(w_inv, ca.DM)
+
+    def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
+        wi = w_inv if baked else w[0]
+        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, ca.mmax(wi), k)
+        centre = ca.DM.zeros(N, 1)
+        y, it_b, conv_b = mu0, 0, 1
+        for weight in options.residual_weights:
+            eps = weight * d.gscale * omega
+            mu, u_b, it_pass, conv_b = runner.newton(d, nus, y / eps, options.residual_iterations, options, eps,
+                                                     centre)
+            centre = u_b
+            y = eps * mu
+            it_b = it_b + it_pass
+        p_hat = ca.mtimes(Bs, u_b)
+        # C: least energy among the least-residual inputs
+        lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
+        # if C did not converge, B's least-residual u (right residual, not the least energy)
+        return ca.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
+
+    u_bc, lam_c, y, it_bc, conv_bc = runner.unless(conv_a, best_effort, Bs, nus, lower, upper, omega, lam0, mu0,
+                                                   *([] if baked else [w_inv]))
+    u = ca.if_else(conv_a, u_a, u_bc)
     lam = ca.if_else(conv_a, lam_a, lam_c)
     warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, y))
-    iterations = ca.if_else(conv_a, it_a, it_a + it_b + it_c)
-    converged = ca.if_else(conv_a, 1, conv_b * conv_c)
+    iterations = ca.if_else(conv_a, it_a, it_a + it_bc)
+    converged = ca.if_else(conv_a, 1, conv_bc)
     return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options)
 
 
@@ -392,49 +513,53 @@ def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 
 
-#: up to this many variables the Newton iteration of :func:`stage_a_function` is expanded to SX
-SX_STEP_THRESHOLD = 200
+#: names of the outputs of :func:`dual_function`
+OUTPUTS = ("u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual")
 
 
-def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: bool = False) -> ca.Function:
-    """Stage A of :func:`dual_allocation` (options.best_effort = False) with early exit, for the
-    numeric entry point: an MX Function in which every Newton iteration is a Function called
-    through ``Function.if_else`` (skipped once converged) and the line-search bisection is skipped
-    when the full step passes.  Same inputs, outputs and answer as the Function of
-    :func:`dual_allocation` with ``best_effort=False``; the work is that of the iterations made.
+def dual_function(k: int, N: int, options: DualOptions = DualOptions(), loop: Loop = Loop.LOOPED,
+                  w_inv=None) -> ca.Function:
+    """``dual(B, nu, lower, upper[, w_inv], warm) -> (u, warm_out, multipliers, iterations,
+    converged, feasible, residual)``: :func:`dual_allocation` as one Function.
+
+    ``w_inv`` None makes W⁻¹'s diagonal an input; an array bakes it in (the closed-loop step).
+    LOOPED builds an MX Function, UNROLLED an SX one.
     """
-    B = ca.MX.sym("B", k, N)
-    nu, lo, up, wi = ca.MX.sym("nu", k), ca.MX.sym("lower", N), ca.MX.sym("upper", N), ca.MX.sym("w_inv", N)
-    warm = ca.MX.sym("warm", warm_size(k))
-    Bs, nus, scale = _unit_rows(B, nu)
-    # one iteration as a Function of (data, λ, s)
-    syms = [ca.MX.sym(n, sp) for n, sp in [("B", Bs.sparsity()), ("Bt", Bs.T.sparsity()), ("target", nus.sparsity()), ("lo", lo.sparsity()),
-                                              ("up", up.sparsity()), ("w_inv", wi.sparsity()), ("g", ca.Sparsity.dense(1, 1)),
-                                              ("lam", ca.Sparsity.dense(k, 1)), ("s", ca.Sparsity.dense(N, 1))]]
-    Bq, Btq, tq, loq, upq, wiq, gq, lq, sq = syms
-    dq = _Data(Bq, Btq, loq, upq, wiq, 1.0 / wiq, gq, k)
-    # small N: the iteration expanded to SX (cheap instructions, no early exit inside it);
-    # large N: MX vector operations with the line-search bisection skipped on a full step
-    expand = N <= SX_STEP_THRESHOLD
-    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=not expand)
-    step = ca.Function("newton_step", syms, [lam1, s1])
-    if expand:
-        step = step.expand()
-    keep = ca.Function("converged", syms, [lq, sq])
-    switch = ca.Function.if_else("iteration", keep, step)
-    Bt = Bs.T
-    data = _Data(Bs, Bt, ca.vec(lo), ca.vec(up), ca.vec(wi), 1.0 / ca.vec(wi), ca.mmax(wi), k)
-    lam = warm[:k]
-    s = ca.mtimes(Bt, lam)
-    count = 0
-    for _ in range(options.max_iterations):
-        _, _, done = _evaluate(data, nus, lam, s, options)
-        lam, s = switch(done, Bs, Bt, nus, data.lower, data.upper, data.w_inv, data.gscale, lam, s)
-        count = count + (1 - done)
-    u, _, conv = _evaluate(data, nus, lam, s, options)
-    r = _result(B, nu, data.lower, data.upper, u, lam, ca.vertcat(lam, warm[k:]), count, conv, scale, options)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
-    return ca.Function("dual_stage_a", [B, nu, lo, up, wi, warm],
-                       [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
-                       ["B", "nu", "lower", "upper", "w_inv", "warm"],
-                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
+    loop = Loop(loop)
+    S = ca.MX if loop is Loop.LOOPED else ca.SX
+    B = S.sym("B", k, N)
+    nu, lo, up, warm = S.sym("nu", k), S.sym("lower", N), S.sym("upper", N), S.sym("warm", warm_size(k))
+    if w_inv is None:
+        wi = S.sym("w_inv", N)
+        ins, names = [B, nu, lo, up, wi, warm], ["B", "nu", "lower", "upper", "w_inv", "warm"]
+    else:
+        wi = ca.DM(w_inv)
+        ins, names = [B, nu, lo, up, warm], ["B", "nu", "lower", "upper", "warm"]
+    r = dual_allocation(B, nu, lo, up, wi, warm, options, loop)
+    outs = [getattr(r, "warm" if n == "warm_out" else n) for n in OUTPUTS]
+    return ca.Function("dual_allocation", ins, outs, names, list(OUTPUTS))
+
+
+@lru_cache(maxsize=32)
+def _step_allocators(k: int, N: int, w_inv_key: bytes, tol: float, short: int, full: int):
+    w_inv = ca.DM(np.frombuffer(w_inv_key, dtype=float))
+    M = ca.MX
+    B, nu, u_in = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N)
+    lo, hi, warm = M.sym("lo", N), M.sym("hi", N), M.sym("warm", warm_size(k))
+    sig = [B, nu, u_in, lo, hi, warm]
+    fns = []
+    for name, opts in [("dual_short", DualOptions(max_iterations=short, feasibility_tolerance=tol, best_effort=False)),
+                       ("dual_full", DualOptions(max_iterations=full, feasibility_tolerance=tol))]:
+        r = dual_allocation(B, nu, lo, hi, w_inv, warm, opts, Loop.LOOPED)
+        fns.append(ca.Function(name, sig, [r.u, r.warm, r.iterations, r.converged]))
+    keep = ca.Function("keep", sig, [u_in, warm, 0, 1])
+    return fns[0], fns[1], keep
+
+
+def step_allocators(k: int, N: int, w_inv, tol: float, short: int, full: int):
+    """The dual solver for the closed-loop step (LOOPED, W⁻¹ baked in): ``(short, full, keep)``
+    Functions of one signature ``(B, ν, u, lo, hi, warm) -> (u, warm, iterations, converged)``:
+    stage A alone with ``short`` iterations; the full solver (best effort included) with ``full``;
+    u and warm unchanged."""
+    w = np.ascontiguousarray(np.asarray(w_inv, float).reshape(-1))
+    return _step_allocators(int(k), int(N), w.tobytes(), float(tol), int(short), int(full))

@@ -24,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from workbench.config.settings import Compile  # noqa: F401 - re-exported
 
@@ -120,6 +121,32 @@ def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
                 raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
             os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
     return ca.external(name, str(lib))
+
+
+class FastCall:
+    """A Function called through CasADi's buffer API: numbers in and out of numpy arrays, with no
+    DM conversion (the Python overhead of a call is then a few microseconds)."""
+
+    def __init__(self, fn: ca.Function):
+        if any(fn.nnz_out(i) != fn.numel_out(i) for i in range(fn.n_out())) or \
+                any(fn.nnz_in(i) != fn.numel_in(i) for i in range(fn.n_in())):
+            ins = [ca.MX.sym(f"i{i}", fn.size_in(i)) for i in range(fn.n_in())]  # dense in and out
+            fn = ca.Function(fn.name() + "_dense", ins, [ca.densify(o) for o in fn.call(ins)])
+        self.fn = fn
+        self.buf, self._eval = fn.buffer()
+        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.ins, args):
+            np.copyto(dst, np.ravel(src, order="F"))
+        self._eval()
+        return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
 
 
 def describe() -> str:

@@ -39,6 +39,7 @@ import numpy as np
 
 from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
 from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
+from workbench.simulation.compile import FastCall as _FastCall
 from workbench.simulation.compile import jit
 from workbench.simulation.integrators import STRATEGIES
 
@@ -488,13 +489,14 @@ class Engine:
            :mod:`workbench.allocation.dual`) -- enough while the active set moves little;
         3. else the full solver (more iterations, and the best effort when (146) is infeasible).
 
-        The solver's iterations are loops (``mapaccum`` of one Newton iteration), not unrolled,
-        so the step's graph -- and its compile time -- stays small.
+        The solver's iterations are loops (``Loop.LOOPED``: one Newton iteration Function, called per
+        iteration and skipped once converged), not unrolled, so the step's graph -- and its compile
+        time -- stays small.
         """
-        from workbench.allocation.dual_loop import looped_dual
+        from workbench.allocation.dual import step_allocators
 
         tol = self.options.feasibility_tolerance
-        short, full, keep = looped_dual(self.k_virtual, self.N, self.w_inv, tol, self.options.dual_short_iterations,
+        short, full, keep = step_allocators(self.k_virtual, self.N, self.w_inv, tol, self.options.dual_short_iterations,
                                         self.options.dual_iterations)
         first = ca.Function.conditional("try_short", [short], keep)  # index 0: dual_short, 1: keep (145)
         u1, w1, it1, ok1 = first(inside, B, nu, u_p, lo, hi, warm)
@@ -935,32 +937,6 @@ class _RowLoop:
             outs.append(o)
             s = o[0].ravel()
         return [np.column_stack([o[i] for o in outs]) for i in range(len(outs[0]))]
-
-
-class _FastCall:
-    """A Function called through CasADi's buffer API: numbers in and out of numpy arrays, with no
-    DM conversion (the Python overhead of a call is then a few microseconds)."""
-
-    def __init__(self, fn: ca.Function):
-        if any(fn.nnz_out(i) != fn.numel_out(i) for i in range(fn.n_out())) or \
-                any(fn.nnz_in(i) != fn.numel_in(i) for i in range(fn.n_in())):
-            ins = [ca.MX.sym(f"i{i}", fn.size_in(i)) for i in range(fn.n_in())]  # dense in and out
-            fn = ca.Function(fn.name() + "_dense", ins, [ca.densify(o) for o in fn.call(ins)])
-        self.fn = fn
-        self.buf, self._eval = fn.buffer()
-        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self.shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self.ins):
-            self.buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self.outs):
-            self.buf.set_res(i, memoryview(a))
-
-    def __call__(self, *args) -> list[np.ndarray]:
-        for dst, src in zip(self.ins, args):
-            np.copyto(dst, np.ravel(src, order="F"))
-        self._eval()
-        return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
 
 
 def _interrupted(exc: BaseException) -> bool:
