@@ -4,7 +4,7 @@ Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--jit]
 
 Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
 at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp, the LP of
-workbench.allocation.linf; for M = 6000 by bisection on DAQP's feasibility) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
+workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
 residual of the dual solver's answer.
@@ -66,23 +66,16 @@ def osqp_solve(B, nu, U):
 
 
 def large_instance(seed, M, frac=0.5):
-    """As tests.allocation.test_dual.instance, but u_lp by bisection on DAQP's feasibility (to
-    1e-4 relative): HiGHS takes minutes on the u_lp LP at N = 12 000."""
-    import daqp
+    """As tests.allocation.test_dual.instance, with u_lp from the library's one LP
+    (workbench.allocation.linf.linf_allocation, HiGHS, k rows: 0.2-0.3 s at N = 12 000)."""
+    from workbench.allocation.linf import u_lp
 
     rng = np.random.default_rng(seed)
     B = swarm_B(rng, M)
     nu = rng.normal(size=4) * np.array([5.0, 5.0, 20.0, 20.0])
     hi = float(np.abs(B.T @ np.linalg.solve(B @ B.T, nu)).max())
-    N = B.shape[1]
-    sense = np.r_[np.zeros(N), np.full(4, 5)].astype(np.int32)
-    lo_u, hi_u = 0.0, hi
-    while hi_u - lo_u > 1e-4 * hi:
-        mid = 0.5 * (lo_u + hi_u)
-        x, _, flag, _ = daqp.solve(np.eye(N), np.zeros(N), B, np.r_[np.full(N, mid), nu], np.r_[np.full(N, -mid), nu], sense)
-        feasible = flag == 1 and np.linalg.norm(B @ np.asarray(x) - nu) <= 1e-8 * max(1.0, np.linalg.norm(nu))
-        lo_u, hi_u = (lo_u, mid) if feasible else (mid, hi_u)
-    return B, nu, hi_u + frac * (hi - hi_u), hi_u
+    lo = u_lp(B, nu)
+    return B, nu, lo + frac * (hi - lo), lo
 
 
 def main(argv=None) -> int:

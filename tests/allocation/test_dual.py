@@ -241,3 +241,95 @@ def test_least_linf_helper_matches_library_u_lp():
     from workbench.allocation.linf import u_lp
     B, nu, _, lo = instance(1)
     assert lo == pytest.approx(u_lp(B, nu), rel=1e-9)
+
+
+# --- the backends of one algorithm (workbench.allocation.dual.Loop) --------------------------------
+
+from workbench.allocation import api as _api  # noqa: E402
+from workbench.allocation.dual import Loop, dual_function  # noqa: E402
+
+
+def _cases():
+    """Feasible with an active box, infeasible (best effort) and rank-deficient (zero row with a demand)."""
+    B, nu, U, lo = instance(21)
+    Bz = B.copy()
+    Bz[2] = 0.0
+    return [(B, nu, U), (B, nu, 0.6 * lo), (Bz, nu, U)]
+
+
+@pytest.mark.parametrize("case", range(3))
+def test_unrolled_looped_numpy_agree(case):
+    """The same iteration (_newton_step) and stages in the three backends: same u to rounding and the
+    same iteration count (LOOPED and NUMPY skip/stop where UNROLLED freezes)."""
+    B, nu, U = _cases()[case]
+    k, N = B.shape
+    args = [B, nu, -U * np.ones(N), U * np.ones(N), np.ones(N), np.zeros(warm_size(k))]
+    outs = {}
+    for loop in (Loop.UNROLLED, Loop.LOOPED):
+        r = dual_function(k, N, SMALL, loop)(*args)
+        outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[5]))
+    r = dual_allocation(*args, SMALL, Loop.NUMPY)
+    outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.feasible))
+    ref = outs[Loop.UNROLLED]
+    for loop, (u, its, feas) in outs.items():
+        np.testing.assert_allclose(u, ref[0], atol=1e-10, err_msg=str(loop))
+        assert its == ref[1] and feas == ref[2], loop
+    assert ref[2] == (case == 0)  # only the first case meets (146)
+
+
+@pytest.mark.parametrize("case", range(3))
+def test_allocate_numpy_path_equals_kernel_path(case, monkeypatch):
+    """allocate's numpy path (large N) gives the kernel path's answer (forced on a small instance).
+
+    Feasible: u to 1e-10 and the same iterations.  Best effort: the residual to 1e-9 relative and u
+    to 1e-6 of max|u| -- the accuracy of stage B's last proximal pass (ε = 1e-8·g, rounding
+    ~1e-16‖r‖/ε, docs/allocation.md), where rounding also moves the iteration count by one or two.
+    """
+    B, nu, U = _cases()[case]
+    kernel = allocate(B, nu, -U, U)
+    monkeypatch.setattr(_api, "NUMPY_MIN_VARIABLES", 1)
+    numeric = allocate(B, nu, -U, U)
+    assert numeric.status == kernel.status
+    assert numeric.residual == pytest.approx(kernel.residual, rel=1e-9, abs=1e-12)
+    if kernel.status == "optimal":
+        np.testing.assert_allclose(numeric.u, kernel.u, atol=1e-10)
+        assert numeric.iterations == kernel.iterations
+    else:
+        np.testing.assert_allclose(numeric.u, kernel.u, atol=1e-6 * np.abs(kernel.u).max())
+    hot = allocate(B, nu, -U, U, warm_start=numeric.warm_start)
+    np.testing.assert_allclose(hot.u, numeric.u, atol=1e-6 * np.abs(kernel.u).max())
+
+
+def test_large_instance_numpy_path_agrees_with_daqp_and_kkt():
+    """N = 3000 (numpy path): u as DAQP's (its own API, an active-set method) to 1e-7, KKT ≤ 1e-9;
+    U halfway between u_lp (one LP, linf_allocation) and the pseudo-inverse's max|u|."""
+    import daqp
+
+    from workbench.allocation.linf import u_lp
+
+    rng = np.random.default_rng(5)
+    B = swarm_B(rng, 1500)
+    nu = rng.normal(size=4) * np.array([5.0, 5.0, 20.0, 20.0])
+    k, N = B.shape
+    assert N >= _api.NUMPY_MIN_VARIABLES
+    lo, hi = u_lp(B, nu), np.abs(B.T @ np.linalg.solve(B @ B.T, nu)).max()
+    U = 0.5 * (lo + hi)
+    r = allocate(B, nu, -U, U)
+    sense = np.r_[np.zeros(N), np.full(k, 5)].astype(np.int32)
+    x, _, flag, _ = daqp.solve(np.eye(N), np.zeros(N), B, np.r_[np.full(N, U), nu], np.r_[np.full(N, -U), nu], sense)
+    assert flag == 1 and r.status == "optimal"
+    np.testing.assert_allclose(r.u, np.asarray(x), atol=1e-7)
+    assert (np.abs(r.u) >= U * (1 - 1e-12)).sum() > 0  # the box is active
+    assert kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N)) <= 1e-9
+
+
+def test_bad_numbers_through_the_kernel_check():
+    """The kernel's own validity flag leads to the same InputErrors as the Python checks."""
+    B, nu, U, _ = instance(0)
+    Bn = B.copy()
+    Bn[1, 3] = np.nan
+    for args, key in [((Bn, nu, -U, U), "B"), ((B, nu * np.inf, -U, U), "v"), ((B, nu, np.nan, U), "lower"),
+                      ((B, nu, U, -U), "lower")]:
+        with pytest.raises(InputError) as err:
+            allocate(*args)
+        assert err.value.key == key

@@ -22,7 +22,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import DualOptions, Loop, dual_function, warm_size
+from workbench.allocation.dual import DualOptions, Loop, dual_allocation, dual_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -85,6 +85,11 @@ class AllocationOutcome:
 
 #: iteration settings of the numeric entry point: more than inside a closed-loop step
 NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15)
+#: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
+#: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
+#: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover
+#: (benchmarks/bench_allocation.py, this 2-core machine): between N = 1 200 and N = 4 000.
+NUMPY_MIN_VARIABLES = 2500
 
 
 @lru_cache(maxsize=32)
@@ -196,11 +201,12 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     jit : bool
         Compile the dual solver's Functions with the C compiler (once per size; dual only).
 
-    The dual solver is one LOOPED Function (:class:`~workbench.allocation.dual.Loop`): stage A,
-    then -- only when (146) is not met -- stages B and C; converged iterations are skipped.  It is
-    built once per (k, N, options, jit) and cached; ``jit=True`` compiles it with the C compiler
-    (disk-cached, :func:`workbench.simulation.compile.jit`).  See ``docs/allocation.md`` for which
-    backend runs when.
+    The dual solver runs stage A, then -- only when (146) is not met -- stages B and C, stopping
+    each at convergence.  Below :data:`NUMPY_MIN_VARIABLES` columns it is one LOOPED Function
+    (:class:`~workbench.allocation.dual.Loop`), built once per (k, N, options, jit) and cached;
+    ``jit=True`` compiles it with the C compiler (disk-cached,
+    :func:`workbench.simulation.compile.jit`).  From there on it runs on numpy (``Loop.NUMPY``;
+    ``jit`` is then ignored).  See ``docs/allocation.md`` for which backend runs when.
     """
     solver = method if isinstance(method, AllocationSolver) else _solver(method)
     B = np.asarray(B, dtype=float)
@@ -221,6 +227,13 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
             warm = np.asarray(warm_start, float).reshape(-1)
             if warm.size != warm_size(k):
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
+        if N >= NUMPY_MIN_VARIABLES:
+            _check_values(B, nu, lo, up)
+            r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options, Loop.NUMPY)
+            status = (AllocationStatus.OPTIMAL if r.feasible else
+                      AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
+            return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
+                                     r.warm, solver)
         out = _kernel(k, N, options, bool(jit))(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
         if not out[-1]:
             _check_values(B, nu, lo, up)

@@ -62,6 +62,7 @@ from λ = 0 is the pseudo-inverse (145) when 0 is inside the box).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
@@ -182,6 +183,91 @@ class DualAllocation:
     active_bounds: Any
 
 
+class _CasadiOps:
+    """The operations of the algorithm on CasADi types (SX, MX, DM): CasADi's own."""
+
+    mtimes, fmin, fmax, if_else, norm_2, dot = ca.mtimes, ca.fmin, ca.fmax, ca.if_else, ca.norm_2, ca.dot
+    mmin, mmax, sqrt, fabs, repmat, diag = ca.mmin, ca.mmax, ca.sqrt, ca.fabs, ca.repmat, ca.diag
+    vertcat, sum1, sum2, logic_or, vec = ca.vertcat, ca.sum1, ca.sum2, ca.logic_or, ca.vec
+
+    @staticmethod
+    def zeros(n):
+        return ca.DM.zeros(n, 1)
+
+    @staticmethod
+    def spd_solve(J, b, k: int):
+        return _spd_solve(J, b, k)
+
+    @staticmethod
+    def gram(B, Bt, weights):
+        """B diag(weights) Bᵀ."""
+        return ca.mtimes(B, Bt * ca.repmat(weights, 1, B.size1()))
+
+    @staticmethod
+    def shape(x):
+        return x.size1(), x.size2()
+
+
+class _NumpyOps:
+    """The same operations on numpy arrays (vectors 1-D), named as CasADi's: the algorithm below is
+    written once against either (:attr:`Loop.NUMPY`)."""
+
+    fmin, fmax, sqrt, fabs, diag, logic_or = np.minimum, np.maximum, np.sqrt, np.abs, np.diag, np.logical_or
+    mmin, mmax, zeros = np.min, np.max, np.zeros
+
+    @staticmethod
+    def mtimes(a, b):
+        return a @ b
+
+    @staticmethod
+    def spd_solve(J, b, k: int):  # LAPACK (numpy scalars make the entry-wise Cholesky slow)
+        return np.linalg.solve(J, b)
+
+    @staticmethod
+    def if_else(c, a, b):
+        return (a if c else b) if np.ndim(c) == 0 else np.where(c, a, b)
+
+    @staticmethod
+    def norm_2(x):
+        return math.sqrt(float(np.einsum("i,i->", x, x)))
+
+    @staticmethod
+    def dot(a, b):  # not BLAS ddot: threaded OpenBLAS level-1 calls stall on a busy machine
+        return float(np.einsum("i,i->", a, b))
+
+    @staticmethod
+    def gram(B, Bt, weights):
+        return (B * weights) @ Bt
+
+    @staticmethod
+    def repmat(x, n, m):  # only ever a column repeated across columns: broadcasting does it
+        return np.reshape(x, (-1, 1))
+
+    @staticmethod
+    def vertcat(*xs):
+        return np.concatenate([np.reshape(x, -1) for x in xs])
+
+    @staticmethod
+    def sum1(x):
+        return np.sum(x, axis=0)
+
+    @staticmethod
+    def sum2(x):
+        return np.sum(x, axis=1)
+
+    @staticmethod
+    def vec(x):
+        return np.reshape(x, -1)
+
+    @staticmethod
+    def shape(x):
+        return x.shape
+
+
+def _ops(x):
+    return _NumpyOps if isinstance(x, np.ndarray) else _CasadiOps
+
+
 @dataclass(frozen=True)
 class _Data:
     """The unit-row problem shared by the stages."""
@@ -194,20 +280,22 @@ class _Data:
     w: Any
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
+    ops: Any = _CasadiOps  # _CasadiOps or _NumpyOps
 
 
-def _clip(z, lower, upper):
-    return ca.fmin(ca.fmax(z, lower), upper)
+def _clip(z, lower, upper, o=_CasadiOps):
+    return o.fmin(o.fmax(z, lower), upper)
 
 
 def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
     """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
-    s = ca.mtimes(data.Bt, lam)
+    o = data.ops
+    s = o.mtimes(data.Bt, lam)
     z = s * data.w_inv if centre is None else centre + s * data.w_inv
-    u = _clip(z, data.lower, data.upper)
-    F = ca.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
-    tol = options.tolerance * (1.0 + ca.norm_2(target)) + _ROUNDING * data.gscale * ca.norm_2(lam)
-    return s, u, F, ca.norm_2(F) <= tol
+    u = _clip(z, data.lower, data.upper, o)
+    F = o.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
+    return s, u, F, o.norm_2(F) <= tol
 
 
 def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
@@ -219,17 +307,18 @@ def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None,
     ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
     δ ≫ ε would shrink every step to δ/ε of what is needed).
     """
+    o = data.ops
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
-    scale = 1.0 + ca.norm_2(target)
-    curvature = data.gscale if eps is None else ca.mmin(eps)
+    scale = 1.0 + o.norm_2(target)
+    curvature = data.gscale if eps is None else o.mmin(eps)
     eps_v = 0.0 if eps is None else eps
     z = s * w_inv if centre is None else centre + s * w_inv
-    nF = ca.norm_2(F)
+    nF = o.norm_2(F)
     free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-    J = ca.mtimes(B, data.Bt * ca.repmat(free * w_inv, 1, data.k)) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
-    d = _spd_solve(J, -F, data.k)
-    g = ca.mtimes(data.Bt, d)
+    J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
+    d = o.spd_solve(J, -F, data.k)
+    g = o.mtimes(data.Bt, d)
     t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
     lam_next = lam + t * d
     s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
@@ -248,10 +337,14 @@ class Loop(str, Enum):
       iteration through ``Function.if_else``: a converged iteration is skipped, and stages B and C
       are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
       the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
+    - ``NUMPY``: the same functions on numpy arrays (the products through BLAS), a Python loop that
+      stops at convergence, the bisection run only when the full step fails, and stages B and C
+      only when stage A does not meet (146).  For large N, where per-element speed decides.
     """
 
     UNROLLED = "unrolled"
     LOOPED = "looped"
+    NUMPY = "numpy"
 
 
 #: up to this many variables the LOOPED iteration is an SX Function (cheap scalar instructions);
@@ -264,18 +357,42 @@ class _Unrolled:
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n frozen-after-convergence iterations: (λ, u(λ), iterations before convergence, converged)."""
+        o = data.ops
         s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
         count = 0
         for _ in range(n):
             lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, options, eps, centre)
-            lam, s, F = ca.if_else(done, lam, lam1), ca.if_else(done, s, s1), ca.if_else(done, F, F1)
+            lam, s, F = o.if_else(done, lam, lam1), o.if_else(done, s, s1), o.if_else(done, F, F1)
             count = count + (1 - done)
-            done = ca.logic_or(done, done1)
+            done = o.logic_or(done, done1)
         z = s * data.w_inv if centre is None else centre + s * data.w_inv
-        return lam, _clip(z, data.lower, data.upper), count, done
+        return lam, _clip(z, data.lower, data.upper, o), count, done
 
     def unless(self, skip, block, *args):
         """``block(*args)``, always evaluated (the caller selects its result with ``if_else``)."""
+        return block(*args)
+
+
+class _Numeric:
+    """Numbers in Python, stopping at convergence (:attr:`Loop.NUMPY`)."""
+
+    def __init__(self, k: int, N: int):
+        self.k, self.N = k, N
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """At most n iterations: (λ, u(λ), iterations made, converged)."""
+        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        count = 0
+        while count < n and not done:
+            lam, s, F, done = _newton_step(data, target, lam, s, F, options, eps, centre, short_circuit=True)
+            count += 1
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper, _NumpyOps), count, bool(done)
+
+    def unless(self, skip, block, *args):
+        """``block(*args)`` unless ``skip`` (zeros then, as :meth:`_Looped.unless`)."""
+        if skip:
+            return np.zeros(self.N), np.zeros(self.k), np.zeros(self.k), 0, True
         return block(*args)
 
 
@@ -377,35 +494,38 @@ def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: D
     can be many orders too long when few components are free) is what makes the iteration
     robust for the ill-conditioned proximal passes.
 
-    ``short_circuit`` (MX only): the bisection is a Function called through
-    ``Function.if_else``, skipped when the full step passes (same result, less work).
+    ``short_circuit``: the bisection is skipped when the full step passes (same result, less
+    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.
     """
-    td = ca.dot(d, target)
-    a = ca.dot(eps_v * d, lam)
-    b = ca.dot(eps_v * d, d)
+    o = data.ops
+    td = o.dot(d, target)
+    a = o.dot(eps_v * d, lam)
+    b = o.dot(eps_v * d, d)
     lo, up, w_inv = data.lower, data.upper, data.w_inv
 
     def dpsi(t, g=g, s=s, td=td, a=a, b=b, lo=lo, up=up, w_inv=w_inv, centre=centre):
         z = (s + t * g) * w_inv if centre is None else centre + (s + t * g) * w_inv
-        return td - ca.dot(g, _clip(z, lo, up)) - a - t * b
+        return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
 
     def bisection(**kw):
         t_lo, t_hi = options.min_step, options.max_step
         p_lo, p_hi = dpsi(t_lo, **kw), dpsi(t_hi, **kw)
         tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
         for _ in range(options.line_search_bisections):
-            tm = ca.sqrt(tl * th)
+            tm = o.sqrt(tl * th)
             pm = dpsi(tm, **kw)
             up_ = pm >= 0
-            tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
-            th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
-        t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
-        return ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
+            tl, pl = o.if_else(up_, tm, tl), o.if_else(up_, pm, pl)
+            th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
+        t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
+        return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
 
-    d0 = -ca.dot(d, F)
-    accept = ca.fabs(dpsi(1.0)) <= 0.1 * d0
+    d0 = -o.dot(d, F)
+    accept = o.fabs(dpsi(1.0)) <= 0.1 * d0
+    if o is _NumpyOps and short_circuit:
+        return 1.0 if accept else bisection()
     if not (short_circuit and isinstance(g, ca.MX)):
-        return ca.if_else(accept, 1.0, bisection())
+        return o.if_else(accept, 1.0, bisection())
     names = ["g", "s", "td", "a", "b", "lo", "up", "w_inv"] + ([] if centre is None else ["centre"])
     values = [g, s, td, a, b, lo, up, w_inv] + ([] if centre is None else [centre])
     syms = {n: ca.MX.sym(n, v.sparsity()) for n, v in zip(names, values)}
@@ -419,11 +539,11 @@ def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: D
     return switch(accept, *values)
 
 
-def _unit_rows(B, nu):
-    k, N = B.size1(), B.size2()
-    norms = ca.sqrt(ca.sum2(B * B))
-    scale = ca.if_else(norms > ROW_TOLERANCE, 1.0 / ca.fmax(norms, ROW_TOLERANCE), 0.0)
-    return B * ca.repmat(scale, 1, N), nu * scale, scale
+def _unit_rows(B, nu, o=_CasadiOps):
+    N = o.shape(B)[1]
+    norms = o.sqrt(o.sum2(B * B))
+    scale = o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
+    return B * o.repmat(scale, 1, N), nu * scale, scale
 
 
 def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions(),
@@ -432,7 +552,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 
     Parameters
     ----------
-    B : (k, N) SX, MX or DM
+    B : (k, N) SX, MX or DM (numpy arrays with ``loop=Loop.NUMPY``)
     nu : (k, 1)
     lower, upper : (N, 1)
         Bounds l, ū (may be ±inf; l ≤ ū).
@@ -442,42 +562,51 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         ``DualAllocation.warm`` of the previous call, or zeros.
     options : DualOptions
     loop : Loop
-        UNROLLED (any type) or LOOPED (MX inputs; see :class:`Loop`).
+        UNROLLED (any CasADi type), LOOPED (MX inputs) or NUMPY (arrays); see :class:`Loop`.
 
     Returns
     -------
     DualAllocation
         Expressions of the inputs' type (DM in, DM out).
     """
-    k, N = B.size1(), B.size2()
-    if warm.numel() != warm_size(k):
-        raise ValueError(f"warm has {warm.numel()} entries, warm_size({k}) = {warm_size(k)}")
     loop = Loop(loop)
+    o = _NumpyOps if loop is Loop.NUMPY else _CasadiOps
+    if o is _NumpyOps:
+        B, nu, lower, upper, w_inv, warm = (np.asarray(x, float) for x in (B, nu, lower, upper, w_inv, warm))
+        nu, warm = nu.reshape(-1), warm.reshape(-1)
+        N = B.shape[1]
+        lower, upper, w_inv = (np.broadcast_to(np.reshape(x, -1), (N,)) for x in (lower, upper, w_inv))
+    k, N = o.shape(B)
+    n_warm = warm.size if o is _NumpyOps else warm.numel()
+    if n_warm != warm_size(k):
+        raise ValueError(f"warm has {n_warm} entries, warm_size({k}) = {warm_size(k)}")
     if loop is Loop.LOOPED:
         runner = _Looped(k, N, options, w_inv if isinstance(w_inv, ca.DM) else None)
+    elif loop is Loop.NUMPY:
+        runner = _Numeric(k, N)
     else:
         runner = _Unrolled()
-    Bs, nus, scale = _unit_rows(B, nu)
-    w_inv = ca.vec(w_inv)
-    lower, upper = ca.vec(lower), ca.vec(upper)
-    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    Bs, nus, scale = _unit_rows(B, nu, o)
+    w_inv = o.vec(w_inv)
+    lower, upper = o.vec(lower), o.vec(upper)
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
     lam_a, u_a, it_a, conv_a = runner.newton(data, nus, lam0, options.max_iterations, options)
     if not options.best_effort:
-        return _result(B, nu, lower, upper, u_a, lam_a, ca.vertcat(lam_a, mu0), it_a, conv_a, scale, options)
+        return _result(B, nu, lower, upper, u_a, lam_a, o.vertcat(lam_a, mu0), it_a, conv_a, scale, options, o)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
-    n2 = ca.sum2(B * B) * (scale > 0)
-    omega = ca.if_else(scale > 0, ca.mmax(n2) / ca.fmax(n2, 1e-300), 1.0)
+    n2 = o.sum2(B * B) * (scale > 0)
+    omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
 
-    baked = isinstance(w_inv, ca.DM)
+    baked = isinstance(w_inv, (ca.DM, np.ndarray))
 
     def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
         wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, ca.mmax(wi), k)
-        centre = ca.DM.zeros(N, 1)
+        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o)
+        centre = o.zeros(N)
         y, it_b, conv_b = mu0, 0, 1
         for weight in options.residual_weights:
             eps = weight * d.gscale * omega
@@ -486,29 +615,29 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             centre = u_b
             y = eps * mu
             it_b = it_b + it_pass
-        p_hat = ca.mtimes(Bs, u_b)
+        p_hat = o.mtimes(Bs, u_b)
         # C: least energy among the least-residual inputs
         lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
         # if C did not converge, B's least-residual u (right residual, not the least energy)
-        return ca.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
+        return o.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
 
     u_bc, lam_c, y, it_bc, conv_bc = runner.unless(conv_a, best_effort, Bs, nus, lower, upper, omega, lam0, mu0,
                                                    *([] if baked else [w_inv]))
-    u = ca.if_else(conv_a, u_a, u_bc)
-    lam = ca.if_else(conv_a, lam_a, lam_c)
-    warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, y))
-    iterations = ca.if_else(conv_a, it_a, it_a + it_bc)
-    converged = ca.if_else(conv_a, 1, conv_bc)
-    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options)
+    u = o.if_else(conv_a, u_a, u_bc)
+    lam = o.if_else(conv_a, lam_a, lam_c)
+    warm_out = o.vertcat(lam, o.if_else(conv_a, mu0, y))
+    iterations = o.if_else(conv_a, it_a, it_a + it_bc)
+    converged = o.if_else(conv_a, 1, conv_bc)
+    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o)
 
 
-def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options) -> DualAllocation:
-    residual = ca.norm_2(ca.mtimes(B, u) - nu)
-    feasible = residual <= options.feasibility_tolerance * ca.fmax(1.0, ca.norm_2(nu))
-    finite_lo = ca.if_else(lower > -ca.inf, ca.fabs(lower), 0.0)
-    finite_up = ca.if_else(upper < ca.inf, ca.fabs(upper), 0.0)
-    span = ca.fmax(1.0, ca.fmax(ca.mmax(finite_lo), ca.mmax(finite_up)))
-    active = ca.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
+def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
+    residual = o.norm_2(o.mtimes(B, u) - nu)
+    feasible = residual <= options.feasibility_tolerance * o.fmax(1.0, o.norm_2(nu))
+    finite_lo = o.if_else(lower > -math.inf, o.fabs(lower), 0.0)
+    finite_up = o.if_else(upper < math.inf, o.fabs(upper), 0.0)
+    span = o.fmax(1.0, o.fmax(o.mmax(finite_lo), o.mmax(finite_up)))
+    active = o.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 

@@ -5,9 +5,12 @@
 The saturated allocation (146) with symmetric bounds ±U is feasible at an instant exactly when
 ``U ≥ u_lp``.  Two exact formulations, both solved by HiGHS through :func:`scipy.optimize.linprog`:
 
-- the primal (:func:`linf_allocation`), N + 1 variables ``(u, t)``::
+- the primal (:func:`linf_allocation`) in scaled form, N + 1 variables ``(v, s)`` with u = v/s::
 
-      min t   s.t.  B u = ν,  -t ≤ u_i ≤ t
+      max s   s.t.  B v = s ν,  -1 ≤ v_i ≤ 1       (u_lp = 1/s*)
+
+  (the same LP as min t s.t. Bu = ν, −t ≤ u_i ≤ t, by v = u/t, s = 1/t): k rows and box bounds
+  only, so the simplex basis is k × k -- 0.3 s at N = 12 000, where the 2N-row form took minutes
 
 - its dual (:func:`u_lp_many`), k + N variables ``(y, s)`` with k = n + 2 rows of B::
 
@@ -83,17 +86,18 @@ def linf_allocation(B, nu) -> LinfResult:
     Br, nur = reduced
     if Br.shape[0] == 0:
         return LinfResult(0.0, np.zeros(N))
-    c = np.r_[np.zeros(N), 1.0]
-    eye, one = np.eye(N), np.ones((N, 1))
-    A_ub = np.r_[np.c_[eye, -one], np.c_[-eye, -one]]
-    A_eq = np.c_[Br, np.zeros((Br.shape[0], 1))]
-    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(2 * N), A_eq=A_eq, b_eq=nur,
-                  bounds=[(None, None)] * N + [(0, None)], method="highs")
-    if res.status == 2:  # infeasible: ν not in the range of B
-        return LinfResult(float("inf"), None)
+    if not np.any(nur):
+        return LinfResult(0.0, np.zeros(N))
+    c = np.r_[np.zeros(N), -1.0]  # max s
+    A_eq = sp.hstack([sp.csr_matrix(Br), sp.csr_matrix(-nur[:, None])]).tocsr()
+    res = linprog(c, A_eq=A_eq, b_eq=np.zeros(Br.shape[0]), bounds=[(-1.0, 1.0)] * N + [(0, None)],
+                  method="highs")
     if res.status != 0:
         raise RuntimeError(f"HiGHS failed on min ||u||inf: {res.message}")
-    u = res.x[:N]
+    s_max = float(res.x[-1])
+    if not s_max > 0:  # only s = 0 meets B v = s ν: ν is not in the range of B
+        return LinfResult(float("inf"), None)
+    u = res.x[:N] / s_max
     return LinfResult(float(np.abs(u).max()), u)
 
 
