@@ -301,12 +301,21 @@ def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=N
 def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
                  short_circuit: bool = False):
     """One semismooth Newton step on F(λ) = B u(λ) − target + ε⊙λ from (λ, s = Bᵀλ, F(λ)):
-    returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`).
+    returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`):
+    :func:`_direction`, :func:`_line_search`, :func:`_finish`.
 
     ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
     ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
     δ ≫ ε would shrink every step to δ/ε of what is needed).
     """
+    d, g = _direction(data, target, s, F, options, eps, centre)
+    eps_v = 0.0 if eps is None else eps
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
+    return _finish(data, target, lam, d, t, options, eps, centre)
+
+
+def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre=None):
+    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F, and g = Bᵀd."""
     o = data.ops
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + o.norm_2(target)
@@ -318,8 +327,11 @@ def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None,
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
     J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
     d = o.spd_solve(J, -F, data.k)
-    g = o.mtimes(data.Bt, d)
-    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
+    return d, o.mtimes(data.Bt, d)
+
+
+def _finish(data: _Data, target, lam, d, t, options: DualOptions, eps=None, centre=None):
+    """λ⁺ = λ + t d and (s, F, converged) there."""
     lam_next = lam + t * d
     s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
     return lam_next, s_next, F_next, done
@@ -431,13 +443,38 @@ class _Looped:
             ins += [centre, eps]
         data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
-        lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
-                                           short_circuit=S is ca.MX)
         name = "dual_prox_iteration" if proximal else "dual_iteration"
-        step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        if S is ca.MX:
+            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
+                                               short_circuit=True)
+            step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        else:
+            step = self._split_step(name, ins, data, target, lam, s, F, count, eps, centre)
         keep = ca.Function(name + "_done", ins, [acc])
         self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
         return self._switches[proximal]
+
+    def _split_step(self, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
+        """The SX iteration as an MX Function of three SX pieces, so that the line-search bisection
+        is skipped when the full step passes: direction (:func:`_direction`, the full-step test),
+        ``if_else`` (1 or :func:`_bisection`), finish (:func:`_finish`)."""
+        k, o = self.k, _CasadiOps
+        d, g = _direction(data, target, s, F, self.options, eps, centre)
+        eps_v = 0.0 if eps is None else eps
+        td, a, b = _line_terms(d, lam, target, eps_v, o)
+        rest = [data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+        accept = _full_step_passes([g, s, td, a, b] + rest, d, F, o)
+        pre = ca.Function(name + "_direction", ins, [d, g, td, a, b, accept])
+        d_in, t_in = ca.SX.sym("d", k), ca.SX.sym("t")
+        lam1, s1, F1, done1 = _finish(data, target, lam, d_in, t_in, self.options, eps, centre)
+        post = ca.Function(name + "_finish", ins + [d_in, t_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        mx = [ca.MX.sym(f"in{j}", i.sparsity()) for j, i in enumerate(ins)]
+        dM, gM, tdM, aM, bM, acceptM = pre(*mx)
+        loM, hiM = mx[4], mx[5]
+        wM = mx[6] if self.w_inv is None else data.w_inv
+        valuesM = [gM, mx[0][k : k + self.N], tdM, aM, bM, loM, hiM, wM] + ([] if centre is None else [mx[-2]])
+        switch = _line_search_switch(ca.SX, [ca.Sparsity.dense(v.size1(), v.size2()) for v in valuesM], self.options)
+        return ca.Function(name, mx, [post(*mx, dM, switch(acceptM, *valuesM))])
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
@@ -484,7 +521,7 @@ def _spd_solve(J, b, k: int):
 
 def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
                  short_circuit: bool = False):
-    """Step t along d maximising ψ(t) = q(λ + t d), branch-free.
+    """Step t along d maximising ψ(t) = q(λ + t d).
 
     ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
     (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
@@ -495,48 +532,59 @@ def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: D
     robust for the ill-conditioned proximal passes.
 
     ``short_circuit``: the bisection is skipped when the full step passes (same result, less
-    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.
+    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.  Otherwise
+    both are evaluated and t selected (branch-free).
     """
     o = data.ops
-    td = o.dot(d, target)
-    a = o.dot(eps_v * d, lam)
-    b = o.dot(eps_v * d, d)
-    lo, up, w_inv = data.lower, data.upper, data.w_inv
-
-    def dpsi(t, g=g, s=s, td=td, a=a, b=b, lo=lo, up=up, w_inv=w_inv, centre=centre):
-        z = (s + t * g) * w_inv if centre is None else centre + (s + t * g) * w_inv
-        return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
-
-    def bisection(**kw):
-        t_lo, t_hi = options.min_step, options.max_step
-        p_lo, p_hi = dpsi(t_lo, **kw), dpsi(t_hi, **kw)
-        tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
-        for _ in range(options.line_search_bisections):
-            tm = o.sqrt(tl * th)
-            pm = dpsi(tm, **kw)
-            up_ = pm >= 0
-            tl, pl = o.if_else(up_, tm, tl), o.if_else(up_, pm, pl)
-            th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
-        t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
-        return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
-
-    d0 = -o.dot(d, F)
-    accept = o.fabs(dpsi(1.0)) <= 0.1 * d0
+    td, a, b = _line_terms(d, lam, target, eps_v, o)
+    values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+    accept = _full_step_passes(values, d, F, o)
     if o is _NumpyOps and short_circuit:
-        return 1.0 if accept else bisection()
+        return 1.0 if accept else _bisection(values, options, o)
     if not (short_circuit and isinstance(g, ca.MX)):
-        return o.if_else(accept, 1.0, bisection())
-    names = ["g", "s", "td", "a", "b", "lo", "up", "w_inv"] + ([] if centre is None else ["centre"])
-    values = [g, s, td, a, b, lo, up, w_inv] + ([] if centre is None else [centre])
-    syms = {n: ca.MX.sym(n, v.sparsity()) for n, v in zip(names, values)}
-    if centre is None:
-        syms_kw = dict(syms, centre=None)
-    else:
-        syms_kw = syms
-    f_bis = ca.Function("bisection", list(syms.values()), [bisection(**syms_kw)])
-    f_one = ca.Function("full_step", list(syms.values()), [ca.MX(1.0)])
-    switch = ca.Function.if_else("line_search", f_one, f_bis)
-    return switch(accept, *values)
+        return o.if_else(accept, 1.0, _bisection(values, options, o))
+    return _line_search_switch(ca.MX, [v.sparsity() for v in values], options)(accept, *values)
+
+
+def _line_terms(d, lam, target, eps_v, o):
+    """dᵀtarget, ε dᵀλ, ε dᵀd: the affine part of ψ'."""
+    return o.dot(d, target), o.dot(eps_v * d, lam), o.dot(eps_v * d, d)
+
+
+def _dpsi(t, values, o):
+    """ψ'(t); ``values`` = [g, s, dᵀtarget, εdᵀλ, εdᵀd, l, ū, w⁻¹(, centre)]."""
+    g, s, td, a, b, lo, up, w_inv = values[:8]
+    z = (s + t * g) * w_inv if len(values) == 8 else values[8] + (s + t * g) * w_inv
+    return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
+
+
+def _full_step_passes(values, d, F, o):
+    """|ψ'(1)| ≤ 0.1 ψ'(0)."""
+    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F))
+
+
+def _bisection(values, options: DualOptions, o):
+    """The root of ψ' bracketed on a log scale in [min_step, max_step], interpolated linearly."""
+    t_lo, t_hi = options.min_step, options.max_step
+    p_lo, p_hi = _dpsi(t_lo, values, o), _dpsi(t_hi, values, o)
+    tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
+    for _ in range(options.line_search_bisections):
+        tm = o.sqrt(tl * th)
+        pm = _dpsi(tm, values, o)
+        up_ = pm >= 0
+        tl, pl = o.if_else(up_, tm, tl), o.if_else(up_, pm, pl)
+        th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
+    t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
+    return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
+
+
+def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
+    """``(accept, *values) -> t``: 1 if accept, else the bisection, which is then not evaluated
+    (``Function.if_else``); its body built from ``sym`` (SX: cheap scalar instructions)."""
+    syms = [sym.sym(f"v{i}", sp) for i, sp in enumerate(sparsities)]
+    f_bis = ca.Function("bisection", syms, [_bisection(syms, options, _CasadiOps)])
+    f_one = ca.Function("full_step", syms, [sym(1.0)])
+    return ca.Function.if_else("line_search", f_one, f_bis)
 
 
 def _unit_rows(B, nu, o=_CasadiOps):
