@@ -1,18 +1,21 @@
 """Saturated allocation (146) from Python: the dual solver against qpOASES, DAQP and OSQP.
 
-Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--jit]
+Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--no-jit]
 
 Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
 at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp, the LP of
 workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
-residual of the dual solver's answer.
+residual of the dual solver's answer.  "backend" is the dual's (docs/allocation.md): the LOOPED
+CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", the first call
+compiles or loads the disk cache), or numpy from api.NUMPY_MIN_VARIABLES columns (no JIT column).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -28,6 +31,7 @@ from machine import describe  # noqa: E402
 
 from tests.allocation.test_dual import instance, kkt_residual, swarm_B  # noqa: E402
 from workbench.allocation import allocate  # noqa: E402
+from workbench.allocation.api import NUMPY_MIN_VARIABLES  # noqa: E402
 
 
 def median_time(fn, repeats):
@@ -82,20 +86,30 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="M = 6, 60 only, 5 repeats")
     ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--jit", action="store_true", help="compile the dual solver's Functions (C compiler)")
+    ap.add_argument("--no-jit", action="store_true", help="skip the JIT column (no C compiler)")
     args = ap.parse_args(argv)
     sizes = [6, 60] if args.quick else [6, 60, 600, 6000]
     repeats = 5 if args.quick else args.repeats
     print(f"machine: {describe()}")
-    print(f"median time per call over {repeats} calls; U between u_lp and the pseudo-inverse's max|u|")
-    head = f"{'M':>5s} {'N':>6s} {'dual [us]':>10s} {'qpOASES [us]':>13s} {'DAQP [us]':>10s} {'OSQP [us]':>10s} " \
-           f"{'x qpOASES':>9s} {'x DAQP':>7s} {'x OSQP':>7s} {'max|du|':>9s} {'KKT':>8s} {'its':>4s}"
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"median time per call over {repeats} calls; U between u_lp and the pseudo-inverse's max|u|; "
+          f"ratios use the best dual column")
+    head = f"{'M':>5s} {'N':>6s} {'backend':>8s} {'dual [us]':>10s} {'JIT [us]':>9s} {'qpOASES [us]':>13s} " \
+           f"{'DAQP [us]':>10s} {'OSQP [us]':>10s} {'x qpOASES':>9s} {'x DAQP':>7s} {'x OSQP':>7s} " \
+           f"{'max|du|':>9s} {'KKT':>8s} {'its':>4s}"
     print(head)
     for M in sizes:
         B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
         N = B.shape[1]
-        r = allocate(B, nu, -U, U, jit=args.jit)
-        t_dual = median_time(lambda: allocate(B, nu, -U, U, jit=args.jit), repeats)
+        numpy_path = N >= NUMPY_MIN_VARIABLES
+        r = allocate(B, nu, -U, U)
+        t_dual = median_time(lambda: allocate(B, nu, -U, U), repeats)
+        t_jit = float("nan")
+        if not (args.no_jit or numpy_path):
+            rj = allocate(B, nu, -U, U, jit=True)  # compiles (or loads from the disk cache) once
+            assert np.abs(rj.u - r.u).max() <= 1e-12
+            t_jit = median_time(lambda: allocate(B, nu, -U, U, jit=True), repeats)
+        best = np.nanmin([t_dual, t_jit])
         t_qp = float("nan")
         if M <= 600:
             q = allocate(B, nu, -U, U, method="qpoases")
@@ -109,8 +123,9 @@ def main(argv=None) -> int:
         t_osqp = median_time(o, repeats if M < 600 else 5)
         kkt = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
         du = float(np.abs(r.u - u_ref).max())
-        print(f"{M:5d} {N:6d} {t_dual * 1e6:10.1f} {t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} "
-              f"{t_qp / t_dual:9.1f} {t_daqp / t_dual:7.2f} {t_osqp / t_dual:7.1f} {du:9.1e} {kkt:8.1e} {r.iterations:4d}")
+        print(f"{M:5d} {N:6d} {'numpy' if numpy_path else 'looped':>8s} {t_dual * 1e6:10.1f} {t_jit * 1e6:9.1f} "
+              f"{t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} {t_qp / best:9.1f} "
+              f"{t_daqp / best:7.2f} {t_osqp / best:7.1f} {du:9.1e} {kkt:8.1e} {r.iterations:4d}")
         sys.stdout.flush()
     return 0
 
