@@ -220,8 +220,8 @@ class _NumpyOps:
         return a @ b
 
     @staticmethod
-    def spd_solve(J, b, k: int):  # LAPACK (numpy scalars make the entry-wise Cholesky slow)
-        return np.linalg.solve(J, b)
+    def spd_solve(J, b, k: int):  # the same Cholesky on Python floats (a LAPACK call costs more at k = 4)
+        return _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
 
     @staticmethod
     def if_else(c, a, b):
@@ -500,13 +500,23 @@ class _Looped:
         return ca.Function.if_else("best_effort_unless_met", zeros, run)(skip, *args)
 
 
-def _spd_solve(J, b, k: int):
+class _Rows:
+    """Nested lists indexed as ``J[i, j]``."""
+
+    def __init__(self, rows):
+        self.rows = rows
+
+    def __getitem__(self, ij):
+        return self.rows[ij[0]][ij[1]]
+
+
+def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
     """Solve J x = b for a small SPD J by a Cholesky factorisation written out entry by entry
-    (identical on SX, MX and DM, and expandable: no linear-solver plugin)."""
+    (identical on SX, MX and DM, and expandable: no linear-solver plugin; on floats for numpy)."""
     L = [[None] * k for _ in range(k)]
     for j in range(k):
         acc = J[j, j] - sum(L[j][m] * L[j][m] for m in range(j)) if j else J[j, j]
-        L[j][j] = ca.sqrt(acc)
+        L[j][j] = sqrt(acc)
         for i in range(j + 1, k):
             acc = J[i, j] - sum(L[i][m] * L[j][m] for m in range(j)) if j else J[i, j]
             L[i][j] = acc / L[j][j]
@@ -516,7 +526,7 @@ def _spd_solve(J, b, k: int):
     x = [None] * k
     for i in reversed(range(k)):
         x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i] if i < k - 1 else y[i] / L[i][i]
-    return ca.vertcat(*x)
+    return stack(x)
 
 
 def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
@@ -622,8 +632,8 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     if o is _NumpyOps:
         B, nu, lower, upper, w_inv, warm = (np.asarray(x, float) for x in (B, nu, lower, upper, w_inv, warm))
         nu, warm = nu.reshape(-1), warm.reshape(-1)
-        N = B.shape[1]
-        lower, upper, w_inv = (np.broadcast_to(np.reshape(x, -1), (N,)) for x in (lower, upper, w_inv))
+        # bounds and weights stay of size 1 when uniform: numpy broadcasts them (fewer memory passes)
+        lower, upper, w_inv = (np.reshape(x, -1) for x in (lower, upper, w_inv))
     k, N = o.shape(B)
     n_warm = warm.size if o is _NumpyOps else warm.numel()
     if n_warm != warm_size(k):
