@@ -93,10 +93,11 @@ NUMPY_MIN_VARIABLES = 2500
 
 
 @lru_cache(maxsize=32)
-def _kernel(k: int, N: int, options: DualOptions, jit: bool):
+def _kernel(k: int, N: int, options: DualOptions, jit: bool, unit_weights: bool):
     """The dual solver for :func:`allocate`: one LOOPED :func:`~workbench.allocation.dual.dual_function`
     behind ``(Bᵀ, ν, l, ū, w⁻¹, warm) -> [u; warm_out; λ; iterations; converged; feasible;
-    residual; valid]``, called through the buffer interface (``FastCall``), compiled if ``jit``.
+    residual; valid]``, called through the buffer interface (``FastCall``), compiled if ``jit``;
+    W = I baked in when ``unit_weights``.
 
     B enters transposed (N × k, column-major) so that a C-ordered numpy B is passed without a copy;
     ``valid`` checks the numbers inside the call (B and ν finite, no NaN bound, l ≤ ū) so that the
@@ -107,7 +108,10 @@ def _kernel(k: int, N: int, options: DualOptions, jit: bool):
     M = ca.MX
     Bt, nu, lo, up = M.sym("Bt", N, k), M.sym("nu", k), M.sym("lower", N), M.sym("upper", N)
     wi, warm = M.sym("w_inv", N), M.sym("warm", warm_size(k))
-    outs = dual_function(k, N, options, Loop.LOOPED)(Bt.T, nu, lo, up, wi, warm)
+    if unit_weights:  # W = I baked in: the SX iteration drops its multiplications by W⁻¹ (wi unused)
+        outs = dual_function(k, N, options, Loop.LOOPED, w_inv=np.ones(N))(Bt.T, nu, lo, up, warm)
+    else:
+        outs = dual_function(k, N, options, Loop.LOOPED)(Bt.T, nu, lo, up, wi, warm)
     finite = ca.sum1(ca.vec(ca.fabs(Bt) < ca.inf)) + ca.sum1(ca.fabs(nu) < ca.inf)
     valid = (finite == (N + 1) * k) * (ca.sum1((lo == lo) * (up == up) * (lo <= up)) == N)
     fn = ca.Function(f"allocate_dual_{k}x{N}", [Bt, nu, lo, up, wi, warm], [ca.vertcat(*outs, valid)])
@@ -234,7 +238,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
-        out = _kernel(k, N, options, bool(jit))(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
+        out = _kernel(k, N, options, bool(jit), weights is None)(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
         if not out[-1]:
             _check_values(B, nu, lo, up)
         j = N + 3 * k
