@@ -22,7 +22,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import DualOptions, Loop, dual_allocation, dual_function, warm_size
+from workbench.allocation.dual import SX_BODY_MAX, DualOptions, Loop, dual_allocation, dual_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -148,6 +148,9 @@ def _vector(name, value, N) -> np.ndarray:
 def _check_values(B, nu, lo, up) -> None:
     """The InputErrors of bad numbers (the dual kernel checks them itself: this runs for the
     other solvers, and for the dual's message when its check fails)."""
+    if np.isfinite(B.sum() + nu.sum()) and not (np.isnan(lo.sum()) or np.isnan(up.sum()) or
+                                                 np.any(lo > up)):
+        return  # one pass over B (a sum is finite only if every term is; else the exact checks below)
     if not np.all(np.isfinite(B)):
         raise InputError("B", "must be finite")
     if not np.all(np.isfinite(nu)):
@@ -203,7 +206,9 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     options : DualOptions
         Iteration settings of the dual solver.
     jit : bool
-        Compile the dual solver's Functions with the C compiler (once per size; dual only).
+        Compile the dual solver's Function with the C compiler (once per size; dual only, and only
+        up to ``SX_BODY_MAX`` = 200 columns, where its iteration is SX: above, compiling was
+        measured no faster).
 
     The dual solver runs stage A, then -- only when (146) is not met -- stages B and C, stopping
     each at convergence.  Below :data:`NUMPY_MIN_VARIABLES` columns it is one LOOPED Function
@@ -238,7 +243,10 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
-        out = _kernel(k, N, options, bool(jit), weights is None)(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
+        # JIT only where the iteration is SX: the compiled MX iteration measured no faster (CasADi's
+        # generic loops either way), and compiling it would only cost the compiler's time
+        compiled = bool(jit) and N <= SX_BODY_MAX
+        out = _kernel(k, N, options, compiled, weights is None)(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
         if not out[-1]:
             _check_values(B, nu, lo, up)
         j = N + 3 * k

@@ -199,6 +199,14 @@ class _CasadiOps:
         return _spd_solve(J, b, k)
 
     @staticmethod
+    def clip(z, lower, upper):
+        return ca.fmin(ca.fmax(z, lower), upper)
+
+    @staticmethod
+    def row_norms2(B):
+        return ca.sum2(B * B)
+
+    @staticmethod
     def gram(B, Bt, weights):
         """B diag(weights) Bᵀ."""
         return ca.mtimes(B, Bt * ca.repmat(weights, 1, B.size1()))
@@ -238,6 +246,14 @@ class _NumpyOps:
     @staticmethod
     def gram(B, Bt, weights):
         return (B * weights) @ Bt
+
+    @staticmethod
+    def clip(z, lower, upper):  # one pass
+        return np.clip(z, lower, upper)
+
+    @staticmethod
+    def row_norms2(B):  # one pass, no temporary
+        return np.einsum("ij,ij->i", B, B)
 
     @staticmethod
     def repmat(x, n, m):  # only ever a column repeated across columns: broadcasting does it
@@ -284,7 +300,7 @@ class _Data:
 
 
 def _clip(z, lower, upper, o=_CasadiOps):
-    return o.fmin(o.fmax(z, lower), upper)
+    return o.clip(z, lower, upper)
 
 
 def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
@@ -599,7 +615,7 @@ def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
 
 def _unit_rows(B, nu, o=_CasadiOps):
     N = o.shape(B)[1]
-    norms = o.sqrt(o.sum2(B * B))
+    norms = o.sqrt(o.row_norms2(B))
     scale = o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
     return B * o.repmat(scale, 1, N), nu * scale, scale
 
@@ -656,7 +672,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         return _result(B, nu, lower, upper, u_a, lam_a, o.vertcat(lam_a, mu0), it_a, conv_a, scale, options, o)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
-    n2 = o.sum2(B * B) * (scale > 0)
+    n2 = o.row_norms2(B) * (scale > 0)
     omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
 
     baked = isinstance(w_inv, (ca.DM, np.ndarray))
