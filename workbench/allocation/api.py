@@ -148,8 +148,9 @@ def _vector(name, value, N) -> np.ndarray:
 def _check_values(B, nu, lo, up) -> None:
     """The InputErrors of bad numbers (the dual kernel checks them itself: this runs for the
     other solvers, and for the dual's message when its check fails)."""
-    if np.isfinite(B.sum() + nu.sum()) and not (np.isnan(lo.sum()) or np.isnan(up.sum()) or
-                                                 np.any(lo > up)):
+    with np.errstate(invalid="ignore", over="ignore"):
+        fine = np.isfinite(B.sum() + nu.sum()) and not (np.isnan(lo.sum()) or np.isnan(up.sum()))
+    if fine and not np.any(lo > up):
         return  # one pass over B (a sum is finite only if every term is; else the exact checks below)
     if not np.all(np.isfinite(B)):
         raise InputError("B", "must be finite")
