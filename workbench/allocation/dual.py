@@ -2,9 +2,11 @@
 
 (146):  min ½ uᵀWu  s.t.  Bu = ν,  l ≤ u ≤ ū,   W = diag(w), w > 0,
 
-with k = n + 2 rows of B and N = n·M columns.  Everything here is CasADi expressions built from
-ordinary operations (``mtimes``, ``fmin``/``fmax``, ``if_else``, ``solve``), so the same code gives
-SX, MX or DM results: the lead's closed-loop step puts it inside an SX step Function.
+with k = n + 2 rows of B and N = n·M columns.  The algorithm is written once, against a small
+namespace of operations (CasADi's own for SX, MX and DM; the same names on numpy arrays), and
+instantiated by :class:`Loop`: UNROLLED expressions (any CasADi type), LOOPED Functions (the
+closed-loop step and the numeric entry point :func:`~workbench.allocation.allocate` for small N;
+converged iterations skipped) and NUMPY (``allocate`` for large N).
 
 Method
 ------
@@ -22,24 +24,24 @@ below).  Its gradient is −F(λ) with F(λ) = B u(λ) − ν + ελ, and a gene
 −(B D W⁻¹ Bᵀ + εI), D = diag(1 if l_i < (c + W⁻¹Bᵀλ)_i < ū_i).  Each Newton iteration solves the
 k × k system (B D W⁻¹Bᵀ + (ε + δ)I) d = −F with a Levenberg–Marquardt regularisation
 δ = g·(δ₀ + ρ‖F‖/(1 + ‖ν‖)) (g = max w⁻¹ is the scale of the unit-row Gram matrix), then takes
-the largest step t of ``options.step_sizes`` that passes Armijo's test on q,
-q(λ + t d) ≥ q(λ) + σ t dᵀ(−F) − slack (slack: 1e-12 of the magnitude of the terms of q, so that
-rounding never rejects the full step near the solution).  With Bᵀλ and Bᵀd known, each candidate
-costs O(N).  All iterations are unrolled (``options.max_iterations``): once ‖F‖ ≤ tol·(1 + ‖ν‖)
-the iterate is frozen (selected with ``if_else``), so the result is the one an early exit would
-give and ``iterations`` counts the iterations made before convergence.
+the full step when it passes a strong Wolfe curvature test, else the root of ψ'(t) = d/dt q(λ + t d)
+by bisection (:func:`_line_search`); with Bᵀλ and Bᵀd known, each trial costs O(N).  Once
+‖F‖ ≤ tol·(1 + ‖ν‖) the iterate no longer changes (frozen with ``if_else`` when UNROLLED, the
+iteration skipped or the loop left otherwise), so every backend gives the result of an early exit
+and ``iterations`` counts the iterations made before convergence.
 
 Infeasible (146) and the best effort
 ------------------------------------
 When ν is not in {Bu : l ≤ u ≤ ū} the dual is unbounded and the Newton iteration on (146) cannot
 converge.  The answer is then the best effort of :class:`~workbench.allocation.SaturatedAllocator`:
-least residual ‖Bu − ν‖, then least energy among those (lexicographic).  Three branch-free
-stages, all always evaluated, the result selected:
+least residual ‖Bu − ν‖, then least energy among those (lexicographic).  Three stages, the
+result selected (UNROLLED evaluates all three, branch-free; LOOPED and NUMPY run B and C only
+when A does not meet (146)):
 
 A. (146) with ν, warm-started from the previous λ.  Converged ⇒ this is the answer.
 B. The least residual point p* = Bu* (unique, although u* is not), by proximal-point passes
    u_{j+1} = argmin_{l≤u≤ū} ½‖Bu − ν‖² + (ε/2)‖u − u_j‖²_W, u_0 = 0, each solved by the same
-   dual Newton (its Jacobian B D W⁻¹Bᵀ + εI is never singular).  ε = ``proximal_weight``·g is
+   dual Newton (its Jacobian B D W⁻¹Bᵀ + εI is never singular).  ε = ``residual_weights[j]``·g is
    moderate on purpose: the multipliers of a pass are ≈ −r/ε (r the residual), and u is computed
    from Bᵀλ, so a tiny ε (a single Tikhonov solve) would lose ‖r‖·1e-16/ε of absolute accuracy
    in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
@@ -88,7 +90,7 @@ def warm_size(k: int) -> int:
 
 @dataclass(frozen=True)
 class DualOptions:
-    """Settings of :func:`dual_allocation` (all iteration counts are fixed: the graph is unrolled).
+    """Settings of :func:`dual_allocation` (iteration counts are the most made; UNROLLED makes them all).
 
     Attributes
     ----------
