@@ -1,6 +1,6 @@
 """Saturated allocation (146) from Python: the dual solver against qpOASES, DAQP and OSQP.
 
-Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--no-jit]
+Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--no-jit] [--crossover]
 
 Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
 at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp, the LP of
@@ -84,11 +84,40 @@ def large_instance(seed, M, frac=0.5):
     return B, nu, lo + frac * (hi - lo), lo
 
 
+def crossover(sizes=(600, 2000, 6000), repeats=15) -> None:
+    """The dual's two numeric backends on the same instances, calls interleaved (same load): the
+    measurement behind api.NUMPY_MIN_VARIABLES."""
+    from workbench.allocation import api
+
+    print("backend crossover: allocate(..., method='dual') forced to each backend, calls interleaved")
+    print(f"{'M':>5s} {'N':>6s} {'looped [us]':>12s} {'numpy [us]':>11s}")
+    keep = api.NUMPY_MIN_VARIABLES
+    try:
+        for M in sizes:
+            B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
+            times = {"looped": [], "numpy": []}
+            limits = {"looped": float("inf"), "numpy": 0}
+            for name, limit in limits.items():
+                api.NUMPY_MIN_VARIABLES = limit
+                allocate(B, nu, -U, U)  # build
+            for _ in range(repeats):
+                for name, limit in limits.items():
+                    api.NUMPY_MIN_VARIABLES = limit
+                    t0 = time.perf_counter()
+                    allocate(B, nu, -U, U)
+                    times[name].append(time.perf_counter() - t0)
+            print(f"{M:5d} {B.shape[1]:6d} {statistics.median(times['looped']) * 1e6:12.1f} "
+                  f"{statistics.median(times['numpy']) * 1e6:11.1f}")
+    finally:
+        api.NUMPY_MIN_VARIABLES = keep
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="M = 6, 60 only, 5 repeats")
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--no-jit", action="store_true", help="skip the JIT column (no C compiler)")
+    ap.add_argument("--crossover", action="store_true", help="also time the LOOPED and NUMPY backends at M = 600, 2000, 6000")
     args = ap.parse_args(argv)
     sizes = [6, 60] if args.quick else [6, 60, 600, 6000]
     repeats = 5 if args.quick else args.repeats
@@ -129,6 +158,8 @@ def main(argv=None) -> int:
               f"{t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} {t_qp / best:9.1f} "
               f"{t_daqp / best:7.2f} {t_osqp / best:7.1f} {du:9.1e} {kkt:8.1e} {r.iterations:4d}")
         sys.stdout.flush()
+    if args.crossover:
+        crossover(repeats=repeats)
     return 0
 
 
