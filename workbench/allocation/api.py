@@ -92,6 +92,11 @@ NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15)
 NUMPY_MIN_VARIABLES = 2500
 
 
+_ONE = np.ones(1)
+#: (k, N, id(options), jit, unit_weights) -> (options, kernel): the per-call look-up of allocate
+_KERNELS: dict = {}
+
+
 @lru_cache(maxsize=32)
 def _kernel(k: int, N: int, options: DualOptions, jit: bool, unit_weights: bool):
     """The dual solver for :func:`allocate`: one LOOPED :func:`~workbench.allocation.dual.dual_function`
@@ -218,7 +223,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     :func:`workbench.simulation.compile.jit`).  From there on it runs on numpy (``Loop.NUMPY``;
     ``jit`` is then ignored).  See ``docs/allocation.md`` for which backend runs when.
     """
-    solver = method if isinstance(method, AllocationSolver) else _solver(method)
+    solver = AllocationSolver.DUAL if method == "dual" else _solver(method)  # a str enum: both spellings
     B = np.asarray(B, dtype=float)
     if B.ndim == 1:
         B = B[None, :]
@@ -229,7 +234,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     if nu.size != k:
         raise InputError("v", f"has {nu.size} entries, B has {k} rows")
     lo, up = _vector("lower", lower, N), _vector("upper", upper, N)
-    w, W = _weights(weights, N)
+    w, W = (_ONE, None) if weights is None else _weights(weights, N)
     if solver is AllocationSolver.DUAL and W is None:
         if warm_start is None:
             warm = 0.0
@@ -247,7 +252,13 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         # JIT only where the iteration is SX: the compiled MX iteration measured no faster (CasADi's
         # generic loops either way), and compiling it would only cost the compiler's time
         compiled = bool(jit) and N <= SX_BODY_MAX
-        out = _kernel(k, N, options, compiled, weights is None)(B.T, nu, lo, up, 1.0 / w, warm)[0].reshape(-1)
+        key = (k, N, id(options), compiled, weights is None)
+        kernel = _KERNELS.get(key)
+        if kernel is None or kernel[0] is not options:  # (options by identity: hashing it costs µs)
+            if len(_KERNELS) > 64:
+                _KERNELS.clear()
+            kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiled, weights is None))
+        out = kernel[1](B.T, nu, lo, up, 1.0 if weights is None else 1.0 / w, warm)[0].reshape(-1)
         if not out[-1]:
             _check_values(B, nu, lo, up)
         j = N + 3 * k

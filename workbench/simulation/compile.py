@@ -141,10 +141,17 @@ class FastCall:
             self.buf.set_arg(i, memoryview(a))
         for i, a in enumerate(self.outs):
             self.buf.set_res(i, memoryview(a))
+        # the input buffers as the Function sees them (column-major; vectors 1-D), so that one
+        # assignment per input copies -- or broadcasts a scalar -- without a temporary
+        self._views = [a if 1 in fn.size_in(i) else a.reshape(fn.size_in(i), order="F")
+                       for i, a in enumerate(self.ins)]
 
     def __call__(self, *args) -> list[np.ndarray]:
-        for dst, src in zip(self.ins, args):
-            np.copyto(dst, np.ravel(src, order="F"))
+        for view, dst, src in zip(self._views, self.ins, args):
+            try:
+                view[...] = src
+            except ValueError:  # another layout of the same numbers (e.g. a column, or flat)
+                np.copyto(dst, np.ravel(src, order="F"))
         self._eval()
         return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
 
