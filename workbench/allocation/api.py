@@ -4,8 +4,9 @@
 (146) (or the pseudo-inverse (145) with ``method="pinv"``) for one instant and returns an
 :class:`AllocationOutcome`.  The solvers behind it are the project's only ones:
 
-- ``dual``: :func:`workbench.allocation.dual.dual_allocation`, compiled once per (k, N, options)
-  and cached;
+- ``dual``: :func:`workbench.allocation.dual.dual_allocation` -- below :data:`NUMPY_MIN_VARIABLES`
+  columns as one LOOPED CasADi Function built once per (k, N, options, jit) and cached (optionally
+  JIT-compiled), from there on on numpy (``Loop.NUMPY``);
 - ``qpoases``, ``ipopt``: :class:`~workbench.allocation.SaturatedAllocator` (CasADi ``conic``);
 - ``pinv``: :func:`~workbench.allocation.pseudo_inverse` (ignores the bounds: (145) is (143)).
 
