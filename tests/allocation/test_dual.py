@@ -14,8 +14,10 @@ import scipy.sparse as sp
 from scipy.optimize import linprog, lsq_linear
 
 from tests.core import reference as ref
-from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, SaturatedAllocator, allocate,
+from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, Loop, SaturatedAllocator, allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
+from workbench.allocation import api as _api
+from workbench.allocation.dual import dual_function
 from workbench.config.settings import QPSolver
 from workbench.errors import InputError
 
@@ -28,8 +30,9 @@ def swarm_B(rng, M, n=2):
 
 
 def least_linf(B, nu):
-    """u_lp = min ‖u‖∞ s.t. Bu = ν, the primal LP of workbench.allocation.linf assembled sparse
-    (that module builds it densely: too large at N = 12 000); HiGHS."""
+    """u_lp = min ‖u‖∞ s.t. Bu = ν as the 2N-row primal LP (min t, −t ≤ u ≤ t), sparse, HiGHS: an
+    independent formulation of what workbench.allocation.linf solves in its k-row scaled form
+    (checked against each other below)."""
     k, N = B.shape
     eye, one = sp.eye(N, format="csr"), sp.csr_matrix(np.ones((N, 1)))
     A_ub = sp.vstack([sp.hstack([eye, -one]), sp.hstack([-eye, -one])]).tocsr()
@@ -237,16 +240,17 @@ def test_symbolic_in_mapped_expanded_function_equals_numeric_api():
         np.testing.assert_allclose(np.asarray(out[0])[:, j], r.u, atol=1e-12)
 
 
-def test_least_linf_helper_matches_library_u_lp():
-    from workbench.allocation.linf import u_lp
-    B, nu, _, lo = instance(1)
-    assert lo == pytest.approx(u_lp(B, nu), rel=1e-9)
+@pytest.mark.parametrize("M", [6, 60, 300])
+def test_least_linf_helper_matches_library_u_lp(M):
+    """The library's k-row scaled LP (max s s.t. Bv = sν, |v| ≤ 1, u_lp = 1/s) = the 2N-row primal."""
+    from workbench.allocation.linf import linf_allocation
+    B, nu, _, lo = instance(1, M=M)
+    r = linf_allocation(B, nu)
+    assert lo == pytest.approx(r.value, rel=1e-9)
+    assert np.linalg.norm(B @ r.u - nu) <= 1e-9 * (1 + np.linalg.norm(nu))
 
 
 # --- the backends of one algorithm (workbench.allocation.dual.Loop) --------------------------------
-
-from workbench.allocation import api as _api  # noqa: E402
-from workbench.allocation.dual import Loop, dual_function  # noqa: E402
 
 
 def _cases():
