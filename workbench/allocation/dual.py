@@ -616,10 +616,12 @@ def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
 
 
 def _unit_rows(B, nu, o=_CasadiOps):
+    """(B and ν with rows scaled to unit norm, the scale, the squared row norms)."""
     N = o.shape(B)[1]
-    norms = o.sqrt(o.row_norms2(B))
+    norms2 = o.row_norms2(B)
+    norms = o.sqrt(norms2)
     scale = o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
-    return B * o.repmat(scale, 1, N), nu * scale, scale
+    return B * o.repmat(scale, 1, N), nu * scale, scale, norms2
 
 
 def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions(),
@@ -662,7 +664,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         runner = _Numeric(k, N)
     else:
         runner = _Unrolled()
-    Bs, nus, scale = _unit_rows(B, nu, o)
+    Bs, nus, scale, norms2 = _unit_rows(B, nu, o)
     w_inv = o.vec(w_inv)
     lower, upper = o.vec(lower), o.vec(upper)
     data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o)
@@ -674,7 +676,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         return _result(B, nu, lower, upper, u_a, lam_a, o.vertcat(lam_a, mu0), it_a, conv_a, scale, options, o)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
-    n2 = o.row_norms2(B) * (scale > 0)
+    n2 = norms2 * (scale > 0)
     omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
 
     baked = isinstance(w_inv, (ca.DM, np.ndarray))
