@@ -337,3 +337,19 @@ def test_bad_numbers_through_the_kernel_check():
         with pytest.raises(InputError) as err:
             allocate(*args)
         assert err.value.key == key
+
+
+def test_jit_kernel_equals_interpreted(tmp_path, monkeypatch):
+    """allocate(..., jit=True): the same LOOPED Function compiled (no -ffast-math, no FMA
+    contraction: it rounds as the interpreter does), feasible and best effort alike."""
+    from workbench.simulation.compile import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    B, nu, U, lo = instance(3)
+    for bound in (U, 0.5 * lo):
+        a, b = allocate(B, nu, -bound, bound, jit=True), allocate(B, nu, -bound, bound)
+        np.testing.assert_allclose(a.u, b.u, atol=1e-12)
+        assert a.status == b.status and a.iterations == b.iterations
+    assert any(tmp_path.iterdir())  # compiled into the (temporary) disk cache
