@@ -2,9 +2,11 @@
 
 (146):  min ½ uᵀWu  s.t.  Bu = ν,  l ≤ u ≤ ū,   W = diag(w), w > 0,
 
-with k = n + 2 rows of B and N = n·M columns.  Everything here is CasADi expressions built from
-ordinary operations (``mtimes``, ``fmin``/``fmax``, ``if_else``, ``solve``), so the same code gives
-SX, MX or DM results: the lead's closed-loop step puts it inside an SX step Function.
+with k = n + 2 rows of B and N = n·M columns.  The algorithm is written once, against a small
+namespace of operations (CasADi's own for SX, MX and DM; the same names on numpy arrays), and
+instantiated by :class:`Loop`: UNROLLED expressions (any CasADi type), LOOPED Functions (the
+closed-loop step and the numeric entry point :func:`~workbench.allocation.allocate` for small N;
+converged iterations skipped) and NUMPY (``allocate`` for large N).
 
 Method
 ------
@@ -22,24 +24,24 @@ below).  Its gradient is −F(λ) with F(λ) = B u(λ) − ν + ελ, and a gene
 −(B D W⁻¹ Bᵀ + εI), D = diag(1 if l_i < (c + W⁻¹Bᵀλ)_i < ū_i).  Each Newton iteration solves the
 k × k system (B D W⁻¹Bᵀ + (ε + δ)I) d = −F with a Levenberg–Marquardt regularisation
 δ = g·(δ₀ + ρ‖F‖/(1 + ‖ν‖)) (g = max w⁻¹ is the scale of the unit-row Gram matrix), then takes
-the largest step t of ``options.step_sizes`` that passes Armijo's test on q,
-q(λ + t d) ≥ q(λ) + σ t dᵀ(−F) − slack (slack: 1e-12 of the magnitude of the terms of q, so that
-rounding never rejects the full step near the solution).  With Bᵀλ and Bᵀd known, each candidate
-costs O(N).  All iterations are unrolled (``options.max_iterations``): once ‖F‖ ≤ tol·(1 + ‖ν‖)
-the iterate is frozen (selected with ``if_else``), so the result is the one an early exit would
-give and ``iterations`` counts the iterations made before convergence.
+the full step when it passes a strong Wolfe curvature test, else the root of ψ'(t) = d/dt q(λ + t d)
+by bisection (:func:`_line_search`); with Bᵀλ and Bᵀd known, each trial costs O(N).  Once
+‖F‖ ≤ tol·(1 + ‖ν‖) the iterate no longer changes (frozen with ``if_else`` when UNROLLED, the
+iteration skipped or the loop left otherwise), so every backend gives the result of an early exit
+and ``iterations`` counts the iterations made before convergence.
 
 Infeasible (146) and the best effort
 ------------------------------------
 When ν is not in {Bu : l ≤ u ≤ ū} the dual is unbounded and the Newton iteration on (146) cannot
 converge.  The answer is then the best effort of :class:`~workbench.allocation.SaturatedAllocator`:
-least residual ‖Bu − ν‖, then least energy among those (lexicographic).  Three branch-free
-stages, all always evaluated, the result selected:
+least residual ‖Bu − ν‖, then least energy among those (lexicographic).  Three stages, the
+result selected (UNROLLED evaluates all three, branch-free; LOOPED and NUMPY run B and C only
+when A does not meet (146)):
 
 A. (146) with ν, warm-started from the previous λ.  Converged ⇒ this is the answer.
 B. The least residual point p* = Bu* (unique, although u* is not), by proximal-point passes
    u_{j+1} = argmin_{l≤u≤ū} ½‖Bu − ν‖² + (ε/2)‖u − u_j‖²_W, u_0 = 0, each solved by the same
-   dual Newton (its Jacobian B D W⁻¹Bᵀ + εI is never singular).  ε = ``proximal_weight``·g is
+   dual Newton (its Jacobian B D W⁻¹Bᵀ + εI is never singular).  ε = ``residual_weights[j]``·g is
    moderate on purpose: the multipliers of a pass are ≈ −r/ε (r the residual), and u is computed
    from Bᵀλ, so a tiny ε (a single Tikhonov solve) would lose ‖r‖·1e-16/ε of absolute accuracy
    in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
@@ -62,10 +64,14 @@ from λ = 0 is the pseudo-inverse (145) when 0 is inside the box).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from enum import Enum
+from functools import lru_cache
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from workbench.errors import InputError
 
@@ -84,7 +90,7 @@ def warm_size(k: int) -> int:
 
 @dataclass(frozen=True)
 class DualOptions:
-    """Settings of :func:`dual_allocation` (all iteration counts are fixed: the graph is unrolled).
+    """Settings of :func:`dual_allocation` (iteration counts are the most made; UNROLLED makes them all).
 
     Attributes
     ----------
@@ -179,6 +185,107 @@ class DualAllocation:
     active_bounds: Any
 
 
+class _CasadiOps:
+    """The operations of the algorithm on CasADi types (SX, MX, DM): CasADi's own."""
+
+    mtimes, fmin, fmax, if_else, norm_2, dot = ca.mtimes, ca.fmin, ca.fmax, ca.if_else, ca.norm_2, ca.dot
+    mmin, mmax, sqrt, fabs, repmat, diag = ca.mmin, ca.mmax, ca.sqrt, ca.fabs, ca.repmat, ca.diag
+    vertcat, sum1, sum2, logic_or, vec = ca.vertcat, ca.sum1, ca.sum2, ca.logic_or, ca.vec
+
+    @staticmethod
+    def zeros(n):
+        return ca.DM.zeros(n, 1)
+
+    @staticmethod
+    def spd_solve(J, b, k: int):
+        return _spd_solve(J, b, k)
+
+    @staticmethod
+    def clip(z, lower, upper):
+        return ca.fmin(ca.fmax(z, lower), upper)
+
+    @staticmethod
+    def row_norms2(B):
+        return ca.sum2(B * B)
+
+    @staticmethod
+    def gram(B, Bt, weights):
+        """B diag(weights) Bᵀ."""
+        return ca.mtimes(B, Bt * ca.repmat(weights, 1, B.size1()))
+
+    @staticmethod
+    def shape(x):
+        return x.size1(), x.size2()
+
+
+class _NumpyOps:
+    """The same operations on numpy arrays (vectors 1-D), named as CasADi's: the algorithm below is
+    written once against either (:attr:`Loop.NUMPY`)."""
+
+    fmin, fmax, sqrt, fabs, diag, logic_or = np.minimum, np.maximum, np.sqrt, np.abs, np.diag, np.logical_or
+    mmin, mmax, zeros = np.min, np.max, np.zeros
+
+    @staticmethod
+    def mtimes(a, b):
+        return a @ b
+
+    @staticmethod
+    def spd_solve(J, b, k: int):  # the same Cholesky on Python floats (a LAPACK call costs more at k = 4)
+        return _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
+
+    @staticmethod
+    def if_else(c, a, b):
+        return (a if c else b) if np.ndim(c) == 0 else np.where(c, a, b)
+
+    @staticmethod
+    def norm_2(x):
+        return math.sqrt(float(np.einsum("i,i->", x, x)))
+
+    @staticmethod
+    def dot(a, b):  # not BLAS ddot: threaded OpenBLAS level-1 calls stall on a busy machine
+        return float(np.einsum("i,i->", a, b))
+
+    @staticmethod
+    def gram(B, Bt, weights):
+        return (B * weights) @ Bt
+
+    @staticmethod
+    def clip(z, lower, upper):  # one pass
+        return np.clip(z, lower, upper)
+
+    @staticmethod
+    def row_norms2(B):  # one pass, no temporary
+        return np.einsum("ij,ij->i", B, B)
+
+    @staticmethod
+    def repmat(x, n, m):  # only ever a column repeated across columns: broadcasting does it
+        return np.reshape(x, (-1, 1))
+
+    @staticmethod
+    def vertcat(*xs):
+        return np.concatenate([np.reshape(x, -1) for x in xs])
+
+    @staticmethod
+    def sum1(x):
+        return np.sum(x, axis=0)
+
+    @staticmethod
+    def sum2(x):
+        return np.sum(x, axis=1)
+
+    @staticmethod
+    def vec(x):
+        return np.reshape(x, -1)
+
+    @staticmethod
+    def shape(x):
+        return x.shape
+
+
+def _ops(x):
+    return _NumpyOps if isinstance(x, np.ndarray) else _CasadiOps
+
+
 @dataclass(frozen=True)
 class _Data:
     """The unit-row problem shared by the stages."""
@@ -191,65 +298,243 @@ class _Data:
     w: Any
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
+    ops: Any = _CasadiOps  # _CasadiOps or _NumpyOps
 
 
-def _clip(z, lower, upper):
-    return ca.fmin(ca.fmax(z, lower), upper)
+def _clip(z, lower, upper, o=_CasadiOps):
+    return o.clip(z, lower, upper)
 
 
-def _newton(data: _Data, target, lam, iterations: int, options: DualOptions, eps=None, centre=None):
-    """``iterations`` frozen-after-convergence Newton steps on F(λ) = B u(λ) − target + ε⊙λ.
+def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
+    """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
+    o = data.ops
+    s = o.mtimes(data.Bt, lam)
+    z = s * data.w_inv if centre is None else centre + s * data.w_inv
+    u = _clip(z, data.lower, data.upper, o)
+    F = o.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
+    return s, u, F, o.norm_2(F) <= tol
+
+
+def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
+                 short_circuit: bool = False):
+    """One semismooth Newton step on F(λ) = B u(λ) − target + ε⊙λ from (λ, s = Bᵀλ, F(λ)):
+    returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`):
+    :func:`_direction`, :func:`_line_search`, :func:`_finish`.
 
     ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
     ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
     δ ≫ ε would shrink every step to δ/ε of what is needed).
-
-    Returns (λ, u(λ), iterations before convergence, converged).
     """
-    s = ca.mtimes(data.Bt, lam)
-    count = 0
-    for _ in range(iterations):
-        lam, s, done = _newton_step(data, target, lam, s, options, eps, centre)
-        count = count + (1 - done)
-    u, F, converged = _evaluate(data, target, lam, s, options, eps, centre)
-    return lam, u, count, converged
+    d, g = _direction(data, target, s, F, options, eps, centre)
+    eps_v = 0.0 if eps is None else eps
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
+    return _finish(data, target, lam, d, t, options, eps, centre)
 
 
-def _evaluate(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None):
-    """u(λ), F(λ) and the convergence test, from s = Bᵀλ."""
-    z = s * data.w_inv if centre is None else centre + s * data.w_inv
-    u = _clip(z, data.lower, data.upper)
-    F = ca.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
-    tol = options.tolerance * (1.0 + ca.norm_2(target)) + _ROUNDING * data.gscale * ca.norm_2(lam)
-    return u, F, ca.norm_2(F) <= tol
-
-
-def _newton_step(data: _Data, target, lam, s, options: DualOptions, eps=None, centre=None,
-                 short_circuit: bool = False):
-    """One frozen-after-convergence Newton step: (λ, s = Bᵀλ) -> (λ⁺, s⁺, done)."""
+def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre=None):
+    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F, and g = Bᵀd."""
+    o = data.ops
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
-    scale = 1.0 + ca.norm_2(target)
-    curvature = data.gscale if eps is None else ca.mmin(eps)
+    scale = 1.0 + o.norm_2(target)
+    curvature = data.gscale if eps is None else o.mmin(eps)
     eps_v = 0.0 if eps is None else eps
     z = s * w_inv if centre is None else centre + s * w_inv
-    u, F, done = _evaluate(data, target, lam, s, options, eps, centre)
-    nF = ca.norm_2(F)
+    nF = o.norm_2(F)
     free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-    J = ca.mtimes(B, data.Bt * ca.repmat(free * w_inv, 1, data.k)) + ca.diag(eps_v + delta + ca.DM.zeros(data.k))
-    d = _spd_solve(J, -F, data.k)
-    g = ca.mtimes(data.Bt, d)
-    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
-    return ca.if_else(done, lam, lam + t * d), ca.if_else(done, s, s + t * g), done
+    J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
+    d = o.spd_solve(J, -F, data.k)
+    return d, o.mtimes(data.Bt, d)
 
 
-def _spd_solve(J, b, k: int):
+def _finish(data: _Data, target, lam, d, t, options: DualOptions, eps=None, centre=None):
+    """λ⁺ = λ + t d and (s, F, converged) there."""
+    lam_next = lam + t * d
+    s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
+    return lam_next, s_next, F_next, done
+
+
+class Loop(str, Enum):
+    """How the Newton iterations of :func:`dual_allocation` enter the graph (the same iteration,
+    :func:`_newton_step`, and the same stages either way; the answers agree to rounding).
+
+    - ``UNROLLED``: every iteration inlined, frozen with ``if_else`` once converged.  Plain
+      expressions: works on SX, MX and DM and can be ``expand()``ed and ``map``ped, but the graph
+      grows with the iteration count and (on SX) with N, and every iteration is always computed.
+    - ``LOOPED``: one iteration is a Function (SX up to :data:`SX_BODY_MAX` variables, else MX
+      with the line-search bisection behind a short-circuit ``if_else``), called once per
+      iteration through ``Function.if_else``: a converged iteration is skipped, and stages B and C
+      are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
+      the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
+    - ``NUMPY``: the same functions on numpy arrays (the products through BLAS), a Python loop that
+      stops at convergence, the bisection run only when the full step fails, and stages B and C
+      only when stage A does not meet (146).  For large N, where per-element speed decides.
+    """
+
+    UNROLLED = "unrolled"
+    LOOPED = "looped"
+    NUMPY = "numpy"
+
+
+#: up to this many variables the LOOPED iteration is an SX Function (cheap scalar instructions);
+#: above it MX (vector operations: graph size independent of N)
+SX_BODY_MAX = 200
+
+
+class _Unrolled:
+    """Every iteration inlined (:attr:`Loop.UNROLLED`)."""
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """n frozen-after-convergence iterations: (λ, u(λ), iterations before convergence, converged)."""
+        o = data.ops
+        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        count = 0
+        for _ in range(n):
+            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, options, eps, centre)
+            lam, s, F = o.if_else(done, lam, lam1), o.if_else(done, s, s1), o.if_else(done, F, F1)
+            count = count + (1 - done)
+            done = o.logic_or(done, done1)
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper, o), count, done
+
+    def unless(self, skip, block, *args):
+        """``block(*args)``, always evaluated (the caller selects its result with ``if_else``)."""
+        return block(*args)
+
+
+class _Numeric:
+    """Numbers in Python, stopping at convergence (:attr:`Loop.NUMPY`)."""
+
+    def __init__(self, k: int, N: int):
+        self.k, self.N = k, N
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """At most n iterations: (λ, u(λ), iterations made, converged)."""
+        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        count = 0
+        while count < n and not done:
+            lam, s, F, done = _newton_step(data, target, lam, s, F, options, eps, centre, short_circuit=True)
+            count += 1
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper, _NumpyOps), count, bool(done)
+
+    def unless(self, skip, block, *args):
+        """``block(*args)`` unless ``skip`` (zeros then, as :meth:`_Looped.unless`)."""
+        if skip:
+            return np.zeros(self.N), np.zeros(self.k), np.zeros(self.k), 0, True
+        return block(*args)
+
+
+class _Looped:
+    """One iteration Function, called per iteration and skipped once converged (:attr:`Loop.LOOPED`).
+
+    ``w_inv`` given (a DM) is baked into the iteration Functions (the closed-loop step, whose
+    weights are fixed); None makes it an input.
+    """
+
+    def __init__(self, k: int, N: int, options: DualOptions, w_inv=None):
+        self.k, self.N, self.options, self.w_inv = k, N, options, w_inv
+        self._switches = {}
+
+    def _switch(self, proximal: bool) -> ca.Function:
+        """``(done, acc, B, Bᵀ, target, lo, hi[, w⁻¹][, centre, ε]) -> acc``, acc = [λ; s; F; count;
+        done]: one Newton step unless ``done`` (then acc unchanged)."""
+        if proximal in self._switches:
+            return self._switches[proximal]
+        k, N = self.k, self.N
+        S = ca.SX if N <= SX_BODY_MAX else ca.MX
+        acc = S.sym("acc", 2 * k + N + 2)
+        B, Bt, target = S.sym("B", k, N), S.sym("Bt", N, k), S.sym("target", k)
+        lo, hi = S.sym("lo", N), S.sym("hi", N)
+        ins = [acc, B, Bt, target, lo, hi]
+        if self.w_inv is None:
+            w_inv = S.sym("w_inv", N)
+            ins.append(w_inv)
+            gscale = ca.mmax(w_inv)
+        else:
+            w_inv = self.w_inv
+            gscale = float(ca.mmax(w_inv))
+        centre = eps = None
+        if proximal:
+            centre, eps = S.sym("centre", N), S.sym("eps", k)
+            ins += [centre, eps]
+        data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+        lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
+        name = "dual_prox_iteration" if proximal else "dual_iteration"
+        if S is ca.MX:
+            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
+                                               short_circuit=True)
+            step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        else:
+            step = self._split_step(name, ins, data, target, lam, s, F, count, eps, centre)
+        keep = ca.Function(name + "_done", ins, [acc])
+        self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
+        return self._switches[proximal]
+
+    def _split_step(self, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
+        """The SX iteration as an MX Function of three SX pieces, so that the line-search bisection
+        is skipped when the full step passes: direction (:func:`_direction`, the full-step test),
+        ``if_else`` (1 or :func:`_bisection`), finish (:func:`_finish`)."""
+        k, o = self.k, _CasadiOps
+        d, g = _direction(data, target, s, F, self.options, eps, centre)
+        eps_v = 0.0 if eps is None else eps
+        td, a, b = _line_terms(d, lam, target, eps_v, o)
+        rest = [data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+        accept = _full_step_passes([g, s, td, a, b] + rest, d, F, o)
+        pre = ca.Function(name + "_direction", ins, [d, g, td, a, b, accept])
+        d_in, t_in = ca.SX.sym("d", k), ca.SX.sym("t")
+        lam1, s1, F1, done1 = _finish(data, target, lam, d_in, t_in, self.options, eps, centre)
+        post = ca.Function(name + "_finish", ins + [d_in, t_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+        mx = [ca.MX.sym(f"in{j}", i.sparsity()) for j, i in enumerate(ins)]
+        dM, gM, tdM, aM, bM, acceptM = pre(*mx)
+        loM, hiM = mx[4], mx[5]
+        wM = mx[6] if self.w_inv is None else data.w_inv
+        valuesM = [gM, mx[0][k : k + self.N], tdM, aM, bM, loM, hiM, wM] + ([] if centre is None else [mx[-2]])
+        switch = _line_search_switch(ca.SX, [ca.Sparsity.dense(v.size1(), v.size2()) for v in valuesM], self.options)
+        return ca.Function(name, mx, [post(*mx, dM, switch(acceptM, *valuesM))])
+
+    def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
+        """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
+        k, N = self.k, self.N
+        s, _, F, done = _evaluate(data, target, lam, options, eps, centre)
+        acc = ca.vertcat(lam, s, F, 0, done)
+        params = [data.B, data.Bt, target, data.lower, data.upper]
+        params += [data.w_inv] if self.w_inv is None else []
+        params += [] if eps is None else [centre, eps]
+        switch = self._switch(eps is not None)
+        for _ in range(n):
+            acc = switch(acc[-1], acc, *params)
+        lam, s = acc[:k], acc[k : k + N]
+        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        return lam, _clip(z, data.lower, data.upper), acc[2 * k + N], acc[-1]
+
+    def unless(self, skip, block, *args):
+        """``block(*args)`` as a Function, not evaluated when ``skip`` holds (zeros then)."""
+        syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+        outs = [ca.MX(o) for o in block(*syms)]
+        run = ca.Function("best_effort", syms, outs)
+        zeros = ca.Function("best_effort_skipped", syms, [ca.MX.zeros(o.sparsity()) for o in outs])
+        return ca.Function.if_else("best_effort_unless_met", zeros, run)(skip, *args)
+
+
+class _Rows:
+    """Nested lists indexed as ``J[i, j]``."""
+
+    def __init__(self, rows):
+        self.rows = rows
+
+    def __getitem__(self, ij):
+        return self.rows[ij[0]][ij[1]]
+
+
+def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
     """Solve J x = b for a small SPD J by a Cholesky factorisation written out entry by entry
-    (identical on SX, MX and DM, and expandable: no linear-solver plugin)."""
+    (identical on SX, MX and DM, and expandable: no linear-solver plugin; on floats for numpy)."""
     L = [[None] * k for _ in range(k)]
     for j in range(k):
         acc = J[j, j] - sum(L[j][m] * L[j][m] for m in range(j)) if j else J[j, j]
-        L[j][j] = ca.sqrt(acc)
+        L[j][j] = sqrt(acc)
         for i in range(j + 1, k):
             acc = J[i, j] - sum(L[i][m] * L[j][m] for m in range(j)) if j else J[i, j]
             L[i][j] = acc / L[j][j]
@@ -259,12 +544,12 @@ def _spd_solve(J, b, k: int):
     x = [None] * k
     for i in reversed(range(k)):
         x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i] if i < k - 1 else y[i] / L[i][i]
-    return ca.vertcat(*x)
+    return stack(x)
 
 
 def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
                  short_circuit: bool = False):
-    """Step t along d maximising ψ(t) = q(λ + t d), branch-free.
+    """Step t along d maximising ψ(t) = q(λ + t d).
 
     ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
     (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
@@ -274,167 +559,214 @@ def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: D
     can be many orders too long when few components are free) is what makes the iteration
     robust for the ill-conditioned proximal passes.
 
-    ``short_circuit`` (MX only): the bisection is a Function called through
-    ``Function.if_else``, skipped when the full step passes (same result, less work).
+    ``short_circuit``: the bisection is skipped when the full step passes (same result, less
+    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.  Otherwise
+    both are evaluated and t selected (branch-free).
     """
-    td = ca.dot(d, target)
-    a = ca.dot(eps_v * d, lam)
-    b = ca.dot(eps_v * d, d)
-    lo, up, w_inv = data.lower, data.upper, data.w_inv
-
-    def dpsi(t, g=g, s=s, td=td, a=a, b=b, lo=lo, up=up, w_inv=w_inv, centre=centre):
-        z = (s + t * g) * w_inv if centre is None else centre + (s + t * g) * w_inv
-        return td - ca.dot(g, _clip(z, lo, up)) - a - t * b
-
-    def bisection(**kw):
-        t_lo, t_hi = options.min_step, options.max_step
-        p_lo, p_hi = dpsi(t_lo, **kw), dpsi(t_hi, **kw)
-        tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
-        for _ in range(options.line_search_bisections):
-            tm = ca.sqrt(tl * th)
-            pm = dpsi(tm, **kw)
-            up_ = pm >= 0
-            tl, pl = ca.if_else(up_, tm, tl), ca.if_else(up_, pm, pl)
-            th, ph = ca.if_else(up_, th, tm), ca.if_else(up_, ph, pm)
-        t_int = tl + (th - tl) * pl / ca.fmax(pl - ph, 1e-300)
-        return ca.if_else(p_hi >= 0, t_hi, ca.if_else(p_lo < 0, t_lo, t_int))
-
-    d0 = -ca.dot(d, F)
-    accept = ca.fabs(dpsi(1.0)) <= 0.1 * d0
+    o = data.ops
+    td, a, b = _line_terms(d, lam, target, eps_v, o)
+    values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+    accept = _full_step_passes(values, d, F, o)
+    if o is _NumpyOps and short_circuit:
+        return 1.0 if accept else _bisection(values, options, o)
     if not (short_circuit and isinstance(g, ca.MX)):
-        return ca.if_else(accept, 1.0, bisection())
-    names = ["g", "s", "td", "a", "b", "lo", "up", "w_inv"] + ([] if centre is None else ["centre"])
-    values = [g, s, td, a, b, lo, up, w_inv] + ([] if centre is None else [centre])
-    syms = {n: ca.MX.sym(n, v.sparsity()) for n, v in zip(names, values)}
-    if centre is None:
-        syms_kw = dict(syms, centre=None)
-    else:
-        syms_kw = syms
-    f_bis = ca.Function("bisection", list(syms.values()), [bisection(**syms_kw)])
-    f_one = ca.Function("full_step", list(syms.values()), [ca.MX(1.0)])
-    switch = ca.Function.if_else("line_search", f_one, f_bis)
-    return switch(accept, *values)
+        return o.if_else(accept, 1.0, _bisection(values, options, o))
+    return _line_search_switch(ca.MX, [v.sparsity() for v in values], options)(accept, *values)
 
 
-def _unit_rows(B, nu):
-    k, N = B.size1(), B.size2()
-    norms = ca.sqrt(ca.sum2(B * B))
-    scale = ca.if_else(norms > ROW_TOLERANCE, 1.0 / ca.fmax(norms, ROW_TOLERANCE), 0.0)
-    return B * ca.repmat(scale, 1, N), nu * scale, scale
+def _line_terms(d, lam, target, eps_v, o):
+    """dᵀtarget, ε dᵀλ, ε dᵀd: the affine part of ψ'."""
+    return o.dot(d, target), o.dot(eps_v * d, lam), o.dot(eps_v * d, d)
 
 
-def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions()) -> DualAllocation:
+def _dpsi(t, values, o):
+    """ψ'(t); ``values`` = [g, s, dᵀtarget, εdᵀλ, εdᵀd, l, ū, w⁻¹(, centre)]."""
+    g, s, td, a, b, lo, up, w_inv = values[:8]
+    z = (s + t * g) * w_inv if len(values) == 8 else values[8] + (s + t * g) * w_inv
+    return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
+
+
+def _full_step_passes(values, d, F, o):
+    """|ψ'(1)| ≤ 0.1 ψ'(0)."""
+    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F))
+
+
+def _bisection(values, options: DualOptions, o):
+    """The root of ψ' bracketed on a log scale in [min_step, max_step], interpolated linearly."""
+    t_lo, t_hi = options.min_step, options.max_step
+    p_lo, p_hi = _dpsi(t_lo, values, o), _dpsi(t_hi, values, o)
+    tl, th, pl, ph = t_lo, t_hi, p_lo, p_hi
+    for _ in range(options.line_search_bisections):
+        tm = o.sqrt(tl * th)
+        pm = _dpsi(tm, values, o)
+        up_ = pm >= 0
+        tl, pl = o.if_else(up_, tm, tl), o.if_else(up_, pm, pl)
+        th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
+    t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
+    return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
+
+
+def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
+    """``(accept, *values) -> t``: 1 if accept, else the bisection, which is then not evaluated
+    (``Function.if_else``); its body built from ``sym`` (SX: cheap scalar instructions)."""
+    syms = [sym.sym(f"v{i}", sp) for i, sp in enumerate(sparsities)]
+    f_bis = ca.Function("bisection", syms, [_bisection(syms, options, _CasadiOps)])
+    f_one = ca.Function("full_step", syms, [sym(1.0)])
+    return ca.Function.if_else("line_search", f_one, f_bis)
+
+
+def _unit_rows(B, nu, o=_CasadiOps):
+    """(B and ν with rows scaled to unit norm, the scale, the squared row norms)."""
+    N = o.shape(B)[1]
+    norms2 = o.row_norms2(B)
+    norms = o.sqrt(norms2)
+    scale = o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
+    return B * o.repmat(scale, 1, N), nu * scale, scale, norms2
+
+
+def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions(),
+                    loop: Loop = Loop.UNROLLED) -> DualAllocation:
     """Solve (146) with W = diag(1 / w_inv), or give its best effort; CasADi expressions.
 
     Parameters
     ----------
-    B : (k, N) SX, MX or DM
+    B : (k, N) SX, MX or DM (numpy arrays with ``loop=Loop.NUMPY``)
     nu : (k, 1)
     lower, upper : (N, 1)
         Bounds l, ū (may be ±inf; l ≤ ū).
     w_inv : (N, 1)
-        Diagonal of W⁻¹ (positive).
+        Diagonal of W⁻¹ (positive); a DM is baked into the LOOPED iteration Functions.
     warm : (warm_size(k), 1)
         ``DualAllocation.warm`` of the previous call, or zeros.
     options : DualOptions
+    loop : Loop
+        UNROLLED (any CasADi type), LOOPED (MX inputs) or NUMPY (arrays); see :class:`Loop`.
 
     Returns
     -------
     DualAllocation
         Expressions of the inputs' type (DM in, DM out).
     """
-    k, N = B.size1(), B.size2()
-    if warm.numel() != warm_size(k):
-        raise ValueError(f"warm has {warm.numel()} entries, warm_size({k}) = {warm_size(k)}")
-    Bs, nus, scale = _unit_rows(B, nu)
-    w_inv = ca.vec(w_inv)
-    lower, upper = ca.vec(lower), ca.vec(upper)
-    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    loop = Loop(loop)
+    o = _NumpyOps if loop is Loop.NUMPY else _CasadiOps
+    if o is _NumpyOps:
+        B, nu, lower, upper, w_inv, warm = (np.asarray(x, float) for x in (B, nu, lower, upper, w_inv, warm))
+        nu, warm = nu.reshape(-1), warm.reshape(-1)
+        # bounds and weights stay of size 1 when uniform: numpy broadcasts them (fewer memory passes)
+        lower, upper, w_inv = (np.reshape(x, -1) for x in (lower, upper, w_inv))
+    k, N = o.shape(B)
+    n_warm = warm.size if o is _NumpyOps else warm.numel()
+    if n_warm != warm_size(k):
+        raise ValueError(f"warm has {n_warm} entries, warm_size({k}) = {warm_size(k)}")
+    if loop is Loop.LOOPED:
+        runner = _Looped(k, N, options, w_inv if isinstance(w_inv, ca.DM) else None)
+    elif loop is Loop.NUMPY:
+        runner = _Numeric(k, N)
+    else:
+        runner = _Unrolled()
+    Bs, nus, scale, norms2 = _unit_rows(B, nu, o)
+    w_inv = o.vec(w_inv)
+    lower, upper = o.vec(lower), o.vec(upper)
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
-    lam_a, u_a, it_a, conv_a = _newton(data, nus, lam0, options.max_iterations, options)
+    lam_a, u_a, it_a, conv_a = runner.newton(data, nus, lam0, options.max_iterations, options)
     if not options.best_effort:
-        return _result(B, nu, lower, upper, u_a, lam_a, ca.vertcat(lam_a, mu0), it_a, conv_a, scale, options)
+        return _result(B, nu, lower, upper, u_a, lam_a, o.vertcat(lam_a, mu0), it_a, conv_a, scale, options, o)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
-    n2 = ca.sum2(B * B) * (scale > 0)
-    omega = ca.if_else(scale > 0, ca.mmax(n2) / ca.fmax(n2, 1e-300), 1.0)
-    centre = ca.DM.zeros(N, 1)
-    y, it_b, conv_b = mu0, 0, 1
-    for weight in options.residual_weights:
-        eps = weight * data.gscale * omega
-        mu, u_b, it_pass, conv_b = _newton(data, nus, y / eps, options.residual_iterations, options, eps, centre)
-        centre = u_b
-        y = eps * mu
-        it_b = it_b + it_pass
-    p_hat = ca.mtimes(Bs, u_b)
-    # C: least energy among the least-residual inputs
-    lam_c, u_c, it_c, conv_c = _newton(data, p_hat, lam0, options.max_iterations, options)
+    n2 = norms2 * (scale > 0)
+    omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
 
-    # if C did not converge, B's least-residual u (right residual, not the least energy)
-    u = ca.if_else(conv_a, u_a, ca.if_else(conv_c, u_c, u_b))
-    lam = ca.if_else(conv_a, lam_a, lam_c)
-    warm_out = ca.vertcat(lam, ca.if_else(conv_a, mu0, y))
-    iterations = ca.if_else(conv_a, it_a, it_a + it_b + it_c)
-    converged = ca.if_else(conv_a, 1, conv_b * conv_c)
-    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options)
+    baked = isinstance(w_inv, (ca.DM, np.ndarray))
+
+    def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
+        wi = w_inv if baked else w[0]
+        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o)
+        centre = o.zeros(N)
+        y, it_b, conv_b = mu0, 0, 1
+        for weight in options.residual_weights:
+            eps = weight * d.gscale * omega
+            mu, u_b, it_pass, conv_b = runner.newton(d, nus, y / eps, options.residual_iterations, options, eps,
+                                                     centre)
+            centre = u_b
+            y = eps * mu
+            it_b = it_b + it_pass
+        p_hat = o.mtimes(Bs, u_b)
+        # C: least energy among the least-residual inputs
+        lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
+        # if C did not converge, B's least-residual u (right residual, not the least energy)
+        return o.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
+
+    u_bc, lam_c, y, it_bc, conv_bc = runner.unless(conv_a, best_effort, Bs, nus, lower, upper, omega, lam0, mu0,
+                                                   *([] if baked else [w_inv]))
+    u = o.if_else(conv_a, u_a, u_bc)
+    lam = o.if_else(conv_a, lam_a, lam_c)
+    warm_out = o.vertcat(lam, o.if_else(conv_a, mu0, y))
+    iterations = o.if_else(conv_a, it_a, it_a + it_bc)
+    converged = o.if_else(conv_a, 1, conv_bc)
+    return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o)
 
 
-def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options) -> DualAllocation:
-    residual = ca.norm_2(ca.mtimes(B, u) - nu)
-    feasible = residual <= options.feasibility_tolerance * ca.fmax(1.0, ca.norm_2(nu))
-    finite_lo = ca.if_else(lower > -ca.inf, ca.fabs(lower), 0.0)
-    finite_up = ca.if_else(upper < ca.inf, ca.fabs(upper), 0.0)
-    span = ca.fmax(1.0, ca.fmax(ca.mmax(finite_lo), ca.mmax(finite_up)))
-    active = ca.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
+def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
+    residual = o.norm_2(o.mtimes(B, u) - nu)
+    feasible = residual <= options.feasibility_tolerance * o.fmax(1.0, o.norm_2(nu))
+    finite_lo = o.if_else(lower > -math.inf, o.fabs(lower), 0.0)
+    finite_up = o.if_else(upper < math.inf, o.fabs(upper), 0.0)
+    span = o.fmax(1.0, o.fmax(o.mmax(finite_lo), o.mmax(finite_up)))
+    active = o.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 
 
-#: up to this many variables the Newton iteration of :func:`stage_a_function` is expanded to SX
-SX_STEP_THRESHOLD = 200
+#: names of the outputs of :func:`dual_function`
+OUTPUTS = ("u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual")
 
 
-def stage_a_function(k: int, N: int, options: DualOptions = DualOptions(), jit: bool = False) -> ca.Function:
-    """Stage A of :func:`dual_allocation` (options.best_effort = False) with early exit, for the
-    numeric entry point: an MX Function in which every Newton iteration is a Function called
-    through ``Function.if_else`` (skipped once converged) and the line-search bisection is skipped
-    when the full step passes.  Same inputs, outputs and answer as the Function of
-    :func:`dual_allocation` with ``best_effort=False``; the work is that of the iterations made.
+def dual_function(k: int, N: int, options: DualOptions = DualOptions(), loop: Loop = Loop.LOOPED,
+                  w_inv=None) -> ca.Function:
+    """``dual(B, nu, lower, upper[, w_inv], warm) -> (u, warm_out, multipliers, iterations,
+    converged, feasible, residual)``: :func:`dual_allocation` as one Function.
+
+    ``w_inv`` None makes W⁻¹'s diagonal an input; an array bakes it in (the closed-loop step).
+    LOOPED builds an MX Function, UNROLLED an SX one.
     """
-    B = ca.MX.sym("B", k, N)
-    nu, lo, up, wi = ca.MX.sym("nu", k), ca.MX.sym("lower", N), ca.MX.sym("upper", N), ca.MX.sym("w_inv", N)
-    warm = ca.MX.sym("warm", warm_size(k))
-    Bs, nus, scale = _unit_rows(B, nu)
-    # one iteration as a Function of (data, λ, s)
-    syms = [ca.MX.sym(n, sp) for n, sp in [("B", Bs.sparsity()), ("Bt", Bs.T.sparsity()), ("target", nus.sparsity()), ("lo", lo.sparsity()),
-                                              ("up", up.sparsity()), ("w_inv", wi.sparsity()), ("g", ca.Sparsity.dense(1, 1)),
-                                              ("lam", ca.Sparsity.dense(k, 1)), ("s", ca.Sparsity.dense(N, 1))]]
-    Bq, Btq, tq, loq, upq, wiq, gq, lq, sq = syms
-    dq = _Data(Bq, Btq, loq, upq, wiq, 1.0 / wiq, gq, k)
-    # small N: the iteration expanded to SX (cheap instructions, no early exit inside it);
-    # large N: MX vector operations with the line-search bisection skipped on a full step
-    expand = N <= SX_STEP_THRESHOLD
-    lam1, s1, _ = _newton_step(dq, tq, lq, sq, options, short_circuit=not expand)
-    step = ca.Function("newton_step", syms, [lam1, s1])
-    if expand:
-        step = step.expand()
-    keep = ca.Function("converged", syms, [lq, sq])
-    switch = ca.Function.if_else("iteration", keep, step)
-    Bt = Bs.T
-    data = _Data(Bs, Bt, ca.vec(lo), ca.vec(up), ca.vec(wi), 1.0 / ca.vec(wi), ca.mmax(wi), k)
-    lam = warm[:k]
-    s = ca.mtimes(Bt, lam)
-    count = 0
-    for _ in range(options.max_iterations):
-        _, _, done = _evaluate(data, nus, lam, s, options)
-        lam, s = switch(done, Bs, Bt, nus, data.lower, data.upper, data.w_inv, data.gscale, lam, s)
-        count = count + (1 - done)
-    u, _, conv = _evaluate(data, nus, lam, s, options)
-    r = _result(B, nu, data.lower, data.upper, u, lam, ca.vertcat(lam, warm[k:]), count, conv, scale, options)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
-    return ca.Function("dual_stage_a", [B, nu, lo, up, wi, warm],
-                       [r.u, r.warm, r.multipliers, r.iterations, r.converged, r.feasible, r.residual],
-                       ["B", "nu", "lower", "upper", "w_inv", "warm"],
-                       ["u", "warm_out", "multipliers", "iterations", "converged", "feasible", "residual"], opts)
+    loop = Loop(loop)
+    S = ca.MX if loop is Loop.LOOPED else ca.SX
+    B = S.sym("B", k, N)
+    nu, lo, up, warm = S.sym("nu", k), S.sym("lower", N), S.sym("upper", N), S.sym("warm", warm_size(k))
+    if w_inv is None:
+        wi = S.sym("w_inv", N)
+        ins, names = [B, nu, lo, up, wi, warm], ["B", "nu", "lower", "upper", "w_inv", "warm"]
+    else:
+        wi = ca.DM(w_inv)
+        ins, names = [B, nu, lo, up, warm], ["B", "nu", "lower", "upper", "warm"]
+    r = dual_allocation(B, nu, lo, up, wi, warm, options, loop)
+    outs = [getattr(r, "warm" if n == "warm_out" else n) for n in OUTPUTS]
+    return ca.Function("dual_allocation", ins, outs, names, list(OUTPUTS))
+
+
+@lru_cache(maxsize=32)
+def _step_allocators(k: int, N: int, w_inv_key: bytes, tol: float, short: int, full: int):
+    w_inv = ca.DM(np.frombuffer(w_inv_key, dtype=float))
+    M = ca.MX
+    B, nu, u_in = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N)
+    lo, hi, warm = M.sym("lo", N), M.sym("hi", N), M.sym("warm", warm_size(k))
+    sig = [B, nu, u_in, lo, hi, warm]
+    fns = []
+    for name, opts in [("dual_short", DualOptions(max_iterations=short, feasibility_tolerance=tol, best_effort=False)),
+                       ("dual_full", DualOptions(max_iterations=full, feasibility_tolerance=tol))]:
+        r = dual_allocation(B, nu, lo, hi, w_inv, warm, opts, Loop.LOOPED)
+        fns.append(ca.Function(name, sig, [r.u, r.warm, r.iterations, r.converged]))
+    keep = ca.Function("keep", sig, [u_in, warm, 0, 1])
+    return fns[0], fns[1], keep
+
+
+def step_allocators(k: int, N: int, w_inv, tol: float, short: int, full: int):
+    """The dual solver for the closed-loop step (LOOPED, W⁻¹ baked in): ``(short, full, keep)``
+    Functions of one signature ``(B, ν, u, lo, hi, warm) -> (u, warm, iterations, converged)``:
+    stage A alone with ``short`` iterations; the full solver (best effort included) with ``full``;
+    u and warm unchanged."""
+    w = np.ascontiguousarray(np.asarray(w_inv, float).reshape(-1))
+    return _step_allocators(int(k), int(N), w.tobytes(), float(tol), int(short), int(full))

@@ -24,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from workbench.config.settings import Compile  # noqa: F401 - re-exported
 
@@ -120,6 +121,39 @@ def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
                 raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
             os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
     return ca.external(name, str(lib))
+
+
+class FastCall:
+    """A Function called through CasADi's buffer API: numbers in and out of numpy arrays, with no
+    DM conversion (the Python overhead of a call is then a few microseconds)."""
+
+    def __init__(self, fn: ca.Function):
+        if any(fn.nnz_out(i) != fn.numel_out(i) for i in range(fn.n_out())) or \
+                any(fn.nnz_in(i) != fn.numel_in(i) for i in range(fn.n_in())):
+            ins = [ca.MX.sym(f"i{i}", fn.size_in(i)) for i in range(fn.n_in())]  # dense in and out
+            fn = ca.Function(fn.name() + "_dense", ins, [ca.densify(o) for o in fn.call(ins)])
+        self.fn = fn
+        self.buf, self._eval = fn.buffer()
+        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+        # the input buffers as the Function sees them (column-major; vectors 1-D), so that one
+        # assignment per input copies -- or broadcasts a scalar -- without a temporary
+        self._views = [a if 1 in fn.size_in(i) else a.reshape(fn.size_in(i), order="F")
+                       for i, a in enumerate(self.ins)]
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        for view, dst, src in zip(self._views, self.ins, args):
+            try:
+                view[...] = src
+            except ValueError:  # another layout of the same numbers (e.g. a column, or flat)
+                np.copyto(dst, np.ravel(src, order="F"))
+        self._eval()
+        return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
 
 
 def describe() -> str:
