@@ -7,6 +7,13 @@ of thousands of scalar instructions and takes the C compiler minutes.  Here the 
 ``mapaccum`` loops, so the graph holds one iteration of each kind.  The stages and the answer are
 those of :func:`~workbench.allocation.dual.dual_allocation`: A -- (146) with ν; B -- the least
 residual by proximal passes of decreasing ε; C -- (146) with ν replaced by p̂ = B u_B.
+
+The short try (stage A from the warm start, a few iterations: what almost every active step of a
+closed loop needs) pays only for the iterations it makes: each iteration is called through a
+``Function.conditional`` that is skipped once the iterate has converged (a converged iteration
+is frozen -- it returns its input -- so skipping it changes no bit), and its line-search
+bisection is skipped when the full Newton step passes.  Its outputs are those of the plain loop,
+bit for bit (``tests/allocation/test_dual_loop.py``).
 """
 
 from __future__ import annotations
@@ -31,6 +38,45 @@ def _iteration(k: int, N: int, w_inv: ca.DM, options: D.DualOptions, proximal: b
                              centre if proximal else None)
     ins = [acc, B, target, lo, hi] + ([centre, eps] if proximal else [])
     return ca.Function("dual_prox_iteration" if proximal else "dual_iteration", ins, [ca.vertcat(lam, acc[k] + c)])
+
+
+def _iteration_short_circuit(k: int, N: int, w_inv: ca.DM, options: D.DualOptions) -> ca.Function:
+    """The plain :func:`_iteration` as an MX Function whose line-search bisection is a branch,
+    skipped when the full step passes (``_newton_step(short_circuit=True)``).  Same operations on
+    the path taken, so the same bits (checked by tests/allocation/test_dual_loop_exact.py)."""
+    acc = ca.MX.sym("acc", k + 1)
+    B, target = ca.MX.sym("B", k, N), ca.MX.sym("target", k)
+    lo, hi = ca.MX.sym("lo", N), ca.MX.sym("hi", N)
+    data = D._Data(B, B.T, lo, hi, ca.MX(w_inv), ca.MX(1.0 / w_inv), ca.mmax(w_inv), k)
+    lam0 = acc[:k]
+    s = ca.mtimes(data.Bt, lam0)
+    lam, _, done = D._newton_step(data, target, lam0, s, options, short_circuit=True)
+    return ca.Function("dual_iteration_sc", [acc, B, target, lo, hi], [ca.vertcat(lam, acc[k] + (1 - done))])
+
+
+def _check(k: int, N: int, w_inv: ca.DM, options: D.DualOptions) -> ca.Function:
+    """``([λ; count], B, target, lo, hi) -> done``: the convergence test an iteration of
+    :func:`_iteration` starts with (the same expression, so the same bits)."""
+    acc = ca.SX.sym("acc", k + 1)
+    B, target = ca.SX.sym("B", k, N), ca.SX.sym("target", k)
+    lo, hi = ca.SX.sym("lo", N), ca.SX.sym("hi", N)
+    data = D._Data(B, B.T, lo, hi, w_inv, 1.0 / w_inv, ca.mmax(w_inv), k)
+    lam = acc[:k]
+    _, _, done = D._evaluate(data, target, lam, ca.mtimes(data.Bt, lam), options)
+    return ca.Function("dual_check", [acc, B, target, lo, hi], [done])
+
+
+def _stage_skipping(it_fn: ca.Function, check_fn: ca.Function, n: int, lam0, *params):
+    """:func:`_stage` with the iterations after convergence skipped: an iteration that starts
+    converged is frozen (it returns its input), so skipping it changes nothing but the time."""
+    acc = ca.vertcat(lam0, 0)
+    ins = [ca.MX.sym(f"a{i}", it_fn.sparsity_in(i)) for i in range(it_fn.n_in())]
+    keep = ca.Function("frozen", ins, [ins[0]])
+    step = ca.Function.conditional(f"{it_fn.name()}_unless_done", [it_fn], keep)
+    for _ in range(n):
+        acc = step(check_fn(acc, *params), acc, *params)
+    k = lam0.numel()
+    return acc[:k], acc[k]
 
 
 def _stage(it_fn: ca.Function, n: int, lam0, *params):
@@ -63,7 +109,9 @@ def _functions(k: int, N: int, w_inv_key: bytes, tol: float, short: int, full: i
         return ca.norm_2(F) <= opts.tolerance * (1 + ca.norm_2(target)) + D._ROUNDING * gscale * ca.norm_2(lam)
 
     # short: stage A alone, a few iterations
-    lam_s, it_s = _stage(it_plain, short, warm[:k], Bu, nuu, lo, hi)
+    # (the closed loop's common case: an active box, warm-started, converged in one or two iterations)
+    lam_s, it_s = _stage_skipping(_iteration_short_circuit(k, N, w_inv, opts), _check(k, N, w_inv, opts), short,
+                                  warm[:k], Bu, nuu, lo, hi)
     short_fn = ca.Function("dual_short", sig, [u_of(lam_s), ca.vertcat(lam_s, warm[k:]), it_s, converged(lam_s, nuu)])
     # full: A, then B (proximal passes of decreasing ε) and C, selected as in dual_allocation
     lam_a, it_a = _stage(it_plain, full, warm[:k], Bu, nuu, lo, hi)
