@@ -108,3 +108,47 @@ def test_a_floor_that_works_is_extended_below():
     r = scan(synthetic, floor=10.8, top=15.0, upper=200.0, resolution=0.05, tolerance=0.01)
     assert 10.2 <= r.u_sat_min <= 10.21
     assert min(v.U for v in r.verdicts) < 10.2 and not min(r.verdicts, key=lambda v: v.U).feasible
+
+
+def test_a_probe_restarted_on_the_base_run_is_the_full_run(loop):
+    """The prefix argument (feasibility/window.py shared_steps): a run at U equals the base run
+    (here the (145) run, U = inf) bit for bit up to the first step where the base's u was not kept
+    or max|u| > U.  So a member started there from the base's recorded row state (run_batch
+    ``starts``) ends exactly where the run from the window start ends, with the same log tail."""
+    from workbench.feasibility.window import shared_steps
+    from workbench.simulation.engine import BoundSchedule
+
+    e = loop.engine
+    N, E = e.N, e.options.output_every
+    k0, k1 = 1000, 1500  # after the first second (at t = 0 max|u| of (145) is its largest)
+    s0 = e.run_window(e.initial_state(loop.initial_state()), 0, k0, BoundSchedule.symmetric(200.0, N)).state_end
+    base = e.run_window(s0, k0, k1, BoundSchedule.unbounded(N))
+    assert base.log.kept.all()
+    # bounds cutting the (145) run at different steps: levels of its running max|u|
+    levels = np.unique(np.maximum.accumulate(base.log.u_inf))
+    Us = [float(levels[i]) for i in (len(levels) // 4, len(levels) // 2, -2)]
+    shared = [shared_steps(base, U) for U in Us]
+    starts = [n // 50 * 50 for n in shared]
+    assert len(set(starts)) >= 2 and max(starts) > 0
+    states = np.stack([np.concatenate([base.z[st // E], s0[e.nz:]]) for st in starts])
+    part = e.run_batch(states, k0, k1, [BoundSchedule.symmetric(U, N) for U in Us], chunk_steps=50,
+                       starts=[k0 + st for st in starts])
+    for U, st, tr in zip(Us, starts, part):
+        full = e.run_window(s0, k0, k1, BoundSchedule.symmetric(U, N))
+        assert tr.k0 == k0 + st and tr.k_end == full.k_end and tr.status is full.status
+        assert np.array_equal(tr.state_end, full.state_end)
+        assert np.array_equal(tr.log.residual, full.log.residual[st:])
+        assert np.array_equal(tr.log.u_inf, full.log.u_inf[st:])
+        assert np.array_equal(full.log.u_inf[:st], base.log.u_inf[:st])  # the shared prefix
+
+
+def test_refinement_stops_at_the_tolerance_despite_rounding():
+    """δ = 0.05 halved once is the default tolerance 0.025 up to the last bit: one round, not two."""
+    rounds = []
+
+    def probe(Us):
+        rounds.append(len(Us))
+        return synthetic(Us)
+
+    scan(probe, floor=10.0, top=12.0, upper=200.0, resolution=0.05, tolerance=0.025)
+    assert len(rounds) == 2  # the scan batch and one refinement round

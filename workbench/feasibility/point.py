@@ -25,12 +25,13 @@ import math
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 
 from workbench.config.scenario import from_dict
 from workbench.feasibility.bracket import bisect
 from workbench.feasibility.scan import ScanResult, Verdict, scan
 from workbench.feasibility.settings import FeasibilitySettings, Method
-from workbench.feasibility.window import lp_floor, lp_max, probe_feasible
+from workbench.feasibility.window import lp_floor, lp_max, probe_feasible, shared_steps
 from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
 OK = "ok"
@@ -180,16 +181,32 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
                 n_runs=steady.n_probes, status=status)
 
 
-def _verdicts(trajs, Us, rtol: float, symmetric: bool) -> list[Verdict]:
-    """Verdicts of batch members; ``u_used`` (max|u|, the witness) only for symmetric boxes."""
+def _verdict(U: float, tr: Trajectory, rtol: float, symmetric: bool, prefix_u: float = 0.0) -> Verdict:
+    """The verdict of one member; ``u_used`` (max|u|, the witness) only for symmetric boxes;
+    ``prefix_u``: max|u| over the steps before the member's start (shared with the base run)."""
+    ok = probe_feasible(tr, rtol)
+    used = max(prefix_u, float(tr.log.u_inf.max()) if len(tr.log.t) else 0.0) if symmetric else None
+    t_v = None if tr.first_violation is None else tr.first_violation * tr.dt
+    if not ok and t_v is None:  # diverged (or interrupted): no violation instant, not feasible
+        t_v = tr.k_end * tr.dt
+    return Verdict(float(U), ok, t_v, used)
+
+
+def _restarts(base: Trajectory | None, Us, m: float, rtol: float, chunk: int, every: int):
+    """Where each probe starts on ``base`` (the prefix argument, :func:`~.window.shared_steps`):
+    per U the step offset (on the chunk grid, so every batched call stays a full chunk) and, when
+    base already fails inside the shared prefix, the step of that failure (the probe's verdict,
+    no run needed).  ``m``: the box at U contains ±m·U."""
     out = []
-    for U, tr in zip(Us, trajs):
-        ok = probe_feasible(tr, rtol)
-        used = float(tr.log.u_inf.max()) if len(tr.log.t) and symmetric else None
-        t_v = None if tr.first_violation is None else tr.first_violation * tr.dt
-        if not ok and t_v is None:  # diverged (or interrupted): no violation instant, not feasible
-            t_v = tr.k_end * tr.dt
-        out.append(Verdict(float(U), ok, t_v, used))
+    if base is None or m <= 0 or not len(base.log.t):
+        return [(0, None)] * len(Us)
+    unmet = np.flatnonzero(~base.log.met(rtol))
+    for U in Us:
+        n = shared_steps(base, m * U) if math.isfinite(U) else len(base.log.t)
+        if unmet.size and unmet[0] < n:
+            out.append((0, int(unmet[0])))
+            continue
+        out.append(((n // chunk) * chunk // every * every, None))
     return out
 
 
@@ -227,11 +244,31 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     def window(state, k0, k1, U, stop, record=True) -> Trajectory:
         return engine.run_window(state, k0, k1, bounds(U), stop_on_infeasible=stop, rtol=rtol, record_virtual=record)
 
-    def prober(state, k0, k1):
+    m_shape = float(min(np.abs(lo_shape).min(), hi_shape.min()))  # the box at U contains ±m·U
+    E = engine.options.output_every
+    chunk = max(E, SCAN_CHUNK_STEPS // E * E)
+
+    def prober(state, k0, k1, base: Trajectory | None):
+        """Probes of the window [k0, k1) from ``state``; each starts where its run leaves ``base``
+        (a run of this window from ``state``, kept with its rows), from base's state there."""
         def probe(Us):
-            trajs = engine.run_batch(state, k0, k1, [bounds(U) for U in Us], stop_on_infeasible=True, rtol=rtol,
-                                     chunk_steps=SCAN_CHUNK_STEPS)
-            return _verdicts(trajs, Us, rtol, settings.shape.symmetric)
+            plan = _restarts(base, Us, m_shape, rtol, chunk, E)
+            out: list[Verdict | None] = [None] * len(Us)
+            run = [i for i, (_, fail) in enumerate(plan) if fail is None]
+            for i, (_, fail) in enumerate(plan):
+                if fail is not None:  # base fails inside the shared prefix: so does the probe, there
+                    out[i] = Verdict(float(Us[i]), False, (k0 + fail) * engine.dt,
+                                     float(base.log.u_inf[:fail].max(initial=0.0)) if settings.shape.symmetric else None)
+            states = np.stack([state if plan[i][0] == 0 else
+                               np.concatenate([base.z[plan[i][0] // E], state[engine.nz:]]) for i in run]) \
+                if run else np.zeros((0, state.size))
+            trajs = engine.run_batch(states, k0, k1, [bounds(Us[i]) for i in run], stop_on_infeasible=True, rtol=rtol,
+                                     chunk_steps=chunk, starts=[k0 + plan[i][0] for i in run])
+            for i, tr in zip(run, trajs):
+                off = plan[i][0]
+                out[i] = _verdict(Us[i], tr, rtol, settings.shape.symmetric,
+                                  float(base.log.u_inf[:off].max(initial=0.0)) if off else 0.0)
+            return out
         return probe
 
     def done(**kw) -> PointResult:
@@ -254,7 +291,7 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     floor = (lp_floor(pinv) or 0.0) / c if pinv_ok else 0.0
     # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
     top = u_pinv if (pinv_ok and probe_feasible(pinv, rtol) and settings.shape.symmetric) else None
-    steady = scan(prober(s_ss, k_ss, n_steps), floor, top, upper, res, tol)
+    steady = scan(prober(s_ss, k_ss, n_steps, pinv if pinv_ok else None), floor, top, upper, res, tol)
     u_lp_ss = None
     if steady.u_sat_min is not None:
         final = window(s_ss, k_ss, n_steps, steady.u_sat_min, True)
@@ -267,7 +304,8 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
         tr_floor = (lp_floor(tr_upper) or 0.0) / c
         tr_top = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) and settings.shape.symmetric \
             else None
-        tr_scan = scan(prober(s_settle, k_settle, k_ss), tr_floor, tr_top, upper, res, tol)
+        tr_scan = scan(prober(s_settle, k_settle, k_ss, tr_upper if tr_upper.status.finished else None), tr_floor,
+                       tr_top, upper, res, tol)
     if steady.u_sat_min is None:
         status = OUT_OF_REACH
     elif tr_scan is not None and tr_scan.u_sat_min is None:

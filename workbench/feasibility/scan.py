@@ -104,9 +104,10 @@ def intervals_of(verdicts: Sequence[Verdict], upper: float) -> tuple[tuple[float
 
 
 def _gaps(verdicts: Sequence[Verdict], tol: float) -> list[tuple[Verdict, Verdict]]:
-    """Neighbouring probes with different verdicts, farther apart than ``tol``."""
+    """Neighbouring probes with different verdicts, farther apart than ``tol`` (beyond rounding:
+    a gap of δ halved once is tol = δ/2 up to the last bit, and needs no second round)."""
     vs = sorted(verdicts, key=lambda v: v.U)
-    return [(a, b) for a, b in zip(vs, vs[1:]) if a.feasible != b.feasible and b.U - a.U > tol]
+    return [(a, b) for a, b in zip(vs, vs[1:]) if a.feasible != b.feasible and b.U - a.U > tol * (1 + 1e-9)]
 
 
 def scan(probe: Callable[[list[float]], list[Verdict]], floor: float, top: float | None, upper: float,

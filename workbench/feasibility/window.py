@@ -20,6 +20,20 @@ def probe_feasible(traj: Trajectory, rtol: float) -> bool:
     return traj.status.finished and bool(traj.log.met(rtol).all())
 
 
+def shared_steps(base: Trajectory, scale: float) -> int:
+    """How many steps from its start a run shares with ``base`` (bit for bit) when its box
+    contains ±``scale``: up to the first step where base's u was not (145) kept by the allocator or
+    max|u| exceeded ``scale``.
+
+    Before that step both runs are at the same state, where (145) lies in both boxes and meets ν,
+    so both keep it (the dual strategy returns (145) itself when it lies in the box, and leaves
+    its warm start unchanged): the same u, the same next state.
+    """
+    ok = base.log.kept & (base.log.u_inf <= scale)
+    bad = np.flatnonzero(~ok)
+    return int(bad[0]) if bad.size else len(ok)
+
+
 def lp_upper_bounds(traj: Trajectory, rtol: float) -> np.ndarray:
     """Upper bounds of u_lp per recorded step: max|u| where the step met ν, else inf.
 

@@ -43,7 +43,7 @@ from workbench.simulation.compile import jit
 from workbench.simulation.integrators import STRATEGIES
 
 #: rows of the per-step log, in order
-LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm")
+LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")
 _NLOG = len(LOG_FIELDS)
 
 
@@ -226,7 +226,9 @@ class StepLog:
 
     ``residual`` ‖Bu − ν‖, ``u_inf`` max|u|, ``active`` bounds within 1e-9 relative,
     ``feasible`` whether (146) itself was solved (False: best effort), ``iterations`` of the
-    allocator, ``nu_norm`` ‖ν‖.
+    allocator, ``nu_norm`` ‖ν‖, ``kept`` whether u is (145) itself (the pseudo-inverse lay in the
+    box and met ν, so the allocator kept it: the step is then the same for every box containing
+    that u -- the prefix argument of the feasibility scan).
     """
 
     t: np.ndarray
@@ -236,11 +238,12 @@ class StepLog:
     feasible: np.ndarray
     iterations: np.ndarray
     nu_norm: np.ndarray
+    kept: np.ndarray
 
     @classmethod
     def from_matrix(cls, t: np.ndarray, m: np.ndarray) -> "StepLog":
         m = np.asarray(m, float).reshape(_NLOG, -1)
-        return cls(np.asarray(t, float), m[0], m[1], m[2].astype(int), m[3] > 0.5, m[4].astype(int), m[5])
+        return cls(np.asarray(t, float), m[0], m[1], m[2].astype(int), m[3] > 0.5, m[4].astype(int), m[5], m[6] > 0.5)
 
     @property
     def best_effort_steps(self) -> int:
@@ -397,12 +400,12 @@ class Engine:
         hi = ca.if_else(t < bounds[4 * N], bounds[N : 2 * N], bounds[3 * N : 4 * N])
         return lo, hi
 
-    def _log(self, B, nu, u, lo, hi, feasible, iterations):
+    def _log(self, B, nu, u, lo, hi, feasible, iterations, kept):
         r = ca.mtimes(B, u) - nu
         span = ca.fmax(1, ca.fmax(ca.mmax(ca.if_else(ca.fabs(hi) < math.inf, ca.fabs(hi), 0)),
                                   ca.mmax(ca.if_else(ca.fabs(lo) < math.inf, ca.fabs(lo), 0))))
         active = ca.sum1((u <= lo + 1e-9 * span) + (u >= hi - 1e-9 * span))
-        return ca.vertcat(ca.norm_2(r), ca.mmax(ca.fabs(u)), active, feasible, iterations, ca.norm_2(nu))
+        return ca.vertcat(ca.norm_2(r), ca.mmax(ca.fabs(u)), active, feasible, iterations, ca.norm_2(nu), kept)
 
     def _step_function(self, record_virtual: bool) -> ca.Function:
         """The one step Function ``(state, t, p, bounds) -> (state⁺, u, log[, B, ν])``."""
@@ -428,11 +431,11 @@ class Engine:
             B, nu, u_p = self.control_pinv(z, t, p)
             lo, hi = self._bounds_at(bounds, t)
             if st is AllocationStrategy.PINV:
-                u, feasible, iters, warm_next = u_p, 1, 0, M.zeros(0)
+                u, feasible, iters, warm_next, kept = u_p, 1, 0, M.zeros(0), 1
             else:
-                inside = self._inside(B, nu, u_p, lo, hi)
-                u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :], inside)
-            log = self._log(B, nu, u, lo, hi, feasible, iters)
+                kept = self._inside(B, nu, u_p, lo, hi)
+                u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :], kept)
+            log = self._log(B, nu, u, lo, hi, feasible, iters, kept)
             state_next = ca.vertcat(self.integrate(z, u, t, p), warm_next)
             if record_virtual:
                 extra = [ca.vec(B), nu]
@@ -465,17 +468,17 @@ class Engine:
         lo, hi = self._bounds_at(bs, ts)
         pre = ca.Function("pre", [zs, ts, ps, bs], ca.cse([z_r, B, nu, u_p, lo, hi, self._inside(B, nu, u_p, lo, hi)]))
         zr, us, Bs, nus = X.sym("z", nz), X.sym("u", N), X.sym("B", k, N), X.sym("nu", k)
-        los, his, its = X.sym("lo", N), X.sym("hi", N), X.sym("iterations")
+        los, his, its, kept = X.sym("lo", N), X.sym("hi", N), X.sym("iterations"), X.sym("kept")
         tol = self.options.feasibility_tolerance
         feasible = ca.norm_2(ca.mtimes(Bs, us) - nus) <= tol * ca.fmax(1, ca.norm_2(nus))
-        post_out = [self.integrate(zr, us, ts, ps), self._log(Bs, nus, us, los, his, feasible, its)]
-        post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its], ca.cse(post_out))
+        post_out = [self.integrate(zr, us, ts, ps), self._log(Bs, nus, us, los, his, feasible, its, kept)]
+        post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its, kept], ca.cse(post_out))
         M = ca.MX
         state = M.sym("state", nz + self.n_warm)
         t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * N + 1)
         z1, B1, nu1, up1, lo1, hi1, inside = pre(state[:nz], t, p, bounds)
         u, _, iters, warm_next = self._dual_branch(B1, nu1, up1, lo1, hi1, state[nz:], inside)
-        z_next, log = post(z1, u, t, p, B1, nu1, lo1, hi1, iters)
+        z_next, log = post(z1, u, t, p, B1, nu1, lo1, hi1, iters, inside)
         outs = [ca.vertcat(z_next, warm_next), u, log] + ([ca.vec(B1), nu1] if record_virtual else [])
         names = ["state_next", "u", "log"] + (["B", "nu"] if record_virtual else [])
         return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
@@ -702,7 +705,7 @@ class Engine:
     # ------------------------------------------------------------------ many bound schedules at once
     def run_batch(self, state0, k0: int, k1: int, bounds_list, *, stop_on_infeasible: bool = False,
                   rtol: float = 1e-6, record_virtual: bool = False,
-                  chunk_steps: int | None = None) -> list[Trajectory]:
+                  chunk_steps: int | None = None, starts=None) -> list[Trajectory]:
         """:meth:`run_window` for many independent closed loops at once: one per bound schedule.
 
         The members run side by side in one call per chunk: the row Function (compiled with JIT)
@@ -719,6 +722,12 @@ class Engine:
         bounds_list : sequence of BoundSchedule
         chunk_steps : int, optional
             Steps per call (the granularity of the stop check); default the engine's.
+        starts : sequence of int, optional
+            The step at which each member starts (default ``k0`` for all), its state0 being the
+            state at that step: a member joins the batch when the batch reaches its start, and its
+            trajectory is the window ``[start, k1)``.  ``start − k0`` must be a multiple of
+            ``output_every``; starts on the chunk grid (``k0`` + multiples of ``chunk_steps``)
+            keep every call a full chunk.
 
         Returns
         -------
@@ -733,12 +742,16 @@ class Engine:
                 raise ValueError(f"bounds have {b.size} entries, the system has {self.N} inputs")
         states = np.asarray(state0, float)
         states = np.tile(states.reshape(1, -1), (n, 1)) if states.ndim == 1 else states.reshape(n, -1)
+        E = self.options.output_every
+        k0, k1 = int(k0), int(k1)
+        first = np.full(n, k0, dtype=int) if starts is None else np.asarray(starts, dtype=int).reshape(-1)
+        if first.size != n or np.any(first < k0) or np.any(first > k1) or np.any((first - k0) % E):
+            raise ValueError(f"starts must be {n} steps in [k0, k1], k0 + multiples of output_every ({E})")
         if self.allocator is not None or self.system.auxiliary is not None or self._unrolled:
             # the reference path (Python per step) and refreshed auxiliaries run member by member
-            return [self.run_window(s, k0, k1, b, stop_on_infeasible=stop_on_infeasible, rtol=rtol,
-                                    record_virtual=record_virtual) for s, b in zip(states, bounds_list)]
+            return [self.run_window(s, k_s, k1, b, stop_on_infeasible=stop_on_infeasible, rtol=rtol,
+                                    record_virtual=record_virtual) for s, k_s, b in zip(states, first, bounds_list)]
         started = _time.perf_counter()
-        E = self.options.output_every
         R_max = max(1, (chunk_steps or self.options.chunk_steps) // E)
         dt, nz, K = self.dt, self.nz, self.k_virtual
         bvecs = np.stack([b.vector() for b in bounds_list], axis=1)  # (4N+1, n)
@@ -748,13 +761,24 @@ class Engine:
         violation: list[int | None] = [None] * n
         k_end = [k1] * n
         end_state = [None] * n
-        active = np.arange(n)
-        S = states.T.copy()  # (state_size, n)
-        k = int(k0)
+        active = np.flatnonzero(first == k0)
+        pending = sorted((int(first[m]), int(m)) for m in np.flatnonzero(first > k0))  # (start, member)
+        S = states[active].T.copy()  # (state_size, active members)
+        k = k0
         try:
-            while k < k1 and active.size:
+            while k < k1 and (active.size or pending):
+                if pending and pending[0][0] <= k:  # members whose start is reached join the batch
+                    joining = [m for st, m in pending if st <= k]
+                    pending = [(st, m) for st, m in pending if st > k]
+                    active = np.concatenate([active, joining]).astype(int)
+                    S = np.concatenate([S, states[joining].T], axis=1)
+                if not active.size:
+                    k = pending[0][0]
+                    continue
                 b = active.size
                 rows = min(R_max, (k1 - k) // E)
+                if pending:
+                    rows = min(rows, (pending[0][0] - k) // E)
                 if rows >= 1:
                     steps = rows * E
                     ts = (dt * (k + np.arange(steps))).reshape(rows, 1, E)
@@ -819,8 +843,12 @@ class Engine:
                 k_end[m] = k
         for j, m in enumerate(active):  # members that ran to the end (or were interrupted)
             end_state[m] = S[:, j].copy()
+        for st, m in pending:  # starting at k1 (nothing to run), or interrupted before their start
+            end_state[m], k_end[m] = states[m].copy(), st
+            if st < k1:
+                status[m], message[m] = RunStatus.INTERRUPTED, f"interrupted before its start t = {st * dt:.6g}"
         wall = _time.perf_counter() - started
-        return [_replace(parts[m].trajectory(self, int(k0), k_end[m], end_state[m], status[m], message[m],
+        return [_replace(parts[m].trajectory(self, int(first[m]), k_end[m], end_state[m], status[m], message[m],
                                              violation[m]), wall_time_s=wall) for m in range(n)]
 
     def _batch_chunk(self, R: int, b: int, record_virtual: bool) -> "_FastCall":
@@ -856,7 +884,8 @@ class Engine:
         r = self.allocator.allocate(B, nu, lo, hi, warm, u_free=u_p)
         span = max(1.0, float(np.abs(hi[np.isfinite(hi)]).max(initial=0)), float(np.abs(lo[np.isfinite(lo)]).max(initial=0)))
         active = int(np.count_nonzero((r.u <= lo + 1e-9 * span) | (r.u >= hi - 1e-9 * span)))
-        log = np.array([r.residual, r.u_inf, active, float(r.feasible), 0.0, float(np.linalg.norm(nu))])
+        kept = float(np.array_equal(r.u, u_p))
+        log = np.array([r.residual, r.u_inf, active, float(r.feasible), 0.0, float(np.linalg.norm(nu)), kept])
         return r.u, log, (B, nu)
 
     def _run_python(self, state, k0, k1, bounds, stop, rtol, record, progress, p) -> Trajectory:
@@ -1000,7 +1029,7 @@ class _Parts:
             n_rows = -(-upto // every) if upto > 0 else 0
             z_rows, u_rows = z_rows[:n_rows], u_rows[:n_rows]
             log = StepLog(*(getattr(log, f)[:upto] for f in ("t", "residual", "u_inf", "active", "feasible",
-                                                            "iterations", "nu_norm")))
+                                                            "iterations", "nu_norm", "kept")))
             extra = [e[:, :upto] for e in extra]
         self.z.append(np.asarray(z_rows).reshape(len(z_rows), -1) if len(z_rows) else None)
         self.u.append(np.asarray(u_rows).reshape(len(u_rows), -1) if len(u_rows) else None)
@@ -1014,7 +1043,7 @@ class _Parts:
         logs = [lg for lg in self.logs if len(lg.t)]
         if logs:
             log = StepLog(*(np.concatenate([getattr(lg, f) for lg in logs]) for f in
-                            ("t", "residual", "u_inf", "active", "feasible", "iterations", "nu_norm")))
+                            ("t", "residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")))
         else:
             log = StepLog.from_matrix(np.zeros(0), np.zeros((_NLOG, 0)))
         t = engine.dt * (k0 + engine.options.output_every * np.arange(len(z)))
