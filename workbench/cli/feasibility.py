@@ -68,8 +68,7 @@ def run(args) -> int:
         raise InputError("--resume", "give either --resume or --force, not both")
     scenario = load_scenario(args.scenario, parse_set_options(args.overrides))
     shape = BoundShape(_values(args.shape_lower, "--shape-lower"), _values(args.shape_upper, "--shape-upper"))
-    N = scenario.dimension * scenario.M
-    shape.arrays(N)  # checked before anything runs
+    shape.arrays(scenario.dimension * scenario.M, scenario.dimension)  # checked before anything runs
     settings = FeasibilitySettings.from_scenario(scenario, u_upper=args.u_upper, tolerance=args.tolerance,
                                                  transient_bound=args.u_transient,
                                                  compile=Compile.JIT if args.jit else scenario.simulation.compile,

@@ -61,6 +61,24 @@ def _overrides(args) -> dict:
     return ov
 
 
+def _refuse_shape_contradiction(args, raw: dict) -> None:
+    """``--u-max U`` is the symmetric box ±U; a scenario whose [allocation] gives a per-input box
+    (``u_min``, or ``u_max`` as an array) says otherwise: refuse rather than pick one."""
+    from workbench.config.scenario import apply_overrides, parse_set_options
+    from workbench.errors import InputError
+
+    if args.u_max is None:
+        return
+    raw = apply_overrides(raw, parse_set_options(args.overrides))  # the file with its --set edits
+    alloc = raw.get("allocation") if isinstance(raw, dict) else None
+    if not isinstance(alloc, dict):
+        return
+    if "u_min" in alloc or isinstance(alloc.get("u_max"), list):
+        raise InputError("--u-max", "the scenario's [allocation] gives a per-input box (u_min / an array u_max); "
+                                    "the symmetric --u-max contradicts it: edit it with --set allocation.u_max=... "
+                                    "(and allocation.u_min=...), or drop --u-max")
+
+
 def _status(result) -> str:
     return str(getattr(result.status, "value", result.status))
 
@@ -78,6 +96,7 @@ def run(args) -> int:
     if scenario_kind(raw) != DEFAULT_KIND:
         return _run_kind(args, scenario_kind(raw))
     _wmr_overrides(args, refuse=True)
+    _refuse_shape_contradiction(args, raw)
     if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
         base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
         overrides["allocation.t_transient"] = base.simulation.steady_state_start
@@ -96,7 +115,8 @@ def run(args) -> int:
                 from workbench.plots.swarm import all_figures
 
                 alloc = scenario.allocation
-                bound = alloc.bound_at if math.isfinite(alloc.u_max) or alloc.u_max_transient is not None else None
+                bound = alloc.bound_at if (math.isfinite(alloc.u_max) or alloc.u_max_transient is not None) \
+                    and not alloc.shaped else None  # a per-input box has no one ±bound line
                 all_figures(result, stage, bound=bound)
         summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
     summary["out"] = str(out.path)

@@ -35,6 +35,7 @@ ALIASES = {
     "A": "interaction.A",
     "B": "interaction.B",
     "u_max": "allocation.u_max",
+    "u_min": "allocation.u_min",
     "u_max_transient": "allocation.u_max_transient",
     "allocation": "allocation.method",
     "switching": "sliding.switching",
@@ -113,9 +114,13 @@ class SlidingSettings:
 
 @dataclass(frozen=True)
 class AllocationSettings:
-    """Allocation (145)/(146): method, symmetric bounds ±u_max, weights W (144) and solver.
+    """Allocation (145)/(146): method, bounds, weights W (144) and solver.
 
-    ``u_max_transient`` (if set) applies for ``t < t_transient``, ``u_max`` afterwards (Fig. 14).
+    The bounds of (146): ``u_max`` is the symmetric ±u_max of the thesis when the file gives one
+    number and no ``u_min``.  When it gives ``u_min`` or an array (per agent or per input),
+    ``lower``/``upper`` hold the box per input (N = n·M values, agent-major) and ``u_max`` is
+    max(upper) (for messages only: the box is ``lower ≤ u ≤ upper``).  ``u_max_transient`` (if set,
+    symmetric) applies for ``t < t_transient``, the box afterwards (Fig. 14).
     """
 
     method: AllocationMethod = AllocationMethod.PSEUDO_INVERSE
@@ -124,6 +129,19 @@ class AllocationSettings:
     t_transient: float | None = None
     solver: QPSolver = QPSolver.DUAL
     weights: tuple = ()  # (M,) diagonal w_ii, or M × M
+    lower: tuple[float, ...] | None = None  # per input, when the box is not ±u_max
+    upper: tuple[float, ...] | None = None
+
+    @property
+    def shaped(self) -> bool:
+        """Whether the box is per input (u_min given, or u_max an array) rather than ±u_max."""
+        return self.upper is not None
+
+    def box(self, N: int) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) per input after t_transient."""
+        if self.shaped:
+            return np.asarray(self.lower, float), np.asarray(self.upper, float)
+        return np.full(N, -self.u_max), np.full(N, self.u_max)
 
     @property
     def strategy(self) -> AllocationStrategy:
@@ -135,6 +153,8 @@ class AllocationSettings:
         pseudo-inverse), else None.  Library callers may keep a bound beside (145) (e.g. to check
         that u stayed inside it); the CLI refuses it as a contradiction."""
         if self.method is AllocationMethod.PSEUDO_INVERSE:
+            if self.shaped and any(math.isfinite(v) for v in self.lower + self.upper):
+                return "u_max" if any(math.isfinite(v) for v in self.upper) else "u_min"
             for k, v in (("u_max", self.u_max), ("u_max_transient", self.u_max_transient)):
                 if v is not None and math.isfinite(v):
                     return k
@@ -361,7 +381,7 @@ def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
     return out
 
 
-_OPTIONAL = {"allocation.u_max", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
+_OPTIONAL = {"allocation.u_max", "allocation.u_min", "allocation.u_max_transient", "allocation.t_transient", "allocation.solver",
              "allocation.method", "allocation.weights", "simulation.output_every", "simulation.integrator",
              "simulation.dt", "sliding.switching", "simulation.steady_state_fraction", "safety.threshold",
              "simulation.compile", "interaction.cutoff", "interaction.skin", "interaction.max_neighbours",
@@ -419,7 +439,7 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     simulation = _simulation(V.table(raw["simulation"], "simulation"))
     check_run_size(simulation, M, n)
     interaction = _interaction(V.table(raw["interaction"], "interaction"))
-    allocation = _allocation(V.table(raw.get("allocation", {}), "allocation"), M, simulation)
+    allocation = _allocation(V.table(raw.get("allocation", {}), "allocation"), M, simulation, n)
     scenario = Scenario(
         name=V.string(raw.get("name", name), "name"),
         source=V.string(raw.get("source", ""), "source"),
@@ -600,10 +620,33 @@ def _sliding(r: dict, n: int) -> SlidingSettings:
     )
 
 
-def _allocation(r: dict, M: int, sim: SimulationSettings) -> AllocationSettings:
-    V.no_unknown_keys(r, {"method", "u_max", "u_max_transient", "t_transient", "solver", "weights"}, "allocation")
+def _bounds(r: dict, M: int, n: int):
+    """``u_max`` (and ``u_min``): (u_max scalar, lower, upper); lower/upper per input or None (±u_max).
+
+    One number and no u_min: the symmetric ±u_max (inf: no bound).  Otherwise each key is 1, M
+    (per agent) or n·M (per input) finite numbers, u_min defaulting to −u_max, and
+    u_min ≤ u_max input by input."""
+    raw_max, raw_min = r.get("u_max", math.inf), r.get("u_min")
+    scalar = isinstance(raw_max, (int, float)) and not isinstance(raw_max, bool)
+    if raw_min is None and scalar:
+        return V.number(raw_max, "allocation.u_max", minimum=0, strict=True, allow_inf=True), None, None
+    if "u_max" not in r:
+        raise InputError("allocation.u_max", "required with allocation.u_min (the box is u_min ≤ u ≤ u_max)")
+    upper = V.per_input(raw_max, "allocation.u_max", M, n)
+    lower = tuple(-v for v in upper) if raw_min is None else V.per_input(raw_min, "allocation.u_min", M, n)
+    for i, (lo, hi) in enumerate(zip(lower, upper)):
+        if lo > hi:
+            agent, axis = divmod(i, n)
+            raise InputError("allocation.u_min", f"u_min > u_max at input {i + 1} (agent {agent + 1}, axis "
+                                                 f"{axis + 1}): {lo:g} > {hi:g}")
+    return max(upper), lower, upper
+
+
+def _allocation(r: dict, M: int, sim: SimulationSettings, n: int = 2) -> AllocationSettings:
+    V.no_unknown_keys(r, {"method", "u_max", "u_min", "u_max_transient", "t_transient", "solver", "weights"},
+                      "allocation")
     method = V.choice(r.get("method", "pinv"), "allocation.method", AllocationMethod)
-    u_max = V.number(r.get("u_max", math.inf), "allocation.u_max", minimum=0, strict=True, allow_inf=True)
+    u_max, lower, upper = _bounds(r, M, n)
     u_tr = r.get("u_max_transient")
     u_tr = None if u_tr is None else V.number(u_tr, "allocation.u_max_transient", minimum=0, strict=True, allow_inf=True)
     t_tr = r.get("t_transient")
@@ -626,7 +669,8 @@ def _allocation(r: dict, M: int, sim: SimulationSettings) -> AllocationSettings:
             raise InputError("allocation.weights", "entries must be finite and below 1e150")
         if not np.allclose(Wa, Wa.T) or np.linalg.eigvalsh(0.5 * (Wa + Wa.T)).min() <= 0:
             raise InputError("allocation.weights", "W of (144) must be symmetric positive definite")
-    return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W)
+    return AllocationSettings(method, u_max, u_tr, t_tr, V.choice(r.get("solver", "dual"), "allocation.solver", QPSolver), W,
+                              lower, upper)
 
 
 def _simulation(r: dict) -> SimulationSettings:

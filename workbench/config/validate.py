@@ -68,6 +68,25 @@ def vector(value: Any, key: str, length: int, **kw) -> tuple[float, ...]:
     return tuple(number(v, f"{key}[{i + 1}]", **kw) for i, v in enumerate(value))
 
 
+def per_input(value: Any, key: str, M: int, n: int, **kw) -> tuple[float, ...]:
+    """Input values of a swarm of M agents in n dimensions (N = n·M inputs, agent-major: agent 1's
+    n axes first): 1 number (every input), M (one per agent, broadcast to its n axes -- the
+    per-agent broadcast of the other per-agent values) or N (one per input)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, (list, tuple)):
+        raise InputError(key, f"expected a number or a list of {M} (per agent) or {n * M} (per input) numbers, "
+                              f"got {_short(value)}")
+    if len(value) not in (1, M, n * M):
+        raise InputError(key, f"expected 1, {M} (per agent) or {n * M} (per input) values, got {len(value)}")
+    vals = [number(v, key if len(value) == 1 else f"{key}[{i + 1}]", **kw) for i, v in enumerate(value)]
+    if len(vals) == 1:
+        return tuple(vals * (n * M))
+    if len(vals) == M and M != n * M:
+        return tuple(v for v in vals for _ in range(n))
+    return tuple(vals)
+
+
 def matrix(value: Any, key: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
     """A ``rows`` × ``cols`` nested list of finite numbers."""
     if not isinstance(value, (list, tuple)) or len(value) != rows:

@@ -80,7 +80,7 @@ def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):
     raw["targets"]["J_des"] = float(J_des)
     alloc = raw.setdefault("allocation", {})
     alloc["method"] = "saturated"
-    for k in ("u_max", "u_max_transient", "t_transient"):
+    for k in ("u_max", "u_min", "u_max_transient", "t_transient"):  # the scan sets the box (settings.shape)
         alloc.pop(k, None)
     return from_dict(raw, name=settings.scenario_name)
 
@@ -233,8 +233,9 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
     k_settle = min(k_ss, int(math.ceil(settings.t_settle / sim.dt - 1e-9)))
     rtol, tol, upper, res = settings.residual_tolerance, settings.tolerance, settings.u_upper, settings.resolution
-    lo_shape, hi_shape = settings.shape.arrays(N)
-    c = settings.shape.scale(N)
+    n_axes = loop.scenario.dimension
+    lo_shape, hi_shape = settings.shape.arrays(N, n_axes)
+    c = settings.shape.scale(N, n_axes)
 
     def bounds(U: float) -> BoundSchedule:
         if math.isinf(U):

@@ -9,6 +9,7 @@ from enum import Enum
 
 import numpy as np
 
+from workbench.config import validate as V
 from workbench.config.settings import Compile
 from workbench.errors import InputError
 
@@ -33,41 +34,60 @@ class Method(str, Enum):
 
 @dataclass(frozen=True)
 class BoundShape:
-    """The bounds at scan value U: ``U·lower ≤ u ≤ U·upper``, per input (N entries; lower ≤ 0 ≤
-    upper, not both 0).  The default ``lower = -1, upper = 1`` is the symmetric ±U of the thesis;
-    another shape gives asymmetric (u_min ≠ −u_max) or per-agent bounds (146)."""
+    """The bounds at scan value U: ``U·lower ≤ u ≤ U·upper``, per input (N = n·M entries; lower ≤ 0
+    ≤ upper, not both 0).  The default ``lower = -1, upper = 1`` is the symmetric ±U of the thesis;
+    another shape gives asymmetric (u_min ≠ −u_max) or per-agent bounds (146).  Values are given
+    as 1, M (per agent) or N (per input) numbers (:func:`workbench.config.validate.per_input`).
+    ``key`` names where the shape came from, for errors."""
 
     lower: tuple[float, ...] | None = None
     upper: tuple[float, ...] | None = None
+    key: str = "--shape-lower"
 
-    def arrays(self, N: int) -> tuple[np.ndarray, np.ndarray]:
-        lo = -np.ones(N) if self.lower is None else _broadcast(self.lower, N, "--shape-lower")
-        hi = np.ones(N) if self.upper is None else _broadcast(self.upper, N, "--shape-upper")
+    def arrays(self, N: int, n: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) per input for N inputs of agents with n axes each."""
+        M = max(1, N // n)
+        lo = -np.ones(N) if self.lower is None else np.asarray(V.per_input(list(self.lower), self._key("lower"), M, n))
+        hi = np.ones(N) if self.upper is None else np.asarray(V.per_input(list(self.upper), self._key("upper"), M, n))
         if np.any(lo > 0) or np.any(hi < 0) or np.any((lo == 0) & (hi == 0)):
-            raise InputError("--shape-lower", "need lower ≤ 0 ≤ upper per input, not both 0")
+            raise InputError(self.key, "need lower ≤ 0 ≤ upper per input, not both 0 (the scan scales the box by U)")
         return lo, hi
+
+    def _key(self, which: str) -> str:
+        if self.key.startswith("--"):
+            return f"--shape-{which}"
+        return "allocation.u_min" if which == "lower" else "allocation.u_max"
+
+    @classmethod
+    def of_allocation(cls, alloc, N: int, n: int) -> "BoundShape | None":
+        """The shape of a scenario's per-input box (``allocation.u_min`` / an array ``u_max``):
+        the box divided by its largest magnitude c, so that the scan value U = c gives the file's
+        box.  None when the scenario gives no per-input box (its scalar u_max is what the scan varies)."""
+        if not alloc.shaped:
+            return None
+        lo, hi = alloc.box(N)
+        c = float(max(np.abs(lo).max(), np.abs(hi).max()))
+        if not c > 0:
+            raise InputError("allocation.u_max", "the box is {0}: nothing to scale")
+        shape = cls(tuple(float(v) for v in lo / c), tuple(float(v) for v in hi / c), key="allocation.u_min")
+        shape.arrays(N, n)  # lower ≤ 0 ≤ upper
+        return shape
+
+    def same_as(self, other: "BoundShape", N: int, n: int) -> bool:
+        """Whether two shapes give the same boxes up to the scale of U (rtol 1e-12)."""
+        a, b = self.arrays(N, n), other.arrays(N, n)
+        ca_, cb = max(np.abs(a[0]).max(), a[1].max()), max(np.abs(b[0]).max(), b[1].max())
+        return all(np.allclose(x / ca_, y / cb, rtol=1e-12, atol=0) for x, y in zip(a, b))
 
     @property
     def symmetric(self) -> bool:
         return self.lower is None and self.upper is None
 
-    def scale(self, N: int) -> float:
+    def scale(self, N: int, n: int = 2) -> float:
         """c = max_i max(|lower_i|, upper_i): the box at U lies inside ±c·U (so U < u_lp/c fails
         wherever u_lp binds: the floor of a shaped scan is the LP floor divided by c)."""
-        lo, hi = self.arrays(N)
+        lo, hi = self.arrays(N, n)
         return float(max(np.abs(lo).max(), hi.max()))
-
-
-def _broadcast(values, N: int, key: str) -> np.ndarray:
-    """A scalar, N values (one per input) or N/2 values (one per agent, both axes of the plane)."""
-    a = np.asarray(values, float).reshape(-1)
-    if a.size == 1:
-        return np.full(N, a[0])
-    if a.size == N:
-        return a
-    if N % 2 == 0 and a.size == N // 2:
-        return np.repeat(a, 2)
-    raise InputError(key, f"give 1, {N // 2} (per agent) or {N} (per input) values, got {a.size}")
 
 
 @dataclass(frozen=True)
@@ -157,5 +177,22 @@ class FeasibilitySettings:
         return d
 
     @classmethod
-    def from_scenario(cls, scenario, **kw) -> "FeasibilitySettings":
-        return cls(scenario_json=json.dumps(scenario.raw, sort_keys=True), scenario_name=scenario.name, **kw)
+    def from_scenario(cls, scenario, shape: BoundShape | None = None, **kw) -> "FeasibilitySettings":
+        """Settings for a scenario.  The bound shape is the CLI's (``shape``) or the scenario's
+        per-input box (``allocation.u_min`` / an array ``allocation.u_max``, :meth:`BoundShape.of_allocation`);
+        both given and not the same boxes up to scale is a contradiction (an input error)."""
+        N, n = scenario.dimension * scenario.M, scenario.dimension
+        given = shape if shape is not None and not shape.symmetric else None
+        if given is not None:
+            given.arrays(N, n)
+        file_shape = BoundShape.of_allocation(scenario.allocation, N, n)
+        if given is not None and file_shape is not None and not given.same_as(file_shape, N, n):
+            raise InputError("--shape-lower", "--shape-lower/--shape-upper contradict the scenario's per-input box "
+                                              "(allocation.u_min / allocation.u_max); give one of them")
+        chosen = given or file_shape or BoundShape()
+        if chosen is file_shape and file_shape is not None:
+            lo, hi = file_shape.arrays(N, n)
+            if np.all(lo == -1) and np.all(hi == 1):
+                chosen = BoundShape()  # the file's box is a uniform ±u_max: the thesis's symmetric shape
+        return cls(scenario_json=json.dumps(scenario.raw, sort_keys=True), scenario_name=scenario.name,
+                   shape=chosen, **kw)

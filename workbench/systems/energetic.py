@@ -68,10 +68,17 @@ class EnergeticSwarm:
 
 
 def bound_schedule(scenario: Scenario) -> BoundSchedule:
-    """The scenario's bounds ±u_max (and ±u_max_transient before t_transient, Fig. 14)."""
+    """The scenario's box of (146): ±u_max, or u_min ≤ u ≤ u_max per input (asymmetric, per
+    agent); and ±u_max_transient before t_transient (Fig. 14)."""
     a = scenario.allocation
     N = scenario.dimension * scenario.M
-    return BoundSchedule.symmetric(a.u_max, N, a.u_max_transient, a.transient_end)
+    if not a.shaped:
+        return BoundSchedule.symmetric(a.u_max, N, a.u_max_transient, a.transient_end)
+    lo, hi = a.box(N)
+    if a.u_max_transient is None:
+        return BoundSchedule(lo, hi)
+    tr = np.full(N, a.u_max_transient)
+    return BoundSchedule(lo, hi, -tr, tr, a.transient_end)
 
 
 #: from this many agents on, u^in is computed outside the scalar graph (MX), so that the graph
