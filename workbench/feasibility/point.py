@@ -222,7 +222,9 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     top = max|u| of that continuation.  Transient window [t_settle, t_ss): from the state the
     run at ``--u-upper`` reaches at t_settle; floor = max u_lp along that run (sampled); top = its
     max|u| over the window.  Every probe of a window runs in one batched engine call
-    (:meth:`~workbench.simulation.engine.Engine.run_batch`).
+    (:meth:`~workbench.simulation.engine.Engine.run_batch`), each starting where its run leaves
+    that window's base run (the (145) continuation, the run at ``--u-upper``): before that step the
+    two runs are the same, bit for bit (:func:`~workbench.feasibility.window.shared_steps`).
     """
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
