@@ -26,6 +26,10 @@ def cli():
 
 #: horizon of the closed-loop acceptance tests (steady window [4, 8] s)
 T_FINAL = 8.0
+#: δ of the acceptance map: twice the default 0.05 (the short mode of this directory: half the
+#: scanned U; boundaries are still refined to the default 0.025, in two rounds instead of one).
+#: The default-resolution map is the report's (reports/section_3_5, 7×7 at δ = 0.05).
+RESOLUTION = 0.1
 
 
 @pytest.fixture(scope="session")
@@ -36,6 +40,7 @@ def grid(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("accept") / "map"
     rc, stdout, err = run_cli("--grid", "--T", "5,20", "--J", "5,20", "--out", str(out), "--workers", "2", "--jit",
+                              "--resolution", str(RESOLUTION),
                               "--set", f"simulation.t_final={T_FINAL}")
     assert rc == 0, err
     with open(out / "feasibility.csv", newline="") as fh:

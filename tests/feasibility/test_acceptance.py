@@ -1,8 +1,9 @@
 """What Section 3.5's map must show, on the 2×2 grid T, J ∈ {5, 20} (issue 8), by the scan.
 
 Shortened horizon: ``simulation.t_final`` = 8 s, steady-state window [4, 8] s (the second half),
-instead of 20 s, to keep this directory within a few minutes on 2 cores.  Resolution 0.05 and
-refinement 0.025 (the defaults).  The full-length values are in the report.
+instead of 20 s, and resolution 0.1 (conftest.RESOLUTION; the default is 0.05), to keep this
+directory within a few minutes on 2 cores.  Refinement 0.025 (the default).  The full-length,
+default-resolution values are in the report.
 """
 
 import math
@@ -10,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from tests.feasibility.conftest import T_FINAL
+from tests.feasibility.conftest import RESOLUTION, T_FINAL
 from workbench.config.scenario import load_scenario
 from workbench.feasibility.store import COLUMNS, POINT_COLUMNS, point_filename, read_point_scan
 
@@ -66,7 +67,7 @@ def test_readings_are_the_scans(grid):
             assert (U[last_bad[-1] + 1] if last_bad.size else U[0]) == val(r, krob)
             assert int(r[kn]) == int(np.sum(ok[1:] & ~ok[:-1]) + ok[0])
             scanned = np.sort([x["U"] for x in vs if x["source"] == "scan"])
-            assert np.allclose(np.diff(scanned), 0.05)
+            assert np.allclose(np.diff(scanned), RESOLUTION)
             for i in np.flatnonzero(ok[1:] != ok[:-1]):  # every boundary refined to 0.025
                 assert U[i + 1] - U[i] <= 0.025 + 1e-9
 

@@ -7,7 +7,7 @@ controller formulas, its own dual-Newton QP and its own LP), at (5, 5) on the 8 
 - the scan's intervals: the independent loop's verdict at both probes of every boundary of the
   workbench's steady scan (the last failing and the first working U of each interval, ≤ 0.025 apart);
 - u_sat_min to 5 %: the independent loop works at the workbench's u_sat_min and fails at 5 % below it
-  unless the workbench's own scan has a working probe within 0.05 of that U.
+  unless the workbench's own scan has a working probe within its resolution of that U.
 """
 
 import math
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tests.feasibility import independent as ind
-from tests.feasibility.conftest import T_FINAL
+from tests.feasibility.conftest import RESOLUTION, T_FINAL
 from workbench.allocation.linf import u_lp_many
 from workbench.config.scenario import load_scenario
 from workbench.feasibility.store import point_filename, read_point_scan
@@ -76,7 +76,7 @@ def test_u_sat_min_to_five_percent(setup):
     sw, x, v, k_ss, n, row, scan = setup
     u = float(row["u_sat_min"])
     below = 0.95 * u
-    near = [s for s in scan if abs(s["U"] - below) <= 0.05]
+    near = [s for s in scan if abs(s["U"] - below) <= RESOLUTION]
     if any(s["feasible"] for s in near):  # the workbench itself has a working probe there: not a 5 % claim
-        pytest.skip("a working probe lies within 0.05 of 0.95·u_sat_min")
+        pytest.skip("a working probe lies within the resolution of 0.95·u_sat_min")
     assert not ind.run(sw, x, v, k_ss, n, below).ok
