@@ -146,3 +146,32 @@ def test_validation_nrmse_on_held_out_ic3(files):
     bad = validate(replace(res, parameters=bad_params), load_data(files["servo_ic3"]))
     assert good["nrmse"] < 0.01 < bad["nrmse"]
     assert set(good["per_experiment"]) == {"IC3"}
+
+
+@pytest.mark.parametrize("model,output,p,g,nq", [
+    ("wmr", "pose", [23.0, 0.7, -0.16, 30.0, 0.9, -0.79], [0.033, 0.031, 0.12], 3),
+    ("servo", "angle", [329.0, 12.0, -1.66], [], 1),
+    ("servo", "omega", [329.0, 12.0, -1.66], [], 0)])
+def test_segment_sensitivities_equal_algorithmic_differentiation(model, output, p, g, nq):
+    """The multiple-shooting derivatives (sensitivities propagated in the RK4 step) equal CasADi's
+    AD of the segment simulation, to rounding (1e-12 relative), at a random node and irregular steps."""
+    import casadi as ca
+
+    from workbench.identification.simulate import SPECS, output_map, segment_function, segment_sensitivity_function
+
+    spec, n = SPECS[model], 12
+    rng = np.random.default_rng(1)
+    x0, q = rng.normal(size=spec.nx), rng.normal(size=nq)
+    U, dt = rng.uniform(-0.5, 0.5, (spec.nu, n)), rng.uniform(0.02, 0.05, (1, n))
+    Y, DT, xe, dxe = (np.asarray(v) for v in segment_sensitivity_function(model, output, n, 3)(
+        x0, p, q, g, 0.05, U, dt))
+    X0, P, Q = ca.MX.sym("x0", spec.nx), ca.MX.sym("p", spec.np), ca.MX.sym("q", nq)
+    X, XE = segment_function(model, n, 3)(X0, P, g, 0.05, U, dt)
+    Ym = output_map(model, output, X, Q)
+    z = ca.vertcat(X0, P, Q)
+    F = ca.Function("F", [z], [Ym, ca.jacobian(ca.vec(Ym), z), XE, ca.jacobian(XE, ca.vertcat(X0, P))])
+    Yr, Jr, xer, dxer = (np.asarray(v) for v in F(np.r_[x0, p, q]))
+    np.testing.assert_allclose(Y, Yr, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(DT.T, Jr, rtol=1e-12, atol=1e-12 * np.abs(Jr).max())
+    np.testing.assert_allclose(xe.ravel(), xer.ravel(), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(dxe, dxer, rtol=1e-12, atol=1e-12 * np.abs(dxer).max())

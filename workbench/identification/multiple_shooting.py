@@ -2,11 +2,20 @@
 
 The transcription of CasADi's ``sysid.py`` example: the states at nodes every ``interval``
 seconds of each experiment become variables (scaled by the trajectory's magnitude); each segment
-is simulated from its node by the RK4 ``mapaccum`` of :mod:`.simulate` on the experiment's
-(refined) grid; the gaps ``x_end(segment k) - node(k+1)`` are equality constraints; the objective
-is ``1/2 |r|^2`` of the weighted output residuals; the Hessian of the Lagrangian given to IPOPT is
-the Gauss-Newton matrix ``sigma J^T J`` (the constraint curvature is dropped).  Each experiment is
-at rest until its input first acts; the first segment starts there from rest.  Nodes start from the simulation at the initial guess.
+is simulated from its node by RK4 on the experiment's (refined) grid; the gaps
+``x_end(segment k) - node(k+1)`` are equality constraints; the objective is ``1/2 |r|^2`` of the
+weighted output residuals; the Hessian of the Lagrangian given to IPOPT is the Gauss-Newton
+matrix ``sigma J^T J`` (the constraint curvature is dropped).  Each experiment is at rest until
+its input first acts; the first segment starts there from rest.  Nodes start from the
+simulation at the initial guess.
+
+Derivatives: the objective and constraints are the plain segment simulations of
+:func:`~.simulate.segment_function`; their derivatives (the residual Jacobian ``J``, the gap
+Jacobian, ``grad f = J^T r`` and ``J^T J``) are given to ``nlpsol`` as its ``grad_f``, ``jac_g``
+and ``hess_lag`` functions, assembled from the exact per-segment sensitivities of
+:func:`~.simulate.segment_sensitivity_function` (propagated with the state in one SX step)
+instead of CasADi's algorithmic differentiation of the MX graph -- the same derivatives, about
+5x cheaper to evaluate and with no symbolic Jacobian to build.
 
 The result is not polished: the caller takes the covariance from the single-shooting Jacobian at
 the solution (equal to the reduced multiple-shooting one once the gaps are closed).
@@ -19,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.identification.simulate import output_map, segment_function
+from workbench.identification.simulate import output_map, segment_function, segment_sensitivity_function
 
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                  "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive",
@@ -39,25 +48,25 @@ class MultipleShootingResult:
     max_gap: float
 
 
+def _selector(rows: int, cols, n: int, values) -> ca.DM:
+    """A sparse ``rows x n`` matrix with ``values[i]`` at ``(i, cols[i])`` (zero columns: ``-1``)."""
+    keep = [i for i, c in enumerate(cols) if c >= 0]
+    sp = ca.Sparsity.triplet(rows, n, keep, [int(cols[i]) for i in keep])
+    return ca.DM(sp, [float(values[i]) for i in keep])
+
+
 def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> MultipleShootingResult:
     """Fit ``problem`` (:class:`~.output_error.Problem`) by multiple shooting from ``p0, Q0``."""
     spec = problem.spec
-    nx, nq = spec.nx, problem.nq
+    nx, nq, np_ = spec.nx, problem.nq, spec.np
     p0 = np.asarray(p0, float)
     free = np.flatnonzero(problem.free)
     scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
-    zp = ca.MX.sym("zp", free.size)
-    p = ca.vertcat(*[zp[list(free).index(i)] * scale[i] if i in free else ca.DM(p0[i]) for i in range(spec.np)])
-    V, V0, lbv, ubv = [zp], [p0[free] / scale[free]], [problem.lo[free] / scale[free]], [problem.hi[free] / scale[free]]
-    res, gaps, qsyms, nodes = [], [], [], 0
     g = problem.geometry
+    # the layout of the decision vector: [p_free / scale; per experiment q_k, then its nodes]
+    layout, V0, lbv, ubv, n = [], [p0[free] / scale[free]], [problem.lo[free] / scale[free]], \
+        [problem.hi[free] / scale[free]], free.size
     for k, (e, grid, q0) in enumerate(zip(problem.experiments, problem.grids, Q0)):
-        q = ca.MX.sym(f"q{k}", nq)
-        qsyms.append(q)
-        V.append(q)
-        V0.append(np.asarray(q0, float))
-        lbv.append(np.full(nq, -np.inf))
-        ubv.append(np.full(nq, np.inf))
         step = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
         # the state is exactly rest until the input first acts (tanh 0 = 0): the first segment
         # starts there.  Simulating the rest period would overflow the adjoints of reverse-mode
@@ -67,52 +76,87 @@ def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> 
         starts = [on] + list(range(on + step, e.n, step))
         if e.n - starts[-1] < 2 and len(starts) > 1:
             starts.pop()
-        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
-        if on > 0:
-            Yr = output_map(problem.model, problem.output, ca.MX.zeros(nx, on), q)
-            res.append(ca.vec(ca.DM(w[:, :on]) * (ca.DM(e.y[:, :on]) - Yr)))
         bounds = [int(grid.samples[s]) for s in starts] + [grid.m]
         Xg = np.asarray(segment_function(problem.model, grid.m, problem.n_sub)(
             np.zeros(nx), p0, g, problem.eps, grid.u, grid.dt)[0])
         xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
-        x_start, prev_end = ca.DM.zeros(nx), None
+        qcol = n
+        V0.append(np.asarray(q0, float))
+        n += nq
+        nodes = []
+        for a in bounds[1:-1]:
+            nodes.append(n)
+            V0.append(Xg[:, a] / xscale)
+            n += nx
+        layout.append((on, bounds, xscale, qcol, nodes))
+    lbv += [np.full(n - free.size, -np.inf)]
+    ubv += [np.full(n - free.size, np.inf)]
+    V = ca.MX.sym("V", n)
+    # p = p0 + (scaled free parameters): its Jacobian w.r.t. V is the constant Mp
+    pcols = np.full(np_, -1)
+    pcols[free] = np.arange(free.size)
+    Mp = _selector(np_, pcols, n, scale)
+    p = ca.DM(np.where(problem.free, 0.0, p0)) + ca.mtimes(Mp, V)
+    res, res_s, jac_r, gaps, gaps_s, jac_g = [], [], [], [], [], []
+    for k, ((on, bounds, xscale, qcol, nodes), e, grid) in enumerate(zip(layout, problem.experiments, problem.grids)):
+        q = V[qcol:qcol + nq]
+        Mq = _selector(nq, np.arange(qcol, qcol + nq), n, np.ones(nq))
+        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
+        ny = w.shape[0]
+        if on > 0:
+            Yr = output_map(problem.model, problem.output, ca.MX.zeros(nx, on), q)
+            r0 = ca.vec(ca.DM(w[:, :on]) * (ca.DM(e.y[:, :on]) - Yr))
+            res.append(r0)
+            res_s.append(r0)
+            jac_r.append(ca.jacobian(r0, V))
+        prev = None
         for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
             if j > 0:
-                s = ca.MX.sym(f"s{k}_{j}", nx)
-                V.append(s)
-                V0.append(Xg[:, a] / xscale)
-                lbv.append(np.full(nx, -np.inf))
-                ubv.append(np.full(nx, np.inf))
-                x_start = s * xscale
-                gaps.append(prev_end / xscale - s)
-                nodes += 1
-            X, x_end = segment_function(problem.model, b - a, problem.n_sub)(
-                x_start, p, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+                x_start = V[nodes[j - 1]:nodes[j - 1] + nx] * xscale
+                Mx = _selector(nx, np.arange(nodes[j - 1], nodes[j - 1] + nx), n, xscale)
+            else:
+                x_start, Mx = ca.DM.zeros(nx), ca.DM(nx, n)
+            M = ca.vertcat(Mx, Mp, Mq)     # d[x0; p; q]/dV
             idx = np.flatnonzero((grid.samples >= a) & (grid.samples < b))
             cols = (grid.samples[idx] - a).tolist()
-            Y = output_map(problem.model, problem.output, X[:, cols], q)
-            res.append(ca.vec(ca.DM(w[:, idx]) * (ca.DM(e.y[:, idx]) - Y)))
-            prev_end = x_end
-    Vx = ca.vertcat(*V)
-    r = ca.vertcat(*res)
+            rows = [c * ny + i for c in cols for i in range(ny)]
+            wv = ca.DM(w[:, idx].flatten(order="F"))
+            yv = ca.DM(e.y[:, idx].flatten(order="F"))
+            X, x_end = segment_function(problem.model, b - a, problem.n_sub)(
+                x_start, p, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+            res.append(wv * (yv - ca.vec(output_map(problem.model, problem.output, X[:, cols], q))))
+            Y, DT, xe, dxe = segment_sensitivity_function(problem.model, problem.output, b - a, problem.n_sub)(
+                x_start, p, q, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+            res_s.append(wv * (yv - ca.vec(Y[:, cols])))
+            jac_r.append(-ca.mtimes(ca.diag(wv), ca.mtimes(DT[:, rows].T, M)))
+            if j > 0:
+                node = _selector(nx, np.arange(nodes[j - 1], nodes[j - 1] + nx), n, np.ones(nx))
+                gaps.append(prev[0] / xscale - V[nodes[j - 1]:nodes[j - 1] + nx])
+                gaps_s.append(prev[1] / xscale - V[nodes[j - 1]:nodes[j - 1] + nx])
+                jac_g.append(ca.mtimes(ca.diag(ca.DM(1 / xscale)), ca.mtimes(prev[2], prev[3])) - node)
+            prev = (x_end, xe, dxe, M[:nx + np_, :])
+    r, r_s, J = ca.vertcat(*res), ca.vertcat(*res_s), ca.vertcat(*jac_r)
     gvec = ca.vertcat(*gaps) if gaps else ca.MX(0, 1)
-    Jr = ca.jacobian(r, Vx)
-    sigma = ca.MX.sym("sigma")
-    hess = ca.Function("nlp_hess_l", {"x": Vx, "lam_f": sigma, "hess_gamma_x_x": sigma * ca.triu(Jr.T @ Jr)},
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    opts = dict(IPOPT_OPTIONS, hess_lag=hess)
+    gvec_s = ca.vertcat(*gaps_s) if gaps else ca.MX(0, 1)
+    Jg = ca.vertcat(*jac_g) if gaps else ca.MX(0, n)
+    P = ca.MX.sym("p", 0)
+    sigma, lam = ca.MX.sym("sigma"), ca.MX.sym("lam_g", gvec.numel())
+    derivatives = {
+        "grad_f": ca.Function("nlp_grad_f", [V, P], [0.5 * ca.dot(r_s, r_s), ca.mtimes(J.T, r_s)],
+                              ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("nlp_jac_g", [V, P], [gvec_s, Jg], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function("nlp_hess_l", [V, P, sigma, lam], [sigma * ca.triu(ca.mtimes(J.T, J))],
+                                ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]),
+    }
+    opts = dict(IPOPT_OPTIONS, **derivatives)
     opts["ipopt.max_iter"] = int(max_iter)
-    solver = ca.nlpsol("ms", "ipopt", {"x": Vx, "f": 0.5 * ca.dot(r, r), "g": gvec}, opts)
+    solver = ca.nlpsol("ms", "ipopt", {"x": V, "f": 0.5 * ca.dot(r, r), "g": gvec}, opts)
     sol = solver(x0=np.concatenate(V0), lbx=np.concatenate(lbv), ubx=np.concatenate(ubv), lbg=0, ubg=0)
     stats = solver.stats()
     x = np.asarray(sol["x"]).ravel()
     p_out = p0.copy()
     p_out[free] = x[:free.size] * scale[free]
-    Q, col = [], free.size
-    for v in V[1:]:
-        if v.name().startswith("q"):
-            Q.append(x[col:col + v.numel()])
-        col += v.numel()
+    Q = [x[qcol:qcol + nq] for _, _, _, qcol, _ in layout]
     gap = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0)) if gaps else 0.0
     return MultipleShootingResult(p_out, Q, int(stats.get("iter_count", 0)), bool(stats.get("success", False)),
-                                  str(stats.get("return_status", "")), nodes, gap)
+                                  str(stats.get("return_status", "")), sum(len(lay[4]) for lay in layout), gap)

@@ -157,28 +157,49 @@ def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
     return ca.Function("segment", [x0, p, g, eps, U, dt], [X, Xn[:, n - 1]])
 
 
-@functools.lru_cache(maxsize=256)
-def segment_residual_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
-    """Multiple-shooting segment with outputs and exact Jacobians.
-
-    ``G(x0, p, q, g, eps, U, dt) -> (Y[ny, n], x_end, dY, dx_end)`` where ``dY`` (rows
-    ``vec(Y)``) and ``dx_end`` are the Jacobians with respect to ``[x0; p; q]``.
-    """
+@functools.lru_cache(maxsize=64)
+def _sensitivity_step(model: str, n_sub: int, with_x0: bool) -> ca.Function:
+    """One RK4 hold interval of the state and its sensitivities, in one SX function:
+    ``xs = [x; vec(S)]`` with ``S = dx/d[x0; p]`` (``with_x0``) or ``dx/dp``, and
+    ``S+ = A S + [0, B]`` (or ``A S + B``), ``A, B`` the exact Jacobians of the step."""
     spec = SPECS[model]
-    x0 = ca.MX.sym("x0", spec.nx)
-    _, p, q, g, eps, U, dt = _symbols(model, output, n)
-    X, xend = segment_function(model, n, n_sub)(x0, p, g, eps, U, dt)
-    Y = output_map(model, output, X, q)
-    z = ca.vertcat(x0, p, q)
-    return ca.Function("segres", [x0, p, q, g, eps, U, dt],
-                       [Y, xend, ca.jacobian(ca.vec(Y), z), ca.jacobian(xend, z)])
+    nx, np_ = spec.nx, spec.np
+    nd = (nx if with_x0 else 0) + np_
+    step = step_function(model, n_sub)
+    xs = ca.SX.sym("xs", nx * (1 + nd))
+    u = ca.SX.sym("u", spec.nu)
+    dt = ca.SX.sym("dt")
+    p = ca.SX.sym("p", np_)
+    g = ca.SX.sym("g", spec.n_geometry)
+    eps = ca.SX.sym("eps")
+    x = xs[:nx]
+    S = ca.reshape(xs[nx:], nx, nd)
+    xn = step(x, u, dt, p, g, eps)
+    B = ca.jacobian(xn, p)
+    Sn = ca.jacobian(xn, x) @ S + (ca.horzcat(ca.SX.zeros(nx, nx), B) if with_x0 else B)
+    return ca.Function("sens", [xs, u, dt, p, g, eps], [ca.vertcat(xn, ca.vec(Sn))])
+
+
+def _sensitivity_output(model: str, output: str, nd: int, n: int, transposed: bool) -> ca.Function:
+    """Outputs and their Jacobians w.r.t. ``[d; q]`` (``d`` the ``nd`` sensitivity directions)
+    from ``[x; vec(S)]``, mapped over ``n`` samples: ``(ny, n)`` and ``(ny, n*(nd+nq))`` blocks
+    (``transposed``: ``(nd+nq, n*ny)``, i.e. one column per row of ``vec(Y)``)."""
+    nx = SPECS[model].nx
+    nq = len(nuisance_names(model, output))
+    xo = ca.SX.sym("xo", nx * (1 + nd))
+    qo = ca.SX.sym("q", nq)
+    X = xo[:nx]
+    S = ca.reshape(xo[nx:], nx, nd)
+    y = output_map(model, output, X, qo)
+    dy = ca.horzcat(ca.jacobian(y, X) @ S, ca.jacobian(y, qo)) if nq else ca.jacobian(y, X) @ S
+    return ca.Function("out", [xo, qo], [y, dy.T if transposed else dy]).map(n)
 
 
 @functools.lru_cache(maxsize=256)
 def sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
     """Like :func:`trajectory_function` with ``jacobian=True``, but the sensitivities are
-    propagated with the state inside one SX step (``S+ = A S + B`` with ``A, B`` the exact
-    Jacobians of the RK4 step) instead of by forward AD of the MX graph -- several times faster.
+    propagated with the state inside one SX step (:func:`_sensitivity_step`) instead of by forward
+    AD of the MX graph -- several times faster.
 
     Returns ``G(p, q, g, eps, U, dt) -> (Y[ny, n], H[ny, n*(np+nq)])`` where block ``k`` of ``H``
     (columns ``k*(np+nq)`` to ``(k+1)*(np+nq)``) is ``dY[:, k]/d[p; q]``; :func:`jacobian_rows`
@@ -187,32 +208,40 @@ def sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Func
     spec = SPECS[model]
     nx, np_ = spec.nx, spec.np
     nq = len(nuisance_names(model, output))
-    step = step_function(model, n_sub)
-    xs = ca.SX.sym("xs", nx * (1 + np_))
-    u = ca.SX.sym("u", spec.nu)
-    dt = ca.SX.sym("dt")
-    p = ca.SX.sym("p", np_)
-    g = ca.SX.sym("g", spec.n_geometry)
-    eps = ca.SX.sym("eps")
-    x = xs[:nx]
-    S = ca.reshape(xs[nx:], nx, np_)
-    xn = step(x, u, dt, p, g, eps)
-    Sn = ca.jacobian(xn, x) @ S + ca.jacobian(xn, p)
-    sens = ca.Function("sens", [xs, u, dt, p, g, eps], [ca.vertcat(xn, ca.vec(Sn))])
-    xo = ca.SX.sym("xo", nx * (1 + np_))
-    qo = ca.SX.sym("q", nq)
-    Xo = xo[:nx]
-    So = ca.reshape(xo[nx:], nx, np_)
-    y = output_map(model, output, Xo, qo)
-    dy = ca.horzcat(ca.jacobian(y, Xo) @ So, ca.jacobian(y, qo)) if nq else ca.jacobian(y, Xo) @ So
-    out = ca.Function("out", [xo, qo], [y, dy]).map(n)
+    out = _sensitivity_output(model, output, np_, n, transposed=False)
     Pm, Qm, Gm, Em = ca.MX.sym("p", np_), ca.MX.sym("q", nq), ca.MX.sym("g", spec.n_geometry), ca.MX.sym("eps")
     Um, Dm = ca.MX.sym("U", spec.nu, n), ca.MX.sym("dt", 1, n)
-    acc = sens.mapaccum("acc", n - 1)
+    acc = _sensitivity_step(model, n_sub, False).mapaccum("acc", n - 1)
     X = ca.horzcat(ca.DM.zeros(nx * (1 + np_)), acc(ca.DM.zeros(nx * (1 + np_)), Um[:, : n - 1], Dm[:, : n - 1],
                                                   Pm, Gm, Em))
     Y, H = out(X, ca.repmat(Qm, 1, n) if nq else ca.MX(0, n))
     return ca.Function("traj_sens", [Pm, Qm, Gm, Em, Um, Dm], [Y, H])
+
+
+@functools.lru_cache(maxsize=256)
+def segment_sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
+    """A multiple-shooting segment of ``n`` samples with exact Jacobians, by the sensitivity
+    step of :func:`sensitivity_function` started from ``S = [I, 0]``.
+
+    ``G(x0, p, q, g, eps, U, dt) -> (Y[ny, n], DT, x_end, dx_end)``: ``DT`` (nx+np+nq, n*ny) has
+    one column per row of ``vec(Y)`` (sample by sample), the gradient of that output w.r.t.
+    ``[x0; p; q]``; ``x_end`` is the state one hold interval after the last sample (the next
+    node's value under continuity) and ``dx_end`` (nx, nx+np) its Jacobian w.r.t. ``[x0; p]``.
+    """
+    spec = SPECS[model]
+    nx, np_ = spec.nx, spec.np
+    nd = nx + np_
+    nq = len(nuisance_names(model, output))
+    out = _sensitivity_output(model, output, nd, n, transposed=True)
+    X0, Pm, Qm = ca.MX.sym("x0", nx), ca.MX.sym("p", np_), ca.MX.sym("q", nq)
+    Gm, Em = ca.MX.sym("g", spec.n_geometry), ca.MX.sym("eps")
+    Um, Dm = ca.MX.sym("U", spec.nu, n), ca.MX.sym("dt", 1, n)
+    start = ca.vertcat(X0, ca.vec(ca.DM.eye(nx)), ca.DM.zeros(nx * np_))
+    Xn = _sensitivity_step(model, n_sub, True).mapaccum("acc", n)(start, Um, Dm, Pm, Gm, Em)
+    Y, DT = out(ca.horzcat(start, Xn[:, : n - 1]), ca.repmat(Qm, 1, n) if nq else ca.MX(0, n))
+    last = Xn[:, n - 1]
+    return ca.Function("segment_sens", [X0, Pm, Qm, Gm, Em, Um, Dm],
+                       [Y, DT, last[:nx], ca.reshape(last[nx:], nx, nd)])
 
 
 def jacobian_rows(H, ny: int, n: int):
