@@ -7,11 +7,14 @@ interval coverage; a D-optimal experiment; the Huber loss on mis-detected frames
    ``equation-error`` (this project's ZOH-consistent variant) and ``output-error``.  Per method,
    level and parameter: bias and spread of the relative error, mean reported standard error,
    spread/SE and the coverage of the reported 95 % interval.
-2. **Experiment design.** ``design-experiment servo`` (Table 4 prior, 15 s, 25 Hz, |U| <= 1,
+2. **Output-error coverage.** ``--coverage-seeds`` (200) seeds per level fitted by output error,
+   each also given to the ideal estimator (the linearisation at the truth with the true noise),
+   so that a shortfall of coverage is split into the noise draw and the method's own error.
+3. **Experiment design.** ``design-experiment servo`` (Table 4 prior, 15 s, 25 Hz, |U| <= 1,
    0.01 rad): predicted SEs and correlations against the +/-0.5 V step pair of the same length;
    then data generated from the schedule over 20 seeds and fitted: realised SEs against the
    prediction.
-3. **Robust loss.** Files with 3 % mis-detected frames (servo: angle off by 1-3 rad; WMR: x, y off
+4. **Robust loss.** Files with 3 % mis-detected frames (servo: angle off by 1-3 rad; WMR: x, y off
    by 15-45 cm and theta by 1-3 rad), fitted with least squares and with ``--loss huber``.
 
 Usage::
@@ -20,7 +23,7 @@ Usage::
     python studies/chapter_4.py --short    # a few seeds of each part (used by the tests)
 
 Writes ``reports/chapter_4/report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``,
-``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png``.
+``coverage.csv``, ``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png``.
 """
 
 from __future__ import annotations
@@ -36,9 +39,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from scipy import stats
+
 from workbench.identification import IdentifyOptions, generate, identify, load_data, make_geometry
 from workbench.identification.design import DesignOptions, design_experiment, write_schedule
 from workbench.identification.experiments import load_schedule
+from workbench.identification.fitting import accurate_grids, initial_q, jacobian_at, make_problem
+from workbench.identification.options import DEFAULT_EPS, EPS_START
+from workbench.identification.output_error import substeps_for
+from workbench.identification.simulate import SPECS
 from workbench.identification.synthetic import true_parameters
 from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
 
@@ -46,6 +55,7 @@ GEOMETRY = dict(wheel_radius=0.033, axle_length=0.12)  # an assumed WMR (the the
 WMR_NOISE_THETA_RATIO = 2.0  # theta noise (rad) per position noise (m)
 METHODS = ("thesis", "equation-error", "output-error")
 TRUTH = {**true_parameters("servo"), **true_parameters("wmr")}
+IDEAL_Z = float(stats.norm.ppf(0.975))
 
 
 def log(msg):
@@ -64,17 +74,80 @@ def fit_rows(data, opts, truth, extra):
     return rows, res
 
 
-def run_case(model, level, noise, seed, tmp: Path, geometry):
+_IDEAL = {}
+
+
+def ideal_estimator(model, noise, clean, geometry):
+    """The ideal against which output error's intervals are judged: the linearised (Gauss-Newton)
+    estimator at the truth with the true noise levels, ``p_lin - p_true = A (w * e)`` for the
+    camera noise ``e`` and channel weights ``w = 1/sigma``, and its exact standard errors ``se``
+    (for Gaussian noise ``(p_lin - p_true) / se`` is exactly N(0, 1)).  Cached per model and level:
+    the Jacobian at the truth does not depend on the seed (the servo's initial angle enters
+    additively)."""
+    key = (model, noise)
+    if key not in _IDEAL:
+        names = SPECS[model].param_names
+        p = np.array([TRUTH[n] for n in names])
+        sig = np.array([noise] if model == "servo" else [noise, noise, WMR_NOISE_THETA_RATIO * noise])
+        free, lo, hi = np.ones(len(names), bool), np.full(len(names), -np.inf), np.full(len(names), np.inf)
+        geo = geometry if model == "wmr" else None
+        n_sub = substeps_for([e.dt for e in clean.experiments], p, model, EPS_START)
+        base = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig)
+        prob = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig, accurate_grids(base, p))
+        J = jacobian_at(prob, p, initial_q(clean)).J
+        cov = np.linalg.inv(J.T @ J)
+        _IDEAL[key] = (-(cov @ J.T)[: len(names)], np.sqrt(np.diag(cov))[: len(names)], 1 / sig)
+    return _IDEAL[key]
+
+
+def clean_data(model, noise, seed, tmp: Path, geometry):
+    """The noise-free twin of a generated file: the same seed draws the same servo initial angles."""
+    kw = {"geometry": geometry} if model == "wmr" else {}
+    path = tmp / f"{model}_clean_{seed if model == 'servo' else 0}.csv"
+    if not path.exists():
+        atomic_write_csv(path, generate(model, [f"{model}-multi"], noise=0.0, seed=seed, **kw))
+    return load_data(path)
+
+
+def run_case(model, level, noise, seed, tmp: Path, geometry, methods=METHODS):
     kw = {"geometry": geometry, "noise_theta": WMR_NOISE_THETA_RATIO * noise} if model == "wmr" else {}
     path = tmp / f"{model}_{noise:g}_{seed}.csv"
     atomic_write_csv(path, generate(model, [f"{model}-multi"], noise=noise, seed=seed, **kw))
     data = load_data(path)
     rows = []
-    for method in METHODS:
+    for method in methods:
         r, _ = fit_rows(data, IdentifyOptions(method=method, geometry=geometry, per_experiment=False), TRUTH,
-                        {"model": model, "noise": noise, "seed": seed})
+                        {"model": model, "noise": noise, "seed": seed, "comparison": len(methods) > 1})
+        if method == "output-error":
+            clean = clean_data(model, noise, seed, tmp, geometry)
+            A, se, w = ideal_estimator(model, noise, clean, geometry)
+            e = np.concatenate([((d.y - c.y) * w[:, None]).flatten(order="F")
+                                for d, c in zip(data.experiments, clean.experiments)])
+            z_lin = (A @ e) / se
+            for row, z, s in zip(r, z_lin, se):
+                row.update(z=(row["estimate"] - TRUTH[row["parameter"]]) / row["std_error"], z_ideal=float(z),
+                           se_over_ideal=row["std_error"] / s, ideal_covered=bool(abs(z) <= IDEAL_Z))
         rows += r
     return rows
+
+
+def coverage_table(est: pd.DataFrame) -> pd.DataFrame:
+    """Output error per model, level and parameter over all its seeds: coverage with its
+    Clopper-Pearson 95 % interval, the ideal estimator's coverage on the same noise draws, the
+    largest |z - z_ideal| and the mean SE over the ideal SE."""
+    oe = est[est["method"] == "output-error"]
+    rows = []
+    for (m, n, p), g in oe.groupby(["model", "noise", "parameter"], sort=False):
+        g = g.sort_values("seed")
+        k, N = int(g["covered"].sum()), len(g)
+        lo = stats.beta.ppf(0.025, k, N - k + 1) if k > 0 else 0.0
+        hi = stats.beta.ppf(0.975, k + 1, N - k) if k < N else 1.0
+        rows.append({"model": m, "noise": n, "parameter": p, "seeds": N, "coverage": k / N, "ci_low": lo,
+                     "ci_high": hi, "coverage_first50": g["covered"].iloc[:50].mean(),
+                     "ideal_coverage": g["ideal_covered"].mean(), "std_z": g["z"].std(ddof=1),
+                     "max_abs_z_minus_ideal": float((g["z"] - g["z_ideal"]).abs().max()),
+                     "se_over_ideal": g["se_over_ideal"].mean()})
+    return pd.DataFrame(rows)
 
 
 def summarise(est: pd.DataFrame, keys=("model", "noise", "method", "parameter")) -> pd.DataFrame:
@@ -176,10 +249,12 @@ def _pct(x):
     return f"{100 * x:+.3f}" if np.isfinite(x) else "-"
 
 
-def markdown(summary, thesis_a1, design, huber, args, elapsed) -> str:
+def markdown(summary, coverage, thesis_a1, design, huber, args, elapsed) -> str:
     cmd = "python studies/chapter_4.py" + (" --short" if args.short else "")
     if args.seeds != 50 and not args.short:
         cmd += f" --seeds {args.seeds}"
+    if args.coverage_seeds != 200 and not args.short:
+        cmd += f" --coverage-seeds {args.coverage_seeds}"
     L = ["# Chapter 4 study: the thesis's method, its variant and output error; coverage; design; Huber", "",
          f"Command: `{cmd}` (run time {elapsed:.0f} s).  Everything below is regenerated by it.", "",
          "Generated 25 Hz camera data (`workbench.identification.generate`; truth simulated with 0.5 ms RK4 "
@@ -207,19 +282,48 @@ def markdown(summary, thesis_a1, design, huber, args, elapsed) -> str:
                      f"{100 * r['spread']:.3f} | {100 * r['mean_se']:.3g} | {r['spread_over_se']:.2f} | "
                      f"{100 * r['coverage']:.0f} % | {r['seeds']} |")
         L.append("")
-    oe = summary[summary["method"] == "output-error"]
-    L += ["Output-error coverage of the 95 % interval, lowest over parameters, per model and level: " +
-          "; ".join(f"{m} {n:g}: {100 * g['coverage'].min():.0f} %" for (m, n), g in oe.groupby(["model", "noise"])) +
-          ".  With n seeds the coverage estimate has a standard deviation of about "
-          f"{100 * np.sqrt(0.95 * 0.05 / max(args.seeds, 1)):.1f} points.", "",
-          "Reading the table: the equation-error standard errors (OLS `s^2 (A^T A)^-1` of the regression) are not "
+    L += ["Reading the tables: the equation-error standard errors (OLS `s^2 (A^T A)^-1` of the regression) are not "
           "optimistic but too large where the method works (spread/SE well below 1: the residuals of differenced "
           "camera data are strongly coloured -- second differences of white noise are correlated over 3 samples "
           "-- and dominated by the smeared transients, not by independent errors); the intervals still miss "
-          "because the estimates are biased.  Output error's intervals are calibrated: the fit continues the sign "
-          "smoothing from 0.05 to 1e-3 rad/s and refines the RK4 grid where a speed's sign switches, which removes "
-          "the +0.02 % bias a fixed 10 ms step made at every start from rest.", "",
+          "because the estimates are biased.  Output error: the fit continues the sign smoothing from 0.05 to "
+          "1e-3 rad/s and refines the RK4 grid where a speed's sign switches, which removes the +0.02 % bias a "
+          "fixed 10 ms step made at every start from rest; its coverage is tested next.", "",
           "![relative errors](errors.png)", ""]
+    n_cov = int(coverage["seeds"].min()) if len(coverage) else 0
+    p_low = float(stats.binom.sf(int(0.1 * n_cov), n_cov, 0.05)) if n_cov else float("nan")
+    p_low50 = float(stats.binom.sf(5, 50, 0.05))
+    L += ["## Output error: 95 % interval coverage", "",
+          f"{n_cov} independent seeds per level (the first {args.seeds} are those of the comparison above).  "
+          "Beside the fit, each noise draw is also given to the *ideal* estimator: the Gauss-Newton linearisation "
+          "at the truth with the true noise levels, whose standardised error `z_ideal` is exactly N(0, 1) for "
+          "Gaussian noise (`ideal_estimator` in `studies/chapter_4.py`).  `max |z - z_ideal|` is the largest "
+          "difference, over the seeds, between the fit's standardised error `z = (estimate - truth) / SE` and the "
+          "ideal's: small values mean the fit *is* its linearisation (no bias, no nonlinearity, no covariance "
+          "error at this noise level), so that any shortfall of coverage is the noise draw, shared by the ideal "
+          "estimator.  `SE / ideal SE` is the mean ratio of the reported standard error (from the residuals at the "
+          "estimate) to the exact one.", "",
+          "| model | noise | parameter | seeds | coverage | Clopper-Pearson 95 % | first 50 seeds | ideal estimator, "
+          "same draws | std of z | max abs(z - z_ideal) | SE / ideal SE |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for _, r in coverage.iterrows():
+        L.append(f"| {r['model']} | {r['noise']:g} | {r['parameter']} | {r['seeds']} | {100 * r['coverage']:.1f} % | "
+                 f"{100 * r['ci_low']:.1f}-{100 * r['ci_high']:.1f} % | {100 * r['coverage_first50']:.0f} % | "
+                 f"{100 * r['ideal_coverage']:.1f} % | {r['std_z']:.3f} | {r['max_abs_z_minus_ideal']:.3f} | "
+                 f"{r['se_over_ideal']:.4f} |")
+    worst = coverage.loc[coverage["coverage"].idxmin()] if len(coverage) else None
+    L += ["", "Lowest coverage per model and level: " +
+          "; ".join(f"{m} {n:g}: {100 * g['coverage'].min():.1f} %"
+                    for (m, n), g in coverage.groupby(["model", "noise"], sort=False)) + ".", ""]
+    if worst is not None:
+        L += [f"Why {n_cov} seeds: with exactly calibrated 95 % intervals, one coverage estimate over 50 seeds falls "
+              f"below 90 % with probability {100 * p_low50:.1f} % (binomial; standard deviation "
+              f"{100 * np.sqrt(0.95 * 0.05 / 50):.1f} points), and this table holds {len(coverage)} of them, so over "
+              f"50 seeds some entry misses the 90-100 % band about as often as not; over {n_cov} seeds one estimate "
+              f"misses with probability {100 * p_low:.2f} % (standard deviation "
+              f"{100 * np.sqrt(0.95 * 0.05 / n_cov):.1f} points).  The previous run's 84 % for WMR a1_R at 0.01 m "
+              "is in the 'first 50 seeds' column: the ideal estimator misses on the same draws.", ""]
+
     d, seconds, dfits = design
     p, b = d.predicted, d.baseline
     real = dfits.groupby("parameter", sort=False).agg(mean_se=("std_error", "mean"), spread=("estimate", "std"),
@@ -274,12 +378,14 @@ class _Serial:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", action="store_true", help="a few seeds of each part (for tests)")
-    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--seeds", type=int, default=50, help="seeds per level for the three-method comparison")
+    ap.add_argument("--coverage-seeds", type=int, default=200,
+                    help="seeds per level for output error's interval coverage (the first --seeds are shared)")
     ap.add_argument("--out", default="reports/chapter_4")
     ap.add_argument("--workers", type=int, default=2, help="processes for the method comparison")
     args = ap.parse_args(argv)
     if args.short:
-        args.seeds, cases = 2, [("servo", 0.01), ("wmr", 0.005)]
+        args.seeds, args.coverage_seeds, cases = 2, 3, [("servo", 0.01), ("wmr", 0.005)]
         args.design_duration, args.design_segments, args.design_seeds = 2.0, 10, 1
         args.huber_seeds, args.huber_wmr_seeds, args.workers = 1, 0, 1
     else:
@@ -295,27 +401,31 @@ def main(argv=None) -> int:
         d, dsec, sched_path, dfits = design_part(args, tmp)
         sched_text = sched_path.read_text()
         huber = huber_part(args, tmp, geometry)
-        jobs = [(model, level, noise, 1000 * level + i) for level, (model, noise) in enumerate(cases)
-                for i in range(args.seeds)]
+        args.coverage_seeds = max(args.coverage_seeds, args.seeds)
+        jobs = [(model, level, noise, 1000 * level + i, METHODS if i < args.seeds else ("output-error",))
+                for level, (model, noise) in enumerate(cases) for i in range(args.coverage_seeds)]
         pool = ProcessPoolExecutor(max_workers=args.workers) if args.workers > 1 else None
         with pool or _Serial() as ex:
-            futures = [ex.submit(run_case, m, lv, n, s, tmp, geometry) for m, lv, n, s in jobs]
+            futures = [ex.submit(run_case, m, lv, n, s, tmp, geometry, ms) for m, lv, n, s, ms in jobs]
             for k, fut in enumerate(futures, 1):
                 rows += fut.result()
                 log(f"[{k}/{len(jobs)}] {jobs[k - 1][0]} noise={jobs[k - 1][2]:g} seed={jobs[k - 1][3]} "
                     f"({time.perf_counter() - t0:.0f} s)")
     est = pd.DataFrame(rows)
-    summary = summarise(est)
+    summary = summarise(est[est["comparison"]])
+    coverage = coverage_table(est)
     elapsed = time.perf_counter() - t0
     with staged_directory(Path(args.out)) as stage:
         atomic_write_csv(stage / "estimates.csv", est)
         atomic_write_csv(stage / "summary.csv", summary)
+        atomic_write_csv(stage / "coverage.csv", coverage)
         atomic_write_csv(stage / "design_fits.csv", dfits)
         atomic_write_csv(stage / "huber.csv", huber)
         atomic_write_text(stage / "design_schedule.csv", sched_text)
         atomic_write_text(stage / "design.json", json.dumps(d.to_dict(), indent=2))
-        figure(est, stage / "errors.png")
-        atomic_write_text(stage / "report.md", markdown(summary, thesis_a1, (d, dsec, dfits), huber, args, elapsed))
+        figure(est[est["comparison"]], stage / "errors.png")
+        atomic_write_text(stage / "report.md", markdown(summary, coverage, thesis_a1, (d, dsec, dfits), huber, args,
+                                                                elapsed))
     print(f"wrote {args.out}/report.md")
     return 0
 
