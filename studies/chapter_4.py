@@ -144,7 +144,8 @@ def coverage_table(est: pd.DataFrame) -> pd.DataFrame:
         hi = stats.beta.ppf(0.975, k + 1, N - k) if k < N else 1.0
         rows.append({"model": m, "noise": n, "parameter": p, "seeds": N, "coverage": k / N, "ci_low": lo,
                      "ci_high": hi, "coverage_first50": g["covered"].iloc[:50].mean(),
-                     "ideal_coverage": g["ideal_covered"].mean(), "std_z": g["z"].std(ddof=1),
+                     "ideal_coverage": g["ideal_covered"].mean(),
+                     "ideal_coverage_first50": g["ideal_covered"].iloc[:50].mean(), "std_z": g["z"].std(ddof=1),
                      "max_abs_z_minus_ideal": float((g["z"] - g["z_ideal"]).abs().max()),
                      "se_over_ideal": g["se_over_ideal"].mean()})
     return pd.DataFrame(rows)
@@ -311,18 +312,24 @@ def markdown(summary, coverage, thesis_a1, design, huber, args, elapsed) -> str:
                  f"{100 * r['ci_low']:.1f}-{100 * r['ci_high']:.1f} % | {100 * r['coverage_first50']:.0f} % | "
                  f"{100 * r['ideal_coverage']:.1f} % | {r['std_z']:.3f} | {r['max_abs_z_minus_ideal']:.3f} | "
                  f"{r['se_over_ideal']:.4f} |")
-    worst = coverage.loc[coverage["coverage"].idxmin()] if len(coverage) else None
     L += ["", "Lowest coverage per model and level: " +
           "; ".join(f"{m} {n:g}: {100 * g['coverage'].min():.1f} %"
                     for (m, n), g in coverage.groupby(["model", "noise"], sort=False)) + ".", ""]
-    if worst is not None:
+    if len(coverage):
         L += [f"Why {n_cov} seeds: with exactly calibrated 95 % intervals, one coverage estimate over 50 seeds falls "
               f"below 90 % with probability {100 * p_low50:.1f} % (binomial; standard deviation "
-              f"{100 * np.sqrt(0.95 * 0.05 / 50):.1f} points), and this table holds {len(coverage)} of them, so over "
-              f"50 seeds some entry misses the 90-100 % band about as often as not; over {n_cov} seeds one estimate "
+              f"{100 * np.sqrt(0.95 * 0.05 / 50):.1f} points), and this table holds {len(coverage)} of them: were they "
+              f"independent, some entry would miss the 90-100 % band with probability "
+              f"{100 * (1 - (1 - p_low50) ** len(coverage)):.0f} % (a1 and a2 move together, so somewhat less); "
+              f"over {n_cov} seeds one estimate "
               f"misses with probability {100 * p_low:.2f} % (standard deviation "
-              f"{100 * np.sqrt(0.95 * 0.05 / n_cov):.1f} points).  The previous run's 84 % for WMR a1_R at 0.01 m "
-              "is in the 'first 50 seeds' column: the ideal estimator misses on the same draws.", ""]
+              f"{100 * np.sqrt(0.95 * 0.05 / n_cov):.1f} points).", ""]
+        low50 = coverage[coverage["coverage_first50"] < 0.9]
+        if len(low50):
+            L += ["Below 90 % over the first 50 seeds alone: " + "; ".join(
+                f"{r['model']} {r['noise']:g} {r['parameter']} {100 * r['coverage_first50']:.0f} % (the ideal "
+                f"estimator on the same draws: {100 * r['ideal_coverage_first50']:.0f} %)" for _, r in low50.iterrows()) +
+                  " -- the noise draws, not the method.", ""]
 
     d, seconds, dfits = design
     p, b = d.predicted, d.baseline
