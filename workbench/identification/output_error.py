@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.identification.grid import SimulationGrid, sample_grid
-from workbench.identification.simulate import (SPECS, jacobian_rows, nuisance_names, segment_function,
+from workbench.identification.simulate import (SPECS, evaluate, jacobian_rows, nuisance_names, segment_function,
                                                sensitivity_function)
 
 SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
@@ -67,9 +67,8 @@ class Problem:
         """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
         out = []
         for F, g, q, rows, on in zip(self.functions, self._sim, Q, self._rows, self._on):
-            Y, H = F(p, q, self.geometry, self.eps, g.u, g.dt)
-            Y = np.atleast_2d(Y.full())
-            dY = jacobian_rows(H.full(), Y.shape[0], g.m)
+            Y, H = evaluate(F, p, q, self.geometry, self.eps, g.u, g.dt)
+            dY = jacobian_rows(H, Y.shape[0], g.m)
             if g.refined:
                 Y, dY = Y[:, g.samples], dY[rows]
             if on:
@@ -87,7 +86,7 @@ class Problem:
         out = []
         for g in self.grids:
             S = segment_function(self.model, g.m, self.n_sub)
-            X = np.asarray(S(np.zeros(self.spec.nx), p, self.geometry, self.eps, g.u, g.dt)[0])
+            X = evaluate(S, np.zeros(self.spec.nx), p, self.geometry, self.eps, g.u, g.dt)[0]
             out.append(X[list(SPEED_STATES[self.model])][:, g.samples])
         return out
 

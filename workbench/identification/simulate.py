@@ -244,6 +244,32 @@ def segment_sensitivity_function(model: str, output: str, n: int, n_sub: int) ->
                        [Y, DT, last[:nx], ca.reshape(last[nx:], nx, nd)])
 
 
+def evaluate(F: ca.Function, *args) -> list:
+    """Numerical outputs of ``F`` as numpy arrays, evaluated straight into numpy memory through
+    CasADi's buffer interface: for long experiments the usual ``F(...)`` + ``DM.full()`` round
+    trip (a Python list per output) costs more than the evaluation itself.  Falls back to that
+    round trip for sparse inputs or outputs."""
+    import numpy as np
+
+    dense = all(F.sparsity_in(i).is_dense() for i in range(F.n_in())) and \
+        all(F.sparsity_out(i).is_dense() for i in range(F.n_out()))
+    if not dense:
+        return [np.asarray(ca.DM(v).full()) for v in F.call(list(args))]
+    buf, run = F.buffer()
+    keep = []
+    for i, a in enumerate(args):
+        a = np.asfortranarray(np.asarray(a, dtype=float).reshape(F.size1_in(i), F.size2_in(i), order="F"))
+        keep.append(a)
+        buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
+    outs = []
+    for i in range(F.n_out()):
+        o = np.zeros((F.size1_out(i), F.size2_out(i)), order="F")
+        buf.set_res(i, memoryview(o.reshape(-1, order="F")))
+        outs.append(o)
+    run()
+    return outs
+
+
 def jacobian_rows(H, ny: int, n: int):
     """``H`` of :func:`sensitivity_function` as the Jacobian of ``vec(Y)`` (sample-major rows)."""
     import numpy as np
