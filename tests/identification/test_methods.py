@@ -175,3 +175,19 @@ def test_segment_sensitivities_equal_algorithmic_differentiation(model, output, 
     np.testing.assert_allclose(DT.T, Jr, rtol=1e-12, atol=1e-12 * np.abs(Jr).max())
     np.testing.assert_allclose(xe.ravel(), xer.ravel(), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(dxe, dxer, rtol=1e-12, atol=1e-12 * np.abs(dxer).max())
+
+
+def test_buffer_evaluation_equals_the_dm_round_trip():
+    """simulate.evaluate (numpy buffers) returns exactly what F(...) + DM.full() returns, also for an
+    empty nuisance vector and a sparse output (the fallback)."""
+    import casadi as ca
+
+    from workbench.identification.simulate import evaluate, sensitivity_function
+
+    F = sensitivity_function("servo", "omega", 30, 2)
+    args = ([329.0, 12.0, -1.6], np.zeros(0), [], 0.05, np.full((1, 30), 0.3), np.full((1, 30), 0.04))
+    for a, b in zip(evaluate(F, *args), F(*args)):
+        np.testing.assert_array_equal(a, b.full())
+    x = ca.MX.sym("x", 2)
+    S = ca.Function("S", [x], [ca.diag(x)])   # a sparse output
+    np.testing.assert_array_equal(evaluate(S, [1.0, 2.0])[0], np.diag([1.0, 2.0]))
