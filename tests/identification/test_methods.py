@@ -191,3 +191,26 @@ def test_buffer_evaluation_equals_the_dm_round_trip():
     x = ca.MX.sym("x", 2)
     S = ca.Function("S", [x], [ca.diag(x)])   # a sparse output
     np.testing.assert_array_equal(evaluate(S, [1.0, 2.0])[0], np.diag([1.0, 2.0]))
+
+
+def test_long_experiments_use_the_compiled_sensitivities_with_equal_results(files, monkeypatch):
+    """Experiments of at least JIT_MIN_POINTS grid points are simulated by the disk-cached compiled
+    sensitivity function (workbench.simulation.compile.jit); outputs and Jacobians equal the
+    interpreted ones to rounding."""
+    from workbench.identification import output_error
+    from workbench.identification.fitting import initial_q, make_problem
+    from workbench.simulation.compile import compiler
+
+    if compiler() is None:
+        pytest.skip("no C compiler: long experiments run interpreted")
+    data = load_data(files["servo_multi"]).subset(["IC1"])
+    p = np.array([SERVO[k] for k in ("a1", "a2", "a3")])
+    args = (data, None, 1e-3, 2, np.ones(3, bool), np.full(3, -np.inf), np.full(3, np.inf), [1.0])
+    plain = make_problem(*args)
+    monkeypatch.setattr(output_error, "JIT_MIN_POINTS", 10)
+    compiled = make_problem(*args)
+    assert compiled.functions[0] is not plain.functions[0]
+    (Y0, J0), = plain.simulate(p, initial_q(data))
+    (Y1, J1), = compiled.simulate(p, initial_q(data))
+    np.testing.assert_allclose(Y1, Y0, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(J1, J0, rtol=1e-10, atol=1e-10 * np.abs(J0).max())

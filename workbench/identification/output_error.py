@@ -12,7 +12,8 @@ for least squares).
 * **Multiple shooting**: :mod:`.multiple_shooting` (CasADi ``nlpsol``, gap constraints,
   Gauss-Newton Hessian).
 
-Simulations run on the (possibly refined) grids of :mod:`.grid`.
+Simulations run on the (possibly refined) grids of :mod:`.grid`; long experiments (at least
+``JIT_MIN_POINTS`` grid points) use the compiled sensitivity function.
 """
 
 from __future__ import annotations
@@ -25,8 +26,13 @@ import numpy as np
 from workbench.identification.grid import SimulationGrid, sample_grid
 from workbench.identification.simulate import (SPECS, evaluate, jacobian_rows, nuisance_names, segment_function,
                                                sensitivity_function)
+from workbench.simulation.compile import jit
 
 SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
+#: experiments simulated on at least this many grid points get their sensitivity function compiled
+#: (:func:`workbench.simulation.compile.jit`, disk-cached): measured 8x faster evaluation against a
+#: cold compile of about 4 s, which pays off from about 1e4 points; shorter files stay interpreted
+JIT_MIN_POINTS = 20_000
 
 
 @dataclass
@@ -61,7 +67,8 @@ class Problem:
             self._on.append(on)
             self._sim.append(sim)
             self._rows.append((sim.samples[:, None] * ny + np.arange(ny)).ravel())
-            self.functions.append(sensitivity_function(self.model, self.output, sim.m, self.n_sub))
+            F = sensitivity_function(self.model, self.output, sim.m, self.n_sub)
+            self.functions.append(jit(F) if sim.m >= JIT_MIN_POINTS else F)
 
     def simulate(self, p, Q):
         """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
