@@ -14,8 +14,9 @@ Derivatives: the objective and constraints are the plain segment simulations of
 Jacobian, ``grad f = J^T r`` and ``J^T J``) are given to ``nlpsol`` as its ``grad_f``, ``jac_g``
 and ``hess_lag`` functions, assembled from the exact per-segment sensitivities of
 :func:`~.simulate.segment_sensitivity_function` (propagated with the state in one SX step)
-instead of CasADi's algorithmic differentiation of the MX graph -- the same derivatives, about
-5x cheaper to evaluate and with no symbolic Jacobian to build.
+instead of CasADi's algorithmic differentiation of the MX graph -- the same derivatives, with no
+symbolic Jacobian to build.  The three are callbacks sharing one sweep per point
+(:class:`_SharedSweep`): IPOPT asks for all three at each new iterate.
 
 The result is not polished: the caller takes the covariance from the single-shooting Jacobian at
 the solution (equal to the reduced multiple-shooting one once the gaps are closed).
@@ -46,6 +47,53 @@ class MultipleShootingResult:
     status: str
     nodes: int
     max_gap: float
+
+
+class _SharedSweep:
+    """The residual, its Jacobian, the gaps and their Jacobian from one sensitivity sweep, kept
+    for the last point: IPOPT asks ``grad_f``, ``jac_g`` and ``hess_lag`` at the same point, and
+    each would otherwise repeat the sweep."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn, self.key, self.values = fn, None, None
+
+    def at(self, x) -> list:
+        x = np.asarray(ca.DM(x)).ravel()
+        key = x.tobytes()
+        if key != self.key:
+            self.values, self.key = self.fn.call([x]), key
+        return self.values
+
+
+class _Oracle(ca.Callback):
+    """One of ``nlpsol``'s derivative functions, computed from :class:`_SharedSweep`."""
+
+    def __init__(self, name, shared, names_in, sp_in, names_out, sp_out, compute):
+        ca.Callback.__init__(self)
+        self.shared, self.names_in, self.sp_in, self.names_out, self.sp_out = shared, names_in, sp_in, names_out, sp_out
+        self.compute = compute
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return len(self.sp_in)
+
+    def get_n_out(self):
+        return len(self.sp_out)
+
+    def get_name_in(self, i):
+        return self.names_in[i]
+
+    def get_name_out(self, i):
+        return self.names_out[i]
+
+    def get_sparsity_in(self, i):
+        return self.sp_in[i]
+
+    def get_sparsity_out(self, i):
+        return self.sp_out[i]
+
+    def eval(self, args):
+        return self.compute(self.shared.at(args[0]), args)
 
 
 def _selector(rows: int, cols, n: int, values) -> ca.DM:
@@ -139,14 +187,18 @@ def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> 
     gvec = ca.vertcat(*gaps) if gaps else ca.MX(0, 1)
     gvec_s = ca.vertcat(*gaps_s) if gaps else ca.MX(0, 1)
     Jg = ca.vertcat(*jac_g) if gaps else ca.MX(0, n)
-    P = ca.MX.sym("p", 0)
-    sigma, lam = ca.MX.sym("sigma"), ca.MX.sym("lam_g", gvec.numel())
+    shared = _SharedSweep(ca.Function("sweep", [V], [r_s, J, gvec_s, Jg]))
+    H = ca.triu(ca.mtimes(J.T, J)).sparsity()
     derivatives = {
-        "grad_f": ca.Function("nlp_grad_f", [V, P], [0.5 * ca.dot(r_s, r_s), ca.mtimes(J.T, r_s)],
-                              ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [V, P], [gvec_s, Jg], ["x", "p"], ["g", "jac_g_x"]),
-        "hess_lag": ca.Function("nlp_hess_l", [V, P, sigma, lam], [sigma * ca.triu(ca.mtimes(J.T, J))],
-                                ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]),
+        "grad_f": _Oracle("nlp_grad_f", shared, ["x", "p"], [V.sparsity(), ca.Sparsity(0, 1)], ["f", "grad_f_x"],
+                          [ca.Sparsity.dense(1, 1), ca.Sparsity.dense(n, 1)],
+                          lambda v, a: [0.5 * float(ca.dot(v[0], v[0])), ca.densify(ca.mtimes(v[1].T, v[0]))]),
+        "jac_g": _Oracle("nlp_jac_g", shared, ["x", "p"], [V.sparsity(), ca.Sparsity(0, 1)], ["g", "jac_g_x"],
+                         [ca.Sparsity.dense(gvec.numel(), 1), Jg.sparsity()], lambda v, a: [v[2], v[3]]),
+        "hess_lag": _Oracle("nlp_hess_l", shared, ["x", "p", "lam_f", "lam_g"],
+                            [V.sparsity(), ca.Sparsity(0, 1), ca.Sparsity.dense(1, 1),
+                             ca.Sparsity.dense(gvec.numel(), 1)], ["hess_gamma_x_x"], [H],
+                            lambda v, a: [ca.project(float(a[2]) * ca.triu(ca.mtimes(v[1].T, v[1])), H)]),
     }
     opts = dict(IPOPT_OPTIONS, **derivatives)
     opts["ipopt.max_iter"] = int(max_iter)
