@@ -19,7 +19,7 @@ interval coverage; a D-optimal experiment; the Huber loss on mis-detected frames
 
 Usage::
 
-    python studies/chapter_4.py            # full study (about 20 min on 2 cores)
+    python studies/chapter_4.py            # full study (about 25 min on 2 shared cores)
     python studies/chapter_4.py --short    # a few seeds of each part (used by the tests)
 
 Writes ``reports/chapter_4/report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``,
