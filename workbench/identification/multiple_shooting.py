@@ -2,11 +2,21 @@
 
 The transcription of CasADi's ``sysid.py`` example: the states at nodes every ``interval``
 seconds of each experiment become variables (scaled by the trajectory's magnitude); each segment
-is simulated from its node by the RK4 ``mapaccum`` of :mod:`.simulate` on the experiment's
-(refined) grid; the gaps ``x_end(segment k) - node(k+1)`` are equality constraints; the objective
-is ``1/2 |r|^2`` of the weighted output residuals; the Hessian of the Lagrangian given to IPOPT is
-the Gauss-Newton matrix ``sigma J^T J`` (the constraint curvature is dropped).  Each experiment is
-at rest until its input first acts; the first segment starts there from rest.  Nodes start from the simulation at the initial guess.
+is simulated from its node by RK4 on the experiment's (refined) grid; the gaps
+``x_end(segment k) - node(k+1)`` are equality constraints; the objective is ``1/2 |r|^2`` of the
+weighted output residuals; the Hessian of the Lagrangian given to IPOPT is the Gauss-Newton
+matrix ``sigma J^T J`` (the constraint curvature is dropped).  Each experiment is at rest until
+its input first acts; the first segment starts there from rest.  Nodes start from the
+simulation at the initial guess.
+
+Derivatives: the objective and constraints are the plain segment simulations of
+:func:`~.simulate.segment_function`; their derivatives (the residual Jacobian ``J``, the gap
+Jacobian, ``grad f = J^T r`` and ``J^T J``) are given to ``nlpsol`` as its ``grad_f``, ``jac_g``
+and ``hess_lag`` functions, assembled from the exact per-segment sensitivities of
+:func:`~.simulate.segment_sensitivity_function` (propagated with the state in one SX step)
+instead of CasADi's algorithmic differentiation of the MX graph -- the same derivatives, with no
+symbolic Jacobian to build.  The three are callbacks sharing one sweep per point
+(:class:`_SharedSweep`): IPOPT asks for all three at each new iterate.
 
 The result is not polished: the caller takes the covariance from the single-shooting Jacobian at
 the solution (equal to the reduced multiple-shooting one once the gaps are closed).
@@ -19,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.identification.simulate import output_map, segment_function
+from workbench.identification.simulate import output_map, segment_function, segment_sensitivity_function
 
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                  "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive",
@@ -39,25 +49,72 @@ class MultipleShootingResult:
     max_gap: float
 
 
+class _SharedSweep:
+    """The residual, its Jacobian, the gaps and their Jacobian from one sensitivity sweep, kept
+    for the last point: IPOPT asks ``grad_f``, ``jac_g`` and ``hess_lag`` at the same point, and
+    each would otherwise repeat the sweep."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn, self.key, self.values = fn, None, None
+
+    def at(self, x) -> list:
+        x = np.asarray(ca.DM(x)).ravel()
+        key = x.tobytes()
+        if key != self.key:
+            self.values, self.key = self.fn.call([x]), key
+        return self.values
+
+
+class _Oracle(ca.Callback):
+    """One of ``nlpsol``'s derivative functions, computed from :class:`_SharedSweep`."""
+
+    def __init__(self, name, shared, names_in, sp_in, names_out, sp_out, compute):
+        ca.Callback.__init__(self)
+        self.shared, self.names_in, self.sp_in, self.names_out, self.sp_out = shared, names_in, sp_in, names_out, sp_out
+        self.compute = compute
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return len(self.sp_in)
+
+    def get_n_out(self):
+        return len(self.sp_out)
+
+    def get_name_in(self, i):
+        return self.names_in[i]
+
+    def get_name_out(self, i):
+        return self.names_out[i]
+
+    def get_sparsity_in(self, i):
+        return self.sp_in[i]
+
+    def get_sparsity_out(self, i):
+        return self.sp_out[i]
+
+    def eval(self, args):
+        return self.compute(self.shared.at(args[0]), args)
+
+
+def _selector(rows: int, cols, n: int, values) -> ca.DM:
+    """A sparse ``rows x n`` matrix with ``values[i]`` at ``(i, cols[i])`` (zero columns: ``-1``)."""
+    keep = [i for i, c in enumerate(cols) if c >= 0]
+    sp = ca.Sparsity.triplet(rows, n, keep, [int(cols[i]) for i in keep])
+    return ca.DM(sp, [float(values[i]) for i in keep])
+
+
 def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> MultipleShootingResult:
     """Fit ``problem`` (:class:`~.output_error.Problem`) by multiple shooting from ``p0, Q0``."""
     spec = problem.spec
-    nx, nq = spec.nx, problem.nq
+    nx, nq, np_ = spec.nx, problem.nq, spec.np
     p0 = np.asarray(p0, float)
     free = np.flatnonzero(problem.free)
     scale = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
-    zp = ca.MX.sym("zp", free.size)
-    p = ca.vertcat(*[zp[list(free).index(i)] * scale[i] if i in free else ca.DM(p0[i]) for i in range(spec.np)])
-    V, V0, lbv, ubv = [zp], [p0[free] / scale[free]], [problem.lo[free] / scale[free]], [problem.hi[free] / scale[free]]
-    res, gaps, qsyms, nodes = [], [], [], 0
     g = problem.geometry
+    # the layout of the decision vector: [p_free / scale; per experiment q_k, then its nodes]
+    layout, V0, lbv, ubv, n = [], [p0[free] / scale[free]], [problem.lo[free] / scale[free]], \
+        [problem.hi[free] / scale[free]], free.size
     for k, (e, grid, q0) in enumerate(zip(problem.experiments, problem.grids, Q0)):
-        q = ca.MX.sym(f"q{k}", nq)
-        qsyms.append(q)
-        V.append(q)
-        V0.append(np.asarray(q0, float))
-        lbv.append(np.full(nq, -np.inf))
-        ubv.append(np.full(nq, np.inf))
         step = max(2, int(round(interval / float(np.median(np.diff(e.t))))))
         # the state is exactly rest until the input first acts (tanh 0 = 0): the first segment
         # starts there.  Simulating the rest period would overflow the adjoints of reverse-mode
@@ -67,52 +124,91 @@ def multiple_shooting(problem, p0, Q0, interval: float, max_iter: int = 200) -> 
         starts = [on] + list(range(on + step, e.n, step))
         if e.n - starts[-1] < 2 and len(starts) > 1:
             starts.pop()
-        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
-        if on > 0:
-            Yr = output_map(problem.model, problem.output, ca.MX.zeros(nx, on), q)
-            res.append(ca.vec(ca.DM(w[:, :on]) * (ca.DM(e.y[:, :on]) - Yr)))
         bounds = [int(grid.samples[s]) for s in starts] + [grid.m]
         Xg = np.asarray(segment_function(problem.model, grid.m, problem.n_sub)(
             np.zeros(nx), p0, g, problem.eps, grid.u, grid.dt)[0])
         xscale = np.maximum(np.abs(Xg).max(axis=1), 1.0)
-        x_start, prev_end = ca.DM.zeros(nx), None
+        qcol = n
+        V0.append(np.asarray(q0, float))
+        n += nq
+        nodes = []
+        for a in bounds[1:-1]:
+            nodes.append(n)
+            V0.append(Xg[:, a] / xscale)
+            n += nx
+        layout.append((on, bounds, xscale, qcol, nodes))
+    lbv += [np.full(n - free.size, -np.inf)]
+    ubv += [np.full(n - free.size, np.inf)]
+    V = ca.MX.sym("V", n)
+    # p = p0 + (scaled free parameters): its Jacobian w.r.t. V is the constant Mp
+    pcols = np.full(np_, -1)
+    pcols[free] = np.arange(free.size)
+    Mp = _selector(np_, pcols, n, scale)
+    p = ca.DM(np.where(problem.free, 0.0, p0)) + ca.mtimes(Mp, V)
+    res, res_s, jac_r, gaps, gaps_s, jac_g = [], [], [], [], [], []
+    for k, ((on, bounds, xscale, qcol, nodes), e, grid) in enumerate(zip(layout, problem.experiments, problem.grids)):
+        q = V[qcol:qcol + nq]
+        Mq = _selector(nq, np.arange(qcol, qcol + nq), n, np.ones(nq))
+        w = problem.channel_weights(k, e.n).reshape(e.n, -1).T   # (ny, n)
+        ny = w.shape[0]
+        if on > 0:
+            Yr = output_map(problem.model, problem.output, ca.MX.zeros(nx, on), q)
+            r0 = ca.vec(ca.DM(w[:, :on]) * (ca.DM(e.y[:, :on]) - Yr))
+            res.append(r0)
+            res_s.append(r0)
+            jac_r.append(ca.jacobian(r0, V))
+        prev = None
         for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
             if j > 0:
-                s = ca.MX.sym(f"s{k}_{j}", nx)
-                V.append(s)
-                V0.append(Xg[:, a] / xscale)
-                lbv.append(np.full(nx, -np.inf))
-                ubv.append(np.full(nx, np.inf))
-                x_start = s * xscale
-                gaps.append(prev_end / xscale - s)
-                nodes += 1
-            X, x_end = segment_function(problem.model, b - a, problem.n_sub)(
-                x_start, p, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+                x_start = V[nodes[j - 1]:nodes[j - 1] + nx] * xscale
+                Mx = _selector(nx, np.arange(nodes[j - 1], nodes[j - 1] + nx), n, xscale)
+            else:
+                x_start, Mx = ca.DM.zeros(nx), ca.DM(nx, n)
+            M = ca.vertcat(Mx, Mp, Mq)     # d[x0; p; q]/dV
             idx = np.flatnonzero((grid.samples >= a) & (grid.samples < b))
             cols = (grid.samples[idx] - a).tolist()
-            Y = output_map(problem.model, problem.output, X[:, cols], q)
-            res.append(ca.vec(ca.DM(w[:, idx]) * (ca.DM(e.y[:, idx]) - Y)))
-            prev_end = x_end
-    Vx = ca.vertcat(*V)
-    r = ca.vertcat(*res)
+            rows = [c * ny + i for c in cols for i in range(ny)]
+            wv = ca.DM(w[:, idx].flatten(order="F"))
+            yv = ca.DM(e.y[:, idx].flatten(order="F"))
+            X, x_end = segment_function(problem.model, b - a, problem.n_sub)(
+                x_start, p, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+            res.append(wv * (yv - ca.vec(output_map(problem.model, problem.output, X[:, cols], q))))
+            Y, DT, xe, dxe = segment_sensitivity_function(problem.model, problem.output, b - a, problem.n_sub)(
+                x_start, p, q, g, problem.eps, grid.u[:, a:b], grid.dt[:, a:b])
+            res_s.append(wv * (yv - ca.vec(Y[:, cols])))
+            jac_r.append(-ca.mtimes(ca.diag(wv), ca.mtimes(DT[:, rows].T, M)))
+            if j > 0:
+                node = _selector(nx, np.arange(nodes[j - 1], nodes[j - 1] + nx), n, np.ones(nx))
+                gaps.append(prev[0] / xscale - V[nodes[j - 1]:nodes[j - 1] + nx])
+                gaps_s.append(prev[1] / xscale - V[nodes[j - 1]:nodes[j - 1] + nx])
+                jac_g.append(ca.mtimes(ca.diag(ca.DM(1 / xscale)), ca.mtimes(prev[2], prev[3])) - node)
+            prev = (x_end, xe, dxe, M[:nx + np_, :])
+    r, r_s, J = ca.vertcat(*res), ca.vertcat(*res_s), ca.vertcat(*jac_r)
     gvec = ca.vertcat(*gaps) if gaps else ca.MX(0, 1)
-    Jr = ca.jacobian(r, Vx)
-    sigma = ca.MX.sym("sigma")
-    hess = ca.Function("nlp_hess_l", {"x": Vx, "lam_f": sigma, "hess_gamma_x_x": sigma * ca.triu(Jr.T @ Jr)},
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    opts = dict(IPOPT_OPTIONS, hess_lag=hess)
+    gvec_s = ca.vertcat(*gaps_s) if gaps else ca.MX(0, 1)
+    Jg = ca.vertcat(*jac_g) if gaps else ca.MX(0, n)
+    shared = _SharedSweep(ca.Function("sweep", [V], [r_s, J, gvec_s, Jg]))
+    H = ca.triu(ca.mtimes(J.T, J)).sparsity()
+    derivatives = {
+        "grad_f": _Oracle("nlp_grad_f", shared, ["x", "p"], [V.sparsity(), ca.Sparsity(0, 1)], ["f", "grad_f_x"],
+                          [ca.Sparsity.dense(1, 1), ca.Sparsity.dense(n, 1)],
+                          lambda v, a: [0.5 * float(ca.dot(v[0], v[0])), ca.densify(ca.mtimes(v[1].T, v[0]))]),
+        "jac_g": _Oracle("nlp_jac_g", shared, ["x", "p"], [V.sparsity(), ca.Sparsity(0, 1)], ["g", "jac_g_x"],
+                         [ca.Sparsity.dense(gvec.numel(), 1), Jg.sparsity()], lambda v, a: [v[2], v[3]]),
+        "hess_lag": _Oracle("nlp_hess_l", shared, ["x", "p", "lam_f", "lam_g"],
+                            [V.sparsity(), ca.Sparsity(0, 1), ca.Sparsity.dense(1, 1),
+                             ca.Sparsity.dense(gvec.numel(), 1)], ["hess_gamma_x_x"], [H],
+                            lambda v, a: [ca.project(float(a[2]) * ca.triu(ca.mtimes(v[1].T, v[1])), H)]),
+    }
+    opts = dict(IPOPT_OPTIONS, **derivatives)
     opts["ipopt.max_iter"] = int(max_iter)
-    solver = ca.nlpsol("ms", "ipopt", {"x": Vx, "f": 0.5 * ca.dot(r, r), "g": gvec}, opts)
+    solver = ca.nlpsol("ms", "ipopt", {"x": V, "f": 0.5 * ca.dot(r, r), "g": gvec}, opts)
     sol = solver(x0=np.concatenate(V0), lbx=np.concatenate(lbv), ubx=np.concatenate(ubv), lbg=0, ubg=0)
     stats = solver.stats()
     x = np.asarray(sol["x"]).ravel()
     p_out = p0.copy()
     p_out[free] = x[:free.size] * scale[free]
-    Q, col = [], free.size
-    for v in V[1:]:
-        if v.name().startswith("q"):
-            Q.append(x[col:col + v.numel()])
-        col += v.numel()
+    Q = [x[qcol:qcol + nq] for _, _, _, qcol, _ in layout]
     gap = float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0)) if gaps else 0.0
     return MultipleShootingResult(p_out, Q, int(stats.get("iter_count", 0)), bool(stats.get("success", False)),
-                                  str(stats.get("return_status", "")), nodes, gap)
+                                  str(stats.get("return_status", "")), sum(len(lay[4]) for lay in layout), gap)

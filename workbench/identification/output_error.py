@@ -12,7 +12,8 @@ for least squares).
 * **Multiple shooting**: :mod:`.multiple_shooting` (CasADi ``nlpsol``, gap constraints,
   Gauss-Newton Hessian).
 
-Simulations run on the (possibly refined) grids of :mod:`.grid`.
+Simulations run on the (possibly refined) grids of :mod:`.grid`; long experiments (at least
+``JIT_MIN_POINTS`` grid points) use the compiled sensitivity function.
 """
 
 from __future__ import annotations
@@ -23,10 +24,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workbench.identification.grid import SimulationGrid, sample_grid
-from workbench.identification.simulate import (SPECS, jacobian_rows, nuisance_names, segment_function,
+from workbench.identification.simulate import (SPECS, evaluate, jacobian_rows, nuisance_names, segment_function,
                                                sensitivity_function)
+from workbench.simulation.compile import jit
 
 SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
+#: experiments simulated on at least this many grid points get their sensitivity function compiled
+#: (:func:`workbench.simulation.compile.jit`, disk-cached): measured 8x faster evaluation against a
+#: cold compile of about 4 s, which pays off from about 1e4 points; shorter files stay interpreted
+JIT_MIN_POINTS = 20_000
 
 
 @dataclass
@@ -61,15 +67,15 @@ class Problem:
             self._on.append(on)
             self._sim.append(sim)
             self._rows.append((sim.samples[:, None] * ny + np.arange(ny)).ravel())
-            self.functions.append(sensitivity_function(self.model, self.output, sim.m, self.n_sub))
+            F = sensitivity_function(self.model, self.output, sim.m, self.n_sub)
+            self.functions.append(jit(F) if sim.m >= JIT_MIN_POINTS else F)
 
     def simulate(self, p, Q):
         """Simulated outputs and Jacobians per experiment: list of (Yhat (ny, n), dY)."""
         out = []
         for F, g, q, rows, on in zip(self.functions, self._sim, Q, self._rows, self._on):
-            Y, H = F(p, q, self.geometry, self.eps, g.u, g.dt)
-            Y = np.atleast_2d(Y.full())
-            dY = jacobian_rows(H.full(), Y.shape[0], g.m)
+            Y, H = evaluate(F, p, q, self.geometry, self.eps, g.u, g.dt)
+            dY = jacobian_rows(H, Y.shape[0], g.m)
             if g.refined:
                 Y, dY = Y[:, g.samples], dY[rows]
             if on:
@@ -87,7 +93,7 @@ class Problem:
         out = []
         for g in self.grids:
             S = segment_function(self.model, g.m, self.n_sub)
-            X = np.asarray(S(np.zeros(self.spec.nx), p, self.geometry, self.eps, g.u, g.dt)[0])
+            X = evaluate(S, np.zeros(self.spec.nx), p, self.geometry, self.eps, g.u, g.dt)[0]
             out.append(X[list(SPEED_STATES[self.model])][:, g.samples])
         return out
 
