@@ -154,8 +154,13 @@ def _exchange(a: Path, b: Path) -> bool:
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
+#: subfolders a run writes inside its folder: the feasibility scan's per-point certificates
+RUN_SUBFOLDERS = frozenset({"points"})
+
+
 def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
-    """--force replaces only a folder a run wrote (it has run.json) holding only regular files."""
+    """--force replaces only a folder a run wrote (it has run.json) holding only regular files, and
+    the subfolders runs write (:data:`RUN_SUBFOLDERS`) holding only regular files."""
     entries = list(path.iterdir())
     if not entries:
         return
@@ -163,7 +168,9 @@ def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
         raise InputError(key, f"{path} is not empty and was not written by workbench (no {RUN_RECORD}); "
                               f"--force replaces only run folders: remove it yourself or choose another {key}")
     for e in entries:
-        if e.is_symlink() or not e.is_file():
+        if e.name in RUN_SUBFOLDERS and e.is_dir() and not e.is_symlink():  # a run's own subfolder
+            _replaceable(e, key, require_record=False)
+        elif e.is_symlink() or not e.is_file():
             raise InputError(key, f"{path} holds {e.name!r}, which is not a file a run wrote; "
                                   f"--force will not delete it: remove it yourself or choose another {key}")
 
@@ -299,7 +306,7 @@ class OutputFolder:
             try:
                 if not _exchange(fresh, self.path):
                     for e in self.path.iterdir():
-                        e.unlink()
+                        shutil.rmtree(e) if e.is_dir() and not e.is_symlink() else e.unlink()
                     fresh.rmdir()
                     fresh = None
             finally:

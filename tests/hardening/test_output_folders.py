@@ -179,3 +179,21 @@ def test_identify_report_follows_the_rules(tmp_path, capsys):
     assert main(["identify", str(data), "--method", "equation-error", "--report", str(new)]) == 0
     assert (new / "report.md").exists() and (new / RUN_RECORD).exists()
     assert not leftovers(tmp_path)
+
+
+def test_force_replaces_a_map_with_its_points_folder(tmp_path):
+    """A scan map's folder holds points/ (per-point certificates): --force must replace it whole,
+    while a points/ holding anything but regular files is still refused."""
+    out = tmp_path / "map"
+    out.mkdir()
+    (out / RUN_RECORD).write_text("{}")
+    (out / "points").mkdir()
+    (out / "points" / "5_5.csv").write_text("U,feasible\n")
+    with OutputFolder(out, force=True) as folder:
+        folder.open_in_place()
+    assert not (out / "points").exists() and (out / RUN_RECORD).is_file()
+    (out / "points").mkdir()
+    (out / "points" / "inner").mkdir()
+    with pytest.raises(InputError, match="inner"):
+        OutputFolder(out, force=True)
+    assert (out / "points" / "inner").is_dir()
