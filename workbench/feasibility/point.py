@@ -109,16 +109,49 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> 
     return compute_point_bisection(settings, T_des, J_des)
 
 
+def _step_index(t: float, dt: float) -> int:
+    return int(math.ceil(t / dt - 1e-9))
+
+
+@dataclass(frozen=True)
+class _SteadyBase:
+    """The reference transient (to the start of the steady window) and the (145) continuation over
+    the steady window, shared by both methods: ``ref`` ends where every steady probe starts;
+    ``pinv`` is the run at U = inf, ``u_pinv`` its max|u| and ``lp`` the exact max u_lp along it."""
+
+    ref: Trajectory
+    pinv: Trajectory
+    ok: bool
+    u_pinv: float | None
+    lp: float | None
+
+
+def _steady_base(window, state, k0: int, k_ss: int, n_steps: int, allowed: float, rtol: float) -> _SteadyBase | None:
+    """Run the reference transient [k0, k_ss) at the allowed bound, then (145) to ``n_steps``;
+    None if the reference diverges."""
+    ref = window(state, k0, k_ss, allowed, False)
+    if ref.status is RunStatus.DIVERGED:
+        return None
+    pinv = window(ref.state_end, k_ss, n_steps, math.inf, False)
+    ok = pinv.status is not RunStatus.DIVERGED
+    u_pinv = float(pinv.log.u_inf.max()) if ok and len(pinv.log.t) else None
+    return _SteadyBase(ref, pinv, ok, u_pinv, lp_max(pinv, rtol) if ok else None)
+
+
+def _diverged(done) -> PointResult:
+    return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
+                n_runs=0, status=DIVERGED)
+
+
 def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
     """One point by bisection (today's map definition, kept for ``--method bisection``)."""
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
-    scenario = loop.scenario
     engine = loop.engine
     N = engine.N
-    sim = scenario.simulation
+    sim = loop.scenario.simulation
     n_steps = sim.n_steps
-    k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
+    k_ss = min(n_steps, _step_index(sim.steady_state_start, sim.dt))
     rtol, tol, upper = settings.residual_tolerance, settings.tolerance, settings.u_upper
     s0 = engine.initial_state(loop.initial_state())
 
@@ -130,19 +163,14 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
         return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method="bisection",
                            **kw)
 
-    ref = window(s0, 0, k_ss, settings.allowed_transient_bound, False)
-    if ref.status is RunStatus.DIVERGED:
-        return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
-                    n_runs=0, status=DIVERGED)
-    s_ss = ref.state_end
+    base = _steady_base(window, s0, 0, k_ss, n_steps, settings.allowed_transient_bound, rtol)
+    if base is None:
+        return _diverged(done)
+    ref, pinv, u_pinv, floor, s_ss = base.ref, base.pinv, base.u_pinv, base.lp, base.ref.state_end
 
     # ---- steady window
-    pinv = window(s_ss, k_ss, n_steps, math.inf, False)
-    pinv_ok = pinv.status is not RunStatus.DIVERGED
-    u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
-    floor = lp_max(pinv, rtol) if pinv_ok else None
     final: dict[str, Trajectory] = {}
-    pinv_feasible = pinv_ok and probe_feasible(pinv, rtol)
+    pinv_feasible = base.ok and probe_feasible(pinv, rtol)
     if pinv_feasible:
         final["run"] = pinv
 
@@ -232,8 +260,8 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     engine = loop.engine
     N = engine.N
     n_steps = sim.n_steps
-    k_ss = min(n_steps, int(math.ceil(sim.steady_state_start / sim.dt - 1e-9)))
-    k_settle = min(k_ss, int(math.ceil(settings.t_settle / sim.dt - 1e-9)))
+    k_ss = min(n_steps, _step_index(sim.steady_state_start, sim.dt))
+    k_settle = min(k_ss, _step_index(settings.t_settle, sim.dt))
     rtol, tol, upper, res = settings.residual_tolerance, settings.tolerance, settings.u_upper, settings.resolution
     n_axes = loop.scenario.dimension
     lo_shape, hi_shape = settings.shape.arrays(N, n_axes)
@@ -280,18 +308,16 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     s0 = engine.initial_state(loop.initial_state())
     allowed = settings.allowed_transient_bound
     settle = window(s0, 0, k_settle, allowed, False, record=False) if k_settle > 0 else None
+    if settle is not None and settle.status is RunStatus.DIVERGED:
+        return _diverged(done)
     s_settle = s0 if settle is None else settle.state_end
-    ref = window(s_settle, k_settle, k_ss, allowed, False)
-    if ref.status is RunStatus.DIVERGED or (settle is not None and settle.status is RunStatus.DIVERGED):
-        return done(u_sat_min=None, u_sat_min_transient=None, u_lp_steady_max=None, u_pinv_steady_max=None,
-                    n_runs=0, status=DIVERGED)
-    s_ss = ref.state_end
+    base = _steady_base(window, s_settle, k_settle, k_ss, n_steps, allowed, rtol)
+    if base is None:
+        return _diverged(done)
+    ref, pinv, pinv_ok, u_pinv, s_ss = base.ref, base.pinv, base.ok, base.u_pinv, base.ref.state_end
 
     # ---- steady window
-    pinv = window(s_ss, k_ss, n_steps, math.inf, False)
-    pinv_ok = pinv.status is not RunStatus.DIVERGED
-    u_pinv = float(pinv.log.u_inf.max()) if pinv_ok and len(pinv.log.t) else None
-    floor = (lp_max(pinv, rtol) or 0.0) / c if pinv_ok else 0.0
+    floor = (base.lp or 0.0) / c
     # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
     top = u_pinv if (pinv_ok and probe_feasible(pinv, rtol) and settings.shape.symmetric) else None
     steady = scan(prober(s_ss, k_ss, n_steps, pinv if pinv_ok else None), floor, top, upper, res, tol)
