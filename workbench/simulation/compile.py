@@ -98,29 +98,41 @@ def jit(fn: ca.Function, folder: Path | None = None) -> ca.Function:
 
 
 def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
-    cc = compiler()
-    if cc is None:
-        raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
     name = fn.name()
     with tempfile.TemporaryDirectory(prefix="workbench-jit-") as tmp:
         src = Path(tmp) / f"{name}.c"
         cg = ca.CodeGenerator(src.name, {"with_header": False})
         cg.add(fn)
         cg.generate(tmp + os.sep)
-        code = src.read_text()
-        key = hashlib.sha256((code + " ".join(FLAGS) + cc + _cpu_tag()).encode()).hexdigest()[:24]
-        lib = folder / f"{name}-{key}.so"
-        if not lib.exists():
-            folder.mkdir(parents=True, exist_ok=True)
-            partial = folder / f".{lib.name}.{os.getpid()}.tmp"
-            cmd = [cc, *FLAGS, str(src), "-o", str(partial), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                partial.unlink(missing_ok=True)
-                first = (proc.stderr.strip().splitlines() or ["unknown error"])[0]
-                raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
-            os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
+        lib = build_library(src.read_text(), name, folder=folder)
     return ca.external(name, str(lib))
+
+
+def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
+    """The shared library of C source ``code``, compiled once with :data:`FLAGS` (+ ``extra_flags``)
+    and cached under ``folder`` (default :func:`cache_dir`), keyed by a hash of the code, the flags,
+    the compiler and the CPU.  Raises :class:`CompilerUnavailable` without a working compiler."""
+    cc = compiler()
+    if cc is None:
+        raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
+    folder = folder or cache_dir()
+    flags = (*FLAGS, *extra_flags)
+    key = hashlib.sha256((code + " ".join(flags) + cc + _cpu_tag()).encode()).hexdigest()[:24]
+    lib = folder / f"{name}-{key}.so"
+    if lib.exists():
+        return lib
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
+        src = Path(tmp) / f"{name}.c"
+        src.write_text(code)
+        partial = folder / f".{lib.name}.{os.getpid()}.tmp"
+        proc = subprocess.run([cc, *flags, str(src), "-o", str(partial), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            partial.unlink(missing_ok=True)
+            first = (proc.stderr.strip().splitlines() or ["unknown error"])[0]
+            raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
+        os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
+    return lib
 
 
 class FastCall:

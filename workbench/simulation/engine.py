@@ -474,6 +474,7 @@ class Engine:
         feasible = ca.norm_2(ca.mtimes(Bs, us) - nus) <= tol * ca.fmax(1, ca.norm_2(nus))
         post_out = [self.integrate(zr, us, ts, ps), self._log(Bs, nus, us, los, his, feasible, its, kept)]
         post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its, kept], ca.cse(post_out))
+        self._dual_parts = (pre, post)
         M = ca.MX
         state = M.sym("state", nz + self.n_warm)
         t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * N + 1)
@@ -483,6 +484,38 @@ class Engine:
         outs = [ca.vertcat(z_next, warm_next), u, log] + ([ca.vec(B1), nu1] if record_virtual else [])
         names = ["state_next", "u", "log"] + (["B", "nu"] if record_virtual else [])
         return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
+
+    def _branch_function(self) -> ca.Function:
+        """``(B, ν, u_(145), lo, hi, warm, inside) -> (u, iterations, warm⁺)``: the dual's branches
+        of the step as a Function of their own (the lane kernels call it per lane)."""
+        k, N, M = self.k_virtual, self.N, ca.MX
+        B, nu, up, lo, hi = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N), M.sym("lo", N), M.sym("hi", N)
+        warm, inside = M.sym("warm", self.n_warm), M.sym("inside")
+        u, _, iters, warm_next = self._dual_branch(B, nu, up, lo, hi, warm, inside)
+        return ca.Function("wb_dual_branch", [B, nu, up, lo, hi, warm, inside], [u, iters, warm_next])
+
+    def _lane_kernel(self):
+        """The lane-vectorised batch chunk (:mod:`workbench.simulation.lanes`), or None where it
+        does not apply: interpreted runs, matrix (MX) systems, auxiliaries, the reference path."""
+        if "lanes" in self._chunks:
+            return self._chunks["lanes"]
+        kernel = None
+        if self.options.compile is Compile.JIT and self._sym is ca.SX and self.system.auxiliary is None \
+                and self.allocator is None and not self._unrolled:
+            from workbench.simulation import lanes
+
+            layout = lanes.LaneLayout(ns=self.state_size, nz=self.nz, N=self.N, k=self.k_virtual, n_p=self.p.size,
+                                      n_b=4 * self.N + 1, n_log=_NLOG, E=self.options.output_every)
+            try:
+                if self.strategy is AllocationStrategy.DUAL:
+                    pre, post = self._dual_parts
+                    kernel = lanes.dual_step_kernel(pre, self._branch_function(), post, layout)
+                else:
+                    kernel = lanes.sx_step_kernel(self.step, layout)
+            except (lanes.Unsupported, lanes.CompilerUnavailable):
+                kernel = None
+        self._chunks["lanes"] = kernel
+        return kernel
 
     def _dual_branch(self, B, nu, u_p, lo, hi, warm, inside):
         """(146) in the step, paying only for what the instant needs (short-circuit ``if_else``):
@@ -785,7 +818,11 @@ class Engine:
                     steps = rows * E
                     ts = (dt * (k + np.arange(steps))).reshape(rows, 1, E)
                     ts_all = np.repeat(ts, b, axis=1).reshape(1, -1)
-                    out = self._batch_chunk(rows, b, record_virtual)(S, ts_all, self.p, bvecs[:, active])
+                    lane = None if record_virtual else self._lane_kernel()
+                    if lane is not None:
+                        out = lane(S, ts.reshape(-1), self.p, bvecs[:, active], rows)
+                    else:
+                        out = self._batch_chunk(rows, b, record_virtual)(S, ts_all, self.p, bvecs[:, active])
                     acc = out[0]  # (ns, rows·b): member j after row r in column r·b + j
                     ends = acc.reshape(-1, rows, b)
                     logs = out[2].reshape(_NLOG, rows, b, E)

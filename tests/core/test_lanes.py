@@ -1,0 +1,136 @@
+"""The lane-vectorised batch kernels (workbench/simulation/lanes.py) against the scalar step.
+
+Each lane must do the same IEEE operations as the scalar step, so the reference is exact equality
+(``np.array_equal``): the ops one by one on special values (±0, ±inf, NaN, subnormals), and whole
+batched windows against ``run_window`` of each member through the scalar compiled row.
+"""
+
+import ctypes
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from workbench.config.scenario import load_scenario
+from workbench.config.settings import Compile
+from workbench.simulation import ClosedLoop, lanes
+from workbench.simulation.compile import build_library, compiler
+from workbench.simulation.engine import BoundSchedule
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
+
+SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, -2.5, 3.0, 1e-310, -1e-310, 1e300, np.inf, -np.inf, np.nan, 7.25, -0.75]
+
+
+def _vectorised(fn: ca.Function, tmp_path, monkeypatch):
+    """A C wrapper around lanes.vector_c(fn): x (n_in × lanes, lanes a multiple of W) -> out."""
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    W = lanes.lane_width()
+    n_in, n_out = fn.nnz_in(0), fn.nnz_out(0)
+    code = (f"#define WB_W {W}\n" + lanes._PRELUDE + lanes.vector_c(fn, "wb_f") + f"""
+int wb_eval(int n, const double* x, double* y) {{
+  for (int g = 0; g < n; g += WB_W) {{
+    wb_v a[{n_in}], r[{n_out}];
+    for (int i = 0; i < {n_in}; ++i) for (int l = 0; l < WB_W; ++l) a[i][l] = x[i * n + g + l];
+    const wb_v* arg[1] = {{a}};
+    wb_v* res[1] = {{r}};
+    wb_f(arg, res);
+    for (int i = 0; i < {n_out}; ++i) for (int l = 0; l < WB_W; ++l) y[i * n + g + l] = r[i][l];
+  }}
+  return 0;
+}}""")
+    lib = ctypes.CDLL(str(build_library(code, "lanes_test", lanes.LANE_FLAGS)))
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.wb_eval.argtypes = [ctypes.c_int, dp, dp]
+
+    def run(x):
+        x = np.ascontiguousarray(x, float)
+        y = np.empty((n_out, x.shape[1]))
+        lib.wb_eval(x.shape[1], x.ctypes.data_as(dp), y.ctypes.data_as(dp))
+        return y
+    return run, W
+
+
+def test_every_operation_is_the_scalar_one_bit_for_bit(tmp_path, monkeypatch):
+    """Each supported operation on all pairs of special values equals CasADi's own (scalar)
+    evaluation bit for bit -- including glibc's fmin/fmax on ±0 and NaN, and if_else on NaN."""
+    x = ca.SX.sym("x", 2)
+    a, b = x[0], x[1]
+    exprs = [a + b, a - b, a * b, a / b, -a, a**2, 2 * a, 1 / a, ca.sqrt(a), ca.fabs(a), ca.fmax(a, b),
+             ca.fmin(a, b), a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, b),
+             ca.if_else(a < b, a, b), ca.if_else(a, b, 3.5), ca.sign(a), ca.sin(a), ca.cos(a), ca.exp(a), ca.log(a),
+             ca.tanh(a), ca.floor(a), ca.ceil(a), ca.atan2(a, b), ca.fmod(a, b), a**b, a**3.5, ca.constpow(a, 3),
+             a + 0.1, ca.copysign(a, b)]
+    fn = ca.Function("ops", [x], [ca.vertcat(*exprs)])
+    run, W = _vectorised(fn, tmp_path, monkeypatch)
+    pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
+    n = pairs.shape[1] // W * W
+    pairs = pairs[:, :n]
+    got = run(pairs)
+    want = np.column_stack([np.asarray(fn(pairs[:, j])).ravel() for j in range(n)])
+    assert got.shape == want.shape
+    nan = np.isnan(want)
+    assert np.array_equal(np.isnan(got), nan)
+    bits = lambda a: np.where(nan, 0.0, a).view(np.int64)  # noqa: E731 - the sign of a NaN is not kept
+    bad = np.argwhere(bits(got) != bits(want))
+    assert bad.size == 0, [(str(exprs[i]), pairs[:, j], got[i, j], want[i, j]) for i, j in bad[:5]]
+
+
+def test_an_operation_outside_the_list_is_refused():
+    x = ca.SX.sym("x")
+    with pytest.raises(lanes.Unsupported):
+        lanes.vector_c(ca.Function("f", [x], [ca.erfinv(x)]), "f")
+    with pytest.raises(lanes.Unsupported):  # sparse outputs: the caller densifies
+        lanes.vector_c(ca.Function("g", [x], [ca.SX(2, 1)]), "g")
+
+
+def _schedules(N):
+    s = [BoundSchedule.symmetric(U, N) for U in (200.0, 25.0, 19.0, 18.2, 14.0, 10.0, 30.0, 22.0)]
+    s.append(BoundSchedule(-np.linspace(15, 30, N), np.full(N, 22.0)))  # per input, asymmetric
+    s.append(BoundSchedule.symmetric(18.0, N, U_transient=40.0, t_switch=0.2))  # the two-stage bound
+    s.append(BoundSchedule.symmetric(5.0, N))  # best effort at every step
+    return s  # 11 members: not a multiple of the lane width (padding lanes)
+
+
+def _same(a, b):
+    assert a.status is b.status and a.k_end == b.k_end and a.first_violation == b.first_violation
+    for name in ("t", "z", "u", "state_end"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    for f in ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept"):
+        assert np.array_equal(getattr(a.log, f), getattr(b.log, f), equal_nan=True), f
+
+
+@pytest.fixture(scope="module")
+def engines(tmp_path_factory):
+    """JIT engines of thesis-3.4 (dual and pinv), compiled once into a temporary cache."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("WORKBENCH_CACHE", str(tmp_path_factory.mktemp("jit")))
+        out = {}
+        for method in ("saturated", "pinv"):
+            sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": method})
+            loop = ClosedLoop(sc, compile=Compile.JIT)
+            assert loop.engine._lane_kernel() is not None
+            loop.engine.prepare()
+            out[method] = (loop.engine, loop.engine.initial_state(loop.initial_state()))
+        yield out
+
+
+@pytest.mark.parametrize("method", ["saturated", "pinv"])
+@pytest.mark.parametrize("stop", [True, False])
+def test_batched_lanes_equal_each_member_run_alone(method, stop, engines):
+    """run_batch through the lane kernel equals run_window (the scalar compiled row) of every
+    member exactly: kept (145) steps, active boxes, the best effort, stops at different steps,
+    per-input and two-stage bounds, and a remainder of fewer than output_every steps."""
+    e, s0 = engines[method]
+    sched = _schedules(e.N)
+    k1 = 503
+    batch = e.run_batch(s0, 0, k1, sched, stop_on_infeasible=stop, chunk_steps=100)
+    stops = set()
+    for b, tr in zip(sched, batch):
+        _same(tr, e.run_window(s0, 0, k1, b, stop_on_infeasible=stop))
+        stops.add(tr.k_end)
+    if method == "saturated":
+        logs = np.concatenate([tr.log.kept for tr in batch])
+        assert 0 < logs.mean() < 1  # both kinds of steps were exercised
+        assert not stop or len(stops) >= 2
+        assert stop or any(tr.log.best_effort_steps for tr in batch)

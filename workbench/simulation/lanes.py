@@ -1,0 +1,346 @@
+"""Lane-vectorised batch kernels: many independent closed loops of one step, W per instruction.
+
+:meth:`Engine.run_batch <workbench.simulation.engine.Engine.run_batch>` runs members that differ
+only in their numbers (the feasibility scan's bounds U).  With JIT, this module compiles the
+batch's chunk as one C kernel in which every scalar operation of the step acts on a vector of W
+members (GCC/Clang vector extensions: W = 8 doubles with AVX-512, 4 with AVX2, 2 otherwise).
+
+Each lane does *the same IEEE operations* as the scalar step -- +, −, ×, ÷ and √ are correctly
+rounded in vector form as in scalar form, no FMA contraction, libm functions (sin, exp, pow, ...)
+are called per lane, and fmin/fmax follow glibc's C99 semantics -- so a member's trajectory is
+the scalar step's, bit for bit (tested in ``tests/engine``).
+
+What is vectorised is generated from the SX Functions' own algorithm (``instruction_id``,
+``instruction_input``, ...), not from text:
+
+* a step that is one SX Function (``pinv`` (145), no allocation): the whole step;
+* the ``dual`` strategy (146): the SX Function before the allocation (reset, controller
+  (139)-(142), (145) and the box test) and the one after it (RK4 and the step's log) are
+  vectorised; the dual solver's short-circuit branches run per lane, in CasADi's own generated C,
+  only for the lanes whose (145) is not kept -- the others keep (145), as the step's ``keep``
+  branch does.
+
+Without a C compiler (or for a step with an operation not listed here) :func:`lane_kernel`
+returns None and the batch runs as a ``map`` of the compiled row.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from workbench.simulation.compile import CompilerUnavailable, build_library, compiler
+
+#: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
+LANE_FLAGS = ("-fno-math-errno",)
+
+_BINARY = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+_COMPARE = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!="}
+#: libm functions called lane by lane (the scalar step calls the same ones)
+_LIBM1 = {ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan", ca.OP_ASIN: "asin", ca.OP_ACOS: "acos",
+          ca.OP_ATAN: "atan", ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh",
+          ca.OP_TANH: "tanh", ca.OP_ASINH: "asinh", ca.OP_ACOSH: "acosh", ca.OP_ATANH: "atanh",
+          ca.OP_ERF: "erf", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil", ca.OP_LOG1P: "log1p",
+          ca.OP_EXPM1: "expm1"}
+_LIBM2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_FMOD: "fmod", ca.OP_ATAN2: "atan2",
+          ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot"}
+
+_PRELUDE = r"""
+#include <math.h>
+#include <string.h>
+typedef double wb_v __attribute__((vector_size(8 * WB_W)));
+typedef long long wb_m __attribute__((vector_size(8 * WB_W)));
+static inline wb_v wb_splat(double x) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = x; return r; }
+static inline wb_v wb_b(wb_m m) { return __builtin_convertvector(-m, wb_v); }  /* -1/0 -> 1.0/0.0 */
+static inline wb_v wb_sel(wb_m m, wb_v a, wb_v b) { return (wb_v)((m & (wb_m)a) | (~m & (wb_m)b)); }
+static inline wb_v wb_sqrt(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_sqrt(a[i]); return r; }
+static inline wb_v wb_fabs(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_fabs(a[i]); return r; }
+/* glibc's fmax/fmin: x when x >= y (x <= y) or y is NaN, else y */
+static inline wb_v wb_fmax(wb_v a, wb_v b) { return wb_sel((a >= b) | (b != b), a, b); }
+static inline wb_v wb_fmin(wb_v a, wb_v b) { return wb_sel((a <= b) | (b != b), a, b); }
+static inline double wb_sign1(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
+#define WB_LANE1(f, a) ({ wb_v r_; for (int i_ = 0; i_ < WB_W; ++i_) r_[i_] = f((a)[i_]); r_; })
+#define WB_LANE2(f, a, b) ({ wb_v r_; for (int i_ = 0; i_ < WB_W; ++i_) r_[i_] = f((a)[i_], (b)[i_]); r_; })
+"""
+
+
+class Unsupported(ValueError):
+    """The Function has an operation (or sparsity) the lane code generator does not cover."""
+
+
+def _const(x: float) -> str:
+    if np.isnan(x):
+        return "NAN"
+    if np.isinf(x):
+        return "INFINITY" if x > 0 else "(-INFINITY)"
+    return float(x).hex()
+
+
+def vector_c(fn: ca.Function, name: str) -> str:
+    """C source of ``static void name(const wb_v** arg, wb_v** res)``: the SX Function ``fn`` on W
+    lanes at once (inputs and outputs dense, one ``wb_v`` per nonzero)."""
+    if not fn.is_a("SXFunction"):
+        raise Unsupported(f"{fn.name()} is not an SX Function")
+    for i in range(fn.n_in()):
+        if fn.nnz_in(i) != fn.numel_in(i):
+            raise Unsupported(f"input {fn.name_in(i)} of {fn.name()} is sparse")
+    for i in range(fn.n_out()):
+        if fn.nnz_out(i) != fn.numel_out(i):
+            raise Unsupported(f"output {fn.name_out(i)} of {fn.name()} is sparse")
+    lines = [f"static void {name}(const wb_v** arg, wb_v** res) {{"]
+    n_w = fn.sz_w()
+    if n_w:
+        lines.append("  wb_v " + ", ".join(f"w{i}" for i in range(n_w)) + ";")
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        ins, outs = fn.instruction_input(k), fn.instruction_output(k)
+        a = [f"w{i}" for i in ins]
+        o = f"w{outs[0]}" if outs else None
+        if op == ca.OP_INPUT:
+            rhs = f"arg[{ins[0]}][{ins[1]}]"
+        elif op == ca.OP_OUTPUT:
+            lines.append(f"  res[{outs[0]}][{outs[1]}] = {a[0]};")
+            continue
+        elif op == ca.OP_CONST:
+            rhs = f"wb_splat({_const(fn.instruction_constant(k))})"
+        elif op in _BINARY:
+            rhs = f"{a[0]} {_BINARY[op]} {a[1]}"
+        elif op in _COMPARE:
+            rhs = f"wb_b({a[0]} {_COMPARE[op]} {a[1]})"
+        elif op == ca.OP_NEG:
+            rhs = f"-{a[0]}"
+        elif op == ca.OP_SQ:
+            rhs = f"{a[0]} * {a[0]}"
+        elif op == ca.OP_TWICE:
+            rhs = f"2.0 * {a[0]}"
+        elif op == ca.OP_INV:
+            rhs = f"1.0 / {a[0]}"
+        elif op == ca.OP_ASSIGN:
+            rhs = a[0]
+        elif op == ca.OP_SQRT:
+            rhs = f"wb_sqrt({a[0]})"
+        elif op == ca.OP_FABS:
+            rhs = f"wb_fabs({a[0]})"
+        elif op == ca.OP_FMAX:
+            rhs = f"wb_fmax({a[0]}, {a[1]})"
+        elif op == ca.OP_FMIN:
+            rhs = f"wb_fmin({a[0]}, {a[1]})"
+        elif op == ca.OP_NOT:
+            rhs = f"wb_b({a[0]} == 0)"
+        elif op == ca.OP_AND:
+            rhs = f"wb_b(({a[0]} != 0) & ({a[1]} != 0))"
+        elif op == ca.OP_OR:
+            rhs = f"wb_b(({a[0]} != 0) | ({a[1]} != 0))"
+        elif op == ca.OP_IF_ELSE_ZERO:
+            rhs = f"wb_sel({a[0]} != 0, {a[1]}, wb_splat(0.0))"
+        elif op == ca.OP_SIGN:
+            rhs = f"WB_LANE1(wb_sign1, {a[0]})"
+        elif op in _LIBM1:
+            rhs = f"WB_LANE1({_LIBM1[op]}, {a[0]})"
+        elif op in _LIBM2:
+            rhs = f"WB_LANE2({_LIBM2[op]}, {a[0]}, {a[1]})"
+        else:
+            raise Unsupported(f"operation {op} of {fn.name()}")
+        lines.append(f"  {o} = {rhs};")
+    lines.append("}")
+    return "\n".join(lines)
+
+
+def lane_width() -> int:
+    """Doubles per vector register of this machine (what -march=native gives)."""
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    flags = line
+                    break
+    except OSError:
+        pass
+    words = set(flags.split())
+    return 8 if "avx512f" in words else 4 if "avx2" in words else 2
+
+
+@dataclass(frozen=True)
+class LaneLayout:
+    """Sizes of a step's batch kernel (what the driver's loops need)."""
+
+    ns: int  # engine state (plant state, then the dual's warm start)
+    nz: int
+    N: int
+    k: int
+    n_p: int
+    n_b: int  # bounds vector (4N + 1)
+    n_log: int
+    E: int  # steps per row
+
+
+_DRIVER_SX = r"""
+/* the whole step is one vectorised Function: (state, t, p, bounds) -> (state+, u, log) */
+int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
+             double* S_rows, double* u_rows, double* logs) {
+  for (int g = 0; g < b; g += WB_W) {
+    wb_v st[NS], st1[NS], tv, pv[NP > 0 ? NP : 1], bv[NB], uv[NN], lv[NLOG];
+    for (int i = 0; i < NS; ++i) for (int l = 0; l < WB_W; ++l) st[i][l] = S0[(g + l < b ? g + l : b - 1) * NS + i];
+    for (int i = 0; i < NB; ++i) for (int l = 0; l < WB_W; ++l) bv[i][l] = bnd[(g + l < b ? g + l : b - 1) * NB + i];
+    for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
+    const wb_v* arg[4] = {st, &tv, pv, bv};
+    wb_v* res[3] = {st1, uv, lv};
+    for (int r = 0; r < R; ++r) {
+      for (int e = 0; e < E; ++e) {
+        tv = wb_splat(ts[r * E + e]);
+        wb_step(arg, res);
+        memcpy(st, st1, sizeof st);
+        for (int l = 0; l < WB_W && g + l < b; ++l) {
+          double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
+          for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
+          if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
+        }
+      }
+      for (int l = 0; l < WB_W && g + l < b; ++l)
+        for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
+    }
+  }
+  return 0;
+}
+"""
+
+_DRIVER_DUAL = r"""
+/* pre (vectorised) -> the dual's branches per lane whose (145) is not kept -> post (vectorised) */
+static casadi_real wb_w[BR_W > 0 ? BR_W : 1];
+static casadi_int wb_iw[BR_IW > 0 ? BR_IW : 1];
+static const casadi_real* wb_arg[BR_ARG > 0 ? BR_ARG : 1];
+static casadi_real* wb_res[BR_RES > 0 ? BR_RES : 1];
+int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
+             double* S_rows, double* u_rows, double* logs) {
+  double sB[NK * NN], snu[NK], sup[NN], slo[NN], shi[NN], swarm[NWARM], su[NN], sit, swn[NWARM], sin_;
+  for (int g = 0; g < b; g += WB_W) {
+    wb_v st[NS], tv, pv[NP > 0 ? NP : 1], bv[NB];
+    wb_v zr[NZ], Bv[NK * NN], nuv[NK], upv[NN], lov[NN], hiv[NN], ins;
+    wb_v uv[NN], itv, zn[NZ], lv[NLOG];
+    for (int i = 0; i < NS; ++i) for (int l = 0; l < WB_W; ++l) st[i][l] = S0[(g + l < b ? g + l : b - 1) * NS + i];
+    for (int i = 0; i < NB; ++i) for (int l = 0; l < WB_W; ++l) bv[i][l] = bnd[(g + l < b ? g + l : b - 1) * NB + i];
+    for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
+    const wb_v* pre_arg[4] = {st, &tv, pv, bv};
+    wb_v* pre_res[7] = {zr, Bv, nuv, upv, lov, hiv, &ins};
+    const wb_v* post_arg[10] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins};
+    wb_v* post_res[2] = {zn, lv};
+    for (int r = 0; r < R; ++r) {
+      for (int e = 0; e < E; ++e) {
+        tv = wb_splat(ts[r * E + e]);
+        wb_pre(pre_arg, pre_res);
+        memcpy(uv, upv, sizeof uv);
+        itv = wb_splat(0.0);
+        for (int l = 0; l < WB_W; ++l) {
+          if (ins[l] != 0) continue;  /* (145) kept: u, the warm start and the count are unchanged */
+          for (int i = 0; i < NK * NN; ++i) sB[i] = Bv[i][l];
+          for (int i = 0; i < NK; ++i) snu[i] = nuv[i][l];
+          for (int i = 0; i < NN; ++i) { sup[i] = upv[i][l]; slo[i] = lov[i][l]; shi[i] = hiv[i][l]; }
+          for (int i = 0; i < NWARM; ++i) swarm[i] = st[NZ + i][l];
+          sin_ = ins[l];
+          wb_arg[0] = sB; wb_arg[1] = snu; wb_arg[2] = sup; wb_arg[3] = slo; wb_arg[4] = shi; wb_arg[5] = swarm;
+          wb_arg[6] = &sin_;
+          wb_res[0] = su; wb_res[1] = &sit; wb_res[2] = swn;
+          BRANCH(wb_arg, wb_res, wb_iw, wb_w, 0);
+          for (int i = 0; i < NN; ++i) uv[i][l] = su[i];
+          itv[l] = sit;
+          for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = swn[i];
+        }
+        wb_post(post_arg, post_res);
+        for (int i = 0; i < NZ; ++i) st[i] = zn[i];
+        for (int l = 0; l < WB_W && g + l < b; ++l) {
+          double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
+          for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
+          if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
+        }
+      }
+      for (int l = 0; l < WB_W && g + l < b; ++l)
+        for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
+    }
+  }
+  return 0;
+}
+"""
+
+
+def _dense(fn: ca.Function) -> ca.Function:
+    """``fn`` with dense outputs (structural zeros as 0.0, as a dense input would receive them)."""
+    ins = fn.sx_in()
+    outs = fn.call(ins)
+    return ca.Function(fn.name() + "_dense", ins, [ca.densify(o) for o in outs])
+
+
+class LaneKernel:
+    """A compiled batch chunk: ``(S[ns×b], ts[R·E], p, bounds[(4N+1)×b]) -> (S after each row
+    [ns×R·b], u at each row start [N×R·b], logs [n_log×R·b·E])`` -- the layout of the engine's
+    mapped chunk (member j after row r in column r·b + j)."""
+
+    def __init__(self, library: str, layout: LaneLayout):
+        self.layout = layout
+        self._lib = ctypes.CDLL(library)
+        self._fn = self._lib.wb_chunk
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._fn.argtypes = [ctypes.c_int, ctypes.c_int, dp, dp, dp, dp, dp, dp, dp]
+        self._fn.restype = ctypes.c_int
+
+    def __call__(self, S, ts, p, bounds, R: int):
+        L = self.layout
+        S = np.ascontiguousarray(np.asarray(S, float).T)  # (b, ns)
+        b = S.shape[0]
+        ts = np.ascontiguousarray(ts, float).reshape(-1)
+        p = np.ascontiguousarray(p, float).reshape(-1)
+        bnd = np.ascontiguousarray(np.asarray(bounds, float).T)  # (b, 4N+1)
+        S_rows = np.empty((R, b, L.ns))
+        u_rows = np.empty((R, b, L.N))
+        logs = np.empty((R, b, L.E, L.n_log))
+        ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+        self._fn(b, R, ptr(S), ptr(ts), ptr(p if p.size else np.zeros(1)), ptr(bnd), ptr(S_rows), ptr(u_rows),
+                 ptr(logs))
+        return [S_rows.reshape(R * b, L.ns).T, u_rows.reshape(R * b, L.N).T,
+                logs.transpose(3, 0, 1, 2).reshape(L.n_log, R * b * L.E)]
+
+
+def _defines(layout: LaneLayout, width: int, extra: dict | None = None) -> str:
+    d = {"WB_W": width, "NS": layout.ns, "NZ": layout.nz, "NN": layout.N, "NK": layout.k, "NP": layout.n_p,
+         "NB": layout.n_b, "NLOG": layout.n_log, "E": layout.E, "NWARM": layout.ns - layout.nz, **(extra or {})}
+    return "".join(f"#define {k} {v}\n" for k, v in d.items())
+
+
+def sx_step_kernel(step: ca.Function, layout: LaneLayout) -> LaneKernel:
+    """The batch kernel of a step that is one SX Function."""
+    width = lane_width()
+    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_SX
+    return LaneKernel(str(build_library(code, "lanes_step", LANE_FLAGS)), layout)
+
+
+def dual_step_kernel(pre: ca.Function, branch: ca.Function, post: ca.Function, layout: LaneLayout) -> LaneKernel:
+    """The batch kernel of the dual strategy: ``pre`` and ``post`` vectorised, ``branch``
+    (``(B, ν, u, lo, hi, warm, inside) -> (u, iterations, warm)``) in CasADi's generated C."""
+    width = lane_width()
+    cg = ca.CodeGenerator("wb_branch.c", {"with_header": False})
+    cg.add(branch)
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="workbench-lanes-") as tmp:
+        cg.generate(tmp + os.sep)
+        with open(os.path.join(tmp, "wb_branch.c")) as fh:
+            branch_code = fh.read()
+    extra = {"BRANCH": branch.name(), "BR_W": branch.sz_w(), "BR_IW": branch.sz_iw(), "BR_ARG": branch.sz_arg(),
+             "BR_RES": branch.sz_res()}
+    code = (branch_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
+            + vector_c(post, "wb_post") + _DRIVER_DUAL)
+    return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
+
+
+@lru_cache(maxsize=1)
+def available() -> bool:
+    return compiler() is not None
+
+
+__all__ = ["LaneKernel", "LaneLayout", "Unsupported", "dual_step_kernel", "lane_width", "sx_step_kernel",
+           "vector_c", "CompilerUnavailable"]
