@@ -755,18 +755,27 @@ def _step_allocators(k: int, N: int, w_inv_key: bytes, tol: float, short: int, f
     lo, hi, warm = M.sym("lo", N), M.sym("hi", N), M.sym("warm", warm_size(k))
     sig = [B, nu, u_in, lo, hi, warm]
     fns = []
-    for name, opts in [("dual_short", DualOptions(max_iterations=short, feasibility_tolerance=tol, best_effort=False)),
-                       ("dual_full", DualOptions(max_iterations=full, feasibility_tolerance=tol))]:
-        r = dual_allocation(B, nu, lo, hi, w_inv, warm, opts, Loop.LOOPED)
-        fns.append(ca.Function(name, sig, [r.u, r.warm, r.iterations, r.converged]))
+    for name, opts, loop in [
+            ("dual_short", DualOptions(max_iterations=short, feasibility_tolerance=tol, best_effort=False), Loop.UNROLLED),
+            ("dual_full", DualOptions(max_iterations=full, feasibility_tolerance=tol), Loop.LOOPED)]:
+        S = ca.SX if loop is Loop.UNROLLED else ca.MX
+        args = [S.sym(x.name(), x.sparsity()) for x in sig] if S is ca.SX else sig
+        r = dual_allocation(args[0], args[1], args[3], args[4], w_inv, args[5], opts, loop)
+        outs = [r.u, r.warm, r.iterations, r.converged]
+        fns.append(ca.Function(name, args, ca.cse(outs) if S is ca.SX else outs))
     keep = ca.Function("keep", sig, [u_in, warm, 0, 1])
     return fns[0], fns[1], keep
 
 
 def step_allocators(k: int, N: int, w_inv, tol: float, short: int, full: int):
-    """The dual solver for the closed-loop step (LOOPED, W⁻¹ baked in): ``(short, full, keep)``
-    Functions of one signature ``(B, ν, u, lo, hi, warm) -> (u, warm, iterations, converged)``:
-    stage A alone with ``short`` iterations; the full solver (best effort included) with ``full``;
-    u and warm unchanged."""
+    """The dual solver for the closed-loop step (W⁻¹ baked in): ``(short, full, keep)`` Functions of
+    one signature ``(B, ν, u, lo, hi, warm) -> (u, warm, iterations, converged)``:
+
+    * ``short``: stage A alone with ``short`` iterations, UNROLLED into one SX Function (branch-free:
+      the batch kernels of :mod:`workbench.simulation.lanes` run it on W lanes at once, with the
+      same operations as the scalar step);
+    * ``full``: the full solver (best effort included) with ``full`` iterations, LOOPED (MX; run
+      only when stage A did not meet (146));
+    * ``keep``: u and warm unchanged."""
     w = np.ascontiguousarray(np.asarray(w_inv, float).reshape(-1))
     return _step_allocators(int(k), int(N), w.tobytes(), float(tol), int(short), int(full))

@@ -485,15 +485,6 @@ class Engine:
         names = ["state_next", "u", "log"] + (["B", "nu"] if record_virtual else [])
         return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
 
-    def _branch_function(self) -> ca.Function:
-        """``(B, ν, u_(145), lo, hi, warm, inside) -> (u, iterations, warm⁺)``: the dual's branches
-        of the step as a Function of their own (the lane kernels call it per lane)."""
-        k, N, M = self.k_virtual, self.N, ca.MX
-        B, nu, up, lo, hi = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N), M.sym("lo", N), M.sym("hi", N)
-        warm, inside = M.sym("warm", self.n_warm), M.sym("inside")
-        u, _, iters, warm_next = self._dual_branch(B, nu, up, lo, hi, warm, inside)
-        return ca.Function("wb_dual_branch", [B, nu, up, lo, hi, warm, inside], [u, iters, warm_next])
-
     def _lane_kernel(self):
         """The lane-vectorised batch chunk (:mod:`workbench.simulation.lanes`), or None where it
         does not apply: interpreted runs, matrix (MX) systems, auxiliaries, the reference path."""
@@ -508,8 +499,13 @@ class Engine:
                                       n_b=4 * self.N + 1, n_log=_NLOG, E=self.options.output_every)
             try:
                 if self.strategy is AllocationStrategy.DUAL:
+                    from workbench.allocation.dual import step_allocators
+
                     pre, post = self._dual_parts
-                    kernel = lanes.dual_step_kernel(pre, self._branch_function(), post, layout)
+                    short, full, _ = step_allocators(self.k_virtual, self.N, self.w_inv,
+                                                     self.options.feasibility_tolerance,
+                                                     self.options.dual_short_iterations, self.options.dual_iterations)
+                    kernel = lanes.dual_step_kernel(pre, short, full, post, layout)
                 else:
                     kernel = lanes.sx_step_kernel(self.step, layout)
             except (lanes.Unsupported, lanes.CompilerUnavailable):
@@ -722,11 +718,11 @@ class Engine:
                         message = f"ν not met at t = {dt * violation:.6g}"
                         cut = int(unmet[0])
                 if cut is not None:  # the state after a cut is not kept: the window ends there
-                    parts.add(z_rows, u_rows, log, extra, upto=cut, every=E)
+                    parts.add(z_rows, u_rows, step_t, logs, extra, upto=cut, every=E)
                     k += cut
                     state = np.full(self.state_size, np.nan)
                     break
-                parts.add(z_rows, u_rows, log, extra)
+                parts.add(z_rows, u_rows, step_t, logs, extra)
                 state = new_state
                 k += n
                 if progress is not None:
@@ -853,26 +849,28 @@ class Engine:
                                               for i in range(len(xcols[0]))] if record_virtual else []
                 step_t = dt * (k + np.arange(steps))
                 keep = np.ones(b, bool)
+                L = np.stack([member_logs(j) for j in range(b)]) if rows < 1 else \
+                    logs.transpose(2, 0, 1, 3).reshape(b, _NLOG, steps)  # (b, _NLOG, steps)
+                cuts, unmet = _batch_checks(L, new_S, rtol if stop_on_infeasible else None)
                 for j, m in enumerate(active):
-                    log = StepLog.from_matrix(step_t, member_logs(j))
                     z_rows, u_rows = member_rows(j)
                     ex = member_extra(j)
-                    cut = _first_nonfinite(log, new_S[:, j])
-                    if cut is not None:
+                    cut = cuts[j]
+                    if cut >= 0:
                         status[m], message[m] = RunStatus.DIVERGED, f"non-finite state at t = {dt * (k + cut):.6g}"
-                    if stop_on_infeasible:
-                        unmet = np.flatnonzero(~log.met(rtol))
-                        if unmet.size and (cut is None or unmet[0] < cut):
-                            cut = int(unmet[0])
-                            status[m], violation[m] = RunStatus.INFEASIBLE, k + cut
-                            message[m] = f"ν not met at t = {dt * violation[m]:.6g}"
+                    else:
+                        cut = None
+                    if unmet[j] >= 0 and (cut is None or unmet[j] < cut):
+                        cut = int(unmet[j])
+                        status[m], violation[m] = RunStatus.INFEASIBLE, k + cut
+                        message[m] = f"ν not met at t = {dt * violation[m]:.6g}"
                     if cut is not None:
-                        parts[m].add(z_rows, u_rows, log, ex, upto=cut, every=E)
-                        k_end[m] = k + cut
+                        parts[m].add(z_rows, u_rows, step_t, L[j], ex, upto=int(cut), every=E)
+                        k_end[m] = k + int(cut)
                         end_state[m] = np.full(self.state_size, np.nan)
                         keep[j] = False
                     else:
-                        parts[m].add(z_rows, u_rows, log, ex)
+                        parts[m].add(z_rows, u_rows, step_t, L[j], ex)
                 S = new_S[:, keep].copy()
                 active = active[keep]
                 k += steps
@@ -974,11 +972,11 @@ class Engine:
                 raise
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         n = len(cols)
-        log = StepLog.from_matrix(dt * (k0 + np.arange(n)), np.column_stack(cols) if cols else np.zeros((_NLOG, 0)))
+        logm = np.column_stack(cols) if cols else np.zeros((_NLOG, 0))
         extra = [np.stack([b.ravel(order="F") for b in Bs], axis=1), np.stack(nus, axis=1)] if record and Bs else []
         zr = np.asarray(zs).reshape(-1, self.nz)
         ur = np.asarray(us).reshape(-1, self.N)
-        parts.add(zr, ur, log, extra)
+        parts.add(zr, ur, dt * (k0 + np.arange(n)), logm, extra)
         if status in (RunStatus.INFEASIBLE, RunStatus.DIVERGED):
             end_state = np.full(self.state_size, np.nan)
         else:
@@ -1021,6 +1019,19 @@ def _replace(traj: Trajectory, **kw) -> Trajectory:
     return replace(traj, **kw)
 
 
+def _batch_checks(L: np.ndarray, ends: np.ndarray, rtol: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_first_nonfinite` and the first step that did not meet ν (``StepLog.met``) of every
+    member of a batch chunk at once: logs ``L`` (b, _NLOG, steps), end states (ns, b); -1 for none."""
+    res, u_inf, nu = L[:, 0], L[:, 1], L[:, 5]
+    finite = np.isfinite(res) & np.isfinite(u_inf) & np.isfinite(nu)
+    steps = L.shape[2]
+    cuts = np.where(finite.all(axis=1), np.where(np.isfinite(ends).all(axis=0), -1, steps), np.argmin(finite, axis=1))
+    if rtol is None:
+        return cuts, np.full(L.shape[0], -1)
+    unmet = ~(np.isfinite(res) & (res <= rtol * nu))
+    return cuts, np.where(unmet.any(axis=1), np.argmax(unmet, axis=1), -1)
+
+
 def _first_nonfinite(log: StepLog, end_state) -> int | None:
     """The first step whose input state was non-finite (its log is then non-finite)."""
     finite = np.isfinite(log.residual) & np.isfinite(log.u_inf) & np.isfinite(log.nu_norm)
@@ -1032,31 +1043,30 @@ def _first_nonfinite(log: StepLog, end_state) -> int | None:
 
 
 class _Parts:
-    """Accumulates rows, logs and recorded B, ν chunk by chunk."""
+    """Accumulates rows, logs (raw ``_NLOG × steps`` matrices, one StepLog at the end) and recorded
+    B, ν chunk by chunk."""
 
     def __init__(self):
-        self.z, self.u, self.logs, self.extra = [], [], [], []
+        self.z, self.u, self.t, self.logs, self.extra = [], [], [], [], []
 
-    def add(self, z_rows, u_rows, log: StepLog, extra, upto: int | None = None, every: int = 1):
+    def add(self, z_rows, u_rows, t, logs, extra, upto: int | None = None, every: int = 1):
         if upto is not None:
             n_rows = -(-upto // every) if upto > 0 else 0
             z_rows, u_rows = z_rows[:n_rows], u_rows[:n_rows]
-            log = StepLog(*(getattr(log, f)[:upto] for f in ("t", "residual", "u_inf", "active", "feasible",
-                                                            "iterations", "nu_norm", "kept")))
+            t, logs = t[:upto], logs[:, :upto]
             extra = [e[:, :upto] for e in extra]
         self.z.append(np.asarray(z_rows).reshape(len(z_rows), -1) if len(z_rows) else None)
         self.u.append(np.asarray(u_rows).reshape(len(u_rows), -1) if len(u_rows) else None)
-        self.logs.append(log)
+        self.t.append(t)
+        self.logs.append(logs)
         self.extra.append(extra)
 
     def trajectory(self, engine: Engine, k0, k_end, state_end, status, message, violation) -> Trajectory:
         nz, N = engine.nz, engine.N
         z = np.concatenate([a for a in self.z if a is not None] or [np.zeros((0, nz))])
         u = np.concatenate([a for a in self.u if a is not None] or [np.zeros((0, N))])
-        logs = [lg for lg in self.logs if len(lg.t)]
-        if logs:
-            log = StepLog(*(np.concatenate([getattr(lg, f) for lg in logs]) for f in
-                            ("t", "residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")))
+        if self.logs:
+            log = StepLog.from_matrix(np.concatenate(self.t), np.concatenate(self.logs, axis=1))
         else:
             log = StepLog.from_matrix(np.zeros(0), np.zeros((_NLOG, 0)))
         t = engine.dt * (k0 + engine.options.output_every * np.arange(len(z)))

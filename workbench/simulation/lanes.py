@@ -15,10 +15,11 @@ What is vectorised is generated from the SX Functions' own algorithm (``instruct
 
 * a step that is one SX Function (``pinv`` (145), no allocation): the whole step;
 * the ``dual`` strategy (146): the SX Function before the allocation (reset, controller
-  (139)-(142), (145) and the box test) and the one after it (RK4 and the step's log) are
-  vectorised; the dual solver's short-circuit branches run per lane, in CasADi's own generated C,
-  only for the lanes whose (145) is not kept -- the others keep (145), as the step's ``keep``
-  branch does.
+  (139)-(142), (145) and the box test), stage A of the dual solver (UNROLLED: an SX Function) and
+  the SX Function after the allocation (RK4 and the step's log) are vectorised.  Stage A runs
+  when a lane's (145) is not kept; the full solver (LOOPED, CasADi's own generated C) runs per
+  lane, only where stage A did not meet (146) -- the branches the step's ``Function.conditional``
+  takes, lane by lane.
 
 Without a C compiler (or for a step with an operation not listed here) :func:`lane_kernel`
 returns None and the batch runs as a ``map`` of the compiled row.
@@ -211,23 +212,28 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
 """
 
 _DRIVER_DUAL = r"""
-/* pre (vectorised) -> the dual's branches per lane whose (145) is not kept -> post (vectorised) */
-static casadi_real wb_w[BR_W > 0 ? BR_W : 1];
-static casadi_int wb_iw[BR_IW > 0 ? BR_IW : 1];
-static const casadi_real* wb_arg[BR_ARG > 0 ? BR_ARG : 1];
-static casadi_real* wb_res[BR_RES > 0 ? BR_RES : 1];
+/* pre (vectorised) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
+   -> the full solver per lane where stage A did not meet (146) -> post (vectorised).  A lane
+   takes branch 0 of the step's Function.conditional exactly where the step does: index 0. */
+static casadi_real wb_w[FULL_W > 0 ? FULL_W : 1];
+static casadi_int wb_iw[FULL_IW > 0 ? FULL_IW : 1];
+static const casadi_real* wb_arg[FULL_ARG > 0 ? FULL_ARG : 1];
+static casadi_real* wb_res[FULL_RES > 0 ? FULL_RES : 1];
 int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
              double* S_rows, double* u_rows, double* logs) {
-  double sB[NK * NN], snu[NK], sup[NN], slo[NN], shi[NN], swarm[NWARM], su[NN], sit, swn[NWARM], sin_;
+  double sB[NK * NN], snu[NK], su1[NN], slo[NN], shi[NN], sw1[NWARM], su[NN], sit, swn[NWARM], sok;
   for (int g = 0; g < b; g += WB_W) {
     wb_v st[NS], tv, pv[NP > 0 ? NP : 1], bv[NB];
     wb_v zr[NZ], Bv[NK * NN], nuv[NK], upv[NN], lov[NN], hiv[NN], ins;
+    wb_v uA[NN], wA[NWARM], itA, okA;
     wb_v uv[NN], itv, zn[NZ], lv[NLOG];
     for (int i = 0; i < NS; ++i) for (int l = 0; l < WB_W; ++l) st[i][l] = S0[(g + l < b ? g + l : b - 1) * NS + i];
     for (int i = 0; i < NB; ++i) for (int l = 0; l < WB_W; ++l) bv[i][l] = bnd[(g + l < b ? g + l : b - 1) * NB + i];
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
     const wb_v* pre_arg[4] = {st, &tv, pv, bv};
     wb_v* pre_res[7] = {zr, Bv, nuv, upv, lov, hiv, &ins};
+    const wb_v* a_arg[6] = {Bv, nuv, upv, lov, hiv, st + NZ};
+    wb_v* a_res[4] = {uA, wA, &itA, &okA};
     const wb_v* post_arg[10] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins};
     wb_v* post_res[2] = {zn, lv};
     for (int r = 0; r < R; ++r) {
@@ -236,20 +242,29 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
         wb_pre(pre_arg, pre_res);
         memcpy(uv, upv, sizeof uv);
         itv = wb_splat(0.0);
-        for (int l = 0; l < WB_W; ++l) {
-          if (ins[l] != 0) continue;  /* (145) kept: u, the warm start and the count are unchanged */
-          for (int i = 0; i < NK * NN; ++i) sB[i] = Bv[i][l];
-          for (int i = 0; i < NK; ++i) snu[i] = nuv[i][l];
-          for (int i = 0; i < NN; ++i) { sup[i] = upv[i][l]; slo[i] = lov[i][l]; shi[i] = hiv[i][l]; }
-          for (int i = 0; i < NWARM; ++i) swarm[i] = st[NZ + i][l];
-          sin_ = ins[l];
-          wb_arg[0] = sB; wb_arg[1] = snu; wb_arg[2] = sup; wb_arg[3] = slo; wb_arg[4] = shi; wb_arg[5] = swarm;
-          wb_arg[6] = &sin_;
-          wb_res[0] = su; wb_res[1] = &sit; wb_res[2] = swn;
-          BRANCH(wb_arg, wb_res, wb_iw, wb_w, 0);
-          for (int i = 0; i < NN; ++i) uv[i][l] = su[i];
-          itv[l] = sit;
-          for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = swn[i];
+        int any = 0;
+        for (int l = 0; l < WB_W; ++l) any |= (long long) ins[l] == 0;
+        if (any) {
+          wb_short(a_arg, a_res);
+          for (int l = 0; l < WB_W; ++l) {
+            if ((long long) ins[l] != 0) continue;  /* (145) kept: u, the warm start, 0 iterations */
+            if ((long long) okA[l] != 0) {  /* stage A met (146) */
+              for (int i = 0; i < NN; ++i) uv[i][l] = uA[i][l];
+              for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = wA[i][l];
+              itv[l] = itA[l];
+              continue;
+            }
+            for (int i = 0; i < NK * NN; ++i) sB[i] = Bv[i][l];
+            for (int i = 0; i < NK; ++i) snu[i] = nuv[i][l];
+            for (int i = 0; i < NN; ++i) { su1[i] = uA[i][l]; slo[i] = lov[i][l]; shi[i] = hiv[i][l]; }
+            for (int i = 0; i < NWARM; ++i) sw1[i] = wA[i][l];
+            wb_arg[0] = sB; wb_arg[1] = snu; wb_arg[2] = su1; wb_arg[3] = slo; wb_arg[4] = shi; wb_arg[5] = sw1;
+            wb_res[0] = su; wb_res[1] = swn; wb_res[2] = &sit; wb_res[3] = &sok;
+            FULL(wb_arg, wb_res, wb_iw, wb_w, 0);
+            for (int i = 0; i < NN; ++i) uv[i][l] = su[i];
+            for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = swn[i];
+            itv[l] = itA[l] + sit;
+          }
         }
         wb_post(post_arg, post_res);
         for (int i = 0; i < NZ; ++i) st[i] = zn[i];
@@ -318,22 +333,24 @@ def sx_step_kernel(step: ca.Function, layout: LaneLayout) -> LaneKernel:
     return LaneKernel(str(build_library(code, "lanes_step", LANE_FLAGS)), layout)
 
 
-def dual_step_kernel(pre: ca.Function, branch: ca.Function, post: ca.Function, layout: LaneLayout) -> LaneKernel:
-    """The batch kernel of the dual strategy: ``pre`` and ``post`` vectorised, ``branch``
-    (``(B, ν, u, lo, hi, warm, inside) -> (u, iterations, warm)``) in CasADi's generated C."""
-    width = lane_width()
-    cg = ca.CodeGenerator("wb_branch.c", {"with_header": False})
-    cg.add(branch)
+def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, post: ca.Function,
+                     layout: LaneLayout) -> LaneKernel:
+    """The batch kernel of the dual strategy: ``pre``, stage A (``short``, an SX Function) and
+    ``post`` vectorised; the full solver ``full`` (``(B, ν, u, lo, hi, warm) -> (u, warm,
+    iterations, converged)``) per lane, in CasADi's generated C."""
     import tempfile
 
+    width = lane_width()
+    cg = ca.CodeGenerator("wb_full.c", {"with_header": False})
+    cg.add(full)
     with tempfile.TemporaryDirectory(prefix="workbench-lanes-") as tmp:
         cg.generate(tmp + os.sep)
-        with open(os.path.join(tmp, "wb_branch.c")) as fh:
-            branch_code = fh.read()
-    extra = {"BRANCH": branch.name(), "BR_W": branch.sz_w(), "BR_IW": branch.sz_iw(), "BR_ARG": branch.sz_arg(),
-             "BR_RES": branch.sz_res()}
-    code = (branch_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
-            + vector_c(post, "wb_post") + _DRIVER_DUAL)
+        with open(os.path.join(tmp, "wb_full.c")) as fh:
+            full_code = fh.read()
+    extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
+             "FULL_RES": full.sz_res()}
+    code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
+            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_DUAL)
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
 
 
