@@ -22,10 +22,9 @@ pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, -2.5, 3.0, 1e-310, -1e-310, 1e300, np.inf, -np.inf, np.nan, 7.25, -0.75]
 
 
-def _vectorised(fn: ca.Function, tmp_path, monkeypatch):
+def _vectorised(fn: ca.Function, tmp_path, monkeypatch, W: int):
     """A C wrapper around lanes.vector_c(fn): x (n_in × lanes, lanes a multiple of W) -> out."""
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
-    W = lanes.lane_width()
     n_in, n_out = fn.nnz_in(0), fn.nnz_out(0)
     code = (f"#define WB_W {W}\n" + lanes._PRELUDE + lanes.vector_c(fn, "wb_f") + f"""
 int wb_eval(int n, const double* x, double* y) {{
@@ -39,7 +38,7 @@ int wb_eval(int n, const double* x, double* y) {{
   }}
   return 0;
 }}""")
-    lib = ctypes.CDLL(str(build_library(code, "lanes_test", lanes.LANE_FLAGS)))
+    lib = ctypes.CDLL(str(build_library(code, f"lanes_test{W}", lanes.LANE_FLAGS)))
     dp = ctypes.POINTER(ctypes.c_double)
     lib.wb_eval.argtypes = [ctypes.c_int, dp, dp]
 
@@ -51,9 +50,11 @@ int wb_eval(int n, const double* x, double* y) {{
     return run, W
 
 
-def test_every_operation_is_the_scalar_one_bit_for_bit(tmp_path, monkeypatch):
+@pytest.mark.parametrize("width", sorted({2, 4, lanes.lane_width()}))
+def test_every_operation_is_the_scalar_one_bit_for_bit(width, tmp_path, monkeypatch):
     """Each supported operation on all pairs of special values equals CasADi's own (scalar)
-    evaluation bit for bit -- including glibc's fmin/fmax on ±0 and NaN, and if_else on NaN."""
+    evaluation bit for bit -- including glibc's fmin/fmax on ±0 and NaN, and if_else on NaN --
+    at this machine's lane width and at the narrower ones other machines get."""
     x = ca.SX.sym("x", 2)
     a, b = x[0], x[1]
     exprs = [a + b, a - b, a * b, a / b, -a, a**2, 2 * a, 1 / a, ca.sqrt(a), ca.fabs(a), ca.fmax(a, b),
@@ -62,7 +63,7 @@ def test_every_operation_is_the_scalar_one_bit_for_bit(tmp_path, monkeypatch):
              ca.tanh(a), ca.floor(a), ca.ceil(a), ca.atan2(a, b), ca.fmod(a, b), a**b, a**3.5, ca.constpow(a, 3),
              a + 0.1, ca.copysign(a, b)]
     fn = ca.Function("ops", [x], [ca.vertcat(*exprs)])
-    run, W = _vectorised(fn, tmp_path, monkeypatch)
+    run, W = _vectorised(fn, tmp_path, monkeypatch, width)
     pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
     n = pairs.shape[1] // W * W
     pairs = pairs[:, :n]
