@@ -499,12 +499,13 @@ class Engine:
                                       n_b=4 * self.N + 1, n_log=_NLOG, E=self.options.output_every)
             try:
                 if self.strategy is AllocationStrategy.DUAL:
-                    from workbench.allocation.dual import step_allocators
+                    from workbench.allocation.dual import step_allocators, step_stage_a_unrolled
 
                     pre, post = self._dual_parts
-                    short, full, _ = step_allocators(self.k_virtual, self.N, self.w_inv,
-                                                     self.options.feasibility_tolerance,
-                                                     self.options.dual_short_iterations, self.options.dual_iterations)
+                    tol, o = self.options.feasibility_tolerance, self.options
+                    _, full, _ = step_allocators(self.k_virtual, self.N, self.w_inv, tol, o.dual_short_iterations,
+                                                 o.dual_iterations)
+                    short = step_stage_a_unrolled(self.k_virtual, self.N, self.w_inv, tol, o.dual_short_iterations)
                     kernel = lanes.dual_step_kernel(pre, short, full, post, layout)
                 else:
                     kernel = lanes.sx_step_kernel(self.step, layout)
