@@ -135,3 +135,32 @@ def test_batched_lanes_equal_each_member_run_alone(method, stop, engines):
         assert 0 < logs.mean() < 1  # both kinds of steps were exercised
         assert not stop or len(stops) >= 2
         assert stop or any(tr.log.best_effort_steps for tr in batch)
+
+
+def test_the_steps_looped_stage_a_is_the_unrolled_one_bit_for_bit():
+    """dual.step_allocators' stage A (LOOPED: converged iterations and full-step bisections skipped)
+    equals step_stage_a_unrolled (branch-free: what the lane kernels vectorise) in every bit, cold
+    and warm, on box-active, infeasible and rank-deficient instances."""
+    from tests.allocation.test_dual import instance
+    from workbench.allocation.dual import step_allocators, step_stage_a_unrolled, warm_size
+
+    k, N = 4, 12
+    w_inv = np.linspace(0.5, 2.0, N)
+    looped, _, _ = step_allocators(k, N, w_inv, 1e-8, 3, 20)
+    unrolled = step_stage_a_unrolled(k, N, w_inv, 1e-8, 3)
+    rng = np.random.default_rng(7)
+    cases = 0
+    for seed in range(40):
+        B, nu, U, u_lp = instance(seed)
+        if seed % 5 == 0:
+            U = 0.8 * u_lp  # infeasible: stage A does not converge
+        if seed % 7 == 0:
+            B = B.copy()
+            B[3] = B[2]  # rank-deficient
+        warm = np.zeros(warm_size(k)) if seed % 2 else rng.normal(size=warm_size(k))
+        args = (B, nu, np.zeros(N), -np.full(N, U), np.full(N, U), warm)
+        a, b = looped(*args), unrolled(*args)
+        for x, y in zip(a, b):
+            assert np.array_equal(np.asarray(x), np.asarray(y)), seed
+        cases += 1
+    assert cases == 40
