@@ -215,12 +215,13 @@ _DRIVER_DUAL = r"""
 /* pre (vectorised) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
    -> the full solver per lane where stage A did not meet (146) -> post (vectorised).  A lane
    takes branch 0 of the step's Function.conditional exactly where the step does: index 0. */
-static casadi_real wb_w[FULL_W > 0 ? FULL_W : 1];
-static casadi_int wb_iw[FULL_IW > 0 ? FULL_IW : 1];
-static const casadi_real* wb_arg[FULL_ARG > 0 ? FULL_ARG : 1];
-static casadi_real* wb_res[FULL_RES > 0 ? FULL_RES : 1];
 int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
              double* S_rows, double* u_rows, double* logs) {
+  /* the full solver's work space on this call's stack: concurrent calls (threads) share nothing */
+  casadi_real wb_w[FULL_W > 0 ? FULL_W : 1];
+  casadi_int wb_iw[FULL_IW > 0 ? FULL_IW : 1];
+  const casadi_real* wb_arg[FULL_ARG > 0 ? FULL_ARG : 1];
+  casadi_real* wb_res[FULL_RES > 0 ? FULL_RES : 1];
   double sB[NK * NN], snu[NK], su1[NN], slo[NN], shi[NN], sw1[NWARM], su[NN], sit, swn[NWARM], sok;
   for (int g = 0; g < b; g += WB_W) {
     wb_v st[NS], tv, pv[NP > 0 ? NP : 1], bv[NB];
