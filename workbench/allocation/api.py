@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import SX_BODY_MAX, DualOptions, Loop, dual_allocation, dual_function, warm_size
+from workbench.allocation.dual import SX_BODY_MAX, DualOptions, FullStepTest, Loop, dual_allocation, dual_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -85,7 +85,7 @@ class AllocationOutcome:
 
 
 #: iteration settings of the numeric entry point: more than inside a closed-loop step
-NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15)
+NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED)
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover

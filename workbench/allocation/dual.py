@@ -88,6 +88,21 @@ def warm_size(k: int) -> int:
     return WARM_BLOCKS * int(k)
 
 
+class FullStepTest(str, Enum):
+    """How the curvature test of the full step, |ψ'(1)| ≤ 0.1 ψ'(0), evaluates ψ'(1) = −dᵀF(λ + d)
+    (the same test either way; the two roundings can decide a borderline step differently).
+
+    - ``DIRECTIONAL``: dᵀtarget − gᵀu(1) − εdᵀ(λ + d) from g = Bᵀd and s = Bᵀλ (a pass over N
+      for g, one for u(1)); the accepted step is then evaluated at λ + d.  The closed-loop step's
+      (:func:`step_allocators`: its steps stay bit for bit what they were).
+    - ``EVALUATED``: from the full step's own evaluation F(λ + d), which is kept when the test
+      passes: an accepted step costs the direction and one evaluation.  The numeric entry point's.
+    """
+
+    DIRECTIONAL = "directional"
+    EVALUATED = "evaluated"
+
+
 @dataclass(frozen=True)
 class DualOptions:
     """Settings of :func:`dual_allocation` (iteration counts are the most made; UNROLLED makes them all).
@@ -117,6 +132,8 @@ class DualOptions:
     best_effort : bool
         Build stages B and C (the best effort of an infeasible (146)).  False: stage A alone,
         whose u is returned (clipped, not converged) when (146) is infeasible.
+    full_step_test : FullStepTest
+        How the full step's curvature test is evaluated (:class:`FullStepTest`).
     """
 
     max_iterations: int = 20
@@ -130,8 +147,14 @@ class DualOptions:
     min_step: float = 2.0**-30
     max_step: float = 4.0
     best_effort: bool = True
+    full_step_test: FullStepTest = FullStepTest.DIRECTIONAL
 
     def __post_init__(self):
+        try:
+            object.__setattr__(self, "full_step_test", FullStepTest(self.full_step_test))
+        except ValueError:
+            choices = ", ".join(m.value for m in FullStepTest)
+            raise InputError("options.full_step_test", f"must be one of {choices}, got {self.full_step_test!r}") from None
         for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -320,20 +343,35 @@ def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None,
                  short_circuit: bool = False):
     """One semismooth Newton step on F(λ) = B u(λ) − target + ε⊙λ from (λ, s = Bᵀλ, F(λ)):
     returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`):
-    :func:`_direction`, :func:`_line_search`, :func:`_finish`.
+    :func:`_direction`; the full step's curvature test (:func:`_full_step`); then the full step
+    (:func:`_kept`) or the line search along d (:func:`_searched`).
 
     ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
     ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
     δ ≫ ε would shrink every step to δ/ε of what is needed).
+
+    ``short_circuit``: the line search is not evaluated when the full step passes (numpy: an
+    ``if``); otherwise both are evaluated and the result selected (branch-free, UNROLLED).  LOOPED
+    composes the same pieces as Functions (:meth:`_Looped._split_step`).
     """
-    d, g = _direction(data, target, s, F, options, eps, centre)
-    eps_v = 0.0 if eps is None else eps
-    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
-    return _finish(data, target, lam, d, t, options, eps, centre)
+    o = data.ops
+    d = _direction(data, target, s, F, options, eps, centre)
+    accept, aux = _full_step(data, target, lam, s, d, F, options, eps, centre)
+    if short_circuit and o is _NumpyOps:
+        if accept:
+            return _kept(data, target, lam, d, aux, options, eps, centre)
+        return _searched(data, target, lam, s, d, aux, options, eps, centre)
+    if options.full_step_test is FullStepTest.DIRECTIONAL:  # one evaluation, at the selected step
+        eps_v = 0.0 if eps is None else eps
+        t = o.if_else(accept, 1.0, _line_search(aux, d, s, lam, target, eps_v, centre, data, options))
+        return _finish(data, target, lam, d, t, options, eps, centre)
+    kept = _kept(data, target, lam, d, aux, options, eps, centre)
+    searched = _searched(data, target, lam, s, d, aux, options, eps, centre)
+    return tuple(o.if_else(accept, x, y) for x, y in zip(kept, searched))
 
 
 def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre=None):
-    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F, and g = Bᵀd."""
+    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F."""
     o = data.ops
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + o.norm_2(target)
@@ -344,8 +382,43 @@ def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre
     free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
     J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
-    d = o.spd_solve(J, -F, data.k)
-    return d, o.mtimes(data.Bt, d)
+    return o.spd_solve(J, -F, data.k)
+
+
+def _full_step(data: _Data, target, lam, s, d, F, options: DualOptions, eps=None, centre=None):
+    """The strong Wolfe curvature test of the full step, |ψ'(1)| ≤ 0.1 ψ'(0) with
+    ψ'(t) = −dᵀF(λ + t d) (:func:`_line_search`), and what the continuations need (``aux``).
+
+    :class:`FullStepTest` says how ψ'(1) is computed: ``DIRECTIONAL`` from g = Bᵀd and s (aux = g,
+    which the line search reuses); ``EVALUATED`` from the full step's own evaluation F(λ + d)
+    (aux = (λ + d, s, F, converged) there, which :func:`_kept` returns as they are: an accepted
+    step then costs one pass over N less than :func:`_finish` after the directional test).
+    """
+    o = data.ops
+    if options.full_step_test is FullStepTest.EVALUATED:
+        s1, _, F1, done1 = _evaluate(data, target, lam + d, options, eps, centre)
+        return o.fabs(o.dot(d, F1)) <= 0.1 * (-o.dot(d, F)), (lam + d, s1, F1, done1)
+    g = o.mtimes(data.Bt, d)
+    eps_v = 0.0 if eps is None else eps
+    td, a, b = _line_terms(d, lam, target, eps_v, o)
+    values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F)), g
+
+
+def _kept(data: _Data, target, lam, d, aux, options: DualOptions, eps=None, centre=None):
+    """The full step λ + d and (s, F, converged) there."""
+    if options.full_step_test is FullStepTest.EVALUATED:
+        return tuple(aux)
+    return _finish(data, target, lam, d, 1.0, options, eps, centre)
+
+
+def _searched(data: _Data, target, lam, s, d, aux, options: DualOptions, eps=None, centre=None):
+    """When the full step fails its test: the step t of :func:`_line_search` along d, then
+    :func:`_finish`."""
+    g = aux if options.full_step_test is FullStepTest.DIRECTIONAL else data.ops.mtimes(data.Bt, d)
+    eps_v = 0.0 if eps is None else eps
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, options)
+    return _finish(data, target, lam, d, t, options, eps, centre)
 
 
 def _finish(data: _Data, target, lam, d, t, options: DualOptions, eps=None, centre=None):
@@ -462,37 +535,35 @@ class _Looped:
         data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
         name = "dual_prox_iteration" if proximal else "dual_iteration"
-        if S is ca.MX:
-            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
-                                               short_circuit=True)
-            step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
-        else:
-            step = self._split_step(name, ins, data, target, lam, s, F, count, eps, centre)
+        step = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
         keep = ca.Function(name + "_done", ins, [acc])
         self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
         return self._switches[proximal]
 
-    def _split_step(self, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
-        """The SX iteration as an MX Function of three SX pieces, so that the line-search bisection
-        is skipped when the full step passes: direction (:func:`_direction`, the full-step test),
-        ``if_else`` (1 or :func:`_bisection`), finish (:func:`_finish`)."""
-        k, o = self.k, _CasadiOps
-        d, g = _direction(data, target, s, F, self.options, eps, centre)
-        eps_v = 0.0 if eps is None else eps
-        td, a, b = _line_terms(d, lam, target, eps_v, o)
-        rest = [data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
-        accept = _full_step_passes([g, s, td, a, b] + rest, d, F, o)
-        pre = ca.Function(name + "_direction", ins, [d, g, td, a, b, accept])
-        d_in, t_in = ca.SX.sym("d", k), ca.SX.sym("t")
-        lam1, s1, F1, done1 = _finish(data, target, lam, d_in, t_in, self.options, eps, centre)
-        post = ca.Function(name + "_finish", ins + [d_in, t_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+    def _split_step(self, S, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
+        """:func:`_newton_step` as an MX Function of pieces built from ``S`` (SX: cheap scalar
+        instructions; MX: vector operations), so that the line search is skipped when the full
+        step passes: the direction and the test (:func:`_direction`, :func:`_full_step`), then
+        ``Function.if_else``: :func:`_kept` or :func:`_searched`, from the same inputs."""
+        k, N, opts = self.k, self.N, self.options
+        d = _direction(data, target, s, F, opts, eps, centre)
+        accept, aux = _full_step(data, target, lam, s, d, F, opts, eps, centre)
+        aux = ca.vertcat(*aux) if isinstance(aux, tuple) else aux
+        pre = ca.Function(name + "_direction", ins, [d, aux, accept])
+        d_in, aux_in = S.sym("d", k), S.sym("aux", aux.sparsity())
+        if opts.full_step_test is FullStepTest.EVALUATED:
+            aux_t = (aux_in[:k], aux_in[k : k + N], aux_in[k + N : 2 * k + N], aux_in[2 * k + N])
+        else:
+            aux_t = aux_in
+        branches = []
+        for label, (lam1, s1, F1, done1) in [
+                ("_full_step", _kept(data, target, lam, d_in, aux_t, opts, eps, centre)),
+                ("_line_search", _searched(data, target, lam, s, d_in, aux_t, opts, eps, centre))]:
+            branches.append(ca.Function(name + label, ins + [d_in, aux_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)]))
+        choose = ca.Function.if_else(name + "_step", *branches)
         mx = [ca.MX.sym(f"in{j}", i.sparsity()) for j, i in enumerate(ins)]
-        dM, gM, tdM, aM, bM, acceptM = pre(*mx)
-        loM, hiM = mx[4], mx[5]
-        wM = mx[6] if self.w_inv is None else data.w_inv
-        valuesM = [gM, mx[0][k : k + self.N], tdM, aM, bM, loM, hiM, wM] + ([] if centre is None else [mx[-2]])
-        switch = _line_search_switch(ca.SX, [ca.Sparsity.dense(v.size1(), v.size2()) for v in valuesM], self.options)
-        return ca.Function(name, mx, [post(*mx, dM, switch(acceptM, *valuesM))])
+        dM, auxM, acceptM = pre(*mx)
+        return ca.Function(name, mx, [choose(acceptM, *mx, dM, auxM)])
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
@@ -547,31 +618,21 @@ def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
     return stack(x)
 
 
-def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
-                 short_circuit: bool = False):
-    """Step t along d maximising ψ(t) = q(λ + t d).
+def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, options: DualOptions):
+    """Step t along d maximising ψ(t) = q(λ + t d), once the full step has failed its test.
 
     ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
     (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
-    strong Wolfe curvature test); otherwise the root of ψ' is bracketed by bisection on a
-    logarithmic scale between ``min_step`` and ``max_step`` and interpolated linearly (ψ' is
-    piecewise linear).  Landing near the maximiser (rather than backtracking from a step that
-    can be many orders too long when few components are free) is what makes the iteration
-    robust for the ill-conditioned proximal passes.
-
-    ``short_circuit``: the bisection is skipped when the full step passes (same result, less
-    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.  Otherwise
-    both are evaluated and t selected (branch-free).
+    strong Wolfe curvature test, :func:`_full_step_passes`); otherwise the root of ψ' is bracketed
+    by bisection on a logarithmic scale between ``min_step`` and ``max_step`` and interpolated
+    linearly (ψ' is piecewise linear).  Landing near the maximiser (rather than backtracking from a
+    step that can be many orders too long when few components are free) is what makes the
+    iteration robust for the ill-conditioned proximal passes.
     """
     o = data.ops
     td, a, b = _line_terms(d, lam, target, eps_v, o)
     values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
-    accept = _full_step_passes(values, d, F, o)
-    if o is _NumpyOps and short_circuit:
-        return 1.0 if accept else _bisection(values, options, o)
-    if not (short_circuit and isinstance(g, ca.MX)):
-        return o.if_else(accept, 1.0, _bisection(values, options, o))
-    return _line_search_switch(ca.MX, [v.sparsity() for v in values], options)(accept, *values)
+    return _bisection(values, options, o)
 
 
 def _line_terms(d, lam, target, eps_v, o):
@@ -584,11 +645,6 @@ def _dpsi(t, values, o):
     g, s, td, a, b, lo, up, w_inv = values[:8]
     z = (s + t * g) * w_inv if len(values) == 8 else values[8] + (s + t * g) * w_inv
     return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
-
-
-def _full_step_passes(values, d, F, o):
-    """|ψ'(1)| ≤ 0.1 ψ'(0)."""
-    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F))
 
 
 def _bisection(values, options: DualOptions, o):
@@ -604,15 +660,6 @@ def _bisection(values, options: DualOptions, o):
         th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
     t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
     return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
-
-
-def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
-    """``(accept, *values) -> t``: 1 if accept, else the bisection, which is then not evaluated
-    (``Function.if_else``); its body built from ``sym`` (SX: cheap scalar instructions)."""
-    syms = [sym.sym(f"v{i}", sp) for i, sp in enumerate(sparsities)]
-    f_bis = ca.Function("bisection", syms, [_bisection(syms, options, _CasadiOps)])
-    f_one = ca.Function("full_step", syms, [sym(1.0)])
-    return ca.Function.if_else("line_search", f_one, f_bis)
 
 
 def _unit_rows(B, nu, o=_CasadiOps):
