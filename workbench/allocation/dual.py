@@ -232,9 +232,14 @@ class _CasadiOps:
         return ca.sum2(B * B)
 
     @staticmethod
-    def gram(B, Bt, weights):
-        """B diag(weights) Bᵀ."""
-        return ca.mtimes(B, Bt * ca.repmat(weights, 1, B.size1()))
+    def gram(data, free):
+        """B D W⁻¹ Bᵀ, D = diag(free)."""
+        return ca.mtimes(data.B, data.Bt * ca.repmat(free * data.w_inv, 1, data.B.size1()))
+
+    @staticmethod
+    def scaled(s, w_inv):
+        """s ⊙ w⁻¹ (a baked unit W⁻¹ is simplified away by CasADi itself)."""
+        return s * w_inv
 
     @staticmethod
     def shape(x):
@@ -261,16 +266,29 @@ class _NumpyOps:
         return (a if c else b) if np.ndim(c) == 0 else np.where(c, a, b)
 
     @staticmethod
-    def norm_2(x):
-        return math.sqrt(float(np.einsum("i,i->", x, x)))
+    def norm_2(x):  # only ever of k-vectors (F, λ, ν): BLAS at that size is one call, unthreaded
+        return math.sqrt(float(np.dot(x, x)))
 
     @staticmethod
     def dot(a, b):  # not BLAS ddot: threaded OpenBLAS level-1 calls stall on a busy machine
         return float(np.einsum("i,i->", a, b))
 
     @staticmethod
-    def gram(B, Bt, weights):
-        return (B * weights) @ Bt
+    def gram(data, free):
+        """B D W⁻¹ Bᵀ: the all-free Gram matrix ``data.gram0`` less the columns at a bound when they
+        are the fewer (the usual case once the box is active: a few k × k updates instead of a pass
+        over B), else formed directly."""
+        B, w_inv = data.B, data.w_inv
+        bound = np.flatnonzero(~free)
+        if data.gram0 is not None and 2 * bound.size <= free.size:
+            Bb = B[:, bound]
+            return data.gram0 - (Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T
+        return (B * (free if _unit(w_inv) else free * w_inv)) @ data.Bt
+
+    @staticmethod
+    def scaled(s, w_inv):
+        """s ⊙ w⁻¹, s itself when W = I (a pass over N saved)."""
+        return s if _unit(w_inv) else s * w_inv
 
     @staticmethod
     def clip(z, lower, upper):  # one pass
@@ -305,6 +323,11 @@ class _NumpyOps:
         return x.shape
 
 
+def _unit(w_inv) -> bool:
+    """W⁻¹ = I given as one number (numpy: allocate's uniform weights are broadcast)."""
+    return w_inv.size == 1 and w_inv[0] == 1.0
+
+
 def _ops(x):
     return _NumpyOps if isinstance(x, np.ndarray) else _CasadiOps
 
@@ -322,6 +345,13 @@ class _Data:
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
     ops: Any = _CasadiOps  # _CasadiOps or _NumpyOps
+    gram0: Any = None  # numpy: B W⁻¹ Bᵀ with every column free (see _NumpyOps.gram)
+
+
+def _numpy_gram0(B, w_inv):
+    """B W⁻¹ Bᵀ (numpy), formed once per call (``(B * w⁻¹) @ Bᵀ``: a product of two distinct arrays
+    is BLAS gemm; ``B @ B.T`` would take the slower syrk path here)."""
+    return (B * w_inv) @ B.T
 
 
 def _clip(z, lower, upper, o=_CasadiOps):
@@ -332,7 +362,7 @@ def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=N
     """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
     o = data.ops
     s = o.mtimes(data.Bt, lam)
-    z = s * data.w_inv if centre is None else centre + s * data.w_inv
+    z = o.scaled(s, data.w_inv) if centre is None else centre + o.scaled(s, data.w_inv)
     u = _clip(z, data.lower, data.upper, o)
     F = o.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
     tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
@@ -377,11 +407,11 @@ def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre
     scale = 1.0 + o.norm_2(target)
     curvature = data.gscale if eps is None else o.mmin(eps)
     eps_v = 0.0 if eps is None else eps
-    z = s * w_inv if centre is None else centre + s * w_inv
+    z = o.scaled(s, w_inv) if centre is None else centre + o.scaled(s, w_inv)
     nF = o.norm_2(F)
     free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-    J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
+    J = o.gram(data, free) + o.diag(eps_v + delta + o.zeros(data.k))
     return o.spd_solve(J, -F, data.k)
 
 
@@ -489,7 +519,7 @@ class _Numeric:
         while count < n and not done:
             lam, s, F, done = _newton_step(data, target, lam, s, F, options, eps, centre, short_circuit=True)
             count += 1
-        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        z = _NumpyOps.scaled(s, data.w_inv) if centre is None else centre + _NumpyOps.scaled(s, data.w_inv)
         return lam, _clip(z, data.lower, data.upper, _NumpyOps), count, bool(done)
 
     def unless(self, skip, block, *args):
@@ -532,7 +562,9 @@ class _Looped:
         if proximal:
             centre, eps = S.sym("centre", N), S.sym("eps", k)
             ins += [centre, eps]
-        data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+        # SX reads B alone (Bᵀ is the same numbers: a second input would only add loads); MX takes
+        # the transpose formed once outside the iterations
+        data = _Data(B, B.T if S is ca.SX else Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
         name = "dual_prox_iteration" if proximal else "dual_iteration"
         step = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
@@ -714,7 +746,8 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     Bs, nus, scale, norms2 = _unit_rows(B, nu, o)
     w_inv = o.vec(w_inv)
     lower, upper = o.vec(lower), o.vec(upper)
-    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o)
+    gram0 = _numpy_gram0(Bs, w_inv) if o is _NumpyOps else None
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o, gram0)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
@@ -730,7 +763,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 
     def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
         wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o)
+        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o, gram0)
         centre = o.zeros(N)
         y, it_b, conv_b = mu0, 0, 1
         for weight in options.residual_weights:
