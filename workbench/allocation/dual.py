@@ -72,6 +72,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.blas import dgemm as _dgemm
+from scipy.linalg.lapack import dposv as _dposv
 
 from workbench.errors import InputError
 
@@ -245,6 +247,10 @@ class _CasadiOps:
     def shape(x):
         return x.size1(), x.size2()
 
+    @staticmethod
+    def count(mask):
+        return ca.sum1(mask)
+
 
 class _NumpyOps:
     """The same operations on numpy arrays (vectors 1-D), named as CasADi's: the algorithm below is
@@ -258,8 +264,11 @@ class _NumpyOps:
         return a @ b
 
     @staticmethod
-    def spd_solve(J, b, k: int):  # the same Cholesky on Python floats (a LAPACK call costs more at k = 4)
-        return _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
+    def spd_solve(J, b, k: int):
+        """Cholesky solve by LAPACK dposv (1 µs at k = 4; the entry-by-entry Cholesky on Python floats
+        took 15-35 µs); if J is not numerically SPD, that Cholesky, whose NaN the caller sees."""
+        _, x, info = _dposv(J, b)
+        return x if info == 0 else _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
 
     @staticmethod
     def if_else(c, a, b):
@@ -283,7 +292,7 @@ class _NumpyOps:
         if data.gram0 is not None and 2 * bound.size <= free.size:
             Bb = B[:, bound]
             return data.gram0 - (Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T
-        return (B * (free if _unit(w_inv) else free * w_inv)) @ data.Bt
+        return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B)
 
     @staticmethod
     def scaled(s, w_inv):
@@ -322,6 +331,16 @@ class _NumpyOps:
     def shape(x):
         return x.shape
 
+    @staticmethod
+    def count(mask):
+        return np.count_nonzero(mask)
+
+
+def _gemm_t(X, Y):
+    """X Yᵀ for (k, N) C-ordered X, Y by BLAS dgemm on their (N, k) Fortran-ordered transposes:
+    no copy, and not numpy's ``B @ B.T`` syrk path (5× slower here at N = 12 000)."""
+    return _dgemm(1.0, X.T, Y.T, trans_a=True)
+
 
 def _unit(w_inv) -> bool:
     """W⁻¹ = I given as one number (numpy: allocate's uniform weights are broadcast)."""
@@ -351,7 +370,7 @@ class _Data:
 def _numpy_gram0(B, w_inv):
     """B W⁻¹ Bᵀ (numpy), formed once per call (``(B * w⁻¹) @ Bᵀ``: a product of two distinct arrays
     is BLAS gemm; ``B @ B.T`` would take the slower syrk path here)."""
-    return (B * w_inv) @ B.T
+    return _gemm_t(B if _unit(w_inv) else B * w_inv, B)
 
 
 def _clip(z, lower, upper, o=_CasadiOps):
@@ -795,7 +814,7 @@ def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale,
     finite_lo = o.if_else(lower > -math.inf, o.fabs(lower), 0.0)
     finite_up = o.if_else(upper < math.inf, o.fabs(upper), 0.0)
     span = o.fmax(1.0, o.fmax(o.mmax(finite_lo), o.mmax(finite_up)))
-    active = o.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
+    active = o.count(o.logic_or(u <= lower + 1e-7 * span, u >= upper - 1e-7 * span))
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 
