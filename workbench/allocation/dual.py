@@ -223,6 +223,8 @@ class _CasadiOps:
 
     @staticmethod
     def spd_solve(J, b, k: int):
+        if isinstance(J, ca.MX):  # the same scalar operations as one SX call: one MX instruction, not ~90
+            return _spd_solve_function(k)(J, b)
         return _spd_solve(J, b, k)
 
     @staticmethod
@@ -667,6 +669,13 @@ def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
     for i in reversed(range(k)):
         x[i] = (y[i] - sum(L[m][i] * x[m] for m in range(i + 1, k))) / L[i][i] if i < k - 1 else y[i] / L[i][i]
     return stack(x)
+
+
+@lru_cache(maxsize=8)
+def _spd_solve_function(k: int) -> ca.Function:
+    """:func:`_spd_solve` as an SX Function ``(J, b) -> x`` (the MX iteration's k × k solve)."""
+    J, b = ca.SX.sym("J", k, k), ca.SX.sym("b", k)
+    return ca.Function(f"spd_solve_{k}", [J, b], [_spd_solve(J, b, k)])
 
 
 def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, options: DualOptions):
