@@ -7,6 +7,8 @@ both; the lexicographic best effort by BVLS's p* = B u_bvls followed by qpOASES 
 μ = 0 elsewhere, and Bu = ν (or Bu = p* for the best effort).
 """
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -14,7 +16,8 @@ import scipy.sparse as sp
 from scipy.optimize import linprog, lsq_linear
 
 from tests.core import reference as ref
-from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, Loop, SaturatedAllocator, allocate,
+from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, FullStepTest, Loop, SaturatedAllocator,
+                                  allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
 from workbench.allocation import api as _api
 from workbench.allocation.dual import dual_function
@@ -261,24 +264,36 @@ def _cases():
     return [(B, nu, U), (B, nu, 0.6 * lo), (Bz, nu, U)]
 
 
+@pytest.mark.parametrize("test", list(FullStepTest))
 @pytest.mark.parametrize("case", range(3))
-def test_unrolled_looped_numpy_agree(case):
-    """The same iteration (_newton_step) and stages in the three backends: same u to rounding and the
-    same iteration count (LOOPED and NUMPY skip/stop where UNROLLED freezes)."""
+def test_unrolled_looped_numpy_agree(case, test):
+    """The same iteration (_newton_step) and stages in the three backends, with either evaluation of
+    the full step's test: same u to rounding and the same iteration count (LOOPED and NUMPY
+    skip/stop where UNROLLED freezes); the two tests give the same u to rounding."""
     B, nu, U = _cases()[case]
     k, N = B.shape
     args = [B, nu, -U * np.ones(N), U * np.ones(N), np.ones(N), np.zeros(warm_size(k))]
+    opts = dataclasses.replace(SMALL, full_step_test=test)
     outs = {}
     for loop in (Loop.UNROLLED, Loop.LOOPED):
-        r = dual_function(k, N, SMALL, loop)(*args)
+        r = dual_function(k, N, opts, loop)(*args)
         outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[5]))
-    r = dual_allocation(*args, SMALL, Loop.NUMPY)
+    r = dual_allocation(*args, opts, Loop.NUMPY)
     outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.feasible))
     ref = outs[Loop.UNROLLED]
     for loop, (u, its, feas) in outs.items():
         np.testing.assert_allclose(u, ref[0], atol=1e-10, err_msg=str(loop))
         assert its == ref[1] and feas == ref[2], loop
     assert ref[2] == (case == 0)  # only the first case meets (146)
+    other = dual_allocation(*args, dataclasses.replace(SMALL, full_step_test=FullStepTest.DIRECTIONAL), Loop.NUMPY)
+    np.testing.assert_allclose(other.u, ref[0], atol=1e-10)
+
+
+def test_full_step_test_is_validated():
+    assert DualOptions(full_step_test="evaluated").full_step_test is FullStepTest.EVALUATED
+    with pytest.raises(InputError) as err:
+        DualOptions(full_step_test="secant")
+    assert err.value.key == "options.full_step_test"
 
 
 @pytest.mark.parametrize("case", range(3))
