@@ -236,9 +236,15 @@ class _CasadiOps:
         return ca.sum2(B * B)
 
     @staticmethod
-    def gram(data, free):
-        """B D W⁻¹ Bᵀ, D = diag(free)."""
+    def gram(data, z):
+        """B D W⁻¹ Bᵀ, D = diag(l < z < ū)."""
+        free = (z > data.lower) * (z < data.upper)
         return ca.mtimes(data.B, data.Bt * ca.repmat(free * data.w_inv, 1, data.B.size1()))
+
+    @staticmethod
+    def clipped_product(data, lam, z, plain: bool):
+        """B clip(z, l, ū)."""
+        return ca.mtimes(data.B, _clip(z, data.lower, data.upper))
 
     @staticmethod
     def scaled(s, w_inv):
@@ -285,16 +291,31 @@ class _NumpyOps:
         return float(np.einsum("i,i->", a, b))
 
     @staticmethod
-    def gram(data, free):
-        """B D W⁻¹ Bᵀ: the all-free Gram matrix ``data.gram0`` less the columns at a bound when they
-        are the fewer (the usual case once the box is active: a few k × k updates instead of a pass
-        over B), else formed directly."""
+    def gram(data, z):
+        """B D W⁻¹ Bᵀ, D = diag(l < z < ū): the all-free Gram matrix ``data.gram0`` less the columns
+        at a bound when they are the fewer (the usual case once the box is active: a few k × k
+        updates instead of a pass over B), else formed directly."""
         B, w_inv = data.B, data.w_inv
-        bound = np.flatnonzero(~free)
-        if data.gram0 is not None and 2 * bound.size <= free.size:
+        bound = _bound(data, z)
+        if data.gram0 is not None and 2 * bound.size <= z.size:
             Bb = B[:, bound]
             return data.gram0 - (Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T
+        free = (z > data.lower) * (z < data.upper)
         return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B)
+
+    @staticmethod
+    def clipped_product(data, lam, z, plain: bool):
+        """B clip(z, l, ū).  With z = W⁻¹Bᵀλ (``plain``: no proximal centre) it is
+        B W⁻¹Bᵀλ − B_b (z_b − clip(z_b)) over the components b at a bound: ``data.gram0`` λ and a
+        product with the few bound columns (when they are the fewer) instead of the clip and a
+        matrix-vector product over all N."""
+        if plain and data.gram0 is not None:
+            bound = _bound(data, z)
+            if 2 * bound.size <= z.size:
+                zb = z[bound]
+                return data.gram0 @ lam - data.B[:, bound] @ (zb - np.clip(zb, _at(data.lower, bound),
+                                                                           _at(data.upper, bound)))
+        return data.B @ np.clip(z, data.lower, data.upper)
 
     @staticmethod
     def scaled(s, w_inv):
@@ -344,6 +365,27 @@ def _gemm_t(X, Y):
     return _dgemm(1.0, X.T, Y.T, trans_a=True)
 
 
+def _at(x, index):
+    """x[index] for a vector of N entries, x itself for one entry (broadcast)."""
+    return x if x.size == 1 else x[index]
+
+
+#: the last z and the indices of its components at a bound (z ≤ l or z ≥ ū): with W = I, z is s
+#: itself (:meth:`_NumpyOps.scaled`), and the evaluation at λ and the next direction's Gram matrix
+#: ask for the same set -- found once (one allocate at a time per process, as its buffers)
+_LAST_BOUND: list = [None, None, None, None]
+
+
+def _bound(data, z):
+    """Indices of the components of z at a bound (numpy), reused for the same arrays."""
+    last = _LAST_BOUND
+    if last[0] is z and last[1] is data.lower and last[2] is data.upper:
+        return last[3]
+    bound = np.flatnonzero((z <= data.lower) | (z >= data.upper))
+    last[:] = [z, data.lower, data.upper, bound]
+    return bound
+
+
 def _unit(w_inv) -> bool:
     """W⁻¹ = I given as one number (numpy: allocate's uniform weights are broadcast)."""
     return w_inv.size == 1 and w_inv[0] == 1.0
@@ -380,14 +422,14 @@ def _clip(z, lower, upper, o=_CasadiOps):
 
 
 def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
-    """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
+    """At λ: s = Bᵀλ, F(λ) = B u(λ) − target + ε⊙λ and the convergence test (u(λ) = clip(z),
+    z = c + W⁻¹s, formed by the caller that needs it: :meth:`_CasadiOps.clipped_product`)."""
     o = data.ops
     s = o.mtimes(data.Bt, lam)
     z = o.scaled(s, data.w_inv) if centre is None else centre + o.scaled(s, data.w_inv)
-    u = _clip(z, data.lower, data.upper, o)
-    F = o.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    F = o.clipped_product(data, lam, z, centre is None) - target + (0.0 if eps is None else eps * lam)
     tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
-    return s, u, F, o.norm_2(F) <= tol
+    return s, F, o.norm_2(F) <= tol
 
 
 def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
@@ -430,9 +472,8 @@ def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre
     eps_v = 0.0 if eps is None else eps
     z = o.scaled(s, w_inv) if centre is None else centre + o.scaled(s, w_inv)
     nF = o.norm_2(F)
-    free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-    J = o.gram(data, free) + o.diag(eps_v + delta + o.zeros(data.k))
+    J = o.gram(data, z) + o.diag(eps_v + delta + o.zeros(data.k))
     return o.spd_solve(J, -F, data.k)
 
 
@@ -447,7 +488,7 @@ def _full_step(data: _Data, target, lam, s, d, F, options: DualOptions, eps=None
     """
     o = data.ops
     if options.full_step_test is FullStepTest.EVALUATED:
-        s1, _, F1, done1 = _evaluate(data, target, lam + d, options, eps, centre)
+        s1, F1, done1 = _evaluate(data, target, lam + d, options, eps, centre)
         return o.fabs(o.dot(d, F1)) <= 0.1 * (-o.dot(d, F)), (lam + d, s1, F1, done1)
     g = o.mtimes(data.Bt, d)
     eps_v = 0.0 if eps is None else eps
@@ -475,7 +516,7 @@ def _searched(data: _Data, target, lam, s, d, aux, options: DualOptions, eps=Non
 def _finish(data: _Data, target, lam, d, t, options: DualOptions, eps=None, centre=None):
     """λ⁺ = λ + t d and (s, F, converged) there."""
     lam_next = lam + t * d
-    s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
+    s_next, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
     return lam_next, s_next, F_next, done
 
 
@@ -512,7 +553,7 @@ class _Unrolled:
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n frozen-after-convergence iterations: (λ, u(λ), iterations before convergence, converged)."""
         o = data.ops
-        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         count = 0
         for _ in range(n):
             lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, options, eps, centre)
@@ -535,7 +576,7 @@ class _Numeric:
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """At most n iterations: (λ, u(λ), iterations made, converged)."""
-        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         count = 0
         while count < n and not done:
             lam, s, F, done = _newton_step(data, target, lam, s, F, options, eps, centre, short_circuit=True)
@@ -621,7 +662,7 @@ class _Looped:
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
         k, N = self.k, self.N
-        s, _, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         acc = ca.vertcat(lam, s, F, 0, done)
         params = [data.B, data.Bt, target, data.lower, data.upper]
         params += [data.w_inv] if self.w_inv is None else []
