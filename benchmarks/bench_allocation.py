@@ -8,8 +8,8 @@ workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box 
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
 residual of the dual solver's answer.  "backend" is the dual's (docs/allocation.md): the LOOPED
-CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", up to
-dual.SX_BODY_MAX columns; the first call compiles or loads the disk cache), or numpy from
+CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", below
+api.NUMPY_MIN_VARIABLES columns; the first call compiles or loads the disk cache), or numpy from
 api.NUMPY_MIN_VARIABLES columns.
 """
 
@@ -33,7 +33,6 @@ from machine import describe  # noqa: E402
 from tests.allocation.test_dual import instance, kkt_residual, swarm_B  # noqa: E402
 from workbench.allocation import allocate  # noqa: E402
 from workbench.allocation.api import NUMPY_MIN_VARIABLES  # noqa: E402
-from workbench.allocation.dual import SX_BODY_MAX  # noqa: E402
 
 
 def median_time(fn, repeats):
@@ -136,7 +135,7 @@ def main(argv=None) -> int:
         r = allocate(B, nu, -U, U)
         t_dual = median_time(lambda: allocate(B, nu, -U, U), repeats)
         t_jit = float("nan")
-        if not args.no_jit and N <= SX_BODY_MAX:  # allocate ignores jit above (docs/allocation.md)
+        if not args.no_jit and not numpy_path:  # allocate ignores jit on the numpy path
             rj = allocate(B, nu, -U, U, jit=True)  # compiles (or loads from the disk cache) once
             assert np.abs(rj.u - r.u).max() <= 1e-12
             t_jit = median_time(lambda: allocate(B, nu, -U, U, jit=True), repeats)

@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import SX_BODY_MAX, DualOptions, FullStepTest, Loop, dual_allocation, dual_function, warm_size
+from workbench.allocation.dual import DualOptions, FullStepTest, Loop, dual_allocation, dual_function, warm_size
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -213,9 +213,9 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     options : DualOptions
         Iteration settings of the dual solver.
     jit : bool
-        Compile the dual solver's Function with the C compiler (once per size; dual only, and only
-        up to ``SX_BODY_MAX`` = 200 columns, where its iteration is SX: above, compiling was
-        measured no faster).
+        Compile the dual solver's Function with the C compiler (once per size, a few seconds, disk
+        cached; dual only, below :data:`NUMPY_MIN_VARIABLES` columns: the numpy path has nothing
+        to compile).
 
     The dual solver runs stage A, then -- only when (146) is not met -- stages B and C, stopping
     each at convergence.  Below :data:`NUMPY_MIN_VARIABLES` columns it is one LOOPED Function
@@ -250,9 +250,9 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
-        # JIT only where the iteration is SX: the compiled MX iteration measured no faster (CasADi's
-        # generic loops either way), and compiling it would only cost the compiler's time
-        compiled = bool(jit) and N <= SX_BODY_MAX
+        # JIT for every LOOPED size: with an SX iteration (N ≤ SX_BODY_MAX) 2-3× faster, with an MX
+        # iteration ~12 % (CasADi's generic loops for the products either way; bench_allocation.py)
+        compiled = bool(jit)
         key = (k, N, id(options), compiled, weights is None)
         kernel = _KERNELS.get(key)
         if kernel is None or kernel[0] is not options:  # (options by identity: hashing it costs µs)
