@@ -118,8 +118,10 @@ def _kernel(k: int, N: int, options: DualOptions, jit: bool, unit_weights: bool)
         outs = dual_function(k, N, options, Loop.LOOPED, w_inv=np.ones(N))(Bt.T, nu, lo, up, warm)
     else:
         outs = dual_function(k, N, options, Loop.LOOPED)(Bt.T, nu, lo, up, wi, warm)
-    finite = ca.sum1(ca.vec(ca.fabs(Bt) < ca.inf)) + ca.sum1(ca.fabs(nu) < ca.inf)
-    valid = (finite == (N + 1) * k) * (ca.sum1((lo == lo) * (up == up) * (lo <= up)) == N)
+    # a sum is finite only if every term is (a finite sum that overflows only sends Python to its
+    # exact checks); l <= u is false for a NaN bound
+    finite = ca.fabs(ca.sum1(ca.sum2(Bt.T)) + ca.sum1(nu)) < ca.inf
+    valid = finite * (ca.sum1(lo <= up) == N)
     fn = ca.Function(f"allocate_dual_{k}x{N}", [Bt, nu, lo, up, wi, warm], [ca.vertcat(*outs, valid)])
     return FastCall(compile_jit(fn) if jit else fn)
 
