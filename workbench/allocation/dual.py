@@ -156,7 +156,8 @@ class DualOptions:
             object.__setattr__(self, "full_step_test", FullStepTest(self.full_step_test))
         except ValueError:
             choices = ", ".join(m.value for m in FullStepTest)
-            raise InputError("options.full_step_test", f"must be one of {choices}, got {self.full_step_test!r}") from None
+            raise InputError("options.full_step_test",
+                             f"must be one of {choices}, got {self.full_step_test!r}") from None
         for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -653,7 +654,8 @@ class _Looped:
         for label, (lam1, s1, F1, done1) in [
                 ("_full_step", _kept(data, target, lam, d_in, aux_t, opts, eps, centre)),
                 ("_line_search", _searched(data, target, lam, s, d_in, aux_t, opts, eps, centre))]:
-            branches.append(ca.Function(name + label, ins + [d_in, aux_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)]))
+            branches.append(ca.Function(name + label, ins + [d_in, aux_in],
+                                        [ca.vertcat(lam1, s1, F1, count + 1, done1)]))
         choose = ca.Function.if_else(name + "_step", *branches)
         mx = [ca.MX.sym(f"in{j}", i.sparsity()) for j, i in enumerate(ins)]
         dM, auxM, acceptM = pre(*mx)
