@@ -319,6 +319,23 @@ def test_allocate_numpy_path_equals_kernel_path(case, monkeypatch):
     np.testing.assert_allclose(hot.u, numeric.u, atol=1e-6 * np.abs(kernel.u).max())
 
 
+def test_numpy_path_interleaved_calls_are_independent(monkeypatch):
+    """The numpy path reuses the bound set of its last iterate (dual._bound): two instances solved
+    alternately, and from other threads, give exactly the answers of solving each alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    monkeypatch.setattr(_api, "NUMPY_MIN_VARIABLES", 1)
+    runs = [(B, nu, U) for B, nu, U in _cases()[:2]]
+    alone = [allocate(B, nu, -U, U).u for B, nu, U in runs]
+    for _ in range(2):
+        for (B, nu, U), u in zip(runs, alone):
+            assert np.array_equal(allocate(B, nu, -U, U).u, u)
+    with ThreadPoolExecutor(2) as pool:
+        outs = list(pool.map(lambda i: allocate(*runs[i % 2][:2], -runs[i % 2][2], runs[i % 2][2]).u, range(8)))
+    for i, u in enumerate(outs):
+        assert np.array_equal(u, alone[i % 2])
+
+
 def test_large_instance_numpy_path_agrees_with_daqp_and_kkt():
     """N = 3000 (numpy path): u as DAQP's (its own API, an active-set method) to 1e-7, KKT ≤ 1e-9;
     U halfway between u_lp (one LP, linf_allocation) and the pseudo-inverse's max|u|."""

@@ -371,19 +371,21 @@ def _at(x, index):
     return x if x.size == 1 else x[index]
 
 
-#: the last z and the indices of its components at a bound (z ≤ l or z ≥ ū): with W = I, z is s
-#: itself (:meth:`_NumpyOps.scaled`), and the evaluation at λ and the next direction's Gram matrix
-#: ask for the same set -- found once (one allocate at a time per process, as its buffers)
-_LAST_BOUND: list = [None, None, None, None]
+#: (z, l, ū, indices of the components of z at a bound: z ≤ l or z ≥ ū) of the last z asked
+#: about: with W = I, z is s itself (:meth:`_NumpyOps.scaled`), and the evaluation at λ and the
+#: next direction's Gram matrix ask for the same set -- found once.  One tuple, read and replaced
+#: whole (atomic under the GIL: concurrent calls at worst miss it); it holds its arrays, so an
+#: identity test cannot match a new array
+_LAST_BOUND: list = [(None, None, None, None)]
 
 
 def _bound(data, z):
     """Indices of the components of z at a bound (numpy), reused for the same arrays."""
-    last = _LAST_BOUND
+    last = _LAST_BOUND[0]
     if last[0] is z and last[1] is data.lower and last[2] is data.upper:
         return last[3]
     bound = np.flatnonzero((z <= data.lower) | (z >= data.upper))
-    last[:] = [z, data.lower, data.upper, bound]
+    _LAST_BOUND[0] = (z, data.lower, data.upper, bound)
     return bound
 
 
