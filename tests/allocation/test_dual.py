@@ -319,6 +319,23 @@ def test_allocate_numpy_path_equals_kernel_path(case, monkeypatch):
     np.testing.assert_allclose(hot.u, numeric.u, atol=1e-6 * np.abs(kernel.u).max())
 
 
+@pytest.mark.parametrize("case", range(3))
+def test_numpy_path_weighted_per_component_bounds(case, monkeypatch):
+    """Diagonal W ≠ I and per-component bounds on the numpy path (its Gram matrices and products
+    use W⁻¹ and the bound set, dual._NumpyOps): the kernel path's answer, KKT ≤ 1e-9 when feasible."""
+    B, nu, U = _cases()[case]
+    N = B.shape[1]
+    rng = np.random.default_rng(3 + case)
+    w, lo, hi = rng.uniform(0.5, 2.0, N), -U * rng.uniform(0.8, 1.2, N), U * rng.uniform(0.8, 1.2, N)
+    kernel = allocate(B, nu, lo, hi, weights=w)
+    monkeypatch.setattr(_api, "NUMPY_MIN_VARIABLES", 1)
+    numeric = allocate(B, nu, lo, hi, weights=w)
+    assert numeric.status == kernel.status
+    np.testing.assert_allclose(numeric.u, kernel.u, atol=1e-8 * np.abs(kernel.u).max())
+    if kernel.status == "optimal":
+        assert kkt_residual(B, nu, numeric.u, numeric.multipliers, lo, hi, w) <= 1e-9
+
+
 def test_numpy_path_interleaved_calls_are_independent(monkeypatch):
     """The numpy path reuses the bound set of its last iterate (dual._bound): two instances solved
     alternately, and from other threads, give exactly the answers of solving each alone."""
