@@ -72,6 +72,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.blas import dgemm as _dgemm
+from scipy.linalg.lapack import dposv as _dposv
 
 from workbench.errors import InputError
 
@@ -86,6 +88,21 @@ WARM_BLOCKS = 2
 def warm_size(k: int) -> int:
     """Length of the warm-start vector of :func:`dual_allocation` for a B with k rows."""
     return WARM_BLOCKS * int(k)
+
+
+class FullStepTest(str, Enum):
+    """How the curvature test of the full step, |ψ'(1)| ≤ 0.1 ψ'(0), evaluates ψ'(1) = −dᵀF(λ + d)
+    (the same test either way; the two roundings can decide a borderline step differently).
+
+    - ``DIRECTIONAL``: dᵀtarget − gᵀu(1) − εdᵀ(λ + d) from g = Bᵀd and s = Bᵀλ (a pass over N
+      for g, one for u(1)); the accepted step is then evaluated at λ + d.  The closed-loop step's
+      (:func:`step_allocators`: its steps stay bit for bit what they were).
+    - ``EVALUATED``: from the full step's own evaluation F(λ + d), which is kept when the test
+      passes: an accepted step costs the direction and one evaluation.  The numeric entry point's.
+    """
+
+    DIRECTIONAL = "directional"
+    EVALUATED = "evaluated"
 
 
 @dataclass(frozen=True)
@@ -117,6 +134,8 @@ class DualOptions:
     best_effort : bool
         Build stages B and C (the best effort of an infeasible (146)).  False: stage A alone,
         whose u is returned (clipped, not converged) when (146) is infeasible.
+    full_step_test : FullStepTest
+        How the full step's curvature test is evaluated (:class:`FullStepTest`).
     """
 
     max_iterations: int = 20
@@ -130,8 +149,15 @@ class DualOptions:
     min_step: float = 2.0**-30
     max_step: float = 4.0
     best_effort: bool = True
+    full_step_test: FullStepTest = FullStepTest.DIRECTIONAL
 
     def __post_init__(self):
+        try:
+            object.__setattr__(self, "full_step_test", FullStepTest(self.full_step_test))
+        except ValueError:
+            choices = ", ".join(m.value for m in FullStepTest)
+            raise InputError("options.full_step_test",
+                             f"must be one of {choices}, got {self.full_step_test!r}") from None
         for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -198,6 +224,8 @@ class _CasadiOps:
 
     @staticmethod
     def spd_solve(J, b, k: int):
+        if isinstance(J, ca.MX):  # the same scalar operations as one SX call: one MX instruction, not ~90
+            return _spd_solve_function(k)(J, b)
         return _spd_solve(J, b, k)
 
     @staticmethod
@@ -209,13 +237,28 @@ class _CasadiOps:
         return ca.sum2(B * B)
 
     @staticmethod
-    def gram(B, Bt, weights):
-        """B diag(weights) Bᵀ."""
-        return ca.mtimes(B, Bt * ca.repmat(weights, 1, B.size1()))
+    def gram(data, z):
+        """B D W⁻¹ Bᵀ, D = diag(l < z < ū)."""
+        free = (z > data.lower) * (z < data.upper)
+        return ca.mtimes(data.B, data.Bt * ca.repmat(free * data.w_inv, 1, data.B.size1()))
+
+    @staticmethod
+    def clipped_product(data, lam, z, plain: bool):
+        """B clip(z, l, ū)."""
+        return ca.mtimes(data.B, _clip(z, data.lower, data.upper))
+
+    @staticmethod
+    def scaled(s, w_inv):
+        """s ⊙ w⁻¹ (a baked unit W⁻¹ is simplified away by CasADi itself)."""
+        return s * w_inv
 
     @staticmethod
     def shape(x):
         return x.size1(), x.size2()
+
+    @staticmethod
+    def count(mask):
+        return ca.sum1(mask)
 
 
 class _NumpyOps:
@@ -230,24 +273,55 @@ class _NumpyOps:
         return a @ b
 
     @staticmethod
-    def spd_solve(J, b, k: int):  # the same Cholesky on Python floats (a LAPACK call costs more at k = 4)
-        return _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
+    def spd_solve(J, b, k: int):
+        """Cholesky solve by LAPACK dposv (1 µs at k = 4; the entry-by-entry Cholesky on Python floats
+        took 15-35 µs); if J is not numerically SPD, that Cholesky, whose NaN the caller sees."""
+        _, x, info = _dposv(J, b)
+        return x if info == 0 else _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
 
     @staticmethod
     def if_else(c, a, b):
         return (a if c else b) if np.ndim(c) == 0 else np.where(c, a, b)
 
     @staticmethod
-    def norm_2(x):
-        return math.sqrt(float(np.einsum("i,i->", x, x)))
+    def norm_2(x):  # only ever of k-vectors (F, λ, ν): BLAS at that size is one call, unthreaded
+        return math.sqrt(float(np.dot(x, x)))
 
     @staticmethod
     def dot(a, b):  # not BLAS ddot: threaded OpenBLAS level-1 calls stall on a busy machine
         return float(np.einsum("i,i->", a, b))
 
     @staticmethod
-    def gram(B, Bt, weights):
-        return (B * weights) @ Bt
+    def gram(data, z):
+        """B D W⁻¹ Bᵀ, D = diag(l < z < ū): the all-free Gram matrix ``data.gram0`` less the columns
+        at a bound when they are the fewer (the usual case once the box is active: a few k × k
+        updates instead of a pass over B), else formed directly."""
+        B, w_inv = data.B, data.w_inv
+        bound = _bound(data, z)
+        if data.gram0 is not None and 2 * bound.size <= z.size:
+            Bb = B[:, bound]
+            return data.gram0 - (Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T
+        free = (z > data.lower) * (z < data.upper)
+        return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B)
+
+    @staticmethod
+    def clipped_product(data, lam, z, plain: bool):
+        """B clip(z, l, ū).  With z = W⁻¹Bᵀλ (``plain``: no proximal centre) it is
+        B W⁻¹Bᵀλ − B_b (z_b − clip(z_b)) over the components b at a bound: ``data.gram0`` λ and a
+        product with the few bound columns (when they are the fewer) instead of the clip and a
+        matrix-vector product over all N."""
+        if plain and data.gram0 is not None:
+            bound = _bound(data, z)
+            if 2 * bound.size <= z.size:
+                zb = z[bound]
+                return data.gram0 @ lam - data.B[:, bound] @ (zb - np.clip(zb, _at(data.lower, bound),
+                                                                           _at(data.upper, bound)))
+        return data.B @ np.clip(z, data.lower, data.upper)
+
+    @staticmethod
+    def scaled(s, w_inv):
+        """s ⊙ w⁻¹, s itself when W = I (a pass over N saved)."""
+        return s if _unit(w_inv) else s * w_inv
 
     @staticmethod
     def clip(z, lower, upper):  # one pass
@@ -281,6 +355,44 @@ class _NumpyOps:
     def shape(x):
         return x.shape
 
+    @staticmethod
+    def count(mask):
+        return np.count_nonzero(mask)
+
+
+def _gemm_t(X, Y):
+    """X Yᵀ for (k, N) C-ordered X, Y by BLAS dgemm on their (N, k) Fortran-ordered transposes:
+    no copy, and not numpy's ``B @ B.T`` syrk path (5× slower here at N = 12 000)."""
+    return _dgemm(1.0, X.T, Y.T, trans_a=True)
+
+
+def _at(x, index):
+    """x[index] for a vector of N entries, x itself for one entry (broadcast)."""
+    return x if x.size == 1 else x[index]
+
+
+#: (z, l, ū, indices of the components of z at a bound: z ≤ l or z ≥ ū) of the last z asked
+#: about: with W = I, z is s itself (:meth:`_NumpyOps.scaled`), and the evaluation at λ and the
+#: next direction's Gram matrix ask for the same set -- found once.  One tuple, read and replaced
+#: whole (atomic under the GIL: concurrent calls at worst miss it); it holds its arrays, so an
+#: identity test cannot match a new array
+_LAST_BOUND: list = [(None, None, None, None)]
+
+
+def _bound(data, z):
+    """Indices of the components of z at a bound (numpy), reused for the same arrays."""
+    last = _LAST_BOUND[0]
+    if last[0] is z and last[1] is data.lower and last[2] is data.upper:
+        return last[3]
+    bound = np.flatnonzero((z <= data.lower) | (z >= data.upper))
+    _LAST_BOUND[0] = (z, data.lower, data.upper, bound)
+    return bound
+
+
+def _unit(w_inv) -> bool:
+    """W⁻¹ = I given as one number (numpy: allocate's uniform weights are broadcast)."""
+    return w_inv.size == 1 and w_inv[0] == 1.0
+
 
 def _ops(x):
     return _NumpyOps if isinstance(x, np.ndarray) else _CasadiOps
@@ -299,6 +411,13 @@ class _Data:
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
     ops: Any = _CasadiOps  # _CasadiOps or _NumpyOps
+    gram0: Any = None  # numpy: B W⁻¹ Bᵀ with every column free (see _NumpyOps.gram)
+
+
+def _numpy_gram0(B, w_inv):
+    """B W⁻¹ Bᵀ (numpy), formed once per call (``(B * w⁻¹) @ Bᵀ``: a product of two distinct arrays
+    is BLAS gemm; ``B @ B.T`` would take the slower syrk path here)."""
+    return _gemm_t(B if _unit(w_inv) else B * w_inv, B)
 
 
 def _clip(z, lower, upper, o=_CasadiOps):
@@ -306,52 +425,101 @@ def _clip(z, lower, upper, o=_CasadiOps):
 
 
 def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=None):
-    """At λ: s = Bᵀλ, u(λ), F(λ) = B u(λ) − target + ε⊙λ and the convergence test."""
+    """At λ: s = Bᵀλ, F(λ) = B u(λ) − target + ε⊙λ and the convergence test (u(λ) = clip(z),
+    z = c + W⁻¹s, formed by the caller that needs it: :meth:`_CasadiOps.clipped_product`)."""
     o = data.ops
     s = o.mtimes(data.Bt, lam)
-    z = s * data.w_inv if centre is None else centre + s * data.w_inv
-    u = _clip(z, data.lower, data.upper, o)
-    F = o.mtimes(data.B, u) - target + (0.0 if eps is None else eps * lam)
+    z = o.scaled(s, data.w_inv) if centre is None else centre + o.scaled(s, data.w_inv)
+    F = o.clipped_product(data, lam, z, centre is None) - target + (0.0 if eps is None else eps * lam)
     tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
-    return s, u, F, o.norm_2(F) <= tol
+    return s, F, o.norm_2(F) <= tol
 
 
 def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None, centre=None,
                  short_circuit: bool = False):
     """One semismooth Newton step on F(λ) = B u(λ) − target + ε⊙λ from (λ, s = Bᵀλ, F(λ)):
     returns (λ⁺, s⁺, F⁺, converged at λ⁺).  The one iteration of every backend (:class:`Loop`):
-    :func:`_direction`, :func:`_line_search`, :func:`_finish`.
+    :func:`_direction`; the full step's curvature test (:func:`_full_step`); then the full step
+    (:func:`_kept`) or the line search along d (:func:`_searched`).
 
     ``eps`` is None for (146) or a (k, 1) vector (the proximal passes, whose least curvature
     ``mmin(eps)`` also scales the Levenberg–Marquardt term: there the multipliers are ≈ −r/ε and a
     δ ≫ ε would shrink every step to δ/ε of what is needed).
+
+    ``short_circuit``: the line search is not evaluated when the full step passes (numpy: an
+    ``if``); otherwise both are evaluated and the result selected (branch-free, UNROLLED).  LOOPED
+    composes the same pieces as Functions (:meth:`_Looped._split_step`).
     """
-    d, g = _direction(data, target, s, F, options, eps, centre)
-    eps_v = 0.0 if eps is None else eps
-    t = _line_search(g, d, s, lam, target, eps_v, centre, data, F, options, short_circuit)
-    return _finish(data, target, lam, d, t, options, eps, centre)
+    o = data.ops
+    d = _direction(data, target, s, F, options, eps, centre)
+    accept, aux = _full_step(data, target, lam, s, d, F, options, eps, centre)
+    if short_circuit and o is _NumpyOps:
+        if accept:
+            return _kept(data, target, lam, d, aux, options, eps, centre)
+        return _searched(data, target, lam, s, d, aux, options, eps, centre)
+    if options.full_step_test is FullStepTest.DIRECTIONAL:  # one evaluation, at the selected step
+        eps_v = 0.0 if eps is None else eps
+        t = o.if_else(accept, 1.0, _line_search(aux, d, s, lam, target, eps_v, centre, data, options))
+        return _finish(data, target, lam, d, t, options, eps, centre)
+    kept = _kept(data, target, lam, d, aux, options, eps, centre)
+    searched = _searched(data, target, lam, s, d, aux, options, eps, centre)
+    return tuple(o.if_else(accept, x, y) for x, y in zip(kept, searched))
 
 
 def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre=None):
-    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F, and g = Bᵀd."""
+    """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F."""
     o = data.ops
     B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
     scale = 1.0 + o.norm_2(target)
     curvature = data.gscale if eps is None else o.mmin(eps)
     eps_v = 0.0 if eps is None else eps
-    z = s * w_inv if centre is None else centre + s * w_inv
+    z = o.scaled(s, w_inv) if centre is None else centre + o.scaled(s, w_inv)
     nF = o.norm_2(F)
-    free = (z > lo) * (z < up)
     delta = data.gscale * options.regularisation + curvature * options.lm_factor * nF / scale
-    J = o.gram(B, data.Bt, free * w_inv) + o.diag(eps_v + delta + o.zeros(data.k))
-    d = o.spd_solve(J, -F, data.k)
-    return d, o.mtimes(data.Bt, d)
+    J = o.gram(data, z) + o.diag(eps_v + delta + o.zeros(data.k))
+    return o.spd_solve(J, -F, data.k)
+
+
+def _full_step(data: _Data, target, lam, s, d, F, options: DualOptions, eps=None, centre=None):
+    """The strong Wolfe curvature test of the full step, |ψ'(1)| ≤ 0.1 ψ'(0) with
+    ψ'(t) = −dᵀF(λ + t d) (:func:`_line_search`), and what the continuations need (``aux``).
+
+    :class:`FullStepTest` says how ψ'(1) is computed: ``DIRECTIONAL`` from g = Bᵀd and s (aux = g,
+    which the line search reuses); ``EVALUATED`` from the full step's own evaluation F(λ + d)
+    (aux = (λ + d, s, F, converged) there, which :func:`_kept` returns as they are: an accepted
+    step then costs one pass over N less than :func:`_finish` after the directional test).
+    """
+    o = data.ops
+    if options.full_step_test is FullStepTest.EVALUATED:
+        s1, F1, done1 = _evaluate(data, target, lam + d, options, eps, centre)
+        return o.fabs(o.dot(d, F1)) <= 0.1 * (-o.dot(d, F)), (lam + d, s1, F1, done1)
+    g = o.mtimes(data.Bt, d)
+    eps_v = 0.0 if eps is None else eps
+    td, a, b = _line_terms(d, lam, target, eps_v, o)
+    values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
+    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F)), g
+
+
+def _kept(data: _Data, target, lam, d, aux, options: DualOptions, eps=None, centre=None):
+    """The full step λ + d and (s, F, converged) there."""
+    if options.full_step_test is FullStepTest.EVALUATED:
+        return tuple(aux)
+    return _finish(data, target, lam, d, 1.0, options, eps, centre)
+
+
+def _searched(data: _Data, target, lam, s, d, aux, options: DualOptions, eps=None, centre=None):
+    """When the full step fails its test: the step t of :func:`_line_search` along d, then
+    :func:`_finish`."""
+    g = aux if options.full_step_test is FullStepTest.DIRECTIONAL else data.ops.mtimes(data.Bt, d)
+    eps_v = 0.0 if eps is None else eps
+    t = _line_search(g, d, s, lam, target, eps_v, centre, data, options)
+    return _finish(data, target, lam, d, t, options, eps, centre)
 
 
 def _finish(data: _Data, target, lam, d, t, options: DualOptions, eps=None, centre=None):
     """λ⁺ = λ + t d and (s, F, converged) there."""
     lam_next = lam + t * d
-    s_next, _, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
+    s_next, F_next, done = _evaluate(data, target, lam_next, options, eps, centre)
     return lam_next, s_next, F_next, done
 
 
@@ -362,10 +530,10 @@ class Loop(str, Enum):
     - ``UNROLLED``: every iteration inlined, frozen with ``if_else`` once converged.  Plain
       expressions: works on SX, MX and DM and can be ``expand()``ed and ``map``ped, but the graph
       grows with the iteration count and (on SX) with N, and every iteration is always computed.
-    - ``LOOPED``: one iteration is a Function (SX up to :data:`SX_BODY_MAX` variables, else MX
-      with the line-search bisection behind a short-circuit ``if_else``), called once per
-      iteration through ``Function.if_else``: a converged iteration is skipped, and stages B and C
-      are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
+    - ``LOOPED``: one iteration is a Function (SX pieces up to :data:`SX_BODY_MAX` variables, else
+      MX; the line search behind a short-circuit ``if_else``), called once per iteration through
+      ``Function.if_else``: a converged iteration is skipped, and stages B and C are skipped when
+      stage A meets (146).  MX only; the graph size does not depend on N or on
       the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
     - ``NUMPY``: the same functions on numpy arrays (the products through BLAS), a Python loop that
       stops at convergence, the bisection run only when the full step fails, and stages B and C
@@ -388,7 +556,7 @@ class _Unrolled:
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n frozen-after-convergence iterations: (λ, u(λ), iterations before convergence, converged)."""
         o = data.ops
-        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         count = 0
         for _ in range(n):
             lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, options, eps, centre)
@@ -411,12 +579,12 @@ class _Numeric:
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """At most n iterations: (λ, u(λ), iterations made, converged)."""
-        s, u, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         count = 0
         while count < n and not done:
             lam, s, F, done = _newton_step(data, target, lam, s, F, options, eps, centre, short_circuit=True)
             count += 1
-        z = s * data.w_inv if centre is None else centre + s * data.w_inv
+        z = _NumpyOps.scaled(s, data.w_inv) if centre is None else centre + _NumpyOps.scaled(s, data.w_inv)
         return lam, _clip(z, data.lower, data.upper, _NumpyOps), count, bool(done)
 
     def unless(self, skip, block, *args):
@@ -459,45 +627,46 @@ class _Looped:
         if proximal:
             centre, eps = S.sym("centre", N), S.sym("eps", k)
             ins += [centre, eps]
-        data = _Data(B, Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+        # SX reads B alone (Bᵀ is the same numbers: a second input would only add loads); MX takes
+        # the transpose formed once outside the iterations
+        data = _Data(B, B.T if S is ca.SX else Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
         name = "dual_prox_iteration" if proximal else "dual_iteration"
-        if S is ca.MX:
-            lam1, s1, F1, done1 = _newton_step(data, target, lam, s, F, self.options, eps, centre,
-                                               short_circuit=True)
-            step = ca.Function(name, ins, [ca.vertcat(lam1, s1, F1, count + 1, done1)])
-        else:
-            step = self._split_step(name, ins, data, target, lam, s, F, count, eps, centre)
+        step = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
         keep = ca.Function(name + "_done", ins, [acc])
         self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
         return self._switches[proximal]
 
-    def _split_step(self, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
-        """The SX iteration as an MX Function of three SX pieces, so that the line-search bisection
-        is skipped when the full step passes: direction (:func:`_direction`, the full-step test),
-        ``if_else`` (1 or :func:`_bisection`), finish (:func:`_finish`)."""
-        k, o = self.k, _CasadiOps
-        d, g = _direction(data, target, s, F, self.options, eps, centre)
-        eps_v = 0.0 if eps is None else eps
-        td, a, b = _line_terms(d, lam, target, eps_v, o)
-        rest = [data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
-        accept = _full_step_passes([g, s, td, a, b] + rest, d, F, o)
-        pre = ca.Function(name + "_direction", ins, [d, g, td, a, b, accept])
-        d_in, t_in = ca.SX.sym("d", k), ca.SX.sym("t")
-        lam1, s1, F1, done1 = _finish(data, target, lam, d_in, t_in, self.options, eps, centre)
-        post = ca.Function(name + "_finish", ins + [d_in, t_in], [ca.vertcat(lam1, s1, F1, count + 1, done1)])
+    def _split_step(self, S, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
+        """:func:`_newton_step` as an MX Function of pieces built from ``S`` (SX: cheap scalar
+        instructions; MX: vector operations), so that the line search is skipped when the full
+        step passes: the direction and the test (:func:`_direction`, :func:`_full_step`), then
+        ``Function.if_else``: :func:`_kept` or :func:`_searched`, from the same inputs."""
+        k, N, opts = self.k, self.N, self.options
+        d = _direction(data, target, s, F, opts, eps, centre)
+        accept, aux = _full_step(data, target, lam, s, d, F, opts, eps, centre)
+        aux = ca.vertcat(*aux) if isinstance(aux, tuple) else aux
+        pre = ca.Function(name + "_direction", ins, [d, aux, accept])
+        d_in, aux_in = S.sym("d", k), S.sym("aux", aux.sparsity())
+        if opts.full_step_test is FullStepTest.EVALUATED:
+            aux_t = (aux_in[:k], aux_in[k : k + N], aux_in[k + N : 2 * k + N], aux_in[2 * k + N])
+        else:
+            aux_t = aux_in
+        branches = []
+        for label, (lam1, s1, F1, done1) in [
+                ("_full_step", _kept(data, target, lam, d_in, aux_t, opts, eps, centre)),
+                ("_line_search", _searched(data, target, lam, s, d_in, aux_t, opts, eps, centre))]:
+            branches.append(ca.Function(name + label, ins + [d_in, aux_in],
+                                        [ca.vertcat(lam1, s1, F1, count + 1, done1)]))
+        choose = ca.Function.if_else(name + "_step", *branches)
         mx = [ca.MX.sym(f"in{j}", i.sparsity()) for j, i in enumerate(ins)]
-        dM, gM, tdM, aM, bM, acceptM = pre(*mx)
-        loM, hiM = mx[4], mx[5]
-        wM = mx[6] if self.w_inv is None else data.w_inv
-        valuesM = [gM, mx[0][k : k + self.N], tdM, aM, bM, loM, hiM, wM] + ([] if centre is None else [mx[-2]])
-        switch = _line_search_switch(ca.SX, [ca.Sparsity.dense(v.size1(), v.size2()) for v in valuesM], self.options)
-        return ca.Function(name, mx, [post(*mx, dM, switch(acceptM, *valuesM))])
+        dM, auxM, acceptM = pre(*mx)
+        return ca.Function(name, mx, [choose(acceptM, *mx, dM, auxM)])
 
     def newton(self, data: _Data, target, lam, n: int, options: DualOptions, eps=None, centre=None):
         """n iterations, each skipped once converged: (λ, u(λ), iterations before convergence, converged)."""
         k, N = self.k, self.N
-        s, _, F, done = _evaluate(data, target, lam, options, eps, centre)
+        s, F, done = _evaluate(data, target, lam, options, eps, centre)
         acc = ca.vertcat(lam, s, F, 0, done)
         params = [data.B, data.Bt, target, data.lower, data.upper]
         params += [data.w_inv] if self.w_inv is None else []
@@ -547,31 +716,28 @@ def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
     return stack(x)
 
 
-def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, F, options: DualOptions,
-                 short_circuit: bool = False):
-    """Step t along d maximising ψ(t) = q(λ + t d).
+@lru_cache(maxsize=8)
+def _spd_solve_function(k: int) -> ca.Function:
+    """:func:`_spd_solve` as an SX Function ``(J, b) -> x`` (the MX iteration's k × k solve)."""
+    J, b = ca.SX.sym("J", k, k), ca.SX.sym("b", k)
+    return ca.Function(f"spd_solve_{k}", [J, b], [_spd_solve(J, b, k)])
+
+
+def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, options: DualOptions):
+    """Step t along d maximising ψ(t) = q(λ + t d), once the full step has failed its test.
 
     ψ is concave and piecewise quadratic, ψ'(t) = −dᵀF(λ + t d) = dᵀtarget − gᵀu(t) − εdᵀ(λ + t d)
     (g = Bᵀd, O(N) per evaluation).  The full step t = 1 is taken when |ψ'(1)| ≤ 0.1 ψ'(0) (a
-    strong Wolfe curvature test); otherwise the root of ψ' is bracketed by bisection on a
-    logarithmic scale between ``min_step`` and ``max_step`` and interpolated linearly (ψ' is
-    piecewise linear).  Landing near the maximiser (rather than backtracking from a step that
-    can be many orders too long when few components are free) is what makes the iteration
-    robust for the ill-conditioned proximal passes.
-
-    ``short_circuit``: the bisection is skipped when the full step passes (same result, less
-    work): on MX a Function called through ``Function.if_else``; on numpy an ``if``.  Otherwise
-    both are evaluated and t selected (branch-free).
+    strong Wolfe curvature test, :func:`_full_step_passes`); otherwise the root of ψ' is bracketed
+    by bisection on a logarithmic scale between ``min_step`` and ``max_step`` and interpolated
+    linearly (ψ' is piecewise linear).  Landing near the maximiser (rather than backtracking from a
+    step that can be many orders too long when few components are free) is what makes the
+    iteration robust for the ill-conditioned proximal passes.
     """
     o = data.ops
     td, a, b = _line_terms(d, lam, target, eps_v, o)
     values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
-    accept = _full_step_passes(values, d, F, o)
-    if o is _NumpyOps and short_circuit:
-        return 1.0 if accept else _bisection(values, options, o)
-    if not (short_circuit and isinstance(g, ca.MX)):
-        return o.if_else(accept, 1.0, _bisection(values, options, o))
-    return _line_search_switch(ca.MX, [v.sparsity() for v in values], options)(accept, *values)
+    return _bisection(values, options, o)
 
 
 def _line_terms(d, lam, target, eps_v, o):
@@ -584,11 +750,6 @@ def _dpsi(t, values, o):
     g, s, td, a, b, lo, up, w_inv = values[:8]
     z = (s + t * g) * w_inv if len(values) == 8 else values[8] + (s + t * g) * w_inv
     return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
-
-
-def _full_step_passes(values, d, F, o):
-    """|ψ'(1)| ≤ 0.1 ψ'(0)."""
-    return o.fabs(_dpsi(1.0, values, o)) <= 0.1 * (-o.dot(d, F))
 
 
 def _bisection(values, options: DualOptions, o):
@@ -604,15 +765,6 @@ def _bisection(values, options: DualOptions, o):
         th, ph = o.if_else(up_, th, tm), o.if_else(up_, ph, pm)
     t_int = tl + (th - tl) * pl / o.fmax(pl - ph, 1e-300)
     return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
-
-
-def _line_search_switch(sym, sparsities, options: DualOptions) -> ca.Function:
-    """``(accept, *values) -> t``: 1 if accept, else the bisection, which is then not evaluated
-    (``Function.if_else``); its body built from ``sym`` (SX: cheap scalar instructions)."""
-    syms = [sym.sym(f"v{i}", sp) for i, sp in enumerate(sparsities)]
-    f_bis = ca.Function("bisection", syms, [_bisection(syms, options, _CasadiOps)])
-    f_one = ca.Function("full_step", syms, [sym(1.0)])
-    return ca.Function.if_else("line_search", f_one, f_bis)
 
 
 def _unit_rows(B, nu, o=_CasadiOps):
@@ -667,7 +819,8 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     Bs, nus, scale, norms2 = _unit_rows(B, nu, o)
     w_inv = o.vec(w_inv)
     lower, upper = o.vec(lower), o.vec(upper)
-    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o)
+    gram0 = _numpy_gram0(Bs, w_inv) if o is _NumpyOps else None
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o, gram0)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
@@ -683,7 +836,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 
     def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
         wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o)
+        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o, gram0)
         centre = o.zeros(N)
         y, it_b, conv_b = mu0, 0, 1
         for weight in options.residual_weights:
@@ -715,7 +868,7 @@ def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale,
     finite_lo = o.if_else(lower > -math.inf, o.fabs(lower), 0.0)
     finite_up = o.if_else(upper < math.inf, o.fabs(upper), 0.0)
     span = o.fmax(1.0, o.fmax(o.mmax(finite_lo), o.mmax(finite_up)))
-    active = o.sum1((u <= lower + 1e-7 * span) + (u >= upper - 1e-7 * span) > 0)
+    active = o.count(o.logic_or(u <= lower + 1e-7 * span, u >= upper - 1e-7 * span))
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
 
@@ -759,7 +912,7 @@ def _stage_a_looped(k: int, N: int, w_inv: ca.DM, options: DualOptions) -> ca.Fu
     Bs, nus, scale, _ = _unit_rows(B, nu)
     gscale = float(ca.mmax(w_inv))
     data = _Data(Bs, Bs.T, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
-    s0, _, F0, done0 = _evaluate(data, nus, warm[:k], options)
+    s0, F0, done0 = _evaluate(data, nus, warm[:k], options)
     prologue = ca.Function("stage_a_prologue", [B, nu, lo, hi, warm],
                            ca.cse([Bs, Bs.T, nus, ca.vertcat(warm[:k], s0, F0, 0, done0)]))
     acc = S.sym("acc", 2 * k + N + 2)

@@ -487,12 +487,16 @@ class Engine:
 
     def _lane_kernel(self):
         """The lane-vectorised batch chunk (:mod:`workbench.simulation.lanes`), or None where it
-        does not apply: interpreted runs, matrix (MX) systems, auxiliaries, the reference path."""
+        does not apply: interpreted runs, matrix (MX) systems, auxiliaries, the reference path, and
+        N above ``dual.SX_BODY_MAX`` (there the step's dual iteration is MX, and the UNROLLED stage A
+        the kernel vectorises would not be the step's bit for bit)."""
         if "lanes" in self._chunks:
             return self._chunks["lanes"]
         kernel = None
+        from workbench.allocation.dual import SX_BODY_MAX
+
         if self.options.compile is Compile.JIT and self._sym is ca.SX and self.system.auxiliary is None \
-                and self.allocator is None and not self._unrolled:
+                and self.allocator is None and not self._unrolled and self.N <= SX_BODY_MAX:
             from workbench.simulation import lanes
 
             layout = lanes.LaneLayout(ns=self.state_size, nz=self.nz, N=self.N, k=self.k_virtual, n_p=self.p.size,
