@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -111,17 +113,20 @@ def main(argv=None) -> int:
     map_dir = args.map or out / "map"
     resume = (map_dir / "feasibility.csv").exists() and not args.force
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]  # what else the machine ran shows in the wall time
     grid = run_grid(settings, parse_spec(T_spec), parse_spec(J_spec), map_dir, workers=args.workers,
                     resume=resume, force=args.force)
     map_wall = time.perf_counter() - t0
     timing = map_dir / "timing.json"  # the wall time of the run that computed the map (a resume keeps it)
     if not grid.skipped:
         atomic_write_json(timing, {"wall_s": map_wall, "workers": args.workers or "all cores",
-                                   "points": len(grid.results), "note": "2-core machine shared with other jobs"})
+                                   "points": len(grid.results), "cpu_count": os.cpu_count(),
+                                   "load_average_at_start": load0, "load_average_at_end": os.getloadavg()[0]})
     elif timing.exists():
         import json
 
-        map_wall = float(json.loads(timing.read_text())["wall_s"])
+        recorded = json.loads(timing.read_text())
+        map_wall, load0 = float(recorded["wall_s"]), recorded.get("load_average_at_start")
     figs.write_map_figures(grid.results, grid.fit, map_dir)
     for name in ("surface", "contour", "surface_robust"):
         if (map_dir / f"{name}.png").exists():
@@ -163,7 +168,8 @@ def main(argv=None) -> int:
         fig14 = (U_tr, U_ss, window_stats(two, t_ss))
 
     say("writing report.md")
-    atomic_write_text(out / "report.md", report(args, t_final, t_ss, T_spec, J_spec, s5, grid, map_wall, five, confirm,
+    atomic_write_text(out / "report.md", report(args, t_final, t_ss, T_spec, J_spec, s5, grid,
+                                                MapTiming(map_wall, load0), five, confirm,
                                                 settle, fig14))
     say(f"done: {out / 'report.md'}")
     return 0
@@ -237,7 +243,16 @@ def _iv(intervals, upper) -> str:
     return ", ".join(f"[{a:.3f}, {'u_upper' if b >= upper else format(b, '.3f')}]" for a, b in intervals)
 
 
-def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, map_wall, five, confirm, settle, fig14) -> str:
+@dataclass(frozen=True)
+class MapTiming:
+    """The map's wall time and the machine's load average when it started (map/timing.json)."""
+
+    wall_s: float
+    load_average: float | None
+
+
+def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, five, confirm, settle, fig14) -> str:
+    map_wall, load0 = timing.wall_s, timing.load_average
     fit = grid.fit
     short = args.short
     res = grid.results
@@ -323,8 +338,10 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, map_wall, five, confir
     if not coarse and not short:
         L.append(f"This is the default map: δ = 0.05, every scanned U of every point classified by its own closed-loop "
                  f"run (or, above the (145) run's max|u|, by that run). The issue's target is under 3 minutes on 2 "
-                 f"cores; this run took {map_wall / 60:.1f} min of wall time, on 2 worker processes of a 2-core machine "
-                 "shared with other engineers' jobs. Where a point's time goes, and what was measured: "
+                 f"cores; this run took {map_wall / 60:.1f} min of wall time, on {args.workers or os.cpu_count()} worker "
+                 f"processes of a {os.cpu_count()}-core machine"
+                 f"{f' (load average {load0:.1f} when it started: map/timing.json)' if load0 is not None else ''}. "
+                 "Where a point's time goes, and what was measured: "
                  "`benchmarks/README.md` (feasibility) and `docs/feasibility.md` (cost of the scan).\n")
     L.append("| T_des | J_des | u_sat_min | u_sat_robust | intervals | tr. min | tr. robust | tr. intervals | binding t (tr.) | "
              "u_lp_steady_max | u_pinv_steady_max | runs | status | wall [s] |")
