@@ -181,14 +181,34 @@ class LaneLayout:
     E: int  # steps per row
 
 
+_DRIVER_COMMON = r"""
+/* member l of group g (padding lanes repeat the last member) */
+static inline void wb_gather(wb_v* dst, const double* src, int n, int b, int g) {
+  for (int i = 0; i < n; ++i) for (int l = 0; l < WB_W; ++l) dst[i][l] = src[(g + l < b ? g + l : b - 1) * n + i];
+}
+/* one step's outputs: the log of every step, u at a row's first step */
+static inline void wb_put_step(const wb_v* lv, const wb_v* uv, int r, int e, int b, int g, double* logs, double* u_rows) {
+  for (int l = 0; l < WB_W && g + l < b; ++l) {
+    double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
+    for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
+    if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
+  }
+}
+static inline void wb_put_row(const wb_v* st, int r, int b, int g, double* S_rows) {
+  for (int l = 0; l < WB_W && g + l < b; ++l)
+    for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
+}
+"""
+
+
 _DRIVER_SX = r"""
 /* the whole step is one vectorised Function: (state, t, p, bounds) -> (state+, u, log) */
 int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
              double* S_rows, double* u_rows, double* logs) {
   for (int g = 0; g < b; g += WB_W) {
     wb_v st[NS], st1[NS], tv, pv[NP > 0 ? NP : 1], bv[NB], uv[NN], lv[NLOG];
-    for (int i = 0; i < NS; ++i) for (int l = 0; l < WB_W; ++l) st[i][l] = S0[(g + l < b ? g + l : b - 1) * NS + i];
-    for (int i = 0; i < NB; ++i) for (int l = 0; l < WB_W; ++l) bv[i][l] = bnd[(g + l < b ? g + l : b - 1) * NB + i];
+    wb_gather(st, S0, NS, b, g);
+    wb_gather(bv, bnd, NB, b, g);
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
     const wb_v* arg[4] = {st, &tv, pv, bv};
     wb_v* res[3] = {st1, uv, lv};
@@ -197,14 +217,9 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
         tv = wb_splat(ts[r * E + e]);
         wb_step(arg, res);
         memcpy(st, st1, sizeof st);
-        for (int l = 0; l < WB_W && g + l < b; ++l) {
-          double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
-          for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
-          if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
-        }
+        wb_put_step(lv, uv, r, e, b, g, logs, u_rows);
       }
-      for (int l = 0; l < WB_W && g + l < b; ++l)
-        for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
+      wb_put_row(st, r, b, g, S_rows);
     }
   }
   return 0;
@@ -228,8 +243,8 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
     wb_v zr[NZ], Bv[NK * NN], nuv[NK], upv[NN], lov[NN], hiv[NN], ins;
     wb_v uA[NN], wA[NWARM], itA, okA;
     wb_v uv[NN], itv, zn[NZ], lv[NLOG];
-    for (int i = 0; i < NS; ++i) for (int l = 0; l < WB_W; ++l) st[i][l] = S0[(g + l < b ? g + l : b - 1) * NS + i];
-    for (int i = 0; i < NB; ++i) for (int l = 0; l < WB_W; ++l) bv[i][l] = bnd[(g + l < b ? g + l : b - 1) * NB + i];
+    wb_gather(st, S0, NS, b, g);
+    wb_gather(bv, bnd, NB, b, g);
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
     const wb_v* pre_arg[4] = {st, &tv, pv, bv};
     wb_v* pre_res[7] = {zr, Bv, nuv, upv, lov, hiv, &ins};
@@ -269,14 +284,9 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
         }
         wb_post(post_arg, post_res);
         for (int i = 0; i < NZ; ++i) st[i] = zn[i];
-        for (int l = 0; l < WB_W && g + l < b; ++l) {
-          double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
-          for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
-          if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
-        }
+        wb_put_step(lv, uv, r, e, b, g, logs, u_rows);
       }
-      for (int l = 0; l < WB_W && g + l < b; ++l)
-        for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
+      wb_put_row(st, r, b, g, S_rows);
     }
   }
   return 0;
@@ -330,7 +340,7 @@ def _defines(layout: LaneLayout, width: int, extra: dict | None = None) -> str:
 def sx_step_kernel(step: ca.Function, layout: LaneLayout) -> LaneKernel:
     """The batch kernel of a step that is one SX Function."""
     width = lane_width()
-    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_SX
+    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_COMMON + _DRIVER_SX
     return LaneKernel(str(build_library(code, "lanes_step", LANE_FLAGS)), layout)
 
 
@@ -351,7 +361,7 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
     extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
              "FULL_RES": full.sz_res()}
     code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
-            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_DUAL)
+            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _DRIVER_DUAL)
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
 
 
