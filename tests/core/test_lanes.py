@@ -164,3 +164,21 @@ def test_the_steps_looped_stage_a_is_the_unrolled_one_bit_for_bit():
             assert np.array_equal(np.asarray(x), np.asarray(y)), seed
         cases += 1
     assert cases == 40
+
+
+def test_a_narrower_machine_gets_the_same_runs(engines, monkeypatch):
+    """The kernel built for 4 lanes (an AVX2 machine's width) gives the same runs as 8 lanes and as
+    each member alone: the lane width changes the code, never the numbers."""
+    e, s0 = engines["saturated"]
+    sched = _schedules(e.N)
+    wide = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
+    monkeypatch.setattr(lanes, "lane_width", lambda: 4)
+    saved = e._chunks.pop("lanes")
+    try:
+        assert e._lane_kernel() is not None
+        narrow = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
+    finally:
+        e._chunks["lanes"] = saved
+    for a, b, sc in zip(wide, narrow, sched):
+        _same(a, b)
+        _same(b, e.run_window(s0, 0, 300, sc, stop_on_infeasible=True))
