@@ -10,9 +10,9 @@ import subprocess
 import sys
 import time
 
-ARGS = ["--grid", "--T", "5,10,15", "--J", "5", "--workers", "1", "--tolerance", "1.0", "--resolution", "0.5", "--jit",
-        "--no-plots",
-        "--set", "simulation.t_final=3"]
+T_VALUES = (5.0, 7.5, 10.0, 12.5, 15.0, 17.5)  # enough points that the interrupt lands mid-map
+ARGS = ["--grid", "--T", ",".join(f"{t:g}" for t in T_VALUES), "--J", "5", "--workers", "1", "--tolerance", "1.0",
+        "--resolution", "0.5", "--jit", "--no-plots", "--set", "simulation.t_final=3"]
 
 
 def rows(path):
@@ -37,7 +37,7 @@ def test_interrupt_then_resume(cli, tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err
     before = rows(csv_path)
-    assert len(before) >= 1 and len(before) < 3, "interrupt came too late to test resume"
+    assert len(before) >= 1 and len(before) < len(T_VALUES), "interrupt came too late to test resume"
     assert not (out / "fit.json").exists()
 
     # without --resume or --force the results are kept and the run refused
@@ -49,15 +49,15 @@ def test_interrupt_then_resume(cli, tmp_path):
     assert rc == 0, err
     after = rows(csv_path)
     n_before = len(before)
-    assert f"computed {3 - n_before}, taken from the file {n_before}" in stdout
+    assert f"computed {len(T_VALUES) - n_before}, taken from the file {n_before}" in stdout
     keys = [(float(r["T_des"]), float(r["J_des"])) for r in after]
-    assert sorted(keys) == [(5.0, 5.0), (10.0, 5.0), (15.0, 5.0)]  # every point exactly once
+    assert sorted(keys) == [(t, 5.0) for t in T_VALUES]  # every point exactly once
     assert after[:n_before] == before  # finished rows untouched (same wall_s: not recomputed)
     assert (out / "fit.json").exists()
 
     # resuming a complete map computes nothing
     rc, stdout, _ = cli(*ARGS, "--out", str(out), "--resume")
-    assert rc == 0 and "computed 0, taken from the file 3" in stdout
+    assert rc == 0 and f"computed 0, taken from the file {len(T_VALUES)}" in stdout
     assert rows(csv_path) == after
 
 
