@@ -229,7 +229,8 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
 _DRIVER_DUAL = r"""
 /* pre (vectorised) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
    -> the full solver per lane where stage A did not meet (146) -> post (vectorised).  A lane
-   takes branch 0 of the step's Function.conditional exactly where the step does: index 0. */
+   takes branch 0 of the step's Function.conditional exactly where the step does: where
+   (long long) c == 0, the conversion of CasADi's generated Switch (casadi_to_int). */
 int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
              double* S_rows, double* u_rows, double* logs) {
   /* the full solver's work space on this call's stack: concurrent calls (threads) share nothing */
