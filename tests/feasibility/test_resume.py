@@ -23,8 +23,12 @@ def rows(path):
 def test_interrupt_then_resume(cli, tmp_path):
     out = tmp_path / "map"
     csv_path = out / "feasibility.csv"
+    parent = signal.getsignal(signal.SIGINT)
+    # the child starts with Ctrl-C's default disposition whatever this process has (an ignored
+    # SIGINT is inherited, and Python then never raises KeyboardInterrupt)
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "feasibility", *ARGS, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 240
     while time.time() < deadline:
         if csv_path.exists() and len(rows(csv_path)) >= 1:
@@ -34,7 +38,7 @@ def test_interrupt_then_resume(cli, tmp_path):
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, (f"parent's SIGINT handler {parent!r}", err)
     assert "interrupted" in err
     before = rows(csv_path)
     assert len(before) >= 1 and len(before) < len(T_VALUES), "interrupt came too late to test resume"
