@@ -252,7 +252,7 @@ class StepLog:
 
     def met(self, rtol: float) -> np.ndarray:
         """Steps that met ν: ‖Bu − ν‖ ≤ rtol·‖ν‖ (all finite)."""
-        return np.isfinite(self.residual) & (self.residual <= rtol * self.nu_norm)
+        return _met(self.residual, self.nu_norm, rtol)
 
 
 @dataclass(frozen=True)
@@ -710,18 +710,16 @@ class Engine:
                         if record else []
                     new_state = s
                 step_t = dt * (k + np.arange(n))
-                log = StepLog.from_matrix(step_t, logs)
-                bad = _first_nonfinite(log, new_state)
+                logs = np.asarray(logs, float).reshape(_NLOG, -1)
+                bad, unmet = (int(x[0]) for x in _batch_checks(logs[None], new_state[:, None], rtol if stop else None))
                 cut = None
-                if bad is not None:
+                if bad >= 0:
                     status, message = RunStatus.DIVERGED, f"non-finite state at t = {dt * (k + bad):.6g}"
                     cut = bad
-                if stop:
-                    unmet = np.flatnonzero(~log.met(rtol))
-                    if unmet.size and (cut is None or unmet[0] < cut):
-                        status, violation = RunStatus.INFEASIBLE, k + int(unmet[0])
-                        message = f"ν not met at t = {dt * violation:.6g}"
-                        cut = int(unmet[0])
+                if unmet >= 0 and (cut is None or unmet < cut):
+                    status, violation = RunStatus.INFEASIBLE, k + unmet
+                    message = f"ν not met at t = {dt * violation:.6g}"
+                    cut = unmet
                 if cut is not None:  # the state after a cut is not kept: the window ends there
                     parts.add(z_rows, u_rows, step_t, logs, extra, upto=cut, every=E)
                     k += cut
@@ -1025,26 +1023,23 @@ def _replace(traj: Trajectory, **kw) -> Trajectory:
 
 
 def _batch_checks(L: np.ndarray, ends: np.ndarray, rtol: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_first_nonfinite` and the first step that did not meet ν (``StepLog.met``) of every
-    member of a batch chunk at once: logs ``L`` (b, _NLOG, steps), end states (ns, b); -1 for none."""
+    """The checks after a chunk, for every member of it at once: logs ``L`` (b, _NLOG, steps), end
+    states (ns, b).  Returns (first step whose input state was non-finite -- its log is then
+    non-finite; ``steps`` if only the end state is --, first step that did not meet ν by
+    :func:`_met`, or -1 for none) per member; the second is all -1 without ``rtol``."""
     res, u_inf, nu = L[:, 0], L[:, 1], L[:, 5]
     finite = np.isfinite(res) & np.isfinite(u_inf) & np.isfinite(nu)
     steps = L.shape[2]
     cuts = np.where(finite.all(axis=1), np.where(np.isfinite(ends).all(axis=0), -1, steps), np.argmin(finite, axis=1))
     if rtol is None:
         return cuts, np.full(L.shape[0], -1)
-    unmet = ~(np.isfinite(res) & (res <= rtol * nu))
+    unmet = ~_met(res, nu, rtol)
     return cuts, np.where(unmet.any(axis=1), np.argmax(unmet, axis=1), -1)
 
 
-def _first_nonfinite(log: StepLog, end_state) -> int | None:
-    """The first step whose input state was non-finite (its log is then non-finite)."""
-    finite = np.isfinite(log.residual) & np.isfinite(log.u_inf) & np.isfinite(log.nu_norm)
-    if not finite.all():
-        return int(np.argmin(finite))
-    if not np.isfinite(end_state).all():
-        return len(log.t)  # the last step produced it
-    return None
+def _met(residual, nu_norm, rtol: float):
+    """Steps that met ν: ‖Bu − ν‖ ≤ rtol·‖ν‖ (all finite)."""
+    return np.isfinite(residual) & (residual <= rtol * nu_norm)
 
 
 class _Parts:
