@@ -102,7 +102,7 @@ def breakdown() -> int:
     sc = load_scenario("thesis-3.4", {"allocation.method": "pinv"})
     loop = ClosedLoop(sc, compile=Compile.JIT)
     e, n = loop.engine, 2000
-    zs, us, ts, ps = ca.SX.sym("z", e.nz), ca.SX.sym("u", e.N), ca.SX.sym("t"), ca.SX.sym("p", e.p.size)
+    zs, ts, ps = ca.SX.sym("z", e.nz), ca.SX.sym("t"), ca.SX.sym("p", e.p.size)
     u_p = e.control_pinv(zs, ts, ps)[2]
     parts = {  # each a recurrence, so that nothing is optimised away
         "RK4 alone (u = 0)": ca.Function("rk4", [zs, ts, ps], [e.integrate(zs, ca.DM.zeros(e.N), ts, ps)]),

@@ -469,7 +469,7 @@ def _newton_step(data: _Data, target, lam, s, F, options: DualOptions, eps=None,
 def _direction(data: _Data, target, s, F, options: DualOptions, eps=None, centre=None):
     """The Newton direction d of (B D W⁻¹Bᵀ + (ε + δ)I) d = −F."""
     o = data.ops
-    B, lo, up, w_inv = data.B, data.lower, data.upper, data.w_inv
+    w_inv = data.w_inv
     scale = 1.0 + o.norm_2(target)
     curvature = data.gscale if eps is None else o.mmin(eps)
     eps_v = 0.0 if eps is None else eps
@@ -907,8 +907,7 @@ def _stage_a_looped(k: int, N: int, w_inv: ca.DM, options: DualOptions) -> ca.Fu
     the UNROLLED stage A -- bit for bit, at the cost of the iterations actually made (tested in
     ``tests/core/test_lanes.py``)."""
     S = ca.SX
-    B, nu, u_in, lo, hi, warm = (S.sym("B", k, N), S.sym("nu", k), S.sym("u", N), S.sym("lo", N), S.sym("hi", N),
-                                 S.sym("warm", warm_size(k)))
+    B, nu, lo, hi, warm = S.sym("B", k, N), S.sym("nu", k), S.sym("lo", N), S.sym("hi", N), S.sym("warm", warm_size(k))
     Bs, nus, scale, _ = _unit_rows(B, nu)
     gscale = float(ca.mmax(w_inv))
     data = _Data(Bs, Bs.T, lo, hi, w_inv, 1.0 / w_inv, gscale, k)

@@ -21,7 +21,7 @@ What is vectorised is generated from the SX Functions' own algorithm (``instruct
   lane, only where stage A did not meet (146) -- the branches the step's ``Function.conditional``
   takes, lane by lane.
 
-Without a C compiler (or for a step with an operation not listed here) :func:`lane_kernel`
+Without a C compiler (or for a step with an operation not listed here) ``Engine._lane_kernel``
 returns None and the batch runs as a ``map`` of the compiled row.
 """
 
@@ -30,12 +30,11 @@ from __future__ import annotations
 import ctypes
 import os
 from dataclasses import dataclass
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from workbench.simulation.compile import CompilerUnavailable, build_library, compiler
+from workbench.simulation.compile import CompilerUnavailable, build_library
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
 LANE_FLAGS = ("-fno-math-errno",)
@@ -364,11 +363,6 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
     code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
             + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _DRIVER_DUAL)
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
-
-
-@lru_cache(maxsize=1)
-def available() -> bool:
-    return compiler() is not None
 
 
 __all__ = ["LaneKernel", "LaneLayout", "Unsupported", "dual_step_kernel", "lane_width", "sx_step_kernel",
