@@ -50,6 +50,19 @@ _LIBM1 = {ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan", ca.OP_ASIN: "asi
 _LIBM2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_FMOD: "fmod", ca.OP_ATAN2: "atan2",
           ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot"}
 
+#: the C expression of each elementwise operation on its operands {0}, {1}
+_TEMPLATES = {
+    **{op: "{0} " + sym + " {1}" for op, sym in _BINARY.items()},
+    **{op: "wb_b({0} " + sym + " {1})" for op, sym in _COMPARE.items()},
+    ca.OP_NEG: "-{0}", ca.OP_SQ: "{0} * {0}", ca.OP_TWICE: "2.0 * {0}", ca.OP_INV: "1.0 / {0}", ca.OP_ASSIGN: "{0}",
+    ca.OP_SQRT: "wb_sqrt({0})", ca.OP_FABS: "wb_fabs({0})", ca.OP_FMAX: "wb_fmax({0}, {1})",
+    ca.OP_FMIN: "wb_fmin({0}, {1})", ca.OP_NOT: "wb_b({0} == 0)", ca.OP_AND: "wb_b(({0} != 0) & ({1} != 0))",
+    ca.OP_OR: "wb_b(({0} != 0) | ({1} != 0))", ca.OP_IF_ELSE_ZERO: "wb_sel({0} != 0, {1}, wb_splat(0.0))",
+    ca.OP_SIGN: "WB_LANE1(wb_sign1, {0})",
+    **{op: "WB_LANE1(" + f + ", {0})" for op, f in _LIBM1.items()},
+    **{op: "WB_LANE2(" + f + ", {0}, {1})" for op, f in _LIBM2.items()},
+}
+
 _PRELUDE = r"""
 #include <math.h>
 #include <string.h>
@@ -108,42 +121,8 @@ def vector_c(fn: ca.Function, name: str) -> str:
             continue
         elif op == ca.OP_CONST:
             rhs = f"wb_splat({_const(fn.instruction_constant(k))})"
-        elif op in _BINARY:
-            rhs = f"{a[0]} {_BINARY[op]} {a[1]}"
-        elif op in _COMPARE:
-            rhs = f"wb_b({a[0]} {_COMPARE[op]} {a[1]})"
-        elif op == ca.OP_NEG:
-            rhs = f"-{a[0]}"
-        elif op == ca.OP_SQ:
-            rhs = f"{a[0]} * {a[0]}"
-        elif op == ca.OP_TWICE:
-            rhs = f"2.0 * {a[0]}"
-        elif op == ca.OP_INV:
-            rhs = f"1.0 / {a[0]}"
-        elif op == ca.OP_ASSIGN:
-            rhs = a[0]
-        elif op == ca.OP_SQRT:
-            rhs = f"wb_sqrt({a[0]})"
-        elif op == ca.OP_FABS:
-            rhs = f"wb_fabs({a[0]})"
-        elif op == ca.OP_FMAX:
-            rhs = f"wb_fmax({a[0]}, {a[1]})"
-        elif op == ca.OP_FMIN:
-            rhs = f"wb_fmin({a[0]}, {a[1]})"
-        elif op == ca.OP_NOT:
-            rhs = f"wb_b({a[0]} == 0)"
-        elif op == ca.OP_AND:
-            rhs = f"wb_b(({a[0]} != 0) & ({a[1]} != 0))"
-        elif op == ca.OP_OR:
-            rhs = f"wb_b(({a[0]} != 0) | ({a[1]} != 0))"
-        elif op == ca.OP_IF_ELSE_ZERO:
-            rhs = f"wb_sel({a[0]} != 0, {a[1]}, wb_splat(0.0))"
-        elif op == ca.OP_SIGN:
-            rhs = f"WB_LANE1(wb_sign1, {a[0]})"
-        elif op in _LIBM1:
-            rhs = f"WB_LANE1({_LIBM1[op]}, {a[0]})"
-        elif op in _LIBM2:
-            rhs = f"WB_LANE2({_LIBM2[op]}, {a[0]}, {a[1]})"
+        elif op in _TEMPLATES:
+            rhs = _TEMPLATES[op].format(*a)
         else:
             raise Unsupported(f"operation {op} of {fn.name()}")
         lines.append(f"  {o} = {rhs};")
