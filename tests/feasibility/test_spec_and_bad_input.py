@@ -46,6 +46,9 @@ def _one_line_exit_2(rc, out, err):
     (["--workers", "0"], "--workers"),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with"),
     (["--resume", "--force"], "--resume"),
+    (["--t-settle", "10"], "leaves no transient window"),  # t_ss of thesis-3.4 is 10 s
+    (["--t-settle", "-1"], "--t-settle"),
+    (["--resolution", "0"], "--resolution"),
 ])
 def test_cli_bad_input(cli, tmp_path, args, words):
     line = _one_line_exit_2(*cli("--grid", "--out", str(tmp_path / "o"), *args))

@@ -194,5 +194,10 @@ class FeasibilitySettings:
             lo, hi = file_shape.arrays(N, n)
             if np.all(lo == -1) and np.all(hi == 1):
                 chosen = BoundShape()  # the file's box is a uniform ±u_max: the thesis's symmetric shape
+        t_ss = scenario.simulation.steady_state_start
+        t_settle = kw.get("t_settle", 0.0)
+        if isinstance(t_settle, (int, float)) and math.isfinite(t_settle) and t_settle >= t_ss > 0:
+            raise InputError("--t-settle", f"{t_settle:g} leaves no transient window: it must be below the steady "
+                                           f"window's start t_ss = {t_ss:g} s")
         return cls(scenario_json=json.dumps(scenario.raw, sort_keys=True), scenario_name=scenario.name,
                    shape=chosen, **kw)
