@@ -55,9 +55,9 @@ def compiler() -> str | None:
 
 
 @lru_cache(maxsize=1)
-def _cpu_tag() -> str:
-    """What -march=native depends on: the CPU model and flags."""
-    text = platform.machine()
+def _cpuinfo() -> str:
+    """The first processor's ``model name`` and ``flags`` lines of /proc/cpuinfo ('' elsewhere)."""
+    text = ""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
@@ -67,7 +67,19 @@ def _cpu_tag() -> str:
                     break
     except OSError:
         pass
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return text
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags (e.g. ``avx512f``), as /proc/cpuinfo lists them."""
+    flags = next((line for line in _cpuinfo().splitlines() if line.startswith("flags")), "")
+    return frozenset(flags.partition(":")[2].split())
+
+
+@lru_cache(maxsize=1)
+def _cpu_tag() -> str:
+    """What -march=native depends on: the CPU model and flags."""
+    return hashlib.sha256((platform.machine() + _cpuinfo()).encode()).hexdigest()[:16]
 
 
 _warned = False

@@ -816,11 +816,11 @@ class Engine:
                 if rows >= 1:
                     steps = rows * E
                     ts = (dt * (k + np.arange(steps))).reshape(rows, 1, E)
-                    ts_all = np.repeat(ts, b, axis=1).reshape(1, -1)
                     lane = None if record_virtual else self._lane_kernel()
                     if lane is not None:
                         out = lane(S, ts.reshape(-1), self.p, bvecs[:, active], rows)
-                    else:
+                    else:  # the mapped row takes every member's times
+                        ts_all = np.repeat(ts, b, axis=1).reshape(1, -1)
                         out = self._batch_chunk(rows, b, record_virtual)(S, ts_all, self.p, bvecs[:, active])
                     acc = out[0]  # (ns, rows·b): member j after row r in column r·b + j
                     ends = acc.reshape(-1, rows, b)

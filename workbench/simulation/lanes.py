@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.simulation.compile import CompilerUnavailable, build_library
+from workbench.simulation.compile import CompilerUnavailable, build_library, cpu_flags
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
 LANE_FLAGS = ("-fno-math-errno",)
@@ -132,17 +132,8 @@ def vector_c(fn: ca.Function, name: str) -> str:
 
 def lane_width() -> int:
     """Doubles per vector register of this machine (what -march=native gives)."""
-    flags = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("flags"):
-                    flags = line
-                    break
-    except OSError:
-        pass
-    words = set(flags.split())
-    return 8 if "avx512f" in words else 4 if "avx2" in words else 2
+    flags = cpu_flags()
+    return 8 if "avx512f" in flags else 4 if "avx2" in flags else 2
 
 
 @dataclass(frozen=True)
