@@ -50,11 +50,8 @@ int wb_eval(int n, const double* x, double* y) {{
     return run, W
 
 
-@pytest.mark.parametrize("width", sorted({2, 4, lanes.lane_width()}))
-def test_every_operation_is_the_scalar_one_bit_for_bit(width, tmp_path, monkeypatch):
-    """Each supported operation on all pairs of special values equals CasADi's own (scalar)
-    evaluation bit for bit -- including glibc's fmin/fmax on ±0 and NaN, and if_else on NaN --
-    at this machine's lane width and at the narrower ones other machines get."""
+def _operations():
+    """(the SX Function of every supported operation on x = (a, b), its expressions)."""
     x = ca.SX.sym("x", 2)
     a, b = x[0], x[1]
     exprs = [a + b, a - b, a * b, a / b, -a, a**2, 2 * a, 1 / a, ca.sqrt(a), ca.fabs(a), ca.fmax(a, b),
@@ -62,19 +59,46 @@ def test_every_operation_is_the_scalar_one_bit_for_bit(width, tmp_path, monkeypa
              ca.if_else(a < b, a, b), ca.if_else(a, b, 3.5), ca.sign(a), ca.sin(a), ca.cos(a), ca.exp(a), ca.log(a),
              ca.tanh(a), ca.floor(a), ca.ceil(a), ca.atan2(a, b), ca.fmod(a, b), a**b, a**3.5, ca.constpow(a, 3),
              a + 0.1, ca.copysign(a, b)]
-    fn = ca.Function("ops", [x], [ca.vertcat(*exprs)])
-    run, W = _vectorised(fn, tmp_path, monkeypatch, width)
-    pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
-    n = pairs.shape[1] // W * W
-    pairs = pairs[:, :n]
-    got = run(pairs)
-    want = np.column_stack([np.asarray(fn(pairs[:, j])).ravel() for j in range(n)])
+    return ca.Function("ops", [x], [ca.vertcat(*exprs)]), exprs
+
+
+def _same_bits(got, want, exprs, pairs):
     assert got.shape == want.shape
     nan = np.isnan(want)
     assert np.array_equal(np.isnan(got), nan)
     bits = lambda a: np.where(nan, 0.0, a).view(np.int64)  # noqa: E731 - the sign of a NaN is not kept
     bad = np.argwhere(bits(got) != bits(want))
     assert bad.size == 0, [(str(exprs[i]), pairs[:, j], got[i, j], want[i, j]) for i, j in bad[:5]]
+
+
+@pytest.mark.parametrize("width", sorted({2, 4, lanes.lane_width()}))
+def test_every_operation_is_the_scalar_one_bit_for_bit(width, tmp_path, monkeypatch):
+    """Each supported operation on all pairs of special values equals CasADi's own (scalar)
+    evaluation bit for bit -- including glibc's fmin/fmax on ±0 and NaN, and if_else on NaN --
+    at this machine's lane width and at the narrower ones other machines get."""
+    fn, exprs = _operations()
+    run, W = _vectorised(fn, tmp_path, monkeypatch, width)
+    pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
+    n = pairs.shape[1] // W * W
+    pairs = pairs[:, :n]
+    want = np.column_stack([np.asarray(fn(pairs[:, j])).ravel() for j in range(n)])
+    _same_bits(run(pairs), want, exprs, pairs)
+
+
+def test_the_scalar_jit_is_casadi_bit_for_bit(tmp_path, monkeypatch):
+    """The same operations through ``compile.jit`` (CasADi's generated C, with fmin/fmax inline,
+    compile.INLINE_MINMAX, and its helpers inlined) equal CasADi's interpreted evaluation, whose
+    fmin/fmax are glibc's, bit for bit on all pairs of special values."""
+    from workbench.simulation.compile import jit
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    fn, exprs = _operations()
+    pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
+    want = np.column_stack([np.asarray(fn(pairs[:, j])).ravel() for j in range(pairs.shape[1])])
+    compiled = jit(fn)
+    assert compiled.is_a("External")
+    got = np.asarray(compiled.map(pairs.shape[1])(pairs))
+    _same_bits(got, want, exprs, pairs)
 
 
 def test_an_operation_outside_the_list_is_refused():

@@ -29,8 +29,22 @@ import numpy as np
 from workbench.config.settings import Compile  # noqa: F401 - re-exported
 
 #: flags of every compilation: no -ffast-math (NaN and Inf must survive for the divergence check) and no
-#: FMA contraction, so compiled and interpreted runs round alike
-FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fPIC", "-shared")
+#: FMA contraction, so compiled and interpreted runs round alike.  ``-fno-semantic-interposition``: the
+#: generated code's helpers (``casadi_sq``, ``casadi_fmax``, ...) are exported symbols, which ``-fPIC``
+#: alone calls through the PLT, never inlined; with it they are inlined (the pinv step ran 2.8× faster)
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-semantic-interposition", "-fPIC", "-shared")
+
+#: fmax/fmin inline, with glibc's results (C99: the other operand when one is NaN; x when x >= y,
+#: resp. x <= y, so fmax(+0, -0) = +0 and fmax(-0, +0) = -0, as glibc gives).  Without it every
+#: CasADi clip is two calls into libm (tests/core/test_lanes.py checks the results bit for bit
+#: against CasADi's interpreted evaluation on special values)
+INLINE_MINMAX = r"""
+static inline double wb_fmax1(double x, double y) { return (x >= y || y != y) ? x : y; }
+static inline double wb_fmin1(double x, double y) { return (x <= y || y != y) ? x : y; }
+#define fmax wb_fmax1
+#define fmin wb_fmin1
+"""
+_MATH_H = "#include <math.h>\n"
 
 
 class CompilerUnavailable(RuntimeError):
@@ -121,14 +135,17 @@ def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
 
 
 def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
-    """The shared library of C source ``code``, compiled once with :data:`FLAGS` (+ ``extra_flags``)
-    and cached under ``folder`` (default :func:`cache_dir`), keyed by a hash of the code, the flags,
+    """The shared library of C source ``code``, compiled once with :data:`FLAGS` (+ ``extra_flags``,
+    and :data:`INLINE_MINMAX` after its ``#include <math.h>``) and cached under ``folder`` (default
+    :func:`cache_dir`), keyed by a hash of the code, the flags,
     the compiler and the CPU.  Raises :class:`CompilerUnavailable` without a working compiler."""
     cc = compiler()
     if cc is None:
         raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
     folder = folder or cache_dir()
     flags = (*FLAGS, *extra_flags)
+    if _MATH_H in code:  # after <math.h>, whose own declarations must keep the libm names
+        code = code.replace(_MATH_H, _MATH_H + INLINE_MINMAX, 1)
     key = hashlib.sha256((code + " ".join(flags) + cc + _cpu_tag()).encode()).hexdigest()[:24]
     lib = folder / f"{name}-{key}.so"
     if lib.exists():

@@ -73,7 +73,8 @@ static inline wb_v wb_b(wb_m m) { return __builtin_convertvector(-m, wb_v); }  /
 static inline wb_v wb_sel(wb_m m, wb_v a, wb_v b) { return (wb_v)((m & (wb_m)a) | (~m & (wb_m)b)); }
 static inline wb_v wb_sqrt(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_sqrt(a[i]); return r; }
 static inline wb_v wb_fabs(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_fabs(a[i]); return r; }
-/* glibc's fmax/fmin: x when x >= y (x <= y) or y is NaN, else y */
+/* glibc's fmax/fmin: x when x >= y (x <= y) or y is NaN, else y (the scalar code's are
+   compile.INLINE_MINMAX, the same rule) */
 static inline wb_v wb_fmax(wb_v a, wb_v b) { return wb_sel((a >= b) | (b != b), a, b); }
 static inline wb_v wb_fmin(wb_v a, wb_v b) { return wb_sel((a <= b) | (b != b), a, b); }
 static inline double wb_sign1(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
