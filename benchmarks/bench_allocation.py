@@ -7,7 +7,8 @@ at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u
 workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
-residual of the dual solver's answer.  "backend" is the dual's (docs/allocation.md): the LOOPED
+residual of the dual solver's answer.  The solvers' calls are interleaved (one call of each in turn,
+``--repeats`` rounds), so that the ratios compare them under the same machine state.  "backend" is the dual's (docs/allocation.md): the LOOPED
 CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", below
 api.NUMPY_MIN_VARIABLES columns; the first call compiles or loads the disk cache), or numpy from
 api.NUMPY_MIN_VARIABLES columns.
@@ -36,13 +37,22 @@ from workbench.allocation.api import NUMPY_MIN_VARIABLES  # noqa: E402
 
 
 def median_time(fn, repeats):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    return interleaved({"fn": fn}, repeats)["fn"]
+
+
+def interleaved(fns: dict, repeats: int) -> dict:
+    """Median seconds per call of each of ``fns`` (name -> callable), called in turn, ``repeats``
+    rounds after one warm-up call each: every solver sees the same machine state (this shared VM's
+    speed drifts by up to 2x within minutes, which biases solvers timed one after the other)."""
+    times = {name: [] for name in fns}
+    for fn in fns.values():
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(t) for name, t in times.items()}
 
 
 def daqp_solve(B, nu, U):
@@ -133,24 +143,21 @@ def main(argv=None) -> int:
         N = B.shape[1]
         numpy_path = N >= NUMPY_MIN_VARIABLES
         r = allocate(B, nu, -U, U)
-        t_dual = median_time(lambda: allocate(B, nu, -U, U), repeats)
-        t_jit = float("nan")
+        d, o = daqp_solve(B, nu, U), osqp_solve(B, nu, U)
+        fns = {"dual": lambda: allocate(B, nu, -U, U), "daqp": d, "osqp": o}
         if not args.no_jit and not numpy_path:  # allocate ignores jit on the numpy path
             rj = allocate(B, nu, -U, U, jit=True)  # compiles (or loads from the disk cache) once
             assert np.abs(rj.u - r.u).max() <= 1e-12
-            t_jit = median_time(lambda: allocate(B, nu, -U, U, jit=True), repeats)
+            fns["jit"] = lambda: allocate(B, nu, -U, U, jit=True)
+        if M < 600:
+            fns["qpoases"] = lambda: allocate(B, nu, -U, U, method="qpoases")
+        t = interleaved(fns, repeats)
+        t_dual, t_jit, t_daqp, t_osqp = t["dual"], t.get("jit", float("nan")), t["daqp"], t["osqp"]
         best = np.nanmin([t_dual, t_jit])
-        t_qp = float("nan")
-        if M <= 600:
-            q = allocate(B, nu, -U, U, method="qpoases")
-            u_ref = q.u
-            t_qp = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), repeats if M < 600 else 3)
-        d = daqp_solve(B, nu, U)
-        t_daqp = median_time(d, repeats if M < 600 else 3)
-        if M > 600:
-            u_ref = np.asarray(d()[0])
-        o = osqp_solve(B, nu, U)
-        t_osqp = median_time(o, repeats if M < 600 else 5)
+        t_qp = t.get("qpoases", float("nan"))
+        if M == 600:  # 1.4 s a call: three calls, apart
+            t_qp = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), 3)
+        u_ref = allocate(B, nu, -U, U, method="qpoases").u if M <= 600 else np.asarray(d()[0])
         kkt = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
         du = float(np.abs(r.u - u_ref).max())
         print(f"{M:5d} {N:6d} {'numpy' if numpy_path else 'looped':>8s} {t_dual * 1e6:10.1f} {t_jit * 1e6:9.1f} "

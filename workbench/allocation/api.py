@@ -142,8 +142,11 @@ def _solver(method) -> AllocationSolver:
         raise InputError("method", f"unknown allocation method {method!r} (one of {choices})") from None
 
 
-def _vector(name, value, N) -> np.ndarray:
-    """A bound or weight as an array of N entries, or of one (a scalar: broadcast by the callee)."""
+def _vector(name, value, N):
+    """A bound or weight as an array of N entries, or of one (a scalar: broadcast by the callee); a
+    Python float or int stays one (the dual kernel broadcasts it without an array)."""
+    if isinstance(value, (float, int)) and not isinstance(value, bool):  # numpy's float64 too
+        return float(value)
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         return arr.reshape(1)
@@ -156,6 +159,7 @@ def _vector(name, value, N) -> np.ndarray:
 def _check_values(B, nu, lo, up) -> None:
     """The InputErrors of bad numbers (the dual kernel checks them itself: this runs for the
     other solvers, and for the dual's message when its check fails)."""
+    lo, up = np.atleast_1d(lo), np.atleast_1d(up)
     with np.errstate(invalid="ignore", over="ignore"):
         fine = np.isfinite(B.sum() + nu.sum()) and not (np.isnan(lo.sum()) or np.isnan(up.sum()))
     if fine and not np.any(lo > up):
@@ -247,6 +251,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         if N >= NUMPY_MIN_VARIABLES:
             _check_values(B, nu, lo, up)
+            lo, up = np.atleast_1d(lo), np.atleast_1d(up)
             r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options, Loop.NUMPY)
             status = (AllocationStatus.OPTIMAL if r.feasible else
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
@@ -262,16 +267,16 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                 _KERNELS.clear()
             kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiled, weights is None))
         out = kernel[1](B.T, nu, lo, up, 1.0 if weights is None else 1.0 / w, warm)[0].reshape(-1)
-        if not out[-1]:
-            _check_values(B, nu, lo, up)
         j = N + 3 * k
-        feasible, converged = out[j + 2], out[j + 1]
+        iterations, converged, feasible, residual, valid = out[j:].tolist()
+        if not valid:
+            _check_values(B, nu, lo, up)
         status = (AllocationStatus.OPTIMAL if feasible else
                   AllocationStatus.BEST_EFFORT if converged else AllocationStatus.MAX_ITERATIONS)
-        return AllocationOutcome(out[:N], float(out[j + 3]), status, int(out[j]), out[N + 2 * k : j],
+        return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j],
                                  out[N : N + 2 * k], solver)
     _check_values(B, nu, lo, up)
-    lo, up = np.broadcast_to(lo, (N,)).copy(), np.broadcast_to(up, (N,)).copy()
+    lo, up = np.broadcast_to(lo, (N,)).astype(float), np.broadcast_to(up, (N,)).astype(float)
     w = np.broadcast_to(w, (N,))
 
     if solver is AllocationSolver.PINV:

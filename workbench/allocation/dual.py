@@ -603,13 +603,30 @@ class _Looped:
 
     def __init__(self, k: int, N: int, options: DualOptions, w_inv=None):
         self.k, self.N, self.options, self.w_inv = k, N, options, w_inv
-        self._switches = {}
+        self._steps, self._chains = {}, {}
 
-    def _switch(self, proximal: bool) -> ca.Function:
+    def chain(self, proximal: bool, n: int) -> ca.Function:
         """``(done, acc, B, Bᵀ, target, lo, hi[, w⁻¹][, centre, ε]) -> acc``, acc = [λ; s; F; count;
-        done]: one Newton step unless ``done`` (then acc unchanged)."""
-        if proximal in self._switches:
-            return self._switches[proximal]
+        done]: up to n Newton steps, each made unless ``done`` -- as nested Functions, iteration j
+        calling iteration j + 1 (``Function.if_else``), so that once converged the rest is skipped
+        in one test instead of n tests and copies of acc (the same steps and the same numbers)."""
+        if (proximal, n) not in self._chains:
+            step = self._step(proximal)
+            mx = [ca.MX.sym(f"in{j}", step.sparsity_in(j)) for j in range(step.n_in())]
+            keep = ca.Function(step.name() + "_done", mx, [mx[0]])
+            rest = None
+            for j in range(n, 0, -1):  # built from the last iteration back
+                acc = step(*mx)
+                out = acc if rest is None else rest(acc[-1], acc, *mx[1:])
+                run = ca.Function(f"{step.name()}_{j}", mx, [out])
+                rest = ca.Function.if_else(f"{step.name()}_{j}_unless_done", keep, run)
+            self._chains[(proximal, n)] = rest
+        return self._chains[(proximal, n)]
+
+    def _step(self, proximal: bool) -> ca.Function:
+        """``(acc, B, Bᵀ, target, lo, hi[, w⁻¹][, centre, ε]) -> acc``: one Newton step."""
+        if proximal in self._steps:
+            return self._steps[proximal]
         k, N = self.k, self.N
         S = ca.SX if N <= SX_BODY_MAX else ca.MX
         acc = S.sym("acc", 2 * k + N + 2)
@@ -632,10 +649,8 @@ class _Looped:
         data = _Data(B, B.T if S is ca.SX else Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
         name = "dual_prox_iteration" if proximal else "dual_iteration"
-        step = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
-        keep = ca.Function(name + "_done", ins, [acc])
-        self._switches[proximal] = ca.Function.if_else(name + "_unless_done", keep, step)
-        return self._switches[proximal]
+        self._steps[proximal] = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
+        return self._steps[proximal]
 
     def _split_step(self, S, name, ins, data: _Data, target, lam, s, F, count, eps, centre) -> ca.Function:
         """:func:`_newton_step` as an MX Function of pieces built from ``S`` (SX: cheap scalar
@@ -671,9 +686,7 @@ class _Looped:
         params = [data.B, data.Bt, target, data.lower, data.upper]
         params += [data.w_inv] if self.w_inv is None else []
         params += [] if eps is None else [centre, eps]
-        switch = self._switch(eps is not None)
-        for _ in range(n):
-            acc = switch(acc[-1], acc, *params)
+        acc = self.chain(eps is not None, n)(acc[-1], acc, *params)
         lam, s = acc[:k], acc[k : k + N]
         z = s * data.w_inv if centre is None else centre + s * data.w_inv
         return lam, _clip(z, data.lower, data.upper), acc[2 * k + N], acc[-1]
@@ -924,9 +937,7 @@ def _stage_a_looped(k: int, N: int, w_inv: ca.DM, options: DualOptions) -> ca.Fu
     Bm, num, um, lom, him, warmm = (M.sym("B", k, N), M.sym("nu", k), M.sym("u", N), M.sym("lo", N), M.sym("hi", N),
                                     M.sym("warm", warm_size(k)))
     Bsm, Btm, nusm, accm = prologue(Bm, num, lom, him, warmm)
-    switch = _Looped(k, N, options, w_inv)._switch(False)
-    for _ in range(options.max_iterations):
-        accm = switch(accm[-1], accm, Bsm, Btm, nusm, lom, him)
+    accm = _Looped(k, N, options, w_inv).chain(False, options.max_iterations)(accm[-1], accm, Bsm, Btm, nusm, lom, him)
     return ca.Function("dual_short", [Bm, num, um, lom, him, warmm], epilogue(Bm, num, lom, him, warmm, accm))
 
 
