@@ -7,8 +7,9 @@ at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u
 workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
 feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
 "max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
-residual of the dual solver's answer.  The solvers' calls are interleaved (one call of each in turn,
-``--repeats`` rounds), so that the ratios compare them under the same machine state.  "backend" is the dual's (docs/allocation.md): the LOOPED
+residual of the dual solver's answer.  The solvers' calls are interleaved (each solver in turn, ``--repeats``
+rounds of 5 timed calls after 2 untimed ones: see ``interleaved``), so that the ratios compare
+them under the same machine state.  "backend" is the dual's (docs/allocation.md): the LOOPED
 CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", below
 api.NUMPY_MIN_VARIABLES columns; the first call compiles or loads the disk cache), or numpy from
 api.NUMPY_MIN_VARIABLES columns.
@@ -37,21 +38,25 @@ from workbench.allocation.api import NUMPY_MIN_VARIABLES  # noqa: E402
 
 
 def median_time(fn, repeats):
-    return interleaved({"fn": fn}, repeats)["fn"]
+    return interleaved({"fn": fn}, repeats, block=1)["fn"]
 
 
-def interleaved(fns: dict, repeats: int) -> dict:
-    """Median seconds per call of each of ``fns`` (name -> callable), called in turn, ``repeats``
-    rounds after one warm-up call each: every solver sees the same machine state (this shared VM's
-    speed drifts by up to 2x within minutes, which biases solvers timed one after the other)."""
+def interleaved(fns: dict, repeats: int, block: int = 5) -> dict:
+    """Median seconds per call of each of ``fns`` (name -> callable), taken in turn for ``repeats``
+    rounds, so that every solver sees the same machine state (this shared VM's speed drifts by up
+    to 2x within minutes, which biases solvers timed one after the other).  In each round a
+    solver makes two untimed calls, then ``block`` timed ones: its code and data are then in
+    cache, as in a loop of calls (right after OSQP and qpOASES, the M = 60 dual kernel's first
+    calls took up to 2.5x longer)."""
     times = {name: [] for name in fns}
-    for fn in fns.values():
-        fn()
     for _ in range(repeats):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
             fn()
-            times[name].append(time.perf_counter() - t0)
+            fn()
+            for _ in range(block):
+                t0 = time.perf_counter()
+                fn()
+                times[name].append(time.perf_counter() - t0)
     return {name: statistics.median(t) for name, t in times.items()}
 
 

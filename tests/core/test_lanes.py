@@ -101,6 +101,29 @@ def test_the_scalar_jit_is_casadi_bit_for_bit(tmp_path, monkeypatch):
     _same_bits(got, want, exprs, pairs)
 
 
+@pytest.mark.parametrize("shape", [(4, 120, 1), (120, 4, 1), (4, 120, 4), (7, 5, 3), (1, 9, 1)])
+def test_dense_products_compiled_sum_in_casadis_order(shape, tmp_path, monkeypatch):
+    """MX products, whose generated ``casadi_mtimes_dense`` loop order compile.MTIMES_DENSE
+    swaps, equal CasADi's interpreted product bit for bit (entries of wide magnitudes, so that a
+    different summation order would show), and the swap applies to this CasADi's code."""
+    from workbench.simulation import compile as C
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    m, n, p = shape
+    X, Y, Z = ca.MX.sym("X", m, n), ca.MX.sym("Y", n, p), ca.MX.sym("Z", m, p)
+    fn = ca.Function("prod", [X, Y, Z], [ca.mtimes(X, Y) + Z, ca.mtimes(X, Y)])
+    cg = ca.CodeGenerator("prod.c", {"with_header": False})
+    cg.add(fn)
+    assert C.MTIMES_DENSE[0] in cg.dump() and C.MTIMES_DENSE[1] in C.runtime_patched(cg.dump())
+    rng = np.random.default_rng(7)
+    args = [rng.normal(size=s) * 10.0 ** rng.integers(-8, 9, size=s) for s in ((m, n), (n, p), (m, p))]
+    want = [np.asarray(o) for o in fn(*args)]
+    got = [np.asarray(o) for o in C.jit(fn)(*args)]
+    for g, w in zip(got, want):
+        assert np.array_equal(g.view(np.int64), w.view(np.int64))
+    assert not np.array_equal(want[1], args[0][:, ::-1] @ args[1][::-1, :])  # the order matters here
+
+
 def test_an_operation_outside_the_list_is_refused():
     x = ca.SX.sym("x")
     with pytest.raises(lanes.Unsupported):

@@ -46,6 +46,26 @@ static inline double wb_fmin1(double x, double y) { return (x <= y || y != y) ? 
 """
 _MATH_H = "#include <math.h>\n"
 
+#: CasADi's dense product ``casadi_mtimes_dense`` (z += x·y) sums each entry of z over k in its
+#: innermost loop: one dependent chain of additions at a time, 4 cycles an addition.  With the
+#: j and k loops swapped every entry still sums its terms in the same order (the same bits; it is
+#: the order of CasADi's interpreted sparse product), but the inner loop runs over independent
+#: entries, which the compiler vectorises: the Gram matrix B D Bᵀ of the dual solver at N = 1 200
+#: was a 16-chain, 77 000-cycle product
+MTIMES_DENSE = ("""      for (j=0; j<nrow_x; ++j) {
+        for (k=0; k<ncol_x; ++k) {
+          z[j + i*nrow_x] += x[j + k*nrow_x] * y[k + i*ncol_x];""", """      for (k=0; k<ncol_x; ++k) {
+        for (j=0; j<nrow_x; ++j) {
+          z[j + i*nrow_x] += x[j + k*nrow_x] * y[k + i*ncol_x];""")
+
+
+def runtime_patched(code: str) -> str:
+    """``code`` with :data:`INLINE_MINMAX` after its ``#include <math.h>`` and CasADi's dense
+    product in the loop order of :data:`MTIMES_DENSE` (each where present)."""
+    if _MATH_H in code:  # after <math.h>, whose own declarations must keep the libm names
+        code = code.replace(_MATH_H, _MATH_H + INLINE_MINMAX, 1)
+    return code.replace(*MTIMES_DENSE)
+
 
 class CompilerUnavailable(RuntimeError):
     """No C compiler could build the generated code."""
@@ -135,8 +155,8 @@ def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
 
 
 def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
-    """The shared library of C source ``code``, compiled once with :data:`FLAGS` (+ ``extra_flags``,
-    and :data:`INLINE_MINMAX` after its ``#include <math.h>``) and cached under ``folder`` (default
+    """The shared library of C source ``code`` (:func:`runtime_patched`), compiled once with
+    :data:`FLAGS` (+ ``extra_flags``) and cached under ``folder`` (default
     :func:`cache_dir`), keyed by a hash of the code, the flags,
     the compiler and the CPU.  Raises :class:`CompilerUnavailable` without a working compiler."""
     cc = compiler()
@@ -144,8 +164,7 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
         raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
     folder = folder or cache_dir()
     flags = (*FLAGS, *extra_flags)
-    if _MATH_H in code:  # after <math.h>, whose own declarations must keep the libm names
-        code = code.replace(_MATH_H, _MATH_H + INLINE_MINMAX, 1)
+    code = runtime_patched(code)
     key = hashlib.sha256((code + " ".join(flags) + cc + _cpu_tag()).encode()).hexdigest()[:24]
     lib = folder / f"{name}-{key}.so"
     if lib.exists():
