@@ -376,13 +376,23 @@ def test_large_instance_numpy_path_agrees_with_daqp_and_kkt():
     assert kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N)) <= 1e-9
 
 
-def test_bad_numbers_through_the_kernel_check():
-    """The kernel's own validity flag leads to the same InputErrors as the Python checks."""
+@pytest.mark.parametrize("backend", ["looped", "numpy"])
+def test_bad_numbers_through_the_kernel_check(backend, monkeypatch):
+    """The kernel's own validity flag (LOOPED), or the residual's finiteness after the solve
+    (NUMPY: no pass over B before it), leads to the same InputErrors as the Python checks."""
+    from workbench.allocation import api as _api
+
+    if backend == "numpy":
+        monkeypatch.setattr(_api, "NUMPY_MIN_VARIABLES", 1)
     B, nu, U, _ = instance(0)
-    Bn = B.copy()
-    Bn[1, 3] = np.nan
-    for args, key in [((Bn, nu, -U, U), "B"), ((B, nu * np.inf, -U, U), "v"), ((B, nu, np.nan, U), "lower"),
-                      ((B, nu, U, -U), "lower")]:
+    N = B.shape[1]
+    Bn, Bi = B.copy(), B.copy()
+    Bn[1, 3], Bi[2, 5] = np.nan, -np.inf
+    lo_nan = np.full(N, -U)
+    lo_nan[4] = np.nan
+    for args, key in [((Bn, nu, -U, U), "B"), ((Bi, nu, -U, U), "B"), ((B, nu * np.inf, -U, U), "v"),
+                      ((B, nu, np.nan, U), "lower"), ((B, nu, lo_nan, U), "lower"), ((B, nu, U, -U), "lower"),
+                      ((B, nu, np.full(N, U), U - 1.0), "lower")]:
         with pytest.raises(InputError) as err:
             allocate(*args)
         assert err.value.key == key

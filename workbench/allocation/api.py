@@ -16,6 +16,7 @@ needs a diagonal W); ``AllocationOutcome.solver`` says which solver ran.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
@@ -250,9 +251,14 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
             if warm.size != warm_size(k):
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         if N >= NUMPY_MIN_VARIABLES:
-            _check_values(B, nu, lo, up)
             lo, up = np.atleast_1d(lo), np.atleast_1d(up)
-            r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options, Loop.NUMPY)
+            if np.any(lo > up) or np.isnan(lo.sum() + up.sum()):
+                _check_values(B, nu, lo, up)
+            with np.errstate(invalid="ignore", over="ignore"):  # bad numbers: the InputError below says which
+                r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options,
+                                    Loop.NUMPY)
+            if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
+                _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)
             status = (AllocationStatus.OPTIMAL if r.feasible else
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,

@@ -842,12 +842,11 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         return _result(B, nu, lower, upper, u_a, lam_a, o.vertcat(lam_a, mu0), it_a, conv_a, scale, options, o)
     # B: least residual ‖Bu − ν‖ (original rows: weight 1/‖b_i‖² on the unit rows) by proximal
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
-    n2 = norms2 * (scale > 0)
-    omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
-
     baked = isinstance(w_inv, (ca.DM, np.ndarray))
 
-    def best_effort(Bs, nus, lower, upper, omega, lam0, mu0, *w):
+    def best_effort(Bs, nus, lower, upper, norms2, scale, lam0, mu0, *w):
+        n2 = norms2 * (scale > 0)
+        omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
         wi = w_inv if baked else w[0]
         d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o, gram0)
         centre = o.zeros(N)
@@ -865,8 +864,8 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         # if C did not converge, B's least-residual u (right residual, not the least energy)
         return o.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
 
-    u_bc, lam_c, y, it_bc, conv_bc = runner.unless(conv_a, best_effort, Bs, nus, lower, upper, omega, lam0, mu0,
-                                                   *([] if baked else [w_inv]))
+    u_bc, lam_c, y, it_bc, conv_bc = runner.unless(conv_a, best_effort, Bs, nus, lower, upper, norms2, scale, lam0,
+                                                   mu0, *([] if baked else [w_inv]))
     u = o.if_else(conv_a, u_a, u_bc)
     lam = o.if_else(conv_a, lam_a, lam_c)
     warm_out = o.vertcat(lam, o.if_else(conv_a, mu0, y))
