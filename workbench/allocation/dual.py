@@ -761,7 +761,8 @@ def _line_terms(d, lam, target, eps_v, o):
 def _dpsi(t, values, o):
     """ψ'(t); ``values`` = [g, s, dᵀtarget, εdᵀλ, εdᵀd, l, ū, w⁻¹(, centre)]."""
     g, s, td, a, b, lo, up, w_inv = values[:8]
-    z = (s + t * g) * w_inv if len(values) == 8 else values[8] + (s + t * g) * w_inv
+    z = o.scaled(s + t * g, w_inv)  # (a pass saved on numpy with W = I; the same expression on CasADi)
+    z = z if len(values) == 8 else values[8] + z
     return td - o.dot(g, _clip(z, lo, up, o)) - a - t * b
 
 
