@@ -40,6 +40,7 @@ from workbench.config.settings import Compile
 from workbench.feasibility import FeasibilitySettings, compute_point, parse_spec, run_grid
 from workbench.feasibility.executors import grid_executor
 from workbench.feasibility.point import point_scenario
+from workbench.feasibility.scan import Verdict, intervals_of
 from workbench.feasibility.store import point_filename, read_point_scan, write_point_scan
 from workbench.io import atomic_write_json, atomic_write_text
 from workbench.plots import feasibility as figs
@@ -148,6 +149,11 @@ def main(argv=None) -> int:
     scans = {f"T={T:g}, J={J:g}": read_point_scan(folder / "points" / point_filename(T, J))
              for (T, J), (_, folder) in five.items()}
     figs.feasible_sets(scans, out / "feasible_sets.png")
+    # the feasible intervals from the stored scans (points/T_J.csv): a map read back from disk has
+    # no scan objects, and a resumed study must write the report a fresh one writes
+    intervals = {pt: tuple(_iv(intervals_of(_verdicts(scans[f"T={pt[0]:g}, J={pt[1]:g}"][w]), five_settings.u_upper),
+                               0.9995 * five_settings.u_upper) if scans[f"T={pt[0]:g}, J={pt[1]:g}"][w] else "—"
+                           for w in ("steady", "transient")) for pt in five}
     say("plain closed-loop runs at 20 probed U per point")
     confirm = {pt: confirm_point(five_settings, pt, scans[f"T={pt[0]:g}, J={pt[1]:g}"]["steady"], t_ss)
                for pt in five}
@@ -170,7 +176,7 @@ def main(argv=None) -> int:
     say("writing report.md")
     atomic_write_text(out / "report.md", report(args, t_final, t_ss, T_spec, J_spec, s5, grid,
                                                 MapTiming(map_wall, load0), five, confirm,
-                                                settle, fig14))
+                                                settle, fig14, intervals=intervals))
     say(f"done: {out / 'report.md'}")
     return 0
 
@@ -243,6 +249,11 @@ def _iv(intervals, upper) -> str:
     return ", ".join(f"[{a:.3f}, {'u_upper' if b >= upper else format(b, '.3f')}]" for a, b in intervals)
 
 
+def _verdicts(rows) -> list[Verdict]:
+    """The rows of a window of ``read_point_scan`` as Verdicts."""
+    return [Verdict(x["U"], x["feasible"], x["t_violation"], x["u_used"], x["source"]) for x in rows]
+
+
 @dataclass(frozen=True)
 class MapTiming:
     """The map's wall time and the machine's load average when it started (map/timing.json)."""
@@ -251,7 +262,8 @@ class MapTiming:
     load_average: float | None
 
 
-def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, five, confirm, settle, fig14) -> str:
+def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, five, confirm, settle, fig14, *,
+           intervals: dict) -> str:
     map_wall, load0 = timing.wall_s, timing.load_average
     fit = grid.fit
     short = args.short
@@ -290,8 +302,9 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, fiv
         rows = confirm.get((T, J), [])
         agree = sum(x["scan"] == x["plain"] for x in rows)
         n_ok = sum(x["scan"] for x in rows)
-        L.append(f"| ({T:g}, {J:g}) | {_iv(r.scan.intervals, 199.9) if r.scan else '—'} | {fmt(r.u_sat_min, '.3f')} | "
-                 f"{fmt(r.u_sat_robust, '.3f')} | {_iv(r.scan_transient.intervals, 199.9) if r.scan_transient else '—'} | "
+        steady_iv, transient_iv = intervals[(T, J)]
+        L.append(f"| ({T:g}, {J:g}) | {steady_iv} | {fmt(r.u_sat_min, '.3f')} | "
+                 f"{fmt(r.u_sat_robust, '.3f')} | {transient_iv} | "
                  f"{fmt(r.u_sat_min_transient, '.3f')} | {fmt(r.u_sat_robust_transient, '.3f')} | "
                  f"{fmt(r.t_binding_transient, '.3f')} | {agree}/{len(rows)} ({n_ok} working, {len(rows) - n_ok} failing) |")
     L.append("")
