@@ -91,8 +91,13 @@ def test_the_scalar_jit_is_casadi_bit_for_bit(tmp_path, monkeypatch):
     fmin/fmax are glibc's, bit for bit on all pairs of special values."""
     from workbench.simulation.compile import jit
 
+    from workbench.simulation.compile import INLINE_MINMAX, runtime_patched
+
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     fn, exprs = _operations()
+    cg = ca.CodeGenerator("ops.c", {"with_header": False})
+    cg.add(fn)
+    assert INLINE_MINMAX in runtime_patched(cg.dump())  # this CasADi's code has the <math.h> line it follows
     pairs = np.array([(u, v) for u in SPECIAL for v in SPECIAL]).T
     want = np.column_stack([np.asarray(fn(pairs[:, j])).ravel() for j in range(pairs.shape[1])])
     compiled = jit(fn)
