@@ -531,9 +531,9 @@ class Loop(str, Enum):
       expressions: works on SX, MX and DM and can be ``expand()``ed and ``map``ped, but the graph
       grows with the iteration count and (on SX) with N, and every iteration is always computed.
     - ``LOOPED``: one iteration is a Function (SX pieces up to :data:`SX_BODY_MAX` variables, else
-      MX; the line search behind a short-circuit ``if_else``), called once per iteration through
-      ``Function.if_else``: a converged iteration is skipped, and stages B and C are skipped when
-      stage A meets (146).  MX only; the graph size does not depend on N or on
+      MX; the line search behind a short-circuit ``if_else``); the iterations are nested
+      ``Function.if_else`` calls (:meth:`_Looped.chain`), so that once converged the remaining ones
+      are skipped in one test, and stages B and C are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
       the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
     - ``NUMPY``: the same functions on numpy arrays (the products through BLAS), a Python loop that
       stops at convergence, the bisection run only when the full step fails, and stages B and C
