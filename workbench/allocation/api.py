@@ -157,13 +157,19 @@ def _vector(name, value, N):
     return arr
 
 
+def _bounds_fine(lo, up) -> bool:
+    """No NaN bound and l ≤ ū (arrays of 1 or N entries)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return not (np.isnan(lo.sum()) or np.isnan(up.sum()) or np.any(lo > up))
+
+
 def _check_values(B, nu, lo, up) -> None:
     """The InputErrors of bad numbers (the dual kernel checks them itself: this runs for the
     other solvers, and for the dual's message when its check fails)."""
     lo, up = np.atleast_1d(lo), np.atleast_1d(up)
     with np.errstate(invalid="ignore", over="ignore"):
-        fine = np.isfinite(B.sum() + nu.sum()) and not (np.isnan(lo.sum()) or np.isnan(up.sum()))
-    if fine and not np.any(lo > up):
+        fine = np.isfinite(B.sum() + nu.sum())
+    if fine and _bounds_fine(lo, up):
         return  # one pass over B (a sum is finite only if every term is; else the exact checks below)
     if not np.all(np.isfinite(B)):
         raise InputError("B", "must be finite")
@@ -252,7 +258,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         if N >= NUMPY_MIN_VARIABLES:
             lo, up = np.atleast_1d(lo), np.atleast_1d(up)
-            if np.any(lo > up) or np.isnan(lo.sum() + up.sum()):
+            if not _bounds_fine(lo, up):
                 _check_values(B, nu, lo, up)
             with np.errstate(invalid="ignore", over="ignore"):  # bad numbers: the InputError below says which
                 r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options,
