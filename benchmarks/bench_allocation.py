@@ -38,7 +38,8 @@ from workbench.allocation.api import NUMPY_MIN_VARIABLES  # noqa: E402
 
 
 def median_time(fn, repeats):
-    return interleaved({"fn": fn}, repeats, block=1)["fn"]
+    """Median seconds per call of ``fn`` alone: two untimed calls, then ``repeats`` timed ones."""
+    return interleaved({"fn": fn}, 1, block=repeats)["fn"]
 
 
 def interleaved(fns: dict, repeats: int, block: int = 5) -> dict:
@@ -99,9 +100,15 @@ def large_instance(seed, M, frac=0.5):
 
 
 def crossover(sizes=(600, 2000, 6000), repeats=15) -> None:
-    """The dual's two numeric backends on the same instances, calls interleaved (same load): the
-    measurement behind api.NUMPY_MIN_VARIABLES."""
+    """The dual's two numeric backends on the same instances, interleaved (:func:`interleaved`):
+    the measurement behind api.NUMPY_MIN_VARIABLES."""
     from workbench.allocation import api
+
+    def forced(limit, B, nu, U):
+        def run():
+            api.NUMPY_MIN_VARIABLES = limit
+            return allocate(B, nu, -U, U)
+        return run
 
     print("backend crossover: allocate(..., method='dual') forced to each backend, calls interleaved")
     print(f"{'M':>5s} {'N':>6s} {'looped [us]':>12s} {'numpy [us]':>11s}")
@@ -109,19 +116,8 @@ def crossover(sizes=(600, 2000, 6000), repeats=15) -> None:
     try:
         for M in sizes:
             B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
-            times = {"looped": [], "numpy": []}
-            limits = {"looped": float("inf"), "numpy": 0}
-            for name, limit in limits.items():
-                api.NUMPY_MIN_VARIABLES = limit
-                allocate(B, nu, -U, U)  # build
-            for _ in range(repeats):
-                for name, limit in limits.items():
-                    api.NUMPY_MIN_VARIABLES = limit
-                    t0 = time.perf_counter()
-                    allocate(B, nu, -U, U)
-                    times[name].append(time.perf_counter() - t0)
-            print(f"{M:5d} {B.shape[1]:6d} {statistics.median(times['looped']) * 1e6:12.1f} "
-                  f"{statistics.median(times['numpy']) * 1e6:11.1f}")
+            t = interleaved({"looped": forced(float("inf"), B, nu, U), "numpy": forced(0, B, nu, U)}, repeats)
+            print(f"{M:5d} {B.shape[1]:6d} {t['looped'] * 1e6:12.1f} {t['numpy'] * 1e6:11.1f}")
     finally:
         api.NUMPY_MIN_VARIABLES = keep
 
