@@ -146,17 +146,14 @@ def main(argv=None) -> int:
     five, settle = _five_points(five_settings, grid, map_dir, points, out / "five", args.workers,
                                 reuse=args.resolution == five_settings.resolution and
                                 settings.tolerance == five_settings.tolerance, extra=extra)
-    scans = {f"T={T:g}, J={J:g}": read_point_scan(folder / "points" / point_filename(T, J))
-             for (T, J), (_, folder) in five.items()}
-    figs.feasible_sets(scans, out / "feasible_sets.png")
+    stored = {(T, J): read_point_scan(folder / "points" / point_filename(T, J)) for (T, J), (_, folder) in five.items()}
+    figs.feasible_sets({f"T={T:g}, J={J:g}": rows for (T, J), rows in stored.items()}, out / "feasible_sets.png")
     # the feasible intervals from the stored scans (points/T_J.csv): a map read back from disk has
     # no scan objects, and a resumed study must write the report a fresh one writes
-    intervals = {pt: tuple(_iv(intervals_of(_verdicts(scans[f"T={pt[0]:g}, J={pt[1]:g}"][w]), five_settings.u_upper),
-                               0.9995 * five_settings.u_upper) if scans[f"T={pt[0]:g}, J={pt[1]:g}"][w] else "—"
-                           for w in ("steady", "transient")) for pt in five}
+    intervals = {pt: tuple(_stored_intervals(rows[w], five_settings.u_upper) for w in ("steady", "transient"))
+                 for pt, rows in stored.items()}
     say("plain closed-loop runs at 20 probed U per point")
-    confirm = {pt: confirm_point(five_settings, pt, scans[f"T={pt[0]:g}, J={pt[1]:g}"]["steady"], t_ss)
-               for pt in five}
+    confirm = {pt: confirm_point(five_settings, pt, stored[pt]["steady"], t_ss) for pt in five}
     atomic_write_json(out / "confirmation.json", {f"{T:g}_{J:g}": rows for (T, J), rows in confirm.items()})
 
 
@@ -249,9 +246,12 @@ def _iv(intervals, upper) -> str:
     return ", ".join(f"[{a:.3f}, {'u_upper' if b >= upper else format(b, '.3f')}]" for a, b in intervals)
 
 
-def _verdicts(rows) -> list[Verdict]:
-    """The rows of a window of ``read_point_scan`` as Verdicts."""
-    return [Verdict(x["U"], x["feasible"], x["t_violation"], x["u_used"], x["source"]) for x in rows]
+def _stored_intervals(rows, upper: float) -> str:
+    """The feasible intervals of a window's ``read_point_scan`` rows, as the report prints them."""
+    if not rows:
+        return "—"
+    verdicts = [Verdict(x["U"], x["feasible"], x["t_violation"], x["u_used"], x["source"]) for x in rows]
+    return _iv(intervals_of(verdicts, upper), upper)
 
 
 @dataclass(frozen=True)

@@ -126,7 +126,13 @@ def test_dense_products_compiled_sum_in_casadis_order(shape, tmp_path, monkeypat
     got = [np.asarray(o) for o in C.jit(fn)(*args)]
     for g, w in zip(got, want):
         assert np.array_equal(g.view(np.int64), w.view(np.int64))
-    assert not np.array_equal(want[1], args[0][:, ::-1] @ args[1][::-1, :])  # the order matters here
+
+    def summed(order):  # each entry of X·Y accumulated from 0.0 in the given order of k
+        return np.array([[sum((args[0][i, k] * args[1][k, j] for k in order), 0.0) for j in range(p)]
+                         for i in range(m)])
+    assert np.array_equal(want[1], summed(range(n)))  # the order both keep: k ascending
+    if n > 2:
+        assert not np.array_equal(want[1], summed(reversed(range(n))))  # and it matters for this data
 
 
 def test_an_operation_outside_the_list_is_refused():
