@@ -158,7 +158,10 @@ def _vector(name, value, N):
 
 
 def _bounds_fine(lo, up) -> bool:
-    """No NaN bound and l ≤ ū (arrays of 1 or N entries)."""
+    """No NaN bound and l ≤ ū (floats, or arrays of 1 or N entries)."""
+    if isinstance(lo, float) and isinstance(up, float):
+        return lo <= up  # False for a NaN
+    lo, up = np.atleast_1d(lo), np.atleast_1d(up)
     with np.errstate(invalid="ignore", over="ignore"):
         return not (np.isnan(lo.sum()) or np.isnan(up.sum()) or np.any(lo > up))
 
@@ -257,11 +260,11 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
             if warm.size != warm_size(k):
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         if N >= NUMPY_MIN_VARIABLES:
-            lo, up = np.atleast_1d(lo), np.atleast_1d(up)
             if not _bounds_fine(lo, up):
                 _check_values(B, nu, lo, up)
+            lo, up = np.atleast_1d(lo), np.atleast_1d(up)
             with np.errstate(invalid="ignore", over="ignore"):  # bad numbers: the InputError below says which
-                r = dual_allocation(B, nu, lo, up, 1.0 / w, np.broadcast_to(warm, (warm_size(k),)), options,
+                r = dual_allocation(B, nu, lo, up, 1.0 / w, (np.zeros(warm_size(k)) if warm_start is None else warm), options,
                                     Loop.NUMPY)
             if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
                 _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)

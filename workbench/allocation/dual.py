@@ -11,7 +11,8 @@ converged iterations skipped) and NUMPY (``allocate`` for large N).
 Method
 ------
 Rows of B are scaled to unit norm first (as :mod:`~workbench.allocation.pseudo_inverse` does; a
-row of norm ≤ ``ROW_TOLERANCE`` becomes zero and its demand is dropped: no u can move it).  For
+row of norm ≤ ``ROW_TOLERANCE`` becomes zero and its demand is dropped: no u can move it; NUMPY
+keeps B and applies the scale around each product, :class:`_NumpyOps`).  For
 multipliers λ ∈ R^k of Bu = ν the Lagrangian separates per component, and
 
 .. math::
@@ -214,9 +215,9 @@ class DualAllocation:
 class _CasadiOps:
     """The operations of the algorithm on CasADi types (SX, MX, DM): CasADi's own."""
 
-    mtimes, fmin, fmax, if_else, norm_2, dot = ca.mtimes, ca.fmin, ca.fmax, ca.if_else, ca.norm_2, ca.dot
-    mmin, mmax, sqrt, fabs, repmat, diag = ca.mmin, ca.mmax, ca.sqrt, ca.fabs, ca.repmat, ca.diag
-    vertcat, sum1, sum2, logic_or, vec = ca.vertcat, ca.sum1, ca.sum2, ca.logic_or, ca.vec
+    mtimes, fmax, if_else, norm_2, dot = ca.mtimes, ca.fmax, ca.if_else, ca.norm_2, ca.dot
+    mmin, mmax, sqrt, fabs, diag = ca.mmin, ca.mmax, ca.sqrt, ca.fabs, ca.diag
+    vertcat, logic_or, vec = ca.vertcat, ca.logic_or, ca.vec
 
     @staticmethod
     def zeros(n):
@@ -233,8 +234,21 @@ class _CasadiOps:
         return ca.fmin(ca.fmax(z, lower), upper)
 
     @staticmethod
-    def row_norms2(B):
-        return ca.sum2(B * B)
+    def times(data, x):
+        """B x (the unit-row B of ``data``)."""
+        return ca.mtimes(data.B, x)
+
+    @staticmethod
+    def times_t(data, x):
+        """Bᵀ x (the unit-row B of ``data``)."""
+        return ca.mtimes(data.Bt, x)
+
+    @staticmethod
+    def bound_span(lower, upper):
+        """max(1, largest finite |bound|): the scale of the active-bound test."""
+        finite_lo = ca.if_else(lower > -math.inf, ca.fabs(lower), 0.0)
+        finite_up = ca.if_else(upper < math.inf, ca.fabs(upper), 0.0)
+        return ca.fmax(1.0, ca.fmax(ca.mmax(finite_lo), ca.mmax(finite_up)))
 
     @staticmethod
     def gram(data, z):
@@ -263,9 +277,13 @@ class _CasadiOps:
 
 class _NumpyOps:
     """The same operations on numpy arrays (vectors 1-D), named as CasADi's: the algorithm below is
-    written once against either (:attr:`Loop.NUMPY`)."""
+    written once against either (:attr:`Loop.NUMPY`).
 
-    fmin, fmax, sqrt, fabs, diag, logic_or = np.minimum, np.maximum, np.sqrt, np.abs, np.diag, np.logical_or
+    The unit-row B is implicit here: ``data.B`` is the caller's matrix and the unit-row one is
+    diag(``data.row_scale``) B (:func:`_numpy_unit_rows`), applied to the k-vectors and k × k
+    matrices around each product -- no scaled copy of B, one memory pass less per call."""
+
+    fmax, sqrt, fabs, diag, logic_or = np.maximum, np.sqrt, np.abs, np.diag, np.logical_or
     mmin, mmax, zeros = np.min, np.max, np.zeros
 
     @staticmethod
@@ -292,17 +310,39 @@ class _NumpyOps:
         return float(np.einsum("i,i->", a, b))
 
     @staticmethod
+    def times(data, x):
+        """B x of the unit-row B: diag(row_scale) (B x)."""
+        return data.row_scale * (data.B @ x)
+
+    @staticmethod
+    def times_t(data, x):
+        """Bᵀ x of the unit-row B: Bᵀ (row_scale ⊙ x)."""
+        return data.Bt @ (data.row_scale * x)
+
+    @staticmethod
+    def bound_span(lower, upper):
+        """max(1, largest finite |bound|) (bounds of 1 or N entries)."""
+        span = 1.0
+        for x, finite in ((lower, lower > -math.inf), (upper, upper < math.inf)):
+            if x.size == 1:  # a uniform bound (allocate's scalars): a Python float, not a reduction
+                span = max(span, abs(float(x[0]))) if finite[0] else span
+            elif finite.any():
+                span = max(span, float(np.max(np.abs(x[finite]))))
+        return span
+
+    @staticmethod
     def gram(data, z):
         """B D W⁻¹ Bᵀ, D = diag(l < z < ū): the all-free Gram matrix ``data.gram0`` less the columns
         at a bound when they are the fewer (the usual case once the box is active: a few k × k
         updates instead of a pass over B), else formed directly."""
         B, w_inv = data.B, data.w_inv
         bound = _bound(data, z)
+        outer = np.multiply.outer(data.row_scale, data.row_scale)
         if data.gram0 is not None and 2 * bound.size <= z.size:
             Bb = B[:, bound]
-            return data.gram0 - (Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T
+            return data.gram0 - ((Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T) * outer
         free = (z > data.lower) * (z < data.upper)
-        return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B)
+        return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B) * outer
 
     @staticmethod
     def clipped_product(data, lam, z, plain: bool):
@@ -314,9 +354,9 @@ class _NumpyOps:
             bound = _bound(data, z)
             if 2 * bound.size <= z.size:
                 zb = z[bound]
-                return data.gram0 @ lam - data.B[:, bound] @ (zb - np.clip(zb, _at(data.lower, bound),
-                                                                           _at(data.upper, bound)))
-        return data.B @ np.clip(z, data.lower, data.upper)
+                excess = zb - np.clip(zb, _at(data.lower, bound), _at(data.upper, bound))
+                return data.gram0 @ lam - data.row_scale * (data.B[:, bound] @ excess)
+        return data.row_scale * (data.B @ np.clip(z, data.lower, data.upper))
 
     @staticmethod
     def scaled(s, w_inv):
@@ -328,24 +368,8 @@ class _NumpyOps:
         return np.clip(z, lower, upper)
 
     @staticmethod
-    def row_norms2(B):  # one pass, no temporary
-        return np.einsum("ij,ij->i", B, B)
-
-    @staticmethod
-    def repmat(x, n, m):  # only ever a column repeated across columns: broadcasting does it
-        return np.reshape(x, (-1, 1))
-
-    @staticmethod
     def vertcat(*xs):
         return np.concatenate([np.reshape(x, -1) for x in xs])
-
-    @staticmethod
-    def sum1(x):
-        return np.sum(x, axis=0)
-
-    @staticmethod
-    def sum2(x):
-        return np.sum(x, axis=1)
 
     @staticmethod
     def vec(x):
@@ -394,30 +418,32 @@ def _unit(w_inv) -> bool:
     return w_inv.size == 1 and w_inv[0] == 1.0
 
 
-def _ops(x):
-    return _NumpyOps if isinstance(x, np.ndarray) else _CasadiOps
-
-
 @dataclass(frozen=True)
 class _Data:
     """The unit-row problem shared by the stages."""
 
-    B: Any  # (k, N), rows of unit norm (or zero)
+    B: Any  # (k, N), rows of unit norm (or zero); numpy: the caller's B (see row_scale)
     Bt: Any  # its transpose, formed once
     lower: Any
     upper: Any
     w_inv: Any
-    w: Any
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
     ops: Any = _CasadiOps  # _CasadiOps or _NumpyOps
-    gram0: Any = None  # numpy: B W⁻¹ Bᵀ with every column free (see _NumpyOps.gram)
+    gram0: Any = None  # numpy: the unit-row B W⁻¹ Bᵀ with every column free (see _NumpyOps.gram)
+    row_scale: Any = None  # numpy: (k,), the unit-row B is diag(row_scale) B (see _NumpyOps)
 
 
-def _numpy_gram0(B, w_inv):
-    """B W⁻¹ Bᵀ (numpy), formed once per call (``(B * w⁻¹) @ Bᵀ``: a product of two distinct arrays
-    is BLAS gemm; ``B @ B.T`` would take the slower syrk path here)."""
-    return _gemm_t(B if _unit(w_inv) else B * w_inv, B)
+def _numpy_unit_rows(B, nu, w_inv):
+    """:func:`_unit_rows` on numpy without the scaled copy of B: (ν scaled, the row scale, the
+    squared row norms, gram0 = the unit-row B W⁻¹ Bᵀ).  B W⁻¹ Bᵀ is formed once per call by BLAS
+    gemm (:func:`_gemm_t`); with W = I its diagonal gives the row norms (no pass of its own)."""
+    G = _gemm_t(B, B)
+    norms2 = np.diag(G).copy()
+    scale = _row_scale(norms2, _NumpyOps)
+    if not _unit(w_inv):
+        G = _gemm_t(B * w_inv, B)
+    return nu * scale, scale, norms2, G * np.multiply.outer(scale, scale)
 
 
 def _clip(z, lower, upper, o=_CasadiOps):
@@ -428,7 +454,7 @@ def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=N
     """At λ: s = Bᵀλ, F(λ) = B u(λ) − target + ε⊙λ and the convergence test (u(λ) = clip(z),
     z = c + W⁻¹s, formed by the caller that needs it: :meth:`_CasadiOps.clipped_product`)."""
     o = data.ops
-    s = o.mtimes(data.Bt, lam)
+    s = o.times_t(data, lam)
     z = o.scaled(s, data.w_inv) if centre is None else centre + o.scaled(s, data.w_inv)
     F = o.clipped_product(data, lam, z, centre is None) - target + (0.0 if eps is None else eps * lam)
     tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
@@ -493,7 +519,7 @@ def _full_step(data: _Data, target, lam, s, d, F, options: DualOptions, eps=None
     if options.full_step_test is FullStepTest.EVALUATED:
         s1, F1, done1 = _evaluate(data, target, lam + d, options, eps, centre)
         return o.fabs(o.dot(d, F1)) <= 0.1 * (-o.dot(d, F)), (lam + d, s1, F1, done1)
-    g = o.mtimes(data.Bt, d)
+    g = o.times_t(data, d)
     eps_v = 0.0 if eps is None else eps
     td, a, b = _line_terms(d, lam, target, eps_v, o)
     values = [g, s, td, a, b, data.lower, data.upper, data.w_inv] + ([] if centre is None else [centre])
@@ -510,7 +536,7 @@ def _kept(data: _Data, target, lam, d, aux, options: DualOptions, eps=None, cent
 def _searched(data: _Data, target, lam, s, d, aux, options: DualOptions, eps=None, centre=None):
     """When the full step fails its test: the step t of :func:`_line_search` along d, then
     :func:`_finish`."""
-    g = aux if options.full_step_test is FullStepTest.DIRECTIONAL else data.ops.mtimes(data.Bt, d)
+    g = aux if options.full_step_test is FullStepTest.DIRECTIONAL else data.ops.times_t(data, d)
     eps_v = 0.0 if eps is None else eps
     t = _line_search(g, d, s, lam, target, eps_v, centre, data, options)
     return _finish(data, target, lam, d, t, options, eps, centre)
@@ -646,7 +672,7 @@ class _Looped:
             ins += [centre, eps]
         # SX reads B alone (Bᵀ is the same numbers: a second input would only add loads); MX takes
         # the transpose formed once outside the iterations
-        data = _Data(B, B.T if S is ca.SX else Bt, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+        data = _Data(B, B.T if S is ca.SX else Bt, lo, hi, w_inv, gscale, k)
         lam, s, F, count = acc[:k], acc[k : k + N], acc[k + N : 2 * k + N], acc[2 * k + N]
         name = "dual_prox_iteration" if proximal else "dual_iteration"
         self._steps[proximal] = self._split_step(S, name, ins, data, target, lam, s, F, count, eps, centre)
@@ -781,13 +807,18 @@ def _bisection(values, options: DualOptions, o):
     return o.if_else(p_hi >= 0, t_hi, o.if_else(p_lo < 0, t_lo, t_int))
 
 
-def _unit_rows(B, nu, o=_CasadiOps):
-    """(B and ν with rows scaled to unit norm, the scale, the squared row norms)."""
-    N = o.shape(B)[1]
-    norms2 = o.row_norms2(B)
+def _unit_rows(B, nu):
+    """(B and ν with rows scaled to unit norm, the scale, the squared row norms): CasADi
+    (numpy: :func:`_numpy_unit_rows`)."""
+    norms2 = ca.sum2(B * B)
+    scale = _row_scale(norms2)
+    return B * ca.repmat(scale, 1, B.size2()), nu * scale, scale, norms2
+
+
+def _row_scale(norms2, o=_CasadiOps):
+    """1/‖b_i‖, 0 for a row of norm ≤ ROW_TOLERANCE (its demand dropped)."""
     norms = o.sqrt(norms2)
-    scale = o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
-    return B * o.repmat(scale, 1, N), nu * scale, scale, norms2
+    return o.if_else(norms > ROW_TOLERANCE, 1.0 / o.fmax(norms, ROW_TOLERANCE), 0.0)
 
 
 def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = DualOptions(),
@@ -830,11 +861,14 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         runner = _Numeric(k, N)
     else:
         runner = _Unrolled()
-    Bs, nus, scale, norms2 = _unit_rows(B, nu, o)
     w_inv = o.vec(w_inv)
     lower, upper = o.vec(lower), o.vec(upper)
-    gram0 = _numpy_gram0(Bs, w_inv) if o is _NumpyOps else None
-    data = _Data(Bs, Bs.T, lower, upper, w_inv, 1.0 / w_inv, o.mmax(w_inv), k, o, gram0)
+    if o is _NumpyOps:  # B itself, its rows scaled implicitly (_NumpyOps)
+        Bs, (nus, scale, norms2, gram0) = B, _numpy_unit_rows(B, nu, w_inv)
+        row_scale = scale
+    else:
+        (Bs, nus, scale, norms2), gram0, row_scale = _unit_rows(B, nu), None, None
+    data = _Data(Bs, Bs.T, lower, upper, w_inv, o.mmax(w_inv), k, o, gram0, row_scale)
     lam0, mu0 = warm[:k], warm[k : 2 * k]
 
     # A: (146) itself
@@ -849,7 +883,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         n2 = norms2 * (scale > 0)
         omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
         wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, 1.0 / wi, o.mmax(wi), k, o, gram0)
+        d = _Data(Bs, Bs.T, lower, upper, wi, o.mmax(wi), k, o, gram0, row_scale)
         centre = o.zeros(N)
         y, it_b, conv_b = mu0, 0, 1
         for weight in options.residual_weights:
@@ -859,7 +893,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             centre = u_b
             y = eps * mu
             it_b = it_b + it_pass
-        p_hat = o.mtimes(Bs, u_b)
+        p_hat = o.times(d, u_b)
         # C: least energy among the least-residual inputs
         lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
         # if C did not converge, B's least-residual u (right residual, not the least energy)
@@ -878,9 +912,7 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
     residual = o.norm_2(o.mtimes(B, u) - nu)
     feasible = residual <= options.feasibility_tolerance * o.fmax(1.0, o.norm_2(nu))
-    finite_lo = o.if_else(lower > -math.inf, o.fabs(lower), 0.0)
-    finite_up = o.if_else(upper < math.inf, o.fabs(upper), 0.0)
-    span = o.fmax(1.0, o.fmax(o.mmax(finite_lo), o.mmax(finite_up)))
+    span = o.bound_span(lower, upper)
     active = o.count(o.logic_or(u <= lower + 1e-7 * span, u >= upper - 1e-7 * span))
     return DualAllocation(u=u, warm=warm_out, multipliers=lam * scale, iterations=iterations,
                           converged=converged, feasible=feasible, residual=residual, active_bounds=active)
@@ -923,7 +955,7 @@ def _stage_a_looped(k: int, N: int, w_inv: ca.DM, options: DualOptions) -> ca.Fu
     B, nu, lo, hi, warm = S.sym("B", k, N), S.sym("nu", k), S.sym("lo", N), S.sym("hi", N), S.sym("warm", warm_size(k))
     Bs, nus, scale, _ = _unit_rows(B, nu)
     gscale = float(ca.mmax(w_inv))
-    data = _Data(Bs, Bs.T, lo, hi, w_inv, 1.0 / w_inv, gscale, k)
+    data = _Data(Bs, Bs.T, lo, hi, w_inv, gscale, k)
     s0, F0, done0 = _evaluate(data, nus, warm[:k], options)
     prologue = ca.Function("stage_a_prologue", [B, nu, lo, hi, warm],
                            ca.cse([Bs, Bs.T, nus, ca.vertcat(warm[:k], s0, F0, 0, done0)]))
