@@ -275,6 +275,10 @@ class _CasadiOps:
         return ca.sum1(mask)
 
 
+#: vectors up to this size are "small" for :meth:`_NumpyOps.dot` (k-vectors; N-vectors are larger)
+_SMALL = 64
+
+
 class _NumpyOps:
     """The same operations on numpy arrays (vectors 1-D), named as CasADi's: the algorithm below is
     written once against either (:attr:`Loop.NUMPY`).
@@ -306,8 +310,10 @@ class _NumpyOps:
         return math.sqrt(float(np.dot(x, x)))
 
     @staticmethod
-    def dot(a, b):  # not BLAS ddot: threaded OpenBLAS level-1 calls stall on a busy machine
-        return float(np.einsum("i,i->", a, b))
+    def dot(a, b):
+        """aᵀb: BLAS ddot for k-vectors (one call); over N ``einsum``, not ddot (threaded OpenBLAS
+        level-1 calls stall on a busy machine)."""
+        return float(np.dot(a, b)) if a.size <= _SMALL else float(np.einsum("i,i->", a, b))
 
     @staticmethod
     def times(data, x):
@@ -456,7 +462,8 @@ def _evaluate(data: _Data, target, lam, options: DualOptions, eps=None, centre=N
     o = data.ops
     s = o.times_t(data, lam)
     z = o.scaled(s, data.w_inv) if centre is None else centre + o.scaled(s, data.w_inv)
-    F = o.clipped_product(data, lam, z, centre is None) - target + (0.0 if eps is None else eps * lam)
+    F = o.clipped_product(data, lam, z, centre is None) - target
+    F = F if eps is None else F + eps * lam
     tol = options.tolerance * (1.0 + o.norm_2(target)) + _ROUNDING * data.gscale * o.norm_2(lam)
     return s, F, o.norm_2(F) <= tol
 
