@@ -62,13 +62,17 @@ def interleaved(fns: dict, repeats: int, block: int = 5) -> dict:
 
 
 def daqp_solve(B, nu, U):
+    """DAQP's call with its arrays built once (H = I, f = 0, the bound vectors and the senses), as a
+    loop of calls would: only the solve is timed (at M = 60, building np.eye(N) in each call had
+    added about 5 of DAQP's 21 µs)."""
     import daqp
 
     k, N = B.shape
+    H, f = np.eye(N), np.zeros(N)
     bu = np.r_[np.full(N, U), nu]
     bl = np.r_[np.full(N, -U), nu]
     sense = np.r_[np.zeros(N), np.full(k, 5)].astype(np.int32)
-    return lambda: daqp.solve(np.eye(N), np.zeros(N), B, bu, bl, sense)
+    return lambda: daqp.solve(H, f, B, bu, bl, sense)
 
 
 def osqp_solve(B, nu, U):

@@ -127,6 +127,20 @@ def test_infeasible_is_the_best_effort(seed, frac):
     assert np.linalg.norm(B @ r.u - p) <= 1e-6 * (1 + np.linalg.norm(p))
 
 
+@pytest.mark.xfail(strict=True, reason="known defect (docs/allocation.md, 'The best effort at larger N'): stage B's "
+                   "proximal passes stop short of the least residual once N is in the hundreds")
+@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 500, 0.95), (600, 501, 0.7)])
+def test_infeasible_least_residual_at_larger_N(M, seed, frac):
+    """The best effort's residual is the least one (BVLS, scipy) to 1e-9 relative at M = 60 and 600,
+    as at M = 6 above.  It is not yet (the dual's residual was 1.002 to 2.2× BVLS's on these four, see
+    docs/allocation.md), hence strict xfail: the test fails once the defect is fixed."""
+    B, nu, _, lo = instance(seed, M=M)
+    U = frac * lo
+    r = allocate(B, nu, -U, U)
+    best = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000)
+    assert r.residual <= np.linalg.norm(B @ best.x - nu) * (1 + 1e-9)
+
+
 @pytest.mark.parametrize("case", ["B_T = 0", "B_J = 0", "duplicated row", "duplicated row, inconsistent"])
 def test_rank_deficient(case):
     B, nu, U, lo = instance(7)
@@ -287,6 +301,23 @@ def test_unrolled_looped_numpy_agree(case, test):
     assert ref[2] == (case == 0)  # only the first case meets (146)
     other = dual_allocation(*args, dataclasses.replace(SMALL, full_step_test=FullStepTest.DIRECTIONAL), Loop.NUMPY)
     np.testing.assert_allclose(other.u, ref[0], atol=1e-10)
+
+
+def test_sx_and_mx_iterations_agree_bit_for_bit():
+    """``DualOptions.sx_iteration_max`` only chooses how the LOOPED iteration is built (SX scalar
+    instructions or MX vector operations): at N = 40 both give the same u and warm start, bit for
+    bit, feasible, infeasible and rank-deficient (allocate's default builds MX there)."""
+    B, nu, U, lo = instance(60, M=20)
+    Bz = B.copy()
+    Bz[2] = 0.0
+    for args in [(B, nu, -U, U), (B, nu, -0.6 * lo, 0.6 * lo), (Bz, nu, -U, U)]:
+        sx, mx = (allocate(*args, options=dataclasses.replace(_api.NUMERIC_OPTIONS, sx_iteration_max=m))
+                  for m in (200, 0))
+        assert sx.status == mx.status and sx.iterations == mx.iterations
+        assert np.array_equal(sx.u, mx.u) and np.array_equal(sx.warm_start, mx.warm_start)
+    with pytest.raises(InputError) as err:
+        DualOptions(sx_iteration_max=-1)
+    assert err.value.key == "options.sx_iteration_max"
 
 
 def test_full_step_test_is_validated():

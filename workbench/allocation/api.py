@@ -17,9 +17,9 @@ needs a diagonal W); ``AllocationOutcome.solver`` says which solver ran.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -51,9 +51,9 @@ class AllocationStatus(str, Enum):
         return self.value
 
 
-@dataclass(frozen=True)
-class AllocationOutcome:
-    """Result of :func:`allocate`.
+class AllocationOutcome(NamedTuple):
+    """Result of :func:`allocate` (immutable; a named tuple: built in a third of a frozen
+    dataclass's time, which counts in a 20 µs call).
 
     Attributes
     ----------
@@ -85,8 +85,11 @@ class AllocationOutcome:
         return self.status is AllocationStatus.OPTIMAL
 
 
-#: iteration settings of the numeric entry point: more than inside a closed-loop step
-NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED)
+#: iteration settings of the numeric entry point: more than inside a closed-loop step; the LOOPED
+#: iteration MX above 24 variables (SX is faster up to N = 20, MX from N = 30 on, interpreted or
+#: JIT: 12 against 18 µs JIT and 42 against 101 µs interpreted at N = 120; docs/allocation.md)
+NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED,
+                              sx_iteration_max=24)
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover
@@ -146,7 +149,7 @@ def _solver(method) -> AllocationSolver:
 def _vector(name, value, N):
     """A bound or weight as an array of N entries, or of one (a scalar: broadcast by the callee); a
     Python float or int stays one (the dual kernel broadcasts it without an array)."""
-    if isinstance(value, (float, int)) and not isinstance(value, bool):  # numpy's float64 too
+    if isinstance(value, float) or (isinstance(value, int) and not isinstance(value, bool)):  # numpy's float64 too
         return float(value)
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -272,8 +275,6 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                       AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
-        # JIT for every LOOPED size: with an SX iteration (N ≤ SX_BODY_MAX) 2-3× faster, with an MX
-        # iteration ~12 % (CasADi's generic loops for the products either way; bench_allocation.py)
         compiled = bool(jit)
         key = (k, N, id(options), compiled, weights is None)
         kernel = _KERNELS.get(key)

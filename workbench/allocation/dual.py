@@ -84,6 +84,10 @@ ROW_TOLERANCE = 1e-12
 _ROUNDING = 1e-14
 #: numbers of warm-start blocks of k values: λ of (146), μ of the proximal passes
 WARM_BLOCKS = 2
+#: default of ``DualOptions.sx_iteration_max``: up to this many variables the LOOPED iteration is
+#: an SX Function (scalar instructions), above it MX (vector operations: graph size independent of
+#: N).  The closed-loop step's (its lane kernels vectorise the SX iteration, ``engine._lane_kernel``)
+SX_BODY_MAX = 200
 
 
 def warm_size(k: int) -> int:
@@ -137,6 +141,10 @@ class DualOptions:
         whose u is returned (clipped, not converged) when (146) is infeasible.
     full_step_test : FullStepTest
         How the full step's curvature test is evaluated (:class:`FullStepTest`).
+    sx_iteration_max : int
+        LOOPED: the iteration Function is SX up to this many variables N, MX above (the same
+        operations: the answers agree bit for bit in the tests; the speed differs, see
+        ``docs/allocation.md``).
     """
 
     max_iterations: int = 20
@@ -151,6 +159,7 @@ class DualOptions:
     max_step: float = 4.0
     best_effort: bool = True
     full_step_test: FullStepTest = FullStepTest.DIRECTIONAL
+    sx_iteration_max: int = SX_BODY_MAX
 
     def __post_init__(self):
         try:
@@ -159,10 +168,11 @@ class DualOptions:
             choices = ", ".join(m.value for m in FullStepTest)
             raise InputError("options.full_step_test",
                              f"must be one of {choices}, got {self.full_step_test!r}") from None
-        for name in ("max_iterations", "residual_iterations", "line_search_bisections"):
+        for name, least in (("max_iterations", 1), ("residual_iterations", 1), ("line_search_bisections", 1),
+                            ("sx_iteration_max", 0)):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise InputError(f"options.{name}", f"must be an integer >= 1, got {value!r}")
+            if not isinstance(value, int) or isinstance(value, bool) or value < least:
+                raise InputError(f"options.{name}", f"must be an integer >= {least}, got {value!r}")
         for name in ("tolerance", "feasibility_tolerance", "regularisation", "min_step", "max_step"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
@@ -563,8 +573,8 @@ class Loop(str, Enum):
     - ``UNROLLED``: every iteration inlined, frozen with ``if_else`` once converged.  Plain
       expressions: works on SX, MX and DM and can be ``expand()``ed and ``map``ped, but the graph
       grows with the iteration count and (on SX) with N, and every iteration is always computed.
-    - ``LOOPED``: one iteration is a Function (SX pieces up to :data:`SX_BODY_MAX` variables, else
-      MX; the line search behind a short-circuit ``if_else``); the iterations are nested
+    - ``LOOPED``: one iteration is a Function (SX pieces up to ``options.sx_iteration_max`` variables,
+      else MX; the line search behind a short-circuit ``if_else``); the iterations are nested
       ``Function.if_else`` calls (:meth:`_Looped.chain`), so that once converged the remaining ones
       are skipped in one test, and stages B and C are skipped when stage A meets (146).  MX only; the graph size does not depend on N or on
       the iteration counts' cost, so it compiles in seconds (:func:`dual_function` with JIT).
@@ -576,11 +586,6 @@ class Loop(str, Enum):
     UNROLLED = "unrolled"
     LOOPED = "looped"
     NUMPY = "numpy"
-
-
-#: up to this many variables the LOOPED iteration is an SX Function (cheap scalar instructions);
-#: above it MX (vector operations: graph size independent of N)
-SX_BODY_MAX = 200
 
 
 class _Unrolled:
@@ -661,7 +666,7 @@ class _Looped:
         if proximal in self._steps:
             return self._steps[proximal]
         k, N = self.k, self.N
-        S = ca.SX if N <= SX_BODY_MAX else ca.MX
+        S = ca.SX if N <= self.options.sx_iteration_max else ca.MX
         acc = S.sym("acc", 2 * k + N + 2)
         B, Bt, target = S.sym("B", k, N), S.sym("Bt", N, k), S.sym("target", k)
         lo, hi = S.sym("lo", N), S.sym("hi", N)

@@ -13,6 +13,7 @@ The cache folder is ``$WORKBENCH_CACHE`` if set, else ``$XDG_CACHE_HOME/workbenc
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import platform
 import shutil
@@ -205,13 +206,24 @@ class FastCall:
         # assignment per input copies -- or broadcasts a scalar -- without a temporary
         self._views = [a if 1 in fn.size_in(i) else a.reshape(fn.size_in(i), order="F")
                        for i, a in enumerate(self.ins)]
+        # the float last broadcast into each input buffer (None: an array was copied): the same
+        # float again, bit for bit, is not rewritten (a constant bound or weight: ~0.5 µs each)
+        self._floats = [None] * fn.n_in()
 
     def __call__(self, *args) -> list[np.ndarray]:
-        for view, dst, src in zip(self._views, self.ins, args):
+        floats = self._floats
+        for i, (view, src) in enumerate(zip(self._views, args)):
+            if type(src) is float:
+                last = floats[i]
+                if last is not None and last == src and math.copysign(1.0, last) == math.copysign(1.0, src):
+                    continue
+                floats[i] = src
+            else:
+                floats[i] = None
             try:
                 view[...] = src
             except ValueError:  # another layout of the same numbers (e.g. a column, or flat)
-                np.copyto(dst, np.ravel(src, order="F"))
+                np.copyto(self.ins[i], np.ravel(src, order="F"))
         self._eval()
         return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
 
