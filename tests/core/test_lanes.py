@@ -240,3 +240,18 @@ def test_a_narrower_machine_gets_the_same_runs(engines, monkeypatch):
     for a, b, sc in zip(wide, narrow, sched):
         _same(a, b)
         _same(b, e.run_window(s0, 0, 300, sc, stop_on_infeasible=True))
+
+
+def test_fastcall_rewrites_a_float_input_only_when_its_bits_change():
+    """FastCall skips rewriting a float input equal, bit for bit, to the float it last broadcast
+    there: a changed value, a sign of zero (1/x tells -0.0 from 0.0), NaN and an array between
+    two equal floats are all written."""
+    from workbench.simulation.compile import FastCall
+
+    x, y = ca.MX.sym("x", 3), ca.MX.sym("y")
+    f = FastCall(ca.Function("f", [x, y], [1.0 / x + y]))
+    for xv, yv in [(2.0, 1.0), (2.0, 1.0), (4.0, 1.0), (0.0, 1.0), (-0.0, 1.0), (-0.0, 1.0),
+                   (np.array([1.0, -0.0, 0.0]), 2.0), (1.0, 2.0), (float("nan"), 0.0), (1.0, 0.0)]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            expected = 1.0 / np.broadcast_to(np.asarray(xv, float), (3,)) + yv
+        np.testing.assert_array_equal(f(xv, yv)[0].ravel(), expected)
