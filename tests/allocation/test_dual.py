@@ -141,6 +141,43 @@ def test_infeasible_least_residual_at_larger_N(M, seed, frac):
     assert r.residual <= np.linalg.norm(B @ best.x - nu) * (1 + 1e-9)
 
 
+@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 500, 0.95), (600, 501, 0.7),
+                                            (60, 500, 0.3), (60, 503, 0.3)])
+def test_best_effort_status_is_verified(M, seed, frac):
+    """``best_effort`` is reported only for a verified least residual: on the instances above where
+    stage B stops short the status is ``max_iterations``; where it is ``best_effort`` the residual
+    is BVLS's to 1e-9 relative (the last two instances, M = 60 at U = 0.3 u_lp, are such)."""
+    B, nu, _, lo = instance(seed, M=M)
+    U = frac * lo
+    r = allocate(B, nu, -U, U)
+    best = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000)
+    least = np.linalg.norm(B @ best.x - nu)
+    if r.residual > least * (1 + 1e-9):
+        assert r.status == "max_iterations"
+    else:
+        assert r.status in ("best_effort", "max_iterations")
+    if frac == 0.3:
+        assert r.status == "best_effort"
+
+
+def test_least_residual_check():
+    """_least_residual accepts BVLS's minimiser and rejects it with one free component moved, or
+    with a bound component pulled off the bound against its gradient's sign."""
+    B, nu, _, lo = instance(500, M=60)
+    U = 0.7 * lo
+    x = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000).x
+    assert _api._least_residual(B, nu, x, -U, U)
+    free = np.flatnonzero(np.abs(np.abs(x) - U) > 1e-6 * U)
+    bound = np.flatnonzero(np.abs(np.abs(x) - U) <= 1e-12 * U)
+    assert free.size and bound.size
+    moved = x.copy()
+    moved[free[0]] += 1e-3 * U
+    assert not _api._least_residual(B, nu, moved, -U, U)
+    pulled = x.copy()
+    pulled[bound[0]] -= np.sign(x[bound[0]]) * 1e-3 * U
+    assert not _api._least_residual(B, nu, pulled, -U, U)
+
+
 @pytest.mark.parametrize("case", ["B_T = 0", "B_J = 0", "duplicated row", "duplicated row, inconsistent"])
 def test_rank_deficient(case):
     B, nu, U, lo = instance(7)

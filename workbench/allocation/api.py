@@ -45,7 +45,7 @@ class AllocationStatus(str, Enum):
 
     OPTIMAL = "optimal"  # (146) met: ‖Bu − ν‖ ≤ tol·max(1, ‖ν‖), least energy
     BEST_EFFORT = "best_effort"  # (146) infeasible: least residual, then least energy
-    MAX_ITERATIONS = "max_iterations"  # the iteration limit was reached before convergence
+    MAX_ITERATIONS = "max_iterations"  # not converged in the iteration limit, or a best effort not verified least-residual
 
     def __str__(self) -> str:
         return self.value
@@ -188,6 +188,42 @@ def _check_values(B, nu, lo, up) -> None:
         raise InputError("lower", f"exceeds upper at index {int(np.argmax(bad))}")
 
 
+#: the least-residual conditions of a best effort, relative: |(Bᵀr)ᵢ| ≤ this·‖r‖·‖bᵢ‖ (see
+#: _least_residual; the dual's rounding at its last proximal pass is ~1e-8 of that scale)
+LEAST_RESIDUAL_TOLERANCE = 1e-6
+
+
+def _least_residual(B, nu, u, lo, up) -> bool:
+    """Whether u (in the box) minimises ‖Bu − ν‖ over it: with r = ν − Bu and g = Bᵀr, gᵢ ≥ 0 where
+    uᵢ is at its upper bound, gᵢ ≤ 0 at its lower one, gᵢ = 0 between (each to
+    LEAST_RESIDUAL_TOLERANCE·‖r‖·‖bᵢ‖).  Three passes over B; run only for a best effort."""
+    r = nu - B @ u
+    nr = math.sqrt(float(r @ r))
+    if nr == 0.0:
+        return True
+    g = B.T @ r
+    lo, up = np.broadcast_to(lo, u.shape), np.broadcast_to(up, u.shape)
+    finite = np.concatenate([np.abs(lo[np.isfinite(lo)]), np.abs(up[np.isfinite(up)]), [1.0]])
+    near = 1e-9 * float(finite.max())
+    limit = LEAST_RESIDUAL_TOLERANCE * nr * np.sqrt(np.einsum("ij,ij->j", B, B))
+    at_up, at_lo = u >= up - near, u <= lo + near
+    wrong = np.where(at_up & at_lo, False,
+                     np.where(at_up, g < -limit, np.where(at_lo, g > limit, np.abs(g) > limit)))
+    return not wrong.any()
+
+
+def _dual_status(B, nu, u, lo, up, feasible, converged) -> AllocationStatus:
+    """The dual solver's status: a best effort is reported as such only when it converged and
+    meets the least-residual conditions (:func:`_least_residual`); otherwise ``MAX_ITERATIONS``
+    (the proximal passes of its stage B can stop short of the least residual at larger N,
+    ``docs/allocation.md``)."""
+    if feasible:
+        return AllocationStatus.OPTIMAL
+    if converged and _least_residual(B, nu, u, lo, up):
+        return AllocationStatus.BEST_EFFORT
+    return AllocationStatus.MAX_ITERATIONS
+
+
 def _weights(weights, N):
     """(w as a vector or None, W as a matrix)."""
     if weights is None:
@@ -271,8 +307,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                                     Loop.NUMPY)
             if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
                 _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)
-            status = (AllocationStatus.OPTIMAL if r.feasible else
-                      AllocationStatus.BEST_EFFORT if r.converged else AllocationStatus.MAX_ITERATIONS)
+            status = _dual_status(B, nu, r.u, lo, up, r.feasible, r.converged)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
         compiled = bool(jit)
@@ -287,8 +322,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         iterations, converged, feasible, residual, valid = out[j:].tolist()
         if not valid:
             _check_values(B, nu, lo, up)
-        status = (AllocationStatus.OPTIMAL if feasible else
-                  AllocationStatus.BEST_EFFORT if converged else AllocationStatus.MAX_ITERATIONS)
+        status = _dual_status(B, nu, out[:N], lo, up, feasible, converged)
         return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j],
                                  out[N : N + 2 * k], solver)
     _check_values(B, nu, lo, up)
