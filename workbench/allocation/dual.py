@@ -453,7 +453,8 @@ class _Data:
 def _numpy_unit_rows(B, nu, w_inv):
     """:func:`_unit_rows` on numpy without the scaled copy of B: (ν scaled, the row scale, the
     squared row norms, gram0 = the unit-row B W⁻¹ Bᵀ).  B W⁻¹ Bᵀ is formed once per call by BLAS
-    gemm (:func:`_gemm_t`); with W = I its diagonal gives the row norms (no pass of its own)."""
+    gemm (:func:`_gemm_t`); with W = I its diagonal gives the row norms (no pass of its own; with
+    W ≠ I, B Bᵀ is formed for them and B W⁻¹ Bᵀ after it)."""
     G = _gemm_t(B, B)
     norms2 = np.diag(G).copy()
     scale = _row_scale(norms2, _NumpyOps)
