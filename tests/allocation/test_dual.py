@@ -20,7 +20,7 @@ from workbench.allocation import (AllocationSolver, AllocationStatus, DualOption
                                   allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
 from workbench.allocation import api as _api
-from workbench.allocation.dual import dual_function
+from workbench.allocation.dual import dual_function, least_residual_check
 from workbench.config.settings import QPSolver
 from workbench.errors import InputError
 
@@ -127,18 +127,36 @@ def test_infeasible_is_the_best_effort(seed, frac):
     assert np.linalg.norm(B @ r.u - p) <= 1e-6 * (1 + np.linalg.norm(p))
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (docs/allocation.md, 'The best effort at larger N'): stage B's "
-                   "proximal passes stop short of the least residual once N is in the hundreds")
-@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 500, 0.95), (600, 501, 0.7)])
+def _bvls_residual(B, nu, U):
+    best = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000)
+    return np.linalg.norm(B @ best.x - nu)
+
+
+@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 501, 0.7), (600, 501, 0.95),
+                                            (600, 502, 0.995)])
 def test_infeasible_least_residual_at_larger_N(M, seed, frac):
-    """The best effort's residual is the least one (BVLS, scipy) to 1e-9 relative at M = 60 and 600,
-    as at M = 6 above.  It is not yet (the dual's residual was 1.002 to 2.2× BVLS's on these four, see
-    docs/allocation.md), hence strict xfail: the test fails once the defect is fixed."""
+    """The best effort's residual is the least one (BVLS, scipy) to 1e-9 relative at M = 60 and
+    600, as at M = 6 above: allocate's extra proximal passes (``NUMERIC_OPTIONS.residual_extra_weights``,
+    made while the least-residual conditions fail) reach it.  Without them the residual was 1.36×
+    BVLS's on the first instance, and 1.05× on the third."""
     B, nu, _, lo = instance(seed, M=M)
     U = frac * lo
     r = allocate(B, nu, -U, U)
-    best = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000)
-    assert r.residual <= np.linalg.norm(B @ best.x - nu) * (1 + 1e-9)
+    assert r.status == "best_effort"
+    assert r.residual <= _bvls_residual(B, nu, U) * (1 + 1e-9)
+
+
+@pytest.mark.xfail(strict=True, reason="known limit (docs/allocation.md, 'The best effort at larger N'): at M = 600 "
+                   "near feasibility the proximal passes stop short of the least residual (status max_iterations)")
+@pytest.mark.parametrize("M, seed, frac", [(600, 500, 0.95), (600, 500, 0.995), (600, 503, 0.995)])
+def test_infeasible_least_residual_remaining_gap(M, seed, frac):
+    """The instances where the best effort is still above BVLS's residual (3.6e-8, 3.9e-4, 9.5e-5
+    relative), reported as ``max_iterations``; strict xfail: it fails once they are reached."""
+    B, nu, _, lo = instance(seed, M=M)
+    U = frac * lo
+    r = allocate(B, nu, -U, U)
+    assert r.status == "max_iterations"
+    assert r.residual <= _bvls_residual(B, nu, U) * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 500, 0.95), (600, 501, 0.7),
@@ -161,21 +179,21 @@ def test_best_effort_status_is_verified(M, seed, frac):
 
 
 def test_least_residual_check():
-    """_least_residual accepts BVLS's minimiser and rejects it with one free component moved, or
+    """least_residual_check accepts BVLS's minimiser and rejects it with one free component moved, or
     with a bound component pulled off the bound against its gradient's sign."""
     B, nu, _, lo = instance(500, M=60)
     U = 0.7 * lo
     x = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000).x
-    assert _api._least_residual(B, nu, x, -U, U)
+    assert least_residual_check(B, nu, x, -U, U)
     free = np.flatnonzero(np.abs(np.abs(x) - U) > 1e-6 * U)
     bound = np.flatnonzero(np.abs(np.abs(x) - U) <= 1e-12 * U)
     assert free.size and bound.size
     moved = x.copy()
     moved[free[0]] += 1e-3 * U
-    assert not _api._least_residual(B, nu, moved, -U, U)
+    assert not least_residual_check(B, nu, moved, -U, U)
     pulled = x.copy()
     pulled[bound[0]] -= np.sign(x[bound[0]]) * 1e-3 * U
-    assert not _api._least_residual(B, nu, pulled, -U, U)
+    assert not least_residual_check(B, nu, pulled, -U, U)
 
 
 @pytest.mark.parametrize("case", ["B_T = 0", "B_J = 0", "duplicated row", "duplicated row, inconsistent"])
@@ -390,7 +408,10 @@ def test_allocate_numpy_path_equals_kernel_path(case, monkeypatch):
 @pytest.mark.parametrize("case", range(3))
 def test_numpy_path_weighted_per_component_bounds(case, monkeypatch):
     """Diagonal W ≠ I and per-component bounds on the numpy path (its Gram matrices and products
-    use W⁻¹ and the bound set, dual._NumpyOps): the kernel path's answer, KKT ≤ 1e-9 when feasible."""
+    use W⁻¹ and the bound set, dual._NumpyOps): the kernel path's answer, KKT ≤ 1e-9 when feasible.
+    u to 1e-8 of max|u| when (146) is met; for the best effort to 1e-5, the rounding of the extra
+    proximal passes (ε down to 1e-12·g: ~1e-16‖r‖/ε, docs/allocation.md), which differs between
+    the backends."""
     B, nu, U = _cases()[case]
     N = B.shape[1]
     rng = np.random.default_rng(3 + case)
@@ -399,7 +420,8 @@ def test_numpy_path_weighted_per_component_bounds(case, monkeypatch):
     monkeypatch.setattr(_api, "NUMPY_MIN_VARIABLES", 1)
     numeric = allocate(B, nu, lo, hi, weights=w)
     assert numeric.status == kernel.status
-    np.testing.assert_allclose(numeric.u, kernel.u, atol=1e-8 * np.abs(kernel.u).max())
+    tol = 1e-8 if kernel.status == "optimal" else 1e-5
+    np.testing.assert_allclose(numeric.u, kernel.u, atol=tol * np.abs(kernel.u).max())
     if kernel.status == "optimal":
         assert kkt_residual(B, nu, numeric.u, numeric.multipliers, lo, hi, w) <= 1e-9
 

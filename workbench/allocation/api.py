@@ -24,7 +24,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import DualOptions, FullStepTest, Loop, dual_allocation, dual_function, warm_size
+from workbench.allocation.dual import (DualOptions, FullStepTest, Loop, dual_allocation, dual_function,
+                                       least_residual_check, warm_size)
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -89,7 +90,7 @@ class AllocationOutcome(NamedTuple):
 #: iteration MX above 24 variables (SX is faster up to N = 20, MX from N = 30 on, interpreted or
 #: JIT: 12 against 18 µs JIT and 42 against 101 µs interpreted at N = 120; docs/allocation.md)
 NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED,
-                              sx_iteration_max=24)
+                              sx_iteration_max=24, residual_extra_weights=(1e-9, 1e-10, 1e-11, 1e-12))
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover
@@ -188,38 +189,14 @@ def _check_values(B, nu, lo, up) -> None:
         raise InputError("lower", f"exceeds upper at index {int(np.argmax(bad))}")
 
 
-#: the least-residual conditions of a best effort, relative: |(Bᵀr)ᵢ| ≤ this·‖r‖·‖bᵢ‖ (see
-#: _least_residual; the dual's rounding at its last proximal pass is ~1e-8 of that scale)
-LEAST_RESIDUAL_TOLERANCE = 1e-6
-
-
-def _least_residual(B, nu, u, lo, up) -> bool:
-    """Whether u (in the box) minimises ‖Bu − ν‖ over it: with r = ν − Bu and g = Bᵀr, gᵢ ≥ 0 where
-    uᵢ is at its upper bound, gᵢ ≤ 0 at its lower one, gᵢ = 0 between (each to
-    LEAST_RESIDUAL_TOLERANCE·‖r‖·‖bᵢ‖).  Three passes over B; run only for a best effort."""
-    r = nu - B @ u
-    nr = math.sqrt(float(r @ r))
-    if nr == 0.0:
-        return True
-    g = B.T @ r
-    lo, up = np.broadcast_to(lo, u.shape), np.broadcast_to(up, u.shape)
-    finite = np.concatenate([np.abs(lo[np.isfinite(lo)]), np.abs(up[np.isfinite(up)]), [1.0]])
-    near = 1e-9 * float(finite.max())
-    limit = LEAST_RESIDUAL_TOLERANCE * nr * np.sqrt(np.einsum("ij,ij->j", B, B))
-    at_up, at_lo = u >= up - near, u <= lo + near
-    wrong = np.where(at_up & at_lo, False,
-                     np.where(at_up, g < -limit, np.where(at_lo, g > limit, np.abs(g) > limit)))
-    return not wrong.any()
-
-
 def _dual_status(B, nu, u, lo, up, feasible, converged) -> AllocationStatus:
     """The dual solver's status: a best effort is reported as such only when it converged and
-    meets the least-residual conditions (:func:`_least_residual`); otherwise ``MAX_ITERATIONS``
+    meets the least-residual conditions (:func:`~workbench.allocation.dual.least_residual_met`); otherwise ``MAX_ITERATIONS``
     (the proximal passes of its stage B can stop short of the least residual at larger N,
     ``docs/allocation.md``)."""
     if feasible:
         return AllocationStatus.OPTIMAL
-    if converged and _least_residual(B, nu, u, lo, up):
+    if converged and least_residual_check(B, nu, u, lo, up):
         return AllocationStatus.BEST_EFFORT
     return AllocationStatus.MAX_ITERATIONS
 

@@ -46,7 +46,10 @@ B. The least residual point p* = Bu* (unique, although u* is not), by proximal-p
    moderate on purpose: the multipliers of a pass are ≈ −r/ε (r the residual), and u is computed
    from Bᵀλ, so a tiny ε (a single Tikhonov solve) would lose ‖r‖·1e-16/ε of absolute accuracy
    in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
-   by ε/(ε + σ²) each (σ a singular value of the free columns of B).
+   by ε/(ε + σ²) each (σ a singular value of the free columns of B).  ``residual_extra_weights``
+   adds passes with smaller ε, each made only while u_B fails the least-residual conditions
+   (:func:`least_residual_met`): ``allocate``'s, for larger N, where rows of very different norms
+   make the default eight passes stop short (``docs/allocation.md``).
 C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
    from the previous λ: the least-energy u among those with the least residual.
 
@@ -145,6 +148,11 @@ class DualOptions:
         LOOPED: the iteration Function is SX up to this many variables N, MX above (the same
         operations: the answers agree bit for bit in the tests; the speed differs, see
         ``docs/allocation.md``).
+    residual_extra_weights : tuple of float
+        Further proximal passes of stage B after ``residual_weights``, each made only while the
+        least-residual conditions (:func:`least_residual_met`) fail (relative to the Gram scale,
+        as ``residual_weights``).  Empty by default (the closed-loop step's); ``allocate`` uses
+        them (``api.NUMERIC_OPTIONS``, ``docs/allocation.md``).
     """
 
     max_iterations: int = 20
@@ -160,6 +168,7 @@ class DualOptions:
     best_effort: bool = True
     full_step_test: FullStepTest = FullStepTest.DIRECTIONAL
     sx_iteration_max: int = SX_BODY_MAX
+    residual_extra_weights: tuple[float, ...] = ()
 
     def __post_init__(self):
         try:
@@ -185,6 +194,10 @@ class DualOptions:
         if not weights or any(not (e > 0) for e in weights):
             raise InputError("options.residual_weights", "must be one or more numbers > 0")
         object.__setattr__(self, "residual_weights", weights)
+        extra = tuple(float(e) for e in self.residual_extra_weights)
+        if any(not (e > 0) for e in extra):
+            raise InputError("options.residual_extra_weights", "must be numbers > 0")
+        object.__setattr__(self, "residual_extra_weights", extra)
 
 
 @dataclass(frozen=True)
@@ -252,6 +265,11 @@ class _CasadiOps:
     def times_t(data, x):
         """Bᵀ x (the unit-row B of ``data``)."""
         return ca.mtimes(data.Bt, x)
+
+    @staticmethod
+    def column_norms(data, n2):
+        """‖bⱼ‖ of the original B, from the unit-row B and the squared row norms n2."""
+        return ca.sqrt(ca.mtimes((data.B * data.B).T, n2))
 
     @staticmethod
     def bound_span(lower, upper):
@@ -334,6 +352,11 @@ class _NumpyOps:
     def times_t(data, x):
         """Bᵀ x of the unit-row B: Bᵀ (row_scale ⊙ x)."""
         return data.Bt @ (data.row_scale * x)
+
+    @staticmethod
+    def column_norms(data, n2):
+        """‖bⱼ‖ of the original B (``data.B`` is the original here; n2 unused)."""
+        return np.sqrt(np.einsum("ij,ij->j", data.B, data.B))
 
     @staticmethod
     def bound_span(lower, upper):
@@ -892,6 +915,12 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
     baked = isinstance(w_inv, (ca.DM, np.ndarray))
 
+    def proximal_pass(Bs, nus, lower, upper, lam, centre, eps, *w):
+        """One proximal pass of stage B from ``centre`` (a Function of its own in LOOPED)."""
+        wi = w_inv if baked else w[0]
+        d = _Data(Bs, Bs.T, lower, upper, wi, o.mmax(wi), k, o, gram0, row_scale)
+        return runner.newton(d, nus, lam, options.residual_iterations, options, eps, centre)
+
     def best_effort(Bs, nus, lower, upper, norms2, scale, lam0, mu0, *w):
         n2 = norms2 * (scale > 0)
         omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
@@ -906,6 +935,15 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             centre = u_b
             y = eps * mu
             it_b = it_b + it_pass
+        cn = o.column_norms(d, n2) if options.residual_extra_weights else None
+        for weight in options.residual_extra_weights:  # only while u_b is not the least residual
+            met = least_residual_met(d, nus, n2, cn, u_b)
+            if o is _NumpyOps and met:
+                break
+            eps = weight * d.gscale * omega
+            mu, u_e, it_pass, conv_e = runner.unless(met, proximal_pass, Bs, nus, lower, upper, y / eps, u_b, eps, *w)
+            u_b, y = o.if_else(met, u_b, u_e), o.if_else(met, y, eps * mu)
+            it_b, conv_b = it_b + o.if_else(met, 0, it_pass), o.if_else(met, conv_b, conv_e)
         p_hat = o.times(d, u_b)
         # C: least energy among the least-residual inputs
         lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
@@ -920,6 +958,37 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     iterations = o.if_else(conv_a, it_a, it_a + it_bc)
     converged = o.if_else(conv_a, 1, conv_bc)
     return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o)
+
+
+#: the least-residual conditions, relative: |(Bᵀr)ⱼ| ≤ this·‖r‖·‖bⱼ‖ (:func:`least_residual_met`)
+LEAST_RESIDUAL_TOLERANCE = 1e-8
+
+
+def least_residual_met(data: _Data, target, n2, col_norms, u):
+    """Whether u (in the box) minimises ‖Bu − ν‖ over it, on the original rows: with r = ν − Bu and
+    g = Bᵀr, gⱼ ≥ 0 where uⱼ is at its upper bound, gⱼ ≤ 0 at its lower one and gⱼ = 0 between,
+    each to LEAST_RESIDUAL_TOLERANCE·‖r‖·‖bⱼ‖ (at a bound: within 1e-9 of the largest finite
+    |bound|).  ``data`` holds the unit-row B, ``target`` the unit-row ν, n2 the squared row norms
+    (0 for a dropped row), ``col_norms`` the original columns' norms (``ops.column_norms``).
+    Scalar 0/1 (CasADi) or bool (numpy)."""
+    o = data.ops
+    r_s = target - o.times(data, u)  # unit rows: r = ‖bᵢ‖ r_s
+    g = o.times_t(data, n2 * r_s)  # = Bᵀ r
+    limit = LEAST_RESIDUAL_TOLERANCE * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
+    near = 1e-9 * o.bound_span(data.lower, data.upper)
+    at_up, at_lo = u >= data.upper - near, u <= data.lower + near
+    wrong = o.if_else(at_up * at_lo, 0 * g, o.if_else(at_up, g < -limit, o.if_else(at_lo, g > limit, o.fabs(g) > limit)))
+    return o.count(wrong) == 0
+
+
+def least_residual_check(B, nu, u, lower, upper) -> bool:
+    """:func:`least_residual_met` for numpy arrays and the original B (``allocate``'s status)."""
+    B = np.asarray(B, float)
+    k = B.shape[0]
+    lower, upper = (np.atleast_1d(np.asarray(x, float)) for x in (lower, upper))
+    data = _Data(B, B.T, lower, upper, np.ones(1), 1.0, k, _NumpyOps, None, np.ones(k))
+    return bool(least_residual_met(data, np.asarray(nu, float), np.ones(k), _NumpyOps.column_norms(data, None),
+                                   np.asarray(u, float)))
 
 
 def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
