@@ -146,6 +146,26 @@ def test_infeasible_least_residual_at_larger_N(M, seed, frac):
     assert r.residual <= _bvls_residual(B, nu, U) * (1 + 1e-9)
 
 
+@pytest.mark.parametrize("M", [6, 30])
+def test_extra_passes_never_raise_the_residual(M):
+    """An extra proximal pass is kept only if it lowers the residual: on random B (rows of similar
+    norm), where the default passes are already exact and the extra ones' rounding (ε down to
+    1e-12) had raised the residual by up to 4e-6 relative before that safeguard, the best effort
+    with them is never worse than without them."""
+    no_extra = dataclasses.replace(_api.NUMERIC_OPTIONS, residual_extra_weights=())
+    rng = np.random.default_rng(100 + M)
+    N = 2 * M
+    checked = 0
+    for _ in range(12):
+        B, nu = rng.normal(size=(4, N)), rng.normal(size=4) * 5
+        hi = np.abs(np.linalg.pinv(B) @ nu).max() * rng.uniform(0.2, 0.5)
+        with_extra, without = allocate(B, nu, -hi, hi), allocate(B, nu, -hi, hi, options=no_extra)
+        if without.status != "optimal":
+            checked += 1
+            assert with_extra.residual <= without.residual * (1 + 1e-12)
+    assert checked >= 5
+
+
 @pytest.mark.xfail(strict=True, reason="known limit (docs/allocation.md, 'The best effort at larger N'): at M = 600 "
                    "near feasibility the proximal passes stop short of the least residual (status max_iterations)")
 @pytest.mark.parametrize("M, seed, frac", [(600, 500, 0.95), (600, 500, 0.995), (600, 503, 0.995)])

@@ -189,6 +189,12 @@ def _check_values(B, nu, lo, up) -> None:
         raise InputError("lower", f"exceeds upper at index {int(np.argmax(bad))}")
 
 
+#: the least-residual conditions a best effort must meet to be reported as such (relative, as
+#: dual.LEAST_RESIDUAL_TOLERANCE, which the extra passes aim for: the status certifies a little
+#: less than they aim at, so that their rounding does not turn exact answers into max_iterations)
+BEST_EFFORT_TOLERANCE = 1e-7
+
+
 def _dual_status(B, nu, u, lo, up, feasible, converged) -> AllocationStatus:
     """The dual solver's status: a best effort is reported as such only when it converged and
     meets the least-residual conditions (:func:`~workbench.allocation.dual.least_residual_met`); otherwise ``MAX_ITERATIONS``
@@ -196,7 +202,7 @@ def _dual_status(B, nu, u, lo, up, feasible, converged) -> AllocationStatus:
     ``docs/allocation.md``)."""
     if feasible:
         return AllocationStatus.OPTIMAL
-    if converged and least_residual_check(B, nu, u, lo, up):
+    if converged and least_residual_check(B, nu, u, lo, up, BEST_EFFORT_TOLERANCE):
         return AllocationStatus.BEST_EFFORT
     return AllocationStatus.MAX_ITERATIONS
 

@@ -48,7 +48,7 @@ B. The least residual point p* = Bu* (unique, although u* is not), by proximal-p
    in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
    by ε/(ε + σ²) each (σ a singular value of the free columns of B).  ``residual_extra_weights``
    adds passes with smaller ε, each made only while u_B fails the least-residual conditions
-   (:func:`least_residual_met`): ``allocate``'s, for larger N, where rows of very different norms
+   (:func:`least_residual_met`) and kept only if it lowers the residual: ``allocate``'s, for larger N, where rows of very different norms
    make the default eight passes stop short (``docs/allocation.md``).
 C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
    from the previous λ: the least-energy u among those with the least residual.
@@ -936,14 +936,20 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             y = eps * mu
             it_b = it_b + it_pass
         cn = o.column_norms(d, n2) if options.residual_extra_weights else None
-        for weight in options.residual_extra_weights:  # only while u_b is not the least residual
-            met = least_residual_met(d, nus, n2, cn, u_b)
-            if o is _NumpyOps and met:
+        stop = False
+        for weight in options.residual_extra_weights:
+            # a pass only while u_b is not the least residual; kept only if it lowers the residual
+            # (its rounding, ~1e-16‖r‖/ε, can otherwise undo an answer already exact), else the last
+            stop = o.logic_or(stop, least_residual_met(d, nus, n2, cn, u_b))
+            if o is _NumpyOps and stop:
                 break
             eps = weight * d.gscale * omega
-            mu, u_e, it_pass, conv_e = runner.unless(met, proximal_pass, Bs, nus, lower, upper, y / eps, u_b, eps, *w)
-            u_b, y = o.if_else(met, u_b, u_e), o.if_else(met, y, eps * mu)
-            it_b, conv_b = it_b + o.if_else(met, 0, it_pass), o.if_else(met, conv_b, conv_e)
+            mu, u_e, it_pass, conv_e = runner.unless(stop, proximal_pass, Bs, nus, lower, upper, y / eps, u_b, eps,
+                                                     *w)
+            better = o.if_else(stop, 0, _residual2(d, nus, n2, u_e) < _residual2(d, nus, n2, u_b))
+            u_b, y, conv_b = o.if_else(better, u_e, u_b), o.if_else(better, eps * mu, y), o.if_else(better, conv_e, conv_b)
+            it_b = it_b + o.if_else(stop, 0, it_pass)
+            stop = o.logic_or(stop, o.if_else(better, 0, 1))
         p_hat = o.times(d, u_b)
         # C: least energy among the least-residual inputs
         lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
@@ -964,31 +970,37 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
 LEAST_RESIDUAL_TOLERANCE = 1e-8
 
 
-def least_residual_met(data: _Data, target, n2, col_norms, u):
+def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):
     """Whether u (in the box) minimises ‖Bu − ν‖ over it, on the original rows: with r = ν − Bu and
     g = Bᵀr, gⱼ ≥ 0 where uⱼ is at its upper bound, gⱼ ≤ 0 at its lower one and gⱼ = 0 between,
-    each to LEAST_RESIDUAL_TOLERANCE·‖r‖·‖bⱼ‖ (at a bound: within 1e-9 of the largest finite
+    each to ``tolerance``·‖r‖·‖bⱼ‖ (at a bound: within 1e-9 of the largest finite
     |bound|).  ``data`` holds the unit-row B, ``target`` the unit-row ν, n2 the squared row norms
     (0 for a dropped row), ``col_norms`` the original columns' norms (``ops.column_norms``).
     Scalar 0/1 (CasADi) or bool (numpy)."""
     o = data.ops
     r_s = target - o.times(data, u)  # unit rows: r = ‖bᵢ‖ r_s
     g = o.times_t(data, n2 * r_s)  # = Bᵀ r
-    limit = LEAST_RESIDUAL_TOLERANCE * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
+    limit = tolerance * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
     near = 1e-9 * o.bound_span(data.lower, data.upper)
     at_up, at_lo = u >= data.upper - near, u <= data.lower + near
     wrong = o.if_else(at_up * at_lo, 0 * g, o.if_else(at_up, g < -limit, o.if_else(at_lo, g > limit, o.fabs(g) > limit)))
     return o.count(wrong) == 0
 
 
-def least_residual_check(B, nu, u, lower, upper) -> bool:
+def _residual2(data: _Data, target, n2, u):
+    """‖Bu − ν‖² on the original rows, from the unit-row B and ν (n2: squared row norms)."""
+    r_s = target - data.ops.times(data, u)
+    return data.ops.dot(n2 * r_s, r_s)
+
+
+def least_residual_check(B, nu, u, lower, upper, tolerance: float = LEAST_RESIDUAL_TOLERANCE) -> bool:
     """:func:`least_residual_met` for numpy arrays and the original B (``allocate``'s status)."""
     B = np.asarray(B, float)
     k = B.shape[0]
     lower, upper = (np.atleast_1d(np.asarray(x, float)) for x in (lower, upper))
     data = _Data(B, B.T, lower, upper, np.ones(1), 1.0, k, _NumpyOps, None, np.ones(k))
     return bool(least_residual_met(data, np.asarray(nu, float), np.ones(k), _NumpyOps.column_norms(data, None),
-                                   np.asarray(u, float)))
+                                   np.asarray(u, float), tolerance))
 
 
 def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
