@@ -5,7 +5,11 @@ around them rely on these outputs; speed work on the shared iteration (docs/allo
 not move them.  The reference file holds (the full solver's outputs as at commit 90081f9; stage
 A's and the run's re-recorded once, when the step's stage A got its glue in SX -- LOOPED, bit for
 bit the UNROLLED stage A the lane kernels vectorise; it moved them by rounding, amplified where
-stage A does not converge within its iterations, up to 7e-10, and in the chaotic 2 s run):
+stage A does not converge within its iterations, up to 7e-10, and in the chaotic 2 s run; the
+run's re-recorded again when the full solver got its extra proximal passes, 2026-12-14: they
+made steps 100-103 of thesis-3.4 at U = 15 feasible, whose best effort had stopped at residuals
+of 1e-5 to 1.3e-4 -- x moved by 1.1e-5 and u by 1.2e-2 over the 2 s; the random instances'
+outputs did not move):
 
 - the three step Functions' outputs on random instances with an active box, cold and warm, at
   N = 12 (SX iteration) and N = 300 (MX iteration, above ``SX_BODY_MAX``), stage A alone and the

@@ -24,8 +24,8 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import (DualOptions, FullStepTest, Loop, dual_allocation, dual_function,
-                                       least_residual_check, warm_size)
+from workbench.allocation.dual import (EXTRA_RESIDUAL_WEIGHTS, DualOptions, FullStepTest, Loop, dual_allocation,
+                                       dual_function, least_residual_check, warm_size)
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
 from workbench.config.settings import QPSolver
@@ -90,7 +90,7 @@ class AllocationOutcome(NamedTuple):
 #: iteration MX above 24 variables (SX is faster up to N = 20, MX from N = 30 on, interpreted or
 #: JIT: 12 against 18 µs JIT and 42 against 101 µs interpreted at N = 120; docs/allocation.md)
 NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED,
-                              sx_iteration_max=24, residual_extra_weights=(1e-9, 1e-10, 1e-11, 1e-12))
+                              sx_iteration_max=24, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS)
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover

@@ -48,7 +48,8 @@ B. The least residual point p* = Bu* (unique, although u* is not), by proximal-p
    in the free components of u (1e-6 at ε = 1e-10); the passes instead contract the error of p
    by ε/(ε + σ²) each (σ a singular value of the free columns of B).  ``residual_extra_weights``
    adds passes with smaller ε, each made only while u_B fails the least-residual conditions
-   (:func:`least_residual_met`) and kept only if it lowers the residual: ``allocate``'s, for larger N, where rows of very different norms
+   (:func:`least_residual_met`) and kept only if it lowers the residual (``allocate``'s and the
+   closed-loop step's), for larger N and at the edge of feasibility, where rows of very different norms
    make the default eight passes stop short (``docs/allocation.md``).
 C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
    from the previous λ: the least-energy u among those with the least residual.
@@ -91,6 +92,10 @@ WARM_BLOCKS = 2
 #: an SX Function (scalar instructions), above it MX (vector operations: graph size independent of
 #: N).  The closed-loop step's (its lane kernels vectorise the SX iteration, ``engine._lane_kernel``)
 SX_BODY_MAX = 200
+#: the extra proximal passes of stage B (``DualOptions.residual_extra_weights``) of ``allocate`` and
+#: of the closed-loop step: made only while the least-residual conditions fail, kept only if they
+#: lower the residual (docs/allocation.md)
+EXTRA_RESIDUAL_WEIGHTS = (1e-9, 1e-10, 1e-11, 1e-12)
 
 
 def warm_size(k: int) -> int:
@@ -150,9 +155,10 @@ class DualOptions:
         ``docs/allocation.md``).
     residual_extra_weights : tuple of float
         Further proximal passes of stage B after ``residual_weights``, each made only while the
-        least-residual conditions (:func:`least_residual_met`) fail (relative to the Gram scale,
-        as ``residual_weights``).  Empty by default (the closed-loop step's); ``allocate`` uses
-        them (``api.NUMERIC_OPTIONS``, ``docs/allocation.md``).
+        least-residual conditions (:func:`least_residual_met`) fail, and kept only if it lowers
+        the residual (relative to the Gram scale, as ``residual_weights``).  Empty by default;
+        ``allocate`` (``api.NUMERIC_OPTIONS``) and the closed-loop step (:func:`step_allocators`)
+        use :data:`EXTRA_RESIDUAL_WEIGHTS` (``docs/allocation.md``).
     """
 
     max_iterations: int = 20
@@ -1074,7 +1080,7 @@ def _step_allocators(k: int, N: int, w_inv_key: bytes, tol: float, short: int, f
     B, nu, u_in = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N)
     lo, hi, warm = M.sym("lo", N), M.sym("hi", N), M.sym("warm", warm_size(k))
     sig = [B, nu, u_in, lo, hi, warm]
-    opts = DualOptions(max_iterations=full, feasibility_tolerance=tol)
+    opts = DualOptions(max_iterations=full, feasibility_tolerance=tol, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS)
     r = dual_allocation(B, nu, lo, hi, w_inv, warm, opts, Loop.LOOPED)
     full_fn = ca.Function("dual_full", sig, [r.u, r.warm, r.iterations, r.converged])
     short_fn = _stage_a_looped(k, N, w_inv, _stage_a_options(tol, short))
