@@ -395,6 +395,17 @@ def test_sx_and_mx_iterations_agree_bit_for_bit():
     assert err.value.key == "options.sx_iteration_max"
 
 
+@pytest.mark.parametrize("key, value", [("residual_weights", ()), ("residual_weights", ("x",)), ("residual_weights", 5),
+                                        ("residual_extra_weights", (1e-9, -1.0)), ("residual_extra_weights", "abc"),
+                                        ("residual_extra_weights", None), ("residual_extra_weights", (float("nan"),))])
+def test_residual_weights_are_validated(key, value):
+    """Bad proximal weights are an InputError naming the option (not a ValueError from float())."""
+    with pytest.raises(InputError) as err:
+        DualOptions(**{key: value})
+    assert err.value.key == f"options.{key}"
+    assert DualOptions(residual_extra_weights=[1e-9]).residual_extra_weights == (1e-9,)
+
+
 def test_full_step_test_is_validated():
     assert DualOptions(full_step_test="evaluated").full_step_test is FullStepTest.EVALUATED
     with pytest.raises(InputError) as err:

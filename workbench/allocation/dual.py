@@ -196,14 +196,16 @@ class DualOptions:
             raise InputError("options.min_step", "need min_step < 1 < max_step")
         if not (0 <= self.lm_factor):
             raise InputError("options.lm_factor", f"must be >= 0, got {self.lm_factor!r}")
-        weights = tuple(float(e) for e in self.residual_weights)
-        if not weights or any(not (e > 0) for e in weights):
-            raise InputError("options.residual_weights", "must be one or more numbers > 0")
-        object.__setattr__(self, "residual_weights", weights)
-        extra = tuple(float(e) for e in self.residual_extra_weights)
-        if any(not (e > 0) for e in extra):
-            raise InputError("options.residual_extra_weights", "must be numbers > 0")
-        object.__setattr__(self, "residual_extra_weights", extra)
+        for name, may_be_empty in (("residual_weights", False), ("residual_extra_weights", True)):
+            value = getattr(self, name)
+            try:
+                weights = tuple(float(e) for e in value)
+            except (TypeError, ValueError):
+                weights = None
+            if weights is None or not (weights or may_be_empty) or any(not (e > 0) for e in weights):
+                what = "numbers" if may_be_empty else "one or more numbers"
+                raise InputError(f"options.{name}", f"must be {what} > 0, got {value!r}")
+            object.__setattr__(self, name, weights)
 
 
 @dataclass(frozen=True)
@@ -921,17 +923,20 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     # passes of decreasing ε; y = ε⊙μ ≈ −r is what carries over between passes and calls
     baked = isinstance(w_inv, (ca.DM, np.ndarray))
 
-    def proximal_pass(Bs, nus, lower, upper, lam, centre, eps, *w):
-        """One proximal pass of stage B from ``centre`` (a Function of its own in LOOPED)."""
+    def stage_data(Bs, lower, upper, *w):
+        """The unit-row problem of the best effort's stages (from their Function's inputs in LOOPED)."""
         wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, o.mmax(wi), k, o, gram0, row_scale)
-        return runner.newton(d, nus, lam, options.residual_iterations, options, eps, centre)
+        return _Data(Bs, Bs.T, lower, upper, wi, o.mmax(wi), k, o, gram0, row_scale)
+
+    def proximal_pass(Bs, nus, lower, upper, lam, centre, eps, *w):
+        """One extra proximal pass of stage B from ``centre`` (a Function of its own in LOOPED)."""
+        return runner.newton(stage_data(Bs, lower, upper, *w), nus, lam, options.residual_iterations, options, eps,
+                             centre)
 
     def best_effort(Bs, nus, lower, upper, norms2, scale, lam0, mu0, *w):
         n2 = norms2 * (scale > 0)
         omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
-        wi = w_inv if baked else w[0]
-        d = _Data(Bs, Bs.T, lower, upper, wi, o.mmax(wi), k, o, gram0, row_scale)
+        d = stage_data(Bs, lower, upper, *w)
         centre = o.zeros(N)
         y, it_b, conv_b = mu0, 0, 1
         for weight in options.residual_weights:
@@ -941,7 +946,8 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             centre = u_b
             y = eps * mu
             it_b = it_b + it_pass
-        cn = o.column_norms(d, n2) if options.residual_extra_weights else None
+        if options.residual_extra_weights:
+            cn, res_b = o.column_norms(d, n2), _residual2(d, nus, n2, u_b)
         stop = False
         for weight in options.residual_extra_weights:
             # a pass only while u_b is not the least residual; kept only if it lowers the residual
@@ -952,8 +958,10 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             eps = weight * d.gscale * omega
             mu, u_e, it_pass, conv_e = runner.unless(stop, proximal_pass, Bs, nus, lower, upper, y / eps, u_b, eps,
                                                      *w)
-            better = o.if_else(stop, 0, _residual2(d, nus, n2, u_e) < _residual2(d, nus, n2, u_b))
+            res_e = _residual2(d, nus, n2, u_e)
+            better = o.if_else(stop, 0, res_e < res_b)
             u_b, y, conv_b = o.if_else(better, u_e, u_b), o.if_else(better, eps * mu, y), o.if_else(better, conv_e, conv_b)
+            res_b = o.if_else(better, res_e, res_b)
             it_b = it_b + o.if_else(stop, 0, it_pass)
             stop = o.logic_or(stop, o.if_else(better, 0, 1))
         p_hat = o.times(d, u_b)
