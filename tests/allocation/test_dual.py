@@ -20,8 +20,8 @@ from workbench.allocation import (AllocationSolver, AllocationStatus, DualOption
                                   allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
 from workbench.allocation import api as _api
+from workbench.allocation import dual as _dual
 from workbench.allocation.dual import dual_function, least_residual_check
-from workbench.config.settings import QPSolver
 from workbench.errors import InputError
 
 
@@ -68,13 +68,33 @@ def kkt_residual(B, target, u, lam, lower, upper, w):
     return max(stat.max(initial=0.0) / scale, primal, box)
 
 
+def face_box(B, nu, u, lower, upper, x_least):
+    """The least-residual face's box: components of u at a bound whose gradient gⱼ = bⱼᵀ(ν − B x)
+    at the least residual (x_least, BVLS's) is nonzero (|gⱼ| > 1e-10·‖r‖·‖bⱼ‖) are fixed there."""
+    r = nu - B @ x_least
+    g = B.T @ r
+    tol = 1e-9 * max(1.0, np.abs(upper[np.isfinite(upper)]).max(initial=1.0))
+    at = (u <= lower + tol) | (u >= upper - tol)
+    fixed = at & (np.abs(g) > 1e-10 * np.linalg.norm(r) * np.linalg.norm(B, axis=0))
+    return np.where(fixed, u, lower), np.where(fixed, u, upper)
+
+
+def best_effort_kkt(B, nu, r, lower, upper, x_least):
+    """KKT residual of the best effort's least-energy stage: on the whole box, or (when stage C ran
+    on the least-residual face, whose multipliers certify that problem) on the face's box."""
+    on_box = kkt_residual(B, B @ r.u, r.u, r.multipliers, lower, upper, np.ones(B.shape[1]))
+    lo_f, up_f = face_box(B, nu, r.u, lower, upper, x_least)
+    return min(on_box, kkt_residual(B, B @ r.u, r.u, r.multipliers, lo_f, up_f, np.ones(B.shape[1])))
+
+
 def lexicographic(B, nu, lower, upper):
-    """Independent best effort: BVLS least residual p*, then qpOASES on (146) with ν = p*."""
+    """Independent best effort: BVLS least residual p*, then qpOASES on (146) with ν = p*; also
+    BVLS's minimiser."""
     ls = lsq_linear(B, nu, bounds=(lower, upper), method="bvls", tol=1e-15)
     p = B @ ls.x
     r = SaturatedAllocator(np.eye(B.shape[1]), B.shape[0]).allocate(B, p, lower, upper)
     assert r.feasible
-    return r.u, p, float(np.linalg.norm(B @ ls.x - nu))
+    return r.u, p, float(np.linalg.norm(B @ ls.x - nu)), ls.x
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -103,7 +123,9 @@ def test_feasible_agrees_with_ipopt(seed):
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("frac", [0.5, 0.9])
 def test_infeasible_is_the_best_effort(seed, frac):
-    """U below u_lp: least residual = BVLS's to 1e-9 relative; u = the lexicographic reference.
+    """U below u_lp: least residual = BVLS's to 1e-9 relative; u = the lexicographic reference;
+    the multipliers certify the least energy (on the box, or on the least-residual face when
+    stage C ran there: seed 4 at 0.9, where stage C on the box does not converge).
 
     u is compared with the BVLS + qpOASES reference to 1e-6 (the dual's stage B ends its proximal
     passes at ε = 1e-8·g, whose rounding is ~1e-16‖r‖/ε) and with SaturatedAllocator.best_effort
@@ -115,15 +137,13 @@ def test_infeasible_is_the_best_effort(seed, frac):
     N = B.shape[1]
     lower, upper = -U * np.ones(N), U * np.ones(N)
     r = allocate(B, nu, lower, upper)
-    u_lex, p, res = lexicographic(B, nu, lower, upper)
+    u_lex, p, res, x_least = lexicographic(B, nu, lower, upper)
     assert r.residual == pytest.approx(res, rel=1e-9)
-    if r.status == "max_iterations":  # stage C failed: u is stage B's least-residual input
-        pytest.xfail("stage C (least energy on the boundary target) did not converge")
     assert r.status == "best_effort"
     np.testing.assert_allclose(r.u, u_lex, atol=1e-6)
     sat = SaturatedAllocator(np.eye(N), 4).best_effort(B, nu, lower, upper)
     np.testing.assert_allclose(r.u, sat.u, atol=1e-4)
-    assert kkt_residual(B, B @ r.u, r.u, r.multipliers, lower, upper, np.ones(N)) <= 1e-9
+    assert best_effort_kkt(B, nu, r, lower, upper, x_least) <= 1e-9
     assert np.linalg.norm(B @ r.u - p) <= 1e-6 * (1 + np.linalg.norm(p))
 
 
@@ -132,18 +152,94 @@ def _bvls_residual(B, nu, U):
     return np.linalg.norm(B @ best.x - nu)
 
 
-@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 501, 0.7), (600, 501, 0.95),
-                                            (600, 502, 0.995)])
+#: infeasible swarm instances at M = 60 to 1 200 (U = frac·u_lp), among them the four where the
+#: proximal passes alone stopped short of the least residual (M = 600 at 0.95 and 0.995: 3.6e-8 to
+#: 3.9e-4 relative above it) and near-feasible ones that need many polish steps (0.999, 0.998)
+LARGER_N = [(60, 501, 0.995), (60, 502, 0.95), (600, 501, 0.7), (600, 501, 0.95), (600, 502, 0.995),
+            (600, 500, 0.95), (600, 500, 0.995), (600, 503, 0.995), (600, 705, 0.999), (1200, 803, 0.998)]
+
+
+@pytest.mark.parametrize("M, seed, frac", LARGER_N)
 def test_infeasible_least_residual_at_larger_N(M, seed, frac):
-    """The best effort's residual is the least one (BVLS, scipy) to 1e-9 relative at M = 60 and
-    600, as at M = 6 above: allocate's extra proximal passes (``NUMERIC_OPTIONS.residual_extra_weights``,
-    made while the least-residual conditions fail) reach it.  Without them the residual was 1.36×
-    BVLS's on the first instance, and 1.05× on the third."""
+    """The best effort's residual is the least one (BVLS, scipy) to 1e-9 relative at M = 60 to
+    1 200, as at M = 6 above, and certified (``best_effort``): allocate's extra proximal passes and
+    the polish (``NUMERIC_OPTIONS.residual_extra_weights``, ``residual_polish_steps``) reach it.
+    Without them the residual was 1.36× BVLS's on the first instance and 1.05× on the third;
+    with the passes alone, 3.9e-4 above it on the seventh, and 5.4e-3 on the ninth with 12 polish
+    steps instead of 40 (it needs 19)."""
     B, nu, _, lo = instance(seed, M=M)
     U = frac * lo
     r = allocate(B, nu, -U, U)
     assert r.status == "best_effort"
     assert r.residual <= _bvls_residual(B, nu, U) * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("M, seed, frac", [(600, 500, 0.995), (600, 705, 0.999), (60, 502, 0.95)])
+def test_best_effort_status_is_verified(M, seed, frac):
+    """``best_effort`` is reported only for a certified least residual.  With the polish cut short
+    (``residual_polish_steps`` = 1, or 0: the passes alone, checked on u by the api) the first two
+    stop above BVLS's residual, and the status is ``max_iterations``; whenever it says
+    ``best_effort`` the residual is BVLS's to 1e-9 relative (the third instance, where the passes
+    alone already reach it)."""
+    B, nu, _, lo = instance(seed, M=M)
+    U = frac * lo
+    least = _bvls_residual(B, nu, U)
+    for steps in (0, 1):
+        r = allocate(B, nu, -U, U, options=dataclasses.replace(_api.NUMERIC_OPTIONS, residual_polish_steps=steps))
+        if r.residual > least * (1 + 1e-9):
+            assert r.status == "max_iterations"
+        else:
+            assert r.status == "best_effort"
+        if seed != 502:
+            assert r.status == "max_iterations", steps
+
+
+@pytest.mark.parametrize("M, seed, frac", [(200, 500, 0.3), (200, 503, 0.995)])
+def test_least_energy_on_the_least_residual_face(M, seed, frac):
+    """Stage C on the whole box does not converge here (p̂ = B u_B lies on the boundary of the box's
+    image, where the dual of (146) has no maximiser: 30 iterations, not converged; shown without
+    the polish, which also moves u_B), so stage C runs again on the least-residual face (``dual._least_residual_face``): it converges, the status is
+    ``best_effort``, its multipliers certify the least energy on the face (KKT ≤ 1e-9), and u has no
+    more energy than the BVLS + qpOASES lexicographic reference's."""
+    B, nu, _, lo = instance(seed, M=M)
+    U = frac * lo
+    N = B.shape[1]
+    lower, upper = -U * np.ones(N), U * np.ones(N)
+    plain = _dual.dual_allocation(B, nu, lower, upper, np.ones(1), np.zeros(8),
+                                  dataclasses.replace(_api.NUMERIC_OPTIONS, residual_polish_steps=0), _dual.Loop.NUMPY)
+    assert not plain.converged  # (stage C on the box)
+    r = allocate(B, nu, lower, upper)
+    assert r.status == "best_effort"
+    x_least = lsq_linear(B, nu, bounds=(lower, upper), method="bvls", tol=1e-15, max_iter=100000).x
+    assert r.residual <= np.linalg.norm(B @ x_least - nu) * (1 + 1e-9)
+    lo_f, up_f = face_box(B, nu, r.u, lower, upper, x_least)
+    assert kkt_residual(B, B @ r.u, r.u, r.multipliers, lo_f, up_f, np.ones(N)) <= 1e-9
+    p = B @ x_least
+    ref = SaturatedAllocator(np.eye(N), 4).allocate(B, p, lower, upper)
+    assert r.u @ r.u <= ref.u @ ref.u * (1 + 1e-9)
+
+
+def test_face_solve_is_the_least_squares_step_on_graded_and_rank_deficient_faces():
+    """dual._face_solve: y with G y = P r (P the orthogonal projection onto range G), G = S Gs S the
+    face's Gram matrix on the original rows, by Jacobi rotations -- against numpy's SVD
+    least-squares on the face's columns, for rows of norms 1e-3 to 1e3 (as the swarm's: 0.05 to
+    195) and faces of 1 to 6 columns (rank 1 to 4, k = 4).  Gs is the unit-row matrix, as the
+    solver forms it; the answers agree in Bᵀy to 1e-9 of its size."""
+    rng = np.random.default_rng(7)
+    fn = _dual._face_solve_function(4)
+    for trial in range(40):
+        cols = 1 + trial % 6
+        norms = 10.0 ** rng.uniform(-3, 3, size=4)
+        A = rng.normal(size=(4, cols)) * norms[:, None]  # the face's columns, original rows
+        if trial % 5 == 4 and cols >= 2:
+            A[:, -1] = A[:, 0] * 0.5  # a dependent column
+        r = rng.normal(size=4) * norms
+        Gs = (A / norms[:, None]) @ (A / norms[:, None]).T
+        y = np.asarray(fn(Gs, norms, r)).ravel()
+        step = np.linalg.lstsq(A, r, rcond=1e-13)[0]  # least-norm least squares on the face
+        assert np.linalg.norm(A.T @ y - step) <= 1e-9 * max(1.0, np.linalg.norm(step)), trial
+        proj = A @ step
+        assert np.linalg.norm(A @ (A.T @ y) - proj) <= 1e-9 * np.linalg.norm(r), trial
 
 
 @pytest.mark.parametrize("M", [6, 30])
@@ -164,38 +260,6 @@ def test_extra_passes_never_raise_the_residual(M):
             checked += 1
             assert with_extra.residual <= without.residual * (1 + 1e-12)
     assert checked >= 5
-
-
-@pytest.mark.xfail(strict=True, reason="known limit (docs/allocation.md, 'The best effort at larger N'): at M = 600 "
-                   "near feasibility the proximal passes stop short of the least residual (status max_iterations)")
-@pytest.mark.parametrize("M, seed, frac", [(600, 500, 0.95), (600, 500, 0.995), (600, 503, 0.995)])
-def test_infeasible_least_residual_remaining_gap(M, seed, frac):
-    """The instances where the best effort is still above BVLS's residual (3.6e-8, 3.9e-4, 9.5e-5
-    relative), reported as ``max_iterations``; strict xfail: it fails once they are reached."""
-    B, nu, _, lo = instance(seed, M=M)
-    U = frac * lo
-    r = allocate(B, nu, -U, U)
-    assert r.status == "max_iterations"
-    assert r.residual <= _bvls_residual(B, nu, U) * (1 + 1e-9)
-
-
-@pytest.mark.parametrize("M, seed, frac", [(60, 501, 0.995), (60, 502, 0.95), (600, 500, 0.95), (600, 501, 0.7),
-                                            (60, 500, 0.3), (60, 503, 0.3)])
-def test_best_effort_status_is_verified(M, seed, frac):
-    """``best_effort`` is reported only for a verified least residual: on the instances above where
-    stage B stops short the status is ``max_iterations``; where it is ``best_effort`` the residual
-    is BVLS's to 1e-9 relative (the last two instances, M = 60 at U = 0.3 u_lp, are such)."""
-    B, nu, _, lo = instance(seed, M=M)
-    U = frac * lo
-    r = allocate(B, nu, -U, U)
-    best = lsq_linear(B, nu, bounds=(-U, U), method="bvls", tol=1e-15, max_iter=100000)
-    least = np.linalg.norm(B @ best.x - nu)
-    if r.residual > least * (1 + 1e-9):
-        assert r.status == "max_iterations"
-    else:
-        assert r.status in ("best_effort", "max_iterations")
-    if frac == 0.3:
-        assert r.status == "best_effort"
 
 
 def test_least_residual_check():
@@ -229,7 +293,7 @@ def test_rank_deficient(case):
         nu[3] = nu[2] if case == "duplicated row" else nu[2] + 3.0
     lower, upper = -U * np.ones(N), U * np.ones(N)
     r = allocate(B, nu, lower, upper)
-    u_lex, p, res = lexicographic(B, nu, lower, upper)
+    u_lex, p, res, _ = lexicographic(B, nu, lower, upper)
     assert np.all(np.isfinite(r.u))
     assert r.residual == pytest.approx(res, rel=1e-9, abs=1e-10)
     np.testing.assert_allclose(r.u, u_lex, atol=1e-6)
@@ -376,6 +440,31 @@ def test_unrolled_looped_numpy_agree(case, test):
     assert ref[2] == (case == 0)  # only the first case meets (146)
     other = dual_allocation(*args, dataclasses.replace(SMALL, full_step_test=FullStepTest.DIRECTIONAL), Loop.NUMPY)
     np.testing.assert_allclose(other.u, ref[0], atol=1e-10)
+
+
+@pytest.mark.parametrize("M, seed, frac", [(6, 507, 0.7), (6, 517, 0.995), (10, 514, 0.995)])
+def test_backends_agree_with_the_polish(M, seed, frac):
+    """With the extra passes and the polish (six steps here; ``_Looped.repeat``, ``_Numeric.repeat``
+    and ``_Unrolled.repeat``) the three backends give the same u to 1e-9, the same iteration count
+    and the same certificate, on instances where the polish makes steps (1 to 3: the iteration
+    count exceeds the one without it)."""
+    B, nu, _, lo = instance(seed, M=M)
+    k, N = B.shape
+    args = [B, nu, -frac * lo * np.ones(N), frac * lo * np.ones(N), np.ones(N), np.zeros(warm_size(k))]
+    opts = dataclasses.replace(_api.NUMERIC_OPTIONS, residual_polish_steps=6)
+    outs = {}
+    for loop in (Loop.UNROLLED, Loop.LOOPED):
+        r = dual_function(k, N, opts, loop)(*args)
+        outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[4]))
+    r = dual_allocation(*args, opts, Loop.NUMPY)
+    outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.converged))
+    without = dual_allocation(*args, dataclasses.replace(opts, residual_polish_steps=0), Loop.NUMPY)
+    assert outs[Loop.NUMPY][1] > without.iterations  # the polish made steps
+    ref = outs[Loop.NUMPY]
+    assert ref[2] == 1.0
+    for loop, (u, its, conv) in outs.items():
+        np.testing.assert_allclose(u, ref[0], atol=1e-9, err_msg=str(loop))
+        assert (its, conv) == ref[1:], loop
 
 
 def test_sx_and_mx_iterations_agree_bit_for_bit():

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from workbench.allocation.dual import (EXTRA_RESIDUAL_WEIGHTS, DualOptions, FullStepTest, Loop, dual_allocation,
+from workbench.allocation.dual import (EXTRA_RESIDUAL_WEIGHTS, POLISH_STEPS, DualOptions, FullStepTest, Loop, dual_allocation,
                                        dual_function, least_residual_check, warm_size)
 from workbench.allocation.pseudo_inverse import pseudo_inverse
 from workbench.allocation.saturated import SaturatedAllocator
@@ -90,7 +90,8 @@ class AllocationOutcome(NamedTuple):
 #: iteration MX above 24 variables (SX is faster up to N = 20, MX from N = 30 on, interpreted or
 #: JIT: 12 against 18 µs JIT and 42 against 101 µs interpreted at N = 120; docs/allocation.md)
 NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_step_test=FullStepTest.EVALUATED,
-                              sx_iteration_max=24, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS)
+                              sx_iteration_max=24, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS,
+                              residual_polish_steps=POLISH_STEPS)
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover
@@ -189,20 +190,27 @@ def _check_values(B, nu, lo, up) -> None:
         raise InputError("lower", f"exceeds upper at index {int(np.argmax(bad))}")
 
 
-#: the least-residual conditions a best effort must meet to be reported as such (relative, as
-#: dual.LEAST_RESIDUAL_TOLERANCE, which the extra passes aim for: the status certifies a little
-#: less than they aim at, so that their rounding does not turn exact answers into max_iterations)
+#: the least-residual conditions a best effort must meet to be reported as such when the options
+#: make no polish (relative, as dual.LEAST_RESIDUAL_TOLERANCE, which the extra passes aim for)
 BEST_EFFORT_TOLERANCE = 1e-7
 
 
-def _dual_status(B, nu, u, lo, up, feasible, converged) -> AllocationStatus:
-    """The dual solver's status: a best effort is reported as such only when it converged and
-    meets the least-residual conditions (:func:`~workbench.allocation.dual.least_residual_met`); otherwise ``MAX_ITERATIONS``
-    (the proximal passes of its stage B can stop short of the least residual at larger N,
-    ``docs/allocation.md``)."""
+def _dual_status(B, nu, u, lo, up, feasible, converged, options: DualOptions) -> AllocationStatus:
+    """The dual solver's status: a best effort is reported as such only when it is certified
+    least-residual, otherwise ``MAX_ITERATIONS``.
+
+    With the polish (``options.residual_polish_steps``, as :data:`NUMERIC_OPTIONS`) the solver
+    certifies it itself: its ``converged`` then includes stage B's u meeting the least-residual
+    conditions (:func:`~workbench.allocation.dual.least_residual_met`, exact bounds, 1e-8) and
+    stage C converging on that residual.  (The answer u is stage C's, whose gradient Bᵀr is that
+    of p̂ only to stage C's tolerance: near feasibility, where ‖r‖ is small, its own conditions can
+    fail at 1e-7 with the residual exact to 1e-11, docs/allocation.md.)  Without it, the passes'
+    convergence says nothing of the least residual, and u itself is checked at
+    :data:`BEST_EFFORT_TOLERANCE`."""
     if feasible:
         return AllocationStatus.OPTIMAL
-    if converged and least_residual_check(B, nu, u, lo, up, BEST_EFFORT_TOLERANCE):
+    if converged and (options.residual_polish_steps
+                      or least_residual_check(B, nu, u, lo, up, BEST_EFFORT_TOLERANCE)):
         return AllocationStatus.BEST_EFFORT
     return AllocationStatus.MAX_ITERATIONS
 
@@ -290,7 +298,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
                                     Loop.NUMPY)
             if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
                 _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)
-            status = _dual_status(B, nu, r.u, lo, up, r.feasible, r.converged)
+            status = _dual_status(B, nu, r.u, lo, up, r.feasible, r.converged, options)
             return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
                                      r.warm, solver)
         compiled = bool(jit)
@@ -305,7 +313,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         iterations, converged, feasible, residual, valid = out[j:].tolist()
         if not valid:
             _check_values(B, nu, lo, up)
-        status = _dual_status(B, nu, out[:N], lo, up, feasible, converged)
+        status = _dual_status(B, nu, out[:N], lo, up, feasible, converged, options)
         return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j],
                                  out[N : N + 2 * k], solver)
     _check_values(B, nu, lo, up)

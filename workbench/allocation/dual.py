@@ -50,9 +50,14 @@ B. The least residual point p* = Bu* (unique, although u* is not), by proximal-p
    adds passes with smaller ε, each made only while u_B fails the least-residual conditions
    (:func:`least_residual_met`) and kept only if it lowers the residual (``allocate``'s and the
    closed-loop step's), for larger N and at the edge of feasibility, where rows of very different norms
-   make the default eight passes stop short (``docs/allocation.md``).
+   make the default eight passes stop short (``docs/allocation.md``).  ``residual_polish_steps``
+   then finishes u_B by active-set steps (bounded-variable least squares, :func:`_polish_step`),
+   made while the conditions fail; with them stage B has converged when u_B meets them.
 C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
-   from the previous λ: the least-energy u among those with the least residual.
+   from the previous λ: the least-energy u among those with the least residual.  With the polish,
+   C's u is kept only if it keeps u_B's residual (``STAGE_C_RESIDUAL``); otherwise, or if C did
+   not converge, C is solved again on the least-residual face (:func:`_least_residual_face`:
+   on the whole box p̂ lies on the boundary of its image, where the dual has no maximiser).
 
 ``feasible`` is then decided on the original rows: ‖Bu − ν‖ ≤ feasibility_tolerance·max(1, ‖ν‖)
 (as ``SaturatedAllocator``).  A zero row with a nonzero demand gives an unmet row and
@@ -96,6 +101,20 @@ SX_BODY_MAX = 200
 #: of the closed-loop step: made only while the least-residual conditions fail, kept only if they
 #: lower the residual (docs/allocation.md)
 EXTRA_RESIDUAL_WEIGHTS = (1e-9, 1e-10, 1e-11, 1e-12)
+#: the active-set steps that finish stage B (``DualOptions.residual_polish_steps``) of ``allocate``
+#: and of the closed-loop step: made only while the least-residual conditions fail
+POLISH_STEPS = 40
+#: the least-residual conditions, relative: |(Bᵀr)ⱼ| ≤ this·‖r‖·‖bⱼ‖ (:func:`least_residual_met`)
+LEAST_RESIDUAL_TOLERANCE = 1e-8
+#: a polish step is kept unless it raises ‖r‖² by more than this·‖r‖·‖ν‖ (its rounding)
+_POLISH_ROUNDING = 1e-14
+#: stage C's u (on the whole box) is kept only if its ‖r‖² is within this relative of stage B's
+STAGE_C_RESIDUAL = 2e-10
+#: a gradient component counts as nonzero on stage C's face above this, relative as
+#: LEAST_RESIDUAL_TOLERANCE (:func:`_least_residual_face`): the least residual's degenerate
+#: components (at a bound with gⱼ ≈ 0, common in swarms) stay free; 1e-8 left two of 80 survey
+#: instances at M = 600 unconverged, 1e-10 to 1e-12 none (docs/allocation.md)
+FACE_TOLERANCE = 1e-10
 
 
 def warm_size(k: int) -> int:
@@ -159,6 +178,10 @@ class DualOptions:
         the residual (relative to the Gram scale, as ``residual_weights``).  Empty by default;
         ``allocate`` (``api.NUMERIC_OPTIONS``) and the closed-loop step (:func:`step_allocators`)
         use :data:`EXTRA_RESIDUAL_WEIGHTS` (``docs/allocation.md``).
+    residual_polish_steps : int
+        At most this many active-set steps (:func:`_polish_step`) finish stage B after its passes,
+        each made only while the least-residual conditions fail and kept only if it lowers the
+        residual.  0 by default; ``allocate`` and the closed-loop step use :data:`POLISH_STEPS`.
     """
 
     max_iterations: int = 20
@@ -175,6 +198,7 @@ class DualOptions:
     full_step_test: FullStepTest = FullStepTest.DIRECTIONAL
     sx_iteration_max: int = SX_BODY_MAX
     residual_extra_weights: tuple[float, ...] = ()
+    residual_polish_steps: int = 0
 
     def __post_init__(self):
         try:
@@ -184,7 +208,7 @@ class DualOptions:
             raise InputError("options.full_step_test",
                              f"must be one of {choices}, got {self.full_step_test!r}") from None
         for name, least in (("max_iterations", 1), ("residual_iterations", 1), ("line_search_bisections", 1),
-                            ("sx_iteration_max", 0)):
+                            ("sx_iteration_max", 0), ("residual_polish_steps", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < least:
                 raise InputError(f"options.{name}", f"must be an integer >= {least}, got {value!r}")
@@ -220,7 +244,8 @@ class DualAllocation:
         Warm start for the next call.
     multipliers : (k, 1)
         λ of Bu = ν (unscaled): stationarity Wu − Bᵀλ − μ = 0 with μ the bound multipliers.
-        In the best-effort case, the multipliers of Bu = p̂ (stage C).
+        In the best-effort case, the multipliers of Bu = p̂ (stage C; when C ran on the
+        least-residual face, those of that problem, whose fixed components' μ have either sign).
     iterations : scalar
         Newton iterations made before convergence (A alone, or A + B + C).
     converged : scalar (0/1)
@@ -246,9 +271,9 @@ class DualAllocation:
 class _CasadiOps:
     """The operations of the algorithm on CasADi types (SX, MX, DM): CasADi's own."""
 
-    mtimes, fmax, if_else, norm_2, dot = ca.mtimes, ca.fmax, ca.if_else, ca.norm_2, ca.dot
+    mtimes, fmax, fmin, if_else, norm_2, dot = ca.mtimes, ca.fmax, ca.fmin, ca.if_else, ca.norm_2, ca.dot
     mmin, mmax, sqrt, fabs, diag = ca.mmin, ca.mmax, ca.sqrt, ca.fabs, ca.diag
-    vertcat, logic_or, vec = ca.vertcat, ca.logic_or, ca.vec
+    vertcat, logic_or, logic_and, logic_not, vec = ca.vertcat, ca.logic_or, ca.logic_and, ca.logic_not, ca.vec
 
     @staticmethod
     def zeros(n):
@@ -289,8 +314,19 @@ class _CasadiOps:
     @staticmethod
     def gram(data, z):
         """B D W⁻¹ Bᵀ, D = diag(l < z < ū)."""
-        free = (z > data.lower) * (z < data.upper)
-        return ca.mtimes(data.B, data.Bt * ca.repmat(free * data.w_inv, 1, data.B.size1()))
+        return _CasadiOps.gram_masked(data, (z > data.lower) * (z < data.upper))
+
+    @staticmethod
+    def gram_masked(data, mask):
+        """B D W⁻¹ Bᵀ, D = diag(mask)."""
+        return ca.mtimes(data.B, data.Bt * ca.repmat(mask * data.w_inv, 1, data.B.size1()))
+
+    @staticmethod
+    def face_solve(G, norms, r, k: int):
+        """:func:`_face_solve` (one SX call on MX)."""
+        if isinstance(G, ca.MX):
+            return _face_solve_function(k)(G, norms, r)
+        return _face_solve(G, norms, r, k)
 
     @staticmethod
     def clipped_product(data, lam, z, plain: bool):
@@ -323,7 +359,8 @@ class _NumpyOps:
     diag(``data.row_scale``) B (:func:`_numpy_unit_rows`), applied to the k-vectors and k × k
     matrices around each product -- no scaled copy of B, one memory pass less per call."""
 
-    fmax, sqrt, fabs, diag, logic_or = np.maximum, np.sqrt, np.abs, np.diag, np.logical_or
+    fmax, fmin, sqrt, fabs, diag = np.maximum, np.minimum, np.sqrt, np.abs, np.diag
+    logic_or, logic_and, logic_not = np.logical_or, np.logical_and, np.logical_not
     mmin, mmax, zeros = np.min, np.max, np.zeros
 
     @staticmethod
@@ -390,6 +427,17 @@ class _NumpyOps:
             return data.gram0 - ((Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T) * outer
         free = (z > data.lower) * (z < data.upper)
         return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B) * outer
+
+    @staticmethod
+    def gram_masked(data, mask):
+        """B D W⁻¹ Bᵀ, D = diag(mask): formed directly (the polish's, :func:`_polish_step`)."""
+        weights = mask * data.w_inv
+        return _gemm_t(data.B * weights, data.B) * np.multiply.outer(data.row_scale, data.row_scale)
+
+    @staticmethod
+    def face_solve(G, norms, r, k: int):
+        """:func:`_face_solve` by its SX Function, evaluated on numbers (the same operations)."""
+        return np.asarray(_face_solve_function(k)(G, norms, r)).reshape(-1)
 
     @staticmethod
     def clipped_product(data, lam, z, plain: bool):
@@ -640,6 +688,15 @@ class _Unrolled:
         """``block(*args)``, always evaluated (the caller selects its result with ``if_else``)."""
         return block(*args)
 
+    def repeat(self, block, n: int, done, state: tuple, params: tuple) -> tuple:
+        """Up to n ``block(*state, *params) -> (*state, done)``, the state frozen once done."""
+        o = _CasadiOps
+        for _ in range(n):
+            *new, done_next = block(*state, *params)
+            state = tuple(o.if_else(done, a, b) for a, b in zip(state, new))
+            done = o.logic_or(done, done_next)
+        return state
+
 
 class _Numeric:
     """Numbers in Python, stopping at convergence (:attr:`Loop.NUMPY`)."""
@@ -663,6 +720,14 @@ class _Numeric:
             return np.zeros(self.N), np.zeros(self.k), np.zeros(self.k), 0, True
         return block(*args)
 
+    def repeat(self, block, n: int, done, state: tuple, params: tuple) -> tuple:
+        """Up to n ``block(*state, *params) -> (*state, done)``, stopping once done."""
+        for _ in range(n):
+            if done:
+                break
+            *state, done = block(*state, *params)
+        return tuple(state)
+
 
 class _Looped:
     """One iteration Function, called per iteration and skipped once converged (:attr:`Loop.LOOPED`).
@@ -673,7 +738,7 @@ class _Looped:
 
     def __init__(self, k: int, N: int, options: DualOptions, w_inv=None):
         self.k, self.N, self.options, self.w_inv = k, N, options, w_inv
-        self._steps, self._chains = {}, {}
+        self._steps, self._chains, self._unless = {}, {}, {}
 
     def chain(self, proximal: bool, n: int) -> ca.Function:
         """``(done, acc, B, Bᵀ, target, lo, hi[, w⁻¹][, centre, ε]) -> acc``, acc = [λ; s; F; count;
@@ -761,13 +826,35 @@ class _Looped:
         z = s * data.w_inv if centre is None else centre + s * data.w_inv
         return lam, _clip(z, data.lower, data.upper), acc[2 * k + N], acc[-1]
 
+    def repeat(self, block, n: int, done, state: tuple, params: tuple) -> tuple:
+        """Up to n ``block(*state, *params) -> (*state, done)``, skipped once done: n calls of one
+        ``Function.if_else`` of the block (the graph and a JIT's C code hold the block once; a
+        skipped call copies the state)."""
+        args = (*state, *params)
+        key = ("repeat", block, tuple((a.size1(), a.size2(), a.sparsity().hash()) for a in args))
+        if key not in self._unless:
+            syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+            step = ca.Function(block.__name__, syms, [ca.MX(x) for x in block(*syms)])
+            keep = ca.Function(block.__name__ + "_done", syms, syms[: len(state)] + [ca.MX(1)])
+            self._unless[key] = ca.Function.if_else(block.__name__ + "_unless_done", keep, step)
+        f = self._unless[key]
+        for _ in range(n):
+            *state, done = f(done, *state, *params)
+        return tuple(state)
+
     def unless(self, skip, block, *args):
-        """``block(*args)`` as a Function, not evaluated when ``skip`` holds (zeros then)."""
-        syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
-        outs = [ca.MX(o) for o in block(*syms)]
-        run = ca.Function("best_effort", syms, outs)
-        zeros = ca.Function("best_effort_skipped", syms, [ca.MX.zeros(o.sparsity()) for o in outs])
-        return ca.Function.if_else("best_effort_unless_met", zeros, run)(skip, *args)
+        """``block(*args)`` as a Function, not evaluated when ``skip`` holds (zeros then).  One
+        Function per block (and argument shapes), called again by later calls: the polish's 40
+        steps are 40 calls of one Function, not 40 copies of it (in a JIT's C code too)."""
+        key = (block, tuple((a.size1(), a.size2(), a.sparsity().hash()) for a in args))
+        if key not in self._unless:
+            syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
+            outs = [ca.MX(o) for o in block(*syms)]
+            name = getattr(block, "__name__", "block")
+            run = ca.Function(name, syms, outs)
+            zeros = ca.Function(name + "_skipped", syms, [ca.MX.zeros(o.sparsity()) for o in outs])
+            self._unless[key] = ca.Function.if_else(name + "_unless", zeros, run)
+        return self._unless[key](skip, *args)
 
 
 class _Rows:
@@ -804,6 +891,118 @@ def _spd_solve_function(k: int) -> ca.Function:
     """:func:`_spd_solve` as an SX Function ``(J, b) -> x`` (the MX iteration's k × k solve)."""
     J, b = ca.SX.sym("J", k, k), ca.SX.sym("b", k)
     return ca.Function(f"spd_solve_{k}", [J, b], [_spd_solve(J, b, k)])
+
+
+#: cyclic Jacobi sweeps of :func:`_face_solve` (k ≤ 6: converged to rounding in 4 to 6)
+JACOBI_SWEEPS = 8
+#: an eigenvalue λᵢ of the face's Gram matrix G counts as zero when λᵢ ≤ this·vᵢᵀ diag(G) vᵢ
+FACE_RANK_TOLERANCE = 1e-14
+
+
+def _jacobi_sweep(A, V, k: int):
+    """One cyclic sweep of Jacobi rotations on the symmetric A (lists of k lists), accumulated into
+    V; branch-free (a rotation whose off-diagonal entry is negligible is the identity)."""
+    A = [list(row) for row in A]
+    V = [list(row) for row in V]
+    for p in range(k - 1):
+        for q in range(p + 1, k):
+            apq = A[p][q]
+            skip = ca.fabs(apq) <= 1e-18 * ca.sqrt(ca.fabs(A[p][p] * A[q][q])) + 1e-300
+            theta = (A[q][q] - A[p][p]) / (2.0 * ca.if_else(skip, 1.0, apq))
+            t = ca.if_else(theta >= 0, 1.0, -1.0) / (ca.fabs(theta) + ca.sqrt(theta * theta + 1.0))
+            t = ca.if_else(skip, 0.0, t)
+            c = 1.0 / ca.sqrt(t * t + 1.0)
+            sn = t * c
+            for row in range(k):
+                arp, arq = A[row][p], A[row][q]
+                A[row][p], A[row][q] = c * arp - sn * arq, sn * arp + c * arq
+            for col in range(k):
+                apc, aqc = A[p][col], A[q][col]
+                A[p][col], A[q][col] = c * apc - sn * aqc, sn * apc + c * aqc
+            for row in range(k):
+                vrp, vrq = V[row][p], V[row][q]
+                V[row][p], V[row][q] = c * vrp - sn * vrq, sn * vrp + c * vrq
+    return A, V
+
+
+@lru_cache(maxsize=8)
+def _jacobi_sweeps_function(k: int) -> ca.Function:
+    """``JACOBI_SWEEPS`` sweeps as one SX sweep Function folded (a loop in the graph and in C)."""
+    A, V = ca.SX.sym("A", k, k), ca.SX.sym("V", k, k)
+    A1, V1 = _jacobi_sweep([[A[i, j] for j in range(k)] for i in range(k)],
+                           [[V[i, j] for j in range(k)] for i in range(k)], k)
+    sweep = ca.Function(f"jacobi_sweep_{k}", [ca.vertcat(ca.vec(A), ca.vec(V))],
+                        [ca.vertcat(ca.vec(ca.blockcat(A1)), ca.vec(ca.blockcat(V1)))])
+    return sweep.fold(JACOBI_SWEEPS)
+
+
+def _face_solve(Gs, norms, r, k: int, sweeps=None):
+    """y with G y = P r, the least-squares solution of the face's system: G = S Gs S (Gs the unit-row
+    B D W⁻¹ Bᵀ of the face's columns, S = diag(``norms``), the original rows), P the orthogonal
+    projection onto range(G); then Bᵀy (on the face) is the least-norm step to the face's least
+    residual.  G is decomposed by cyclic Jacobi rotations (``JACOBI_SWEEPS``, branch-free): on a
+    graded G (rows of B differ in norm by 10³ and more) Jacobi keeps the small eigenvalues'
+    relative accuracy (Demmel & Veselić 1992), which a Cholesky of G + δI or a tridiagonal
+    eigensolver does not; an eigenvalue is zero below ``FACE_RANK_TOLERANCE`` relative to the
+    diagonal's weight on its eigenvector (rank-deficient faces are the usual case: a face of the
+    least residual has fewer than k columns).  ``sweeps``: the folded sweeps Function (the MX and
+    numeric path, :func:`_face_solve_function`), else the sweeps inlined (SX)."""
+    A = [[norms[i] * Gs[i, j] * norms[j] for j in range(k)] for i in range(k)]
+    diag0 = [A[i][i] for i in range(k)]
+    V = [[1.0 if i == j else 0.0 for j in range(k)] for i in range(k)]
+    if sweeps is None:
+        for _ in range(JACOBI_SWEEPS):
+            A, V = _jacobi_sweep(A, V, k)
+    else:
+        out = sweeps(ca.vertcat(ca.vec(ca.blockcat(A)), ca.vec(ca.blockcat(V))))
+        A = [[out[i + j * k] for j in range(k)] for i in range(k)]
+        V = [[out[k * k + i + j * k] for j in range(k)] for i in range(k)]
+    y = [0.0] * k
+    for i in range(k):
+        lam = A[i][i]
+        weight = sum(V[j][i] * V[j][i] * diag0[j] for j in range(k))
+        keep = lam > FACE_RANK_TOLERANCE * weight
+        coef = ca.if_else(keep, sum(V[j][i] * r[j] for j in range(k)) / ca.if_else(keep, lam, 1.0), 0.0)
+        y = [y[j] + coef * V[j][i] for j in range(k)]
+    return ca.vertcat(*y)
+
+
+@lru_cache(maxsize=8)
+def _face_solve_function(k: int) -> ca.Function:
+    """:func:`_face_solve` as one Function ``(Gs, norms, r) -> y`` (MX: the sweeps folded)."""
+    G, norms, r = ca.MX.sym("Gs", k, k), ca.MX.sym("norms", k), ca.MX.sym("r", k)
+    return ca.Function(f"face_solve_{k}", [G, norms, r], [_face_solve(G, norms, r, k, _jacobi_sweeps_function(k))])
+
+
+def _polish_step(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):
+    """One step of the active-set finish of stage B (after the proximal passes): a step of
+    bounded-variable least squares (BVLS, Stark & Parker 1995) on min ‖Bu − ν‖ over the box, from
+    u in the box.  The face is the free components of u; when the face's least-squares conditions
+    hold (|gⱼ| ≤ tolerance·‖r‖·‖bⱼ‖ there, g = Bᵀr, as :func:`least_residual_met`), the bound
+    component that violates its sign condition most (|gⱼ|/‖bⱼ‖) joins it; the step goes to the
+    face's least residual (:func:`_face_solve`, least-norm in W), cut at the first bound reached
+    (which is then set exactly).  Returns the new u (in the box)."""
+    o = data.ops
+    norms = o.sqrt(n2)
+    r = norms * (target - o.times(data, u))  # original rows
+    g = o.times_t(data, norms * r)  # Bᵀr
+    nr = o.norm_2(r)
+    at_up, at_lo = u >= data.upper, u <= data.lower
+    free = o.logic_not(o.logic_or(at_up, at_lo))
+    face_met = o.count(free * (o.fabs(g) > tolerance * nr * col_norms)) == 0
+    wrong = o.if_else(at_up, o.fmax(-g, 0.0), o.if_else(at_lo, o.fmax(g, 0.0), 0.0)) / o.fmax(col_norms, 1e-300)
+    worst = o.mmax(wrong)
+    enter = face_met * (worst > tolerance * nr) * (wrong >= worst)
+    mask = o.logic_or(free, enter)
+    y = o.face_solve(o.gram_masked(data, mask), norms, r, data.k)
+    delta = mask * o.scaled(o.times_t(data, norms * y), data.w_inv)
+    pos, neg = delta > 0, delta < 0
+    safe = o.if_else(o.logic_or(pos, neg), delta, 1.0)
+    ratio = o.if_else(pos, (data.upper - u) / safe, o.if_else(neg, (data.lower - u) / safe, math.inf))
+    t = o.fmin(1.0, o.mmin(ratio))
+    block = ratio <= t
+    u_new = o.if_else(block * pos, data.upper, o.if_else(block * neg, data.lower, u + t * delta))
+    return o.clip(u_new, data.lower, data.upper)
 
 
 def _line_search(g, d, s, lam, target, eps_v, centre, data: _Data, options: DualOptions):
@@ -933,6 +1132,23 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         return runner.newton(stage_data(Bs, lower, upper, *w), nus, lam, options.residual_iterations, options, eps,
                              centre)
 
+    def polish(u, res, it, met, Bs, nus, lower, upper, n2, cn, nu_norm, *w):
+        """One active-set step of stage B and its acceptance (``runner.repeat``'s block): the new
+        (u, ‖r‖², iterations, conditions met) and whether the steps end."""
+        dp = stage_data(Bs, lower, upper, *w)
+        u_p = _polish_step(dp, nus, n2, cn, u)
+        res_p = _residual2(dp, nus, n2, u_p)
+        better = res_p <= res + _POLISH_ROUNDING * o.sqrt(res) * nu_norm
+        met_p = least_residual_met(dp, nus, n2, cn, u_p)
+        return (o.if_else(better, u_p, u), o.if_else(better, res_p, res), it + 1, o.if_else(better, met_p, met),
+                o.logic_or(o.logic_not(better), met_p))
+
+    def on_face(Bs, nus, p_hat, lower, upper, u, n2, cn, lam, *w):
+        """Stage C on the face of the least residual u (:func:`_least_residual_face`; a Function
+        of its own in LOOPED)."""
+        face = _least_residual_face(stage_data(Bs, lower, upper, *w), nus, n2, cn, u)
+        return runner.newton(stage_data(Bs, *face, *w), p_hat, lam, options.max_iterations, options)
+
     def best_effort(Bs, nus, lower, upper, norms2, scale, lam0, mu0, *w):
         n2 = norms2 * (scale > 0)
         omega = o.if_else(scale > 0, o.mmax(n2) / o.fmax(n2, 1e-300), 1.0)
@@ -964,9 +1180,32 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             res_b = o.if_else(better, res_e, res_b)
             it_b = it_b + o.if_else(stop, 0, it_pass)
             stop = o.logic_or(stop, o.if_else(better, 0, 1))
+        if options.residual_polish_steps:
+            # the active-set finish: steps while u_b is not the least residual, each kept unless
+            # it raises the residual by more than its rounding (near feasibility ‖r‖ ≪ ‖ν‖, and
+            # r = ν − Bu carries ~1e-16‖ν‖: a refinement on the same face can come out 1e-13
+            # higher relative); a step not kept ends them.  conv_b: u_b meets the conditions
+            if not options.residual_extra_weights:
+                cn, res_b = o.column_norms(d, n2), _residual2(d, nus, n2, u_b)
+            met = least_residual_met(d, nus, n2, cn, u_b)
+            nu_norm = o.sqrt(o.dot(n2 * nus, nus))
+            u_b, res_b, it_b, conv_b = runner.repeat(polish, options.residual_polish_steps, met,
+                                                     (u_b, res_b, it_b, met),
+                                                     (Bs, nus, lower, upper, n2, cn, nu_norm, *w))
         p_hat = o.times(d, u_b)
         # C: least energy among the least-residual inputs
         lam_c, u_c, it_c, conv_c = runner.newton(d, p_hat, lam0, options.max_iterations, options)
+        if options.residual_polish_steps:
+            # kept only if it keeps the least residual: with p̂ on the boundary of the box's image the
+            # dual has no maximiser, λ grows, and the test's rounding term (∝ ‖λ‖) can pass a u
+            # whose residual is 1e-8 above u_b's (a vertex of the least residual, at U = 5 in
+            # thesis-3.4); then stage C again, on u_b's face, where it is exact
+            conv_c = o.logic_and(conv_c, _residual2(d, nus, n2, u_c) <= res_b * (1.0 + STAGE_C_RESIDUAL))
+        if options.residual_polish_steps and not (o is _NumpyOps and conv_c):
+            # not converged (p̂ on the boundary: the dual has no maximiser), again on u_b's face
+            lam_f, u_f, it_f, conv_f = runner.unless(conv_c, on_face, Bs, nus, p_hat, lower, upper, u_b, n2, cn, lam0, *w)
+            lam_c, u_c = o.if_else(conv_c, lam_c, lam_f), o.if_else(conv_c, u_c, u_f)
+            it_c, conv_c = it_c + o.if_else(conv_c, 0, it_f), o.logic_or(conv_c, conv_f)
         # if C did not converge, B's least-residual u (right residual, not the least energy)
         return o.if_else(conv_c, u_c, u_b), lam_c, y, it_b + it_c, conv_b * conv_c
 
@@ -980,14 +1219,11 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o)
 
 
-#: the least-residual conditions, relative: |(Bᵀr)ⱼ| ≤ this·‖r‖·‖bⱼ‖ (:func:`least_residual_met`)
-LEAST_RESIDUAL_TOLERANCE = 1e-8
-
-
-def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):
+def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE,
+                       at_bound: float = 1e-9):
     """Whether u (in the box) minimises ‖Bu − ν‖ over it, on the original rows: with r = ν − Bu and
     g = Bᵀr, gⱼ ≥ 0 where uⱼ is at its upper bound, gⱼ ≤ 0 at its lower one and gⱼ = 0 between,
-    each to ``tolerance``·‖r‖·‖bⱼ‖ (at a bound: within 1e-9 of the largest finite
+    each to ``tolerance``·‖r‖·‖bⱼ‖ (at a bound: within ``at_bound`` times the largest finite
     |bound|).  ``data`` holds the unit-row B, ``target`` the unit-row ν, n2 the squared row norms
     (0 for a dropped row), ``col_norms`` the original columns' norms (``ops.column_norms``).
     Scalar 0/1 (CasADi) or bool (numpy)."""
@@ -995,10 +1231,25 @@ def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float =
     r_s = target - o.times(data, u)  # unit rows: r = ‖bᵢ‖ r_s
     g = o.times_t(data, n2 * r_s)  # = Bᵀ r
     limit = tolerance * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
-    near = 1e-9 * o.bound_span(data.lower, data.upper)
+    near = at_bound * o.bound_span(data.lower, data.upper)
     at_up, at_lo = u >= data.upper - near, u <= data.lower + near
     wrong = o.if_else(at_up * at_lo, 0 * g, o.if_else(at_up, g < -limit, o.if_else(at_lo, g > limit, o.fabs(g) > limit)))
     return o.count(wrong) == 0
+
+
+def _least_residual_face(data: _Data, target, n2, col_norms, u, tolerance: float = FACE_TOLERANCE):
+    """The box of stage C after the polish: (l', ū') = (uⱼ, uⱼ) for the components of u at a bound
+    whose gradient gⱼ of ½‖Bu − ν‖² is nonzero (|gⱼ| > tolerance·‖r‖·‖bⱼ‖, the form of
+    :func:`least_residual_met`'s conditions, stricter: at the least residual r is unique, and so is
+    g, so every least-residual u has them there), the box elsewhere.  On the whole box the target p̂ = B u_B
+    lies on its boundary, where the dual of (146) has no maximiser (λ grows along r without
+    bound) and stage C cannot converge; on this face it can."""
+    o = data.ops
+    r_s = target - o.times(data, u)
+    g = o.times_t(data, n2 * r_s)
+    strict = o.fabs(g) > tolerance * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
+    fixed = strict * o.logic_or(u >= data.upper, u <= data.lower)
+    return o.if_else(fixed, u, data.lower), o.if_else(fixed, u, data.upper)
 
 
 def _residual2(data: _Data, target, n2, u):
@@ -1007,14 +1258,15 @@ def _residual2(data: _Data, target, n2, u):
     return data.ops.dot(n2 * r_s, r_s)
 
 
-def least_residual_check(B, nu, u, lower, upper, tolerance: float = LEAST_RESIDUAL_TOLERANCE) -> bool:
+def least_residual_check(B, nu, u, lower, upper, tolerance: float = LEAST_RESIDUAL_TOLERANCE,
+                         at_bound: float = 1e-9) -> bool:
     """:func:`least_residual_met` for numpy arrays and the original B (``allocate``'s status)."""
     B = np.asarray(B, float)
     k = B.shape[0]
     lower, upper = (np.atleast_1d(np.asarray(x, float)) for x in (lower, upper))
     data = _Data(B, B.T, lower, upper, np.ones(1), 1.0, k, _NumpyOps, None, np.ones(k))
     return bool(least_residual_met(data, np.asarray(nu, float), np.ones(k), _NumpyOps.column_norms(data, None),
-                                   np.asarray(u, float), tolerance))
+                                   np.asarray(u, float), tolerance, at_bound))
 
 
 def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
@@ -1088,7 +1340,8 @@ def _step_allocators(k: int, N: int, w_inv_key: bytes, tol: float, short: int, f
     B, nu, u_in = M.sym("B", k, N), M.sym("nu", k), M.sym("u", N)
     lo, hi, warm = M.sym("lo", N), M.sym("hi", N), M.sym("warm", warm_size(k))
     sig = [B, nu, u_in, lo, hi, warm]
-    opts = DualOptions(max_iterations=full, feasibility_tolerance=tol, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS)
+    opts = DualOptions(max_iterations=full, feasibility_tolerance=tol, residual_extra_weights=EXTRA_RESIDUAL_WEIGHTS,
+                       residual_polish_steps=POLISH_STEPS)
     r = dual_allocation(B, nu, lo, hi, w_inv, warm, opts, Loop.LOOPED)
     full_fn = ca.Function("dual_full", sig, [r.u, r.warm, r.iterations, r.converged])
     short_fn = _stage_a_looped(k, N, w_inv, _stage_a_options(tol, short))
