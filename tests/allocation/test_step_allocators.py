@@ -12,7 +12,7 @@ of 1e-5 to 1.3e-4 -- x moved by 1.1e-5 and u by 1.2e-2 over the 2 s; the random 
 outputs did not move; and again when it got its polish (active-set steps that finish stage B,
 ``dual.POLISH_STEPS``), 2026-12-14: three random instances' best efforts, whose residual was
 already BVLS's to 1e-12, made one refinement step (iterations + 1, u moved by 6e-7 at most, the
-least energy stage C finds on a degenerate face); the run moved by 8e-12):
+least energy stage C finds on a degenerate face); the run moved by 2.3e-11 in x and 8.4e-9 in u):
 
 - the three step Functions' outputs on random instances with an active box, cold and warm, at
   N = 12 (SX iteration) and N = 300 (MX iteration, above ``SX_BODY_MAX``), stage A alone and the

@@ -1202,8 +1202,10 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
             # thesis-3.4); then stage C again, on u_b's face, where it is exact
             conv_c = o.logic_and(conv_c, _residual2(d, nus, n2, u_c) <= res_b * (1.0 + STAGE_C_RESIDUAL))
         if options.residual_polish_steps and not (o is _NumpyOps and conv_c):
-            # not converged (p̂ on the boundary: the dual has no maximiser), again on u_b's face
-            lam_f, u_f, it_f, conv_f = runner.unless(conv_c, on_face, Bs, nus, p_hat, lower, upper, u_b, n2, cn, lam0, *w)
+            # not converged (p̂ on the boundary: the dual has no maximiser), again on u_b's face,
+            # from λ = 0: λ0 is the previous call's, which on the boundary grows without bound
+            # (1.4e8 at U = 5 in thesis-3.4, where the face stage then took 20 iterations, not 3)
+            lam_f, u_f, it_f, conv_f = runner.unless(conv_c, on_face, Bs, nus, p_hat, lower, upper, u_b, n2, cn, o.zeros(k), *w)
             lam_c, u_c = o.if_else(conv_c, lam_c, lam_f), o.if_else(conv_c, u_c, u_f)
             it_c, conv_c = it_c + o.if_else(conv_c, 0, it_f), o.logic_or(conv_c, conv_f)
         # if C did not converge, B's least-residual u (right residual, not the least energy)
