@@ -417,6 +417,19 @@ def _cases():
     return [(B, nu, U), (B, nu, 0.6 * lo), (Bz, nu, U)]
 
 
+def _backend_outputs(args, opts) -> dict:
+    """{Loop: (u, iterations, converged, feasible)} of the three backends on the same arguments
+    (B, ν, l, ū, w⁻¹, warm)."""
+    k, N = args[0].shape
+    outs = {}
+    for loop in (Loop.UNROLLED, Loop.LOOPED):
+        r = dual_function(k, N, opts, loop)(*args)
+        outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[4]), float(r[5]))
+    r = dual_allocation(*args, opts, Loop.NUMPY)
+    outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.converged), float(r.feasible))
+    return outs
+
+
 @pytest.mark.parametrize("test", list(FullStepTest))
 @pytest.mark.parametrize("case", range(3))
 def test_unrolled_looped_numpy_agree(case, test):
@@ -427,12 +440,7 @@ def test_unrolled_looped_numpy_agree(case, test):
     k, N = B.shape
     args = [B, nu, -U * np.ones(N), U * np.ones(N), np.ones(N), np.zeros(warm_size(k))]
     opts = dataclasses.replace(SMALL, full_step_test=test)
-    outs = {}
-    for loop in (Loop.UNROLLED, Loop.LOOPED):
-        r = dual_function(k, N, opts, loop)(*args)
-        outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[5]))
-    r = dual_allocation(*args, opts, Loop.NUMPY)
-    outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.feasible))
+    outs = {loop: (u, its, feas) for loop, (u, its, _, feas) in _backend_outputs(args, opts).items()}
     ref = outs[Loop.UNROLLED]
     for loop, (u, its, feas) in outs.items():
         np.testing.assert_allclose(u, ref[0], atol=1e-10, err_msg=str(loop))
@@ -452,12 +460,7 @@ def test_backends_agree_with_the_polish(M, seed, frac):
     k, N = B.shape
     args = [B, nu, -frac * lo * np.ones(N), frac * lo * np.ones(N), np.ones(N), np.zeros(warm_size(k))]
     opts = dataclasses.replace(_api.NUMERIC_OPTIONS, residual_polish_steps=6)
-    outs = {}
-    for loop in (Loop.UNROLLED, Loop.LOOPED):
-        r = dual_function(k, N, opts, loop)(*args)
-        outs[loop] = (np.asarray(r[0]).ravel(), float(r[3]), float(r[4]))
-    r = dual_allocation(*args, opts, Loop.NUMPY)
-    outs[Loop.NUMPY] = (r.u, float(r.iterations), float(r.converged))
+    outs = {loop: (u, its, conv) for loop, (u, its, conv, _) in _backend_outputs(args, opts).items()}
     without = dual_allocation(*args, dataclasses.replace(opts, residual_polish_steps=0), Loop.NUMPY)
     assert outs[Loop.NUMPY][1] > without.iterations  # the polish made steps
     ref = outs[Loop.NUMPY]
@@ -493,6 +496,15 @@ def test_residual_weights_are_validated(key, value):
         DualOptions(**{key: value})
     assert err.value.key == f"options.{key}"
     assert DualOptions(residual_extra_weights=[1e-9]).residual_extra_weights == (1e-9,)
+
+
+@pytest.mark.parametrize("value", [-1, 2.5, True, "3", None])
+def test_polish_steps_are_validated(value):
+    """``residual_polish_steps`` must be an integer ≥ 0: anything else is an InputError naming it."""
+    with pytest.raises(InputError) as err:
+        DualOptions(residual_polish_steps=value)
+    assert err.value.key == "options.residual_polish_steps"
+    assert DualOptions(residual_polish_steps=0).residual_polish_steps == 0
 
 
 def test_full_step_test_is_validated():

@@ -425,14 +425,13 @@ class _NumpyOps:
         if data.gram0 is not None and 2 * bound.size <= z.size:
             Bb = B[:, bound]
             return data.gram0 - ((Bb if _unit(w_inv) else Bb * w_inv[bound]) @ Bb.T) * outer
-        free = (z > data.lower) * (z < data.upper)
-        return _gemm_t(B * (free if _unit(w_inv) else free * w_inv), B) * outer
+        return _NumpyOps.gram_masked(data, (z > data.lower) * (z < data.upper), outer)
 
     @staticmethod
-    def gram_masked(data, mask):
-        """B D W⁻¹ Bᵀ, D = diag(mask): formed directly (the polish's, :func:`_polish_step`)."""
-        weights = mask * data.w_inv
-        return _gemm_t(data.B * weights, data.B) * np.multiply.outer(data.row_scale, data.row_scale)
+    def gram_masked(data, mask, outer=None):
+        """B D W⁻¹ Bᵀ, D = diag(mask), formed directly (``outer``: row_scale ⊗ row_scale, if known)."""
+        outer = np.multiply.outer(data.row_scale, data.row_scale) if outer is None else outer
+        return _gemm_t(data.B * (mask if _unit(data.w_inv) else mask * data.w_inv), data.B) * outer
 
     @staticmethod
     def face_solve(G, norms, r, k: int):
@@ -729,6 +728,11 @@ class _Numeric:
         return tuple(state)
 
 
+def _signature(args) -> tuple:
+    """The shapes and sparsities of MX arguments: with the block, what a built Function is cached by."""
+    return tuple((a.size1(), a.size2(), a.sparsity().hash()) for a in args)
+
+
 class _Looped:
     """One iteration Function, called per iteration and skipped once converged (:attr:`Loop.LOOPED`).
 
@@ -831,7 +835,7 @@ class _Looped:
         ``Function.if_else`` of the block (the graph and a JIT's C code hold the block once; a
         skipped call copies the state)."""
         args = (*state, *params)
-        key = ("repeat", block, tuple((a.size1(), a.size2(), a.sparsity().hash()) for a in args))
+        key = ("repeat", block, _signature(args))
         if key not in self._unless:
             syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
             step = ca.Function(block.__name__, syms, [ca.MX(x) for x in block(*syms)])
@@ -846,7 +850,7 @@ class _Looped:
         """``block(*args)`` as a Function, not evaluated when ``skip`` holds (zeros then).  One
         Function per block (and argument shapes), called again by later calls: the polish's 40
         steps are 40 calls of one Function, not 40 copies of it (in a JIT's C code too)."""
-        key = (block, tuple((a.size1(), a.size2(), a.sparsity().hash()) for a in args))
+        key = (block, _signature(args))
         if key not in self._unless:
             syms = [ca.MX.sym(f"a{i}", a.sparsity()) for i, a in enumerate(args)]
             outs = [ca.MX(o) for o in block(*syms)]
@@ -984,9 +988,8 @@ def _polish_step(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST
     (which is then set exactly).  Returns the new u (in the box)."""
     o = data.ops
     norms = o.sqrt(n2)
-    r = norms * (target - o.times(data, u))  # original rows
-    g = o.times_t(data, norms * r)  # Bᵀr
-    nr = o.norm_2(r)
+    r_s, g, res2 = _residual_gradient(data, target, n2, u)
+    r, nr = norms * r_s, o.sqrt(res2)  # the residual on the original rows
     at_up, at_lo = u >= data.upper, u <= data.lower
     free = o.logic_not(o.logic_or(at_up, at_lo))
     face_met = o.count(free * (o.fabs(g) > tolerance * nr * col_norms)) == 0
@@ -1137,9 +1140,9 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
         (u, ‖r‖², iterations, conditions met) and whether the steps end."""
         dp = stage_data(Bs, lower, upper, *w)
         u_p = _polish_step(dp, nus, n2, cn, u)
-        res_p = _residual2(dp, nus, n2, u_p)
+        _, g_p, res_p = _residual_gradient(dp, nus, n2, u_p)
         better = res_p <= res + _POLISH_ROUNDING * o.sqrt(res) * nu_norm
-        met_p = least_residual_met(dp, nus, n2, cn, u_p)
+        met_p = _conditions_met(dp, g_p, res_p, cn, u_p)
         return (o.if_else(better, u_p, u), o.if_else(better, res_p, res), it + 1, o.if_else(better, met_p, met),
                 o.logic_or(o.logic_not(better), met_p))
 
@@ -1221,19 +1224,30 @@ def dual_allocation(B, nu, lower, upper, w_inv, warm, options: DualOptions = Dua
     return _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o)
 
 
-def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE,
-                       at_bound: float = 1e-9):
+def _residual_gradient(data: _Data, target, n2, u):
+    """(r_s, g, ‖r‖²) at u: r_s = target − B u on the unit rows (r = ‖bᵢ‖ r_s on the original
+    ones), g = Bᵀr (original B, from the unit-row one and the squared row norms n2) and ‖r‖²."""
+    o = data.ops
+    r_s = target - o.times(data, u)
+    return r_s, o.times_t(data, n2 * r_s), o.dot(n2 * r_s, r_s)
+
+
+def least_residual_met(data: _Data, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):
     """Whether u (in the box) minimises ‖Bu − ν‖ over it, on the original rows: with r = ν − Bu and
     g = Bᵀr, gⱼ ≥ 0 where uⱼ is at its upper bound, gⱼ ≤ 0 at its lower one and gⱼ = 0 between,
-    each to ``tolerance``·‖r‖·‖bⱼ‖ (at a bound: within ``at_bound`` times the largest finite
-    |bound|).  ``data`` holds the unit-row B, ``target`` the unit-row ν, n2 the squared row norms
-    (0 for a dropped row), ``col_norms`` the original columns' norms (``ops.column_norms``).
-    Scalar 0/1 (CasADi) or bool (numpy)."""
+    each to ``tolerance``·‖r‖·‖bⱼ‖ (at a bound: within 1e-9 of the largest finite |bound|).
+    ``data`` holds the unit-row B, ``target`` the unit-row ν, n2 the squared row norms (0 for a
+    dropped row), ``col_norms`` the original columns' norms (``ops.column_norms``).  Scalar 0/1
+    (CasADi) or bool (numpy)."""
+    _, g, res2 = _residual_gradient(data, target, n2, u)
+    return _conditions_met(data, g, res2, col_norms, u, tolerance)
+
+
+def _conditions_met(data: _Data, g, res2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):
+    """:func:`least_residual_met` from g = Bᵀr and ‖r‖² at u (:func:`_residual_gradient`)."""
     o = data.ops
-    r_s = target - o.times(data, u)  # unit rows: r = ‖bᵢ‖ r_s
-    g = o.times_t(data, n2 * r_s)  # = Bᵀ r
-    limit = tolerance * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
-    near = at_bound * o.bound_span(data.lower, data.upper)
+    limit = tolerance * o.sqrt(res2) * col_norms
+    near = 1e-9 * o.bound_span(data.lower, data.upper)
     at_up, at_lo = u >= data.upper - near, u <= data.lower + near
     wrong = o.if_else(at_up * at_lo, 0 * g, o.if_else(at_up, g < -limit, o.if_else(at_lo, g > limit, o.fabs(g) > limit)))
     return o.count(wrong) == 0
@@ -1247,10 +1261,8 @@ def _least_residual_face(data: _Data, target, n2, col_norms, u, tolerance: float
     lies on its boundary, where the dual of (146) has no maximiser (λ grows along r without
     bound) and stage C cannot converge; on this face it can."""
     o = data.ops
-    r_s = target - o.times(data, u)
-    g = o.times_t(data, n2 * r_s)
-    strict = o.fabs(g) > tolerance * o.sqrt(o.dot(n2 * r_s, r_s)) * col_norms
-    fixed = strict * o.logic_or(u >= data.upper, u <= data.lower)
+    _, g, res2 = _residual_gradient(data, target, n2, u)
+    fixed = (o.fabs(g) > tolerance * o.sqrt(res2) * col_norms) * o.logic_or(u >= data.upper, u <= data.lower)
     return o.if_else(fixed, u, data.lower), o.if_else(fixed, u, data.upper)
 
 
@@ -1260,15 +1272,14 @@ def _residual2(data: _Data, target, n2, u):
     return data.ops.dot(n2 * r_s, r_s)
 
 
-def least_residual_check(B, nu, u, lower, upper, tolerance: float = LEAST_RESIDUAL_TOLERANCE,
-                         at_bound: float = 1e-9) -> bool:
+def least_residual_check(B, nu, u, lower, upper, tolerance: float = LEAST_RESIDUAL_TOLERANCE) -> bool:
     """:func:`least_residual_met` for numpy arrays and the original B (``allocate``'s status)."""
     B = np.asarray(B, float)
     k = B.shape[0]
     lower, upper = (np.atleast_1d(np.asarray(x, float)) for x in (lower, upper))
     data = _Data(B, B.T, lower, upper, np.ones(1), 1.0, k, _NumpyOps, None, np.ones(k))
     return bool(least_residual_met(data, np.asarray(nu, float), np.ones(k), _NumpyOps.column_norms(data, None),
-                                   np.asarray(u, float), tolerance, at_bound))
+                                   np.asarray(u, float), tolerance))
 
 
 def _result(B, nu, lower, upper, u, lam, warm_out, iterations, converged, scale, options, o=_CasadiOps) -> DualAllocation:
