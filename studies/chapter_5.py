@@ -62,7 +62,12 @@ def row(label, r, allocation):
     s = r.summary()
     ss, w = s["steady_state"] or {}, s["wmr"]
     rob = w.get("robots") or {}
+    safety, r_safety = s.get("safety") or {}, w.get("safety") or {}
     return {"case": label, "status": s["status"], "allocation": allocation,
+            "min_distance": safety.get("min_distance"), "robots_min_distance": r_safety.get("min_distance"),
+            "robots_pair": "-".join(str(a) for a in r_safety.get("pair", [])) or None,
+            "robots_t_min_distance": r_safety.get("t"),
+            "warnings": " ".join(x["code"] for x in s["warnings"]) or "-",
             "rms_error_max": max(w["rms_error"]) if w["rms_error"] else None,
             "max_error_max": max(w["max_error"]) if w["max_error"] else None,
             "T_rel": ss.get("T_rms_rel_error"), "J_rel": ss.get("J_rms_rel_error"),
@@ -257,8 +262,10 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
         (f" --solver {args.solver}" if args.solver != "auto" else "")
     h_cols = ["case", "status", "allocation", "rms_error_max", "max_error_max", "T_rel", "J_rel", "centre_rms",
               "u_ext_max", "singularity_resets", "wall_time_s"]
+    s_cols = ["case", "min_distance", "robots_min_distance", "robots_pair", "robots_t_min_distance", "warnings"]
     t_cols = ["feedback", "T_swarm", "allocation", "rms_error_max", "max_error_max", "T_rel", "J_rel",
-              "robots_T_rel", "robots_J_rel", "robots_centre_rms", "u_ext_max", "best_effort_steps"]
+              "robots_T_rel", "robots_J_rel", "robots_centre_rms", "u_ext_max", "best_effort_steps",
+              "robots_min_distance"]
     a_cols = ["servos", "voltage_limit", "U_max_used", "allocation", "rms_error_max", "max_error_max",
               "robots_centre_rms", "T_rel", "J_rel"]
     from workbench.control.gains import GainDesign, design_gains
@@ -290,6 +297,23 @@ def _report(out, head, t_df, a_df, a_params, args, study_s, total):
         "Asked: thesis-5.2 RMS error < 0.05 m per WMR, T and J within 2 % RMS; thesis-5.4 RMS error < 0.2 m, "
         "T and J within 5 %, |u_ext| ≤ 50.  `wall_time_s` is the engine's loop (setup excluded); the "
         "benchmark `benchmarks/bench_wmr.py` times it properly.",
+        "",
+        "**Safety and warnings** (issue 20).  `min_distance` is the members' closest approach and "
+        "`robots_min_distance` the robots' own (their true positions), both measured at every integration "
+        "step (the engine's step log, dt = 1e-3; `safety` and `wmr.safety` in each summary.json), between "
+        "the robots `robots_pair` at `robots_t_min_distance` s.  The members' threshold is the swarm's "
+        "(0.5 m, half the balance distance B/A = 1), the robots' the axle length l = 0.12 m "
+        "(`workbench.systems.wmr_swarm.robot_safety_threshold`).  `warnings` are the codes `workbench "
+        "simulate` prints for the run (docs/cli.md; limits in `workbench/diagnostics.py`).",
+        "",
+        table(head, s_cols),
+        "",
+        "Nothing in the high-level controllers keeps two members apart, and the robots track their members: "
+        + "; ".join(f"{c}: members within {fmt(m)} m, robots {rp} within {fmt(d)} m at t = {fmt(t, '.4g')} s"
+                    for c, m, d, rp, t in zip(head["case"], head["min_distance"], head["robots_min_distance"],
+                                              head["robots_pair"], head["robots_t_min_distance"]))
+        + ".  Before the full-rate measurement the summaries measured at the output rows only (every 0.01 s) "
+        "and thesis-5.2 said 0.0202 m.",
         "",
         "In thesis-5.2 the WMRs 2-6 start on their references with the reference's velocity, so DFL "
         "tracks them to round-off from t = 0 (its closed loop is exactly (171)); only WMR 1, started at "

@@ -33,7 +33,7 @@ import pandas as pd
 
 from workbench.config.scenario import load_scenario
 from workbench.control.virtual import parameter_vector
-from workbench.diagnostics import pairwise_distances
+from workbench.diagnostics import pairwise_distances, safety_report
 from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
 from workbench.models.interaction import FAMILIES
 from workbench.models.swarm import SwarmModel
@@ -106,14 +106,18 @@ def open_loop(scenario, disturbance: str = "scenario"):
 def _case_row(name, fig, T_des, J_des, sc, r):
     ss = r.steady_state()
     w = r.t >= r.steady_state_start
-    safety = r.summary(sc)["safety"]
+    summary = r.summary(sc)
+    safety = summary["safety"]
     return {"case": name, "thesis_figure": fig, "T_des": T_des, "J_des": J_des,
             "T_rms_rel_error": ss["T_rms_rel_error"], "J_rms_rel_error": ss["J_rms_rel_error"],
             "centre_rms_error": ss["centre_rms_error"], "rho_mean": float(r.rho[w].mean()),
             "rho_max": float(r.rho[w].max()), "u_inf_max": ss["u_inf_max"],
-            "min_distance": safety["min_distance"], "t_min_distance": safety["t_min_distance"],
+            "min_distance": safety["min_distance"], "t_min_distance": safety["t"],
+            "pair": "-".join(str(a) for a in safety["pair"]),
+            "min_distance_rows": safety_report(r.t, r.x).min_distance,
             "min_distance_median_ss": float(np.median(pairwise_distances(r.x[w]).min(axis=1))),
             "pairs_below": safety["n_pairs_below"], "safety_threshold": safety["threshold"],
+            "warnings": " ".join(x["code"] for x in summary["warnings"]) or "-",
             "status": str(getattr(r.status, "value", r.status))}
 
 
@@ -190,8 +194,8 @@ def _heterogeneous(out: Path, t_final):
         print(f"[{name}] T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
               f"({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
     hetero = pd.DataFrame(rows)[["case", "scenario", "dt", "T_rms_rel_error", "J_rms_rel_error", "centre_rms_error",
-                                 "u_inf_max", "min_distance", "t_min_distance", "pairs_below",
-                                 "min_distance_median_ss", "status"]]
+                                 "u_inf_max", "min_distance", "t_min_distance", "pair", "min_distance_rows",
+                                 "pairs_below", "min_distance_median_ss", "warnings", "status"]]
     atomic_write_csv(out / "disturbance_rejection.csv", hetero)
     sampling = []
     for case in ("base", "heterogeneous"):
@@ -247,14 +251,17 @@ def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, c
     fmt = table.drop(columns=["safety_threshold"]).copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
         fmt[c] = fmt[c].map(_pct)
-    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max", "min_distance", "t_min_distance",
-              "min_distance_median_ss"):
+    for c in ("centre_rms_error", "rho_mean", "rho_max", "u_inf_max", "t_min_distance", "min_distance_median_ss"):
         fmt[c] = fmt[c].map(lambda v: f"{v:.3f}")
+    for c in ("min_distance", "min_distance_rows"):
+        fmt[c] = fmt[c].map(lambda v: f"{v:.3g}")
     hf = hetero.copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
         hf[c] = hf[c].map(_pct)
-    for c in ("centre_rms_error", "u_inf_max", "min_distance", "t_min_distance", "min_distance_median_ss"):
+    for c in ("centre_rms_error", "u_inf_max", "t_min_distance", "min_distance_median_ss"):
         hf[c] = hf[c].map(lambda v: f"{v:.3f}")
+    for c in ("min_distance", "min_distance_rows"):
+        hf[c] = hf[c].map(lambda v: f"{v:.3g}")
     hf["dt"] = hf["dt"].map(lambda v: f"{v:g}")
     sf = sampling.copy()
     for c in ("error_dt", "error_dt_half"):
@@ -278,16 +285,22 @@ def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, c
         "pseudo-inverse allocation (145), RK4 with dt = 1e-3), and `thesis-3.4-heterogeneous` (below). "
         "Deterministic: no seeds are involved.",
         "", "Steady-state window: the second half of the run. Errors are rms(y − y_des)/rms(y_des); "
-        "ρ is the swarm size (100). Safety: `min_distance` is the closest approach of two members over the run "
-        f"(at the output rows, every 0.01 s), at `t_min_distance`; `pairs_below` counts the pairs that came closer "
-        f"than {threshold:g}, half the balance distance B/A = {2 * threshold:g} of (93)-(94); "
-        "`min_distance_median_ss` is the median over the steady window of the closest pair's distance.", "",
+        "ρ is the swarm size (100). Safety: `min_distance` is the closest approach of two members over the run, "
+        "measured at every integration step (dt = 1e-3: the engine's step log, `safety` in summary.json), at "
+        "`t_min_distance`, between the members `pair`; `min_distance_rows` is the same run measured at the output "
+        "rows only (every 0.01 s), as this report did before: a pass between two rows is missed there. "
+        f"`pairs_below` counts the pairs that came closer than {threshold:g}, half the balance distance "
+        f"B/A = {2 * threshold:g} of (93)-(94); `min_distance_median_ss` is the median over the steady window (at "
+        "the rows) of the closest pair's distance; `warnings` are the codes `workbench simulate` prints for the "
+        "run (docs/cli.md).", "",
         fmt.to_markdown(index=False) if _has_tabulate() else _markdown_table(fmt), "",
         "Data: `steady_state.csv`; each case's time series is `<case>_swarm.csv`.", "",
         "Nothing in the three controllers bounds the distance between two members: the repulsion (94) only makes "
-        "a close pass costly. In the base case two members pass within "
+        "a close pass costly. In the base case members "
+        f"{table.set_index('case').loc['base', 'pair'].replace('-', ' and ')} pass within "
         f"{table.set_index('case').loc['base', 'min_distance']:.3g} of each other at "
-        f"t = {table.set_index('case').loc['base', 't_min_distance']:.3g} s, during the transient.", "",
+        f"t = {table.set_index('case').loc['base', 't_min_distance']:.4g} s, during the transient (the output rows "
+        f"alone show {table.set_index('case').loc['base', 'min_distance_rows']:.3g}).", "",
         "## Base case (T_des = J_des = 5)", "",
         "![trajectories](base_trajectories.png)", "", "![size](base_size.png)", "",
         "![centre](base_centre.png)", "", "![temperature](base_temperature.png)", "",

@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]  # what else the machine ran shows in the wall time
     grid = run_grid(settings, parse_spec(T_spec), parse_spec(J_spec), map_dir, workers=args.workers,
-                    resume=resume, force=args.force)
+                    resume=resume, force=args.force, files=("timing.json",))
     map_wall = time.perf_counter() - t0
     timing = map_dir / "timing.json"  # the wall time of the run that computed the map (a resume keeps it)
     if not grid.skipped:

@@ -5,6 +5,13 @@ and renamed into place.  :class:`OutputFolder` applies the output-folder rules o
 (checked and locked before computing, never written when not empty without ``--force``, replaced
 atomically, unique default names, sanitised names); :func:`staged_directory` is the report
 folder of a study; :func:`check_output_file` checks a single result file (``generate-data``).
+
+Never destroy what the run did not make (``docs/cli.md``, "Output locations, --force and
+--resume"): a result replaces only a regular file or a run folder, never a device, FIFO, socket
+or a link to one (:func:`_writable_file`, also in the atomic writer); every run folder's
+``run.json`` lists what the run wrote (:data:`FILES_ENTRY`), and ``--force`` replaces a folder only
+when nothing else is in it (anything else is named); ``keep`` (``--resume``) continues only a
+folder a run wrote.  Path texts are checked first (:func:`check_location`).
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -31,7 +39,7 @@ def _umask() -> int:
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temporary file + rename), with the usual
     permissions (0666 less the umask, not mkstemp's 0600)."""
-    path = Path(path)
+    path = _writable_file(Path(path), str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -68,6 +76,75 @@ def _json_default(obj: Any):
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+# --------------------------------------------------------------------------- locations
+#: longest name of one path component (bytes, Linux NAME_MAX) and of a whole path (PATH_MAX - 1)
+NAME_MAX = 255
+PATH_MAX = 4095
+
+
+def check_location(path: str | os.PathLike, key: str, what: str = "folder") -> Path:
+    """``path`` as a :class:`~pathlib.Path` if its text can name a location: not empty (``--out ''``
+    would otherwise be the current folder), no NUL byte, no component longer than :data:`NAME_MAX`
+    bytes and at most :data:`PATH_MAX` bytes in all; else an :class:`InputError` naming ``key``."""
+    text = os.fspath(path)
+    if isinstance(text, bytes):  # pragma: no cover - the CLI passes str
+        text = os.fsdecode(text)
+    if text == "":
+        raise InputError(key, f"an empty path names no {what}")
+    if "\0" in text:
+        raise InputError(key, "a path cannot hold a NUL character")
+    raw = os.fsencode(text)
+    if len(raw) > PATH_MAX:
+        raise InputError(key, f"path is {len(raw)} bytes long, at most {PATH_MAX}")
+    for part in raw.split(b"/"):
+        if len(part) > NAME_MAX:
+            raise InputError(key, f"the name {_short(os.fsdecode(part))} is {len(part)} bytes long, at most {NAME_MAX}")
+    return Path(text)
+
+
+def _short(name: str, width: int = 40) -> str:
+    return repr(name) if len(name) <= width else repr(name[:width - 4] + " ...")
+
+
+def _stat(path: Path, key: str, follow: bool = True):
+    """``os.stat``/``os.lstat`` of ``path``; None if it does not exist; other failures (a search
+    permission, a loop of links) are an InputError naming ``key``."""
+    try:
+        return os.stat(path) if follow else os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as exc:
+        raise InputError(key, f"cannot look at {path} ({exc.strerror or type(exc).__name__})") from None
+
+
+def kind(mode: int) -> str:
+    """What a ``st_mode`` names, for messages: a folder, a FIFO, a character device, ..."""
+    from workbench.readers import file_kind
+
+    return "a regular file" if stat.S_ISREG(mode) else file_kind(mode)
+
+
+def _writable_file(path: Path, key: str) -> Path:
+    """Where a result file for ``path`` goes: ``path`` itself (absent or a regular file) or, for a
+    symbolic link to a regular file, the file it names (written like a shell's ``>``).  A folder,
+    FIFO, device or socket, a link to one or a dangling link is refused by name: a result never
+    replaces anything but a regular file."""
+    st = _stat(path, key, follow=False)
+    if st is None:
+        return path
+    if stat.S_ISLNK(st.st_mode):
+        target = _stat(path, key)
+        if target is None:
+            raise InputError(key, f"{path} is a dangling symbolic link")
+        if not stat.S_ISREG(target.st_mode):
+            raise InputError(key, f"{path} is a symbolic link to {kind(target.st_mode)} "
+                                  f"({os.path.realpath(path)}); a result replaces only a regular file")
+        return Path(os.path.realpath(path))
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError(key, f"{path} is {kind(st.st_mode)}; a result replaces only a regular file")
+    return path
 
 
 # --------------------------------------------------------------------------- output folders
@@ -109,15 +186,15 @@ def _created_parents(path: Path, key: str) -> list[Path]:
     """Create the missing ancestors of ``path``; returns those created (deepest last)."""
     missing = []
     anc = path.parent
-    while not anc.exists():
-        if anc.is_symlink():
+    while (st := _stat(anc, key)) is None:
+        if _stat(anc, key, follow=False) is not None:
             raise InputError(key, f"{anc} is a dangling symbolic link")
         missing.append(anc)
         if anc == anc.parent:
             break
         anc = anc.parent
-    if anc.exists() and not anc.is_dir():
-        raise InputError(key, f"{anc} is a file, not a folder")
+    if st is not None and not stat.S_ISDIR(st.st_mode):
+        raise InputError(key, f"{anc} is {kind(st.st_mode)}, not a folder")
     created = []
     for d in reversed(missing):
         try:
@@ -154,19 +231,84 @@ def _exchange(a: Path, b: Path) -> bool:
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
-#: subfolders a run writes inside its folder: the feasibility scan's per-point certificates
-RUN_SUBFOLDERS = frozenset({"points"})
+#: the entry of run.json listing what the run wrote: relative paths, or patterns (``points/*.csv``)
+#: for a run that writes in place
+FILES_ENTRY = "files"
+
+
+def _own_leftover(name: str) -> bool:
+    """A hidden temporary of this module (an atomic write or a probe cut short by a crash)."""
+    return name.startswith(".") and (name.endswith(".tmp") or ".probe" in name)
+
+
+def _recorded_files(path: Path, key: str) -> list[str] | None:
+    """The ``files`` entry of ``path/run.json`` (None if it has none: an older run, or not a run)."""
+    from workbench.readers import read_json
+
+    try:
+        record = read_json(path / RUN_RECORD, key=f"{path / RUN_RECORD}")
+    except InputError:
+        return None
+    files = record.get(FILES_ENTRY) if isinstance(record, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return files
+
+
+def foreign_entries(path: Path, patterns: list[str]) -> list[str]:
+    """Entries under ``path`` (relative, ``/``-separated) that no pattern of ``patterns`` names:
+    what a run did not write.  A folder is descended into when some pattern lies inside it; links,
+    FIFOs and devices are always foreign."""
+    import fnmatch
+
+    out: list[str] = []
+    stack = [(path, "")]
+    while stack:
+        folder, prefix = stack.pop()
+        for e in sorted(folder.iterdir(), key=lambda p: p.name):
+            rel = prefix + e.name
+            if not prefix and e.name == RUN_RECORD and e.is_file() and not e.is_symlink():
+                continue
+            if e.is_symlink():
+                out.append(rel)
+            elif e.is_dir():
+                if any(p.startswith(rel + "/") for p in patterns):
+                    stack.append((e, rel + "/"))
+                else:
+                    out.append(rel + "/")
+            elif not e.is_file():
+                out.append(rel)
+            elif not (_own_leftover(e.name) or any(fnmatch.fnmatchcase(rel, p) for p in patterns)):
+                out.append(rel)
+    return sorted(out)
 
 
 def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
-    """--force replaces only a folder a run wrote (it has run.json) holding only regular files, and
-    the subfolders runs write (:data:`RUN_SUBFOLDERS`) holding only regular files."""
+    """``--force`` replaces only a folder a run wrote holding only what that run wrote.
+
+    With ``require_record`` (every verb): the folder's ``run.json`` must list the run's files
+    (:data:`FILES_ENTRY`); anything else in it (a user's ``notes.txt``, a folder, a link) is named
+    and the folder is left alone, whole.  Without it (a study's report folder, kept under version
+    control): any folder holding only regular files and the subfolders runs write.
+    """
     entries = list(path.iterdir())
     if not entries:
         return
-    if require_record and not (path / RUN_RECORD).is_file():
-        raise InputError(key, f"{path} is not empty and was not written by workbench (no {RUN_RECORD}); "
-                              f"--force replaces only run folders: remove it yourself or choose another {key}")
+    if require_record:
+        if not (path / RUN_RECORD).is_file() or (path / RUN_RECORD).is_symlink():
+            raise InputError(key, f"{path} is not empty and was not written by workbench (no {RUN_RECORD}); "
+                                  f"--force replaces only run folders: remove it yourself or choose another {key}")
+        files = _recorded_files(path, key)
+        if files is None:
+            raise InputError(key, f"{path}/{RUN_RECORD} does not list the files of the run (an older workbench wrote "
+                                  f"it): --force cannot tell them from yours; remove the folder yourself or choose "
+                                  f"another {key}")
+        foreign = foreign_entries(path, files)
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+            raise InputError(key, f"{path} holds what no run wrote ({shown}); --force will not delete it: "
+                                  f"move it away or choose another {key}")
+        return
     for e in entries:
         if e.name in RUN_SUBFOLDERS and e.is_dir() and not e.is_symlink():  # a run's own subfolder
             _replaceable(e, key, require_record=False)
@@ -175,13 +317,18 @@ def _replaceable(path: Path, key: str, require_record: bool = True) -> None:
                                   f"--force will not delete it: remove it yourself or choose another {key}")
 
 
+#: subfolders a study's report folder may hold (replaced with it): the feasibility scan's certificates
+RUN_SUBFOLDERS = frozenset({"points"})
+
+
 class OutputFolder:
     """An output folder checked, created (or reserved) and locked before anything is computed.
 
     Rules (every verb): the location is created first, so an unwritable ``--out`` (``/proc/x``, a
     dangling symbolic link, a path under a file) is an :class:`InputError` before computing; a
     non-empty folder is never written without ``force``; with ``force`` it is replaced at once
-    (atomically) and only if a run wrote it; the folder is locked (``fcntl.flock``) while this
+    (atomically) and only if everything in it is what a run wrote (its run.json lists it); with
+    ``keep`` a non-empty folder must have run.json; the folder is locked (``fcntl.flock``) while this
     object is open, so a second writer gets an InputError.  Two modes:
 
     - :meth:`staged` builds the results in a hidden sibling ``.NAME.*.partial`` and moves it into
@@ -211,11 +358,12 @@ class OutputFolder:
                 raise ValueError("give a path or a default (parent, name)")
             path = self._unique(Path(default[0]), safe_name(default[1]))
         else:
-            path = Path(path)
-            if path.is_symlink() and not path.exists():
+            path = check_location(path, key)
+            st = _stat(path, key)
+            if st is None and _stat(path, key, follow=False) is not None:
                 raise InputError(key, f"{path} is a dangling symbolic link")
-            if path.exists() and not path.is_dir():
-                raise InputError(key, f"{path} exists and is not a folder")
+            if st is not None and not stat.S_ISDIR(st.st_mode):
+                raise InputError(key, f"{path} exists and is {kind(st.st_mode)}, not a folder")
             if path.is_symlink():  # a link to a folder: the results go into the folder it names
                 path = path.resolve()
             self._created = _created_parents(path, key)
@@ -226,8 +374,14 @@ class OutputFolder:
             self.nonempty = any(True for _ in path.iterdir())
             if self.nonempty and not keep:
                 if not force:
+                    if require_record and not (path / RUN_RECORD).is_file():
+                        raise InputError(key, f"{path} is not empty and no run wrote it (no {RUN_RECORD}): "
+                                              f"choose another {key}")
                     raise InputError(key, f"{path} is not empty; {hint}")
                 _replaceable(path, key, require_record)
+            if self.nonempty and keep and not ((path / RUN_RECORD).is_file() and not (path / RUN_RECORD).is_symlink()):
+                raise InputError(key, f"{path} is not empty and no run wrote it (no {RUN_RECORD}): only a folder a "
+                                      f"run wrote can be continued; choose another {key}")
             self._probe()
         except BaseException:
             self.close()
@@ -285,7 +439,9 @@ class OutputFolder:
         os.chmod(stage, 0o777 & ~_umask())
         try:
             yield stage
-            atomic_write_json(stage / RUN_RECORD, self.record)
+            files = sorted(p.relative_to(stage).as_posix() + ("/" if p.is_dir() else "") for p in stage.rglob("*")
+                           if not p.is_symlink() and (p.is_dir() or (p.is_file() and p.name != RUN_RECORD)))
+            atomic_write_json(stage / RUN_RECORD, {**self.record, FILES_ENTRY: files})
             if self.nonempty:
                 if not _exchange(stage, self.path):
                     old = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
@@ -298,8 +454,12 @@ class OutputFolder:
         finally:
             shutil.rmtree(stage, ignore_errors=True)
 
-    def open_in_place(self) -> Path:
-        """The folder itself, emptied first if ``force`` replaced it; run.json is written now."""
+    def open_in_place(self, files: tuple[str, ...] | list[str] = ()) -> Path:
+        """The folder itself, emptied first if ``force`` replaced it; run.json is written now.
+
+        ``files``: what the run will write in it, as relative paths or ``fnmatch`` patterns
+        (``points/*.csv``), recorded in run.json (:data:`FILES_ENTRY`, with those of the runs it
+        continues) so that a later ``--force`` can tell them from files the run did not write."""
         if self.nonempty and self.force:
             fresh = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
             os.chmod(fresh, 0o777 & ~_umask())
@@ -318,11 +478,18 @@ class OutputFolder:
             self._lock()
         previous = None
         if (self.path / RUN_RECORD).is_file():
-            with contextlib.suppress(OSError, ValueError):
-                previous = json.loads((self.path / RUN_RECORD).read_text(encoding="utf-8"))
+            from workbench.readers import read_json
+
+            with contextlib.suppress(InputError):
+                previous = read_json(self.path / RUN_RECORD)
         record = dict(self.record)
+        recorded = set(files)
         if previous is not None:
             record["previous"] = previous
+            old = previous.get(FILES_ENTRY) if isinstance(previous, dict) else None
+            if isinstance(old, list):
+                recorded |= {f for f in old if isinstance(f, str)}
+        record[FILES_ENTRY] = sorted(recorded)
         atomic_write_json(self.path / RUN_RECORD, record)
         self.committed = True
         return self.path
@@ -353,14 +520,19 @@ class OutputFolder:
 
 def check_output_file(path: str | os.PathLike, *, force: bool = False, key: str = "--out") -> Path:
     """Check, before computing, that a result file can be written at ``path`` (the parents are
-    created); a folder, a dangling link or (without ``force``) an existing file is an InputError."""
-    path = Path(path)
-    if path.is_symlink() and not path.exists():
-        raise InputError(key, f"{path} is a dangling symbolic link")
-    if path.is_dir():
+    created); an InputError naming ``key`` otherwise.  Refused with or without ``force``: an empty
+    or over-long name, a folder, a FIFO, a device, a socket, a link to one of them, a dangling
+    link (a result replaces only a regular file: ``--out /dev/null --force`` never touches the
+    device).  An existing regular file (or a link to one) is replaced only with ``force``.
+    Returns where the file goes (for a link, the file it names)."""
+    path = check_location(path, key, what="file")
+    st = _stat(path, key)
+    if st is not None and stat.S_ISDIR(st.st_mode):
         raise InputError(key, f"{path} is a folder, not a file")
-    if path.exists() and not force:
+    target = _writable_file(path, key)
+    if st is not None and not force:
         raise InputError(key, f"{path} exists; pass --force to replace it")
+    path = target
     created = _created_parents(path, key)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
@@ -368,7 +540,7 @@ def check_output_file(path: str | os.PathLike, *, force: bool = False, key: str 
         os.unlink(tmp)
     except OSError as exc:
         _remove_empty(created)
-        raise InputError(key, f"cannot write in {path.parent} ({exc.strerror or type(exc).__name__})") from None
+        raise InputError(key, f"cannot write {path} in {path.parent} ({exc.strerror or type(exc).__name__})") from None
     return path
 
 

@@ -26,6 +26,15 @@ def _target(expr):
     return value if value is not None else expr.text
 
 
+def source_provenance(source, overrides: dict) -> dict:
+    """``scenario_source`` (built-in name or file path, as given), ``overrides`` and
+    ``workbench_version`` of a run of any model kind (``workbench simulate``'s kinds: the WMR swarm,
+    Chapter 2's models), the part of :func:`scenario_provenance` every kind shares."""
+    return {"scenario_source": str(source) if source else None,
+            "overrides": {str(k): _json_value(v) for k, v in dict(overrides or {}).items()},
+            "workbench_version": __version__}
+
+
 def scenario_provenance(scenario) -> dict:
     """``scenario_source`` (built-in name or file path), ``overrides``, ``allocation``, ``T_des``,
     ``J_des`` and ``workbench_version`` of a :class:`~workbench.config.scenario.Scenario`."""

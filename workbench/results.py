@@ -44,6 +44,13 @@ class SimulationResult:
         Steps of the run at which (146) was infeasible and the best effort was used (from the log).
     step_iterations : ndarray (n_steps,), optional
         Iterations of the allocator at every step (0 for (145) and for (145) kept inside the box).
+    step_min_distance : ndarray (n_steps,), optional
+        The closest approach of two members at every step (the step log's reduction at the state
+        the step starts from; NaN after a run that stopped), see :mod:`workbench.diagnostics`.
+    step_min_pair : ndarray (n_steps, 2), optional
+        Its pair (0-based).
+    exact_below : float, optional
+        With neighbour lists: the cut-off below which ``step_min_distance`` is exact.
     """
 
     scenario: str
@@ -73,6 +80,9 @@ class SimulationResult:
     wall_time_s: float
     best_effort_steps: int = 0
     step_iterations: np.ndarray | None = None
+    step_min_distance: np.ndarray | None = None
+    step_min_pair: np.ndarray | None = None
+    exact_below: float | None = None
 
     @property
     def completed(self) -> bool:
@@ -80,6 +90,49 @@ class SimulationResult:
         from workbench.simulation.engine import RunStatus
 
         return RunStatus(self.status).finished
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_final / self.dt))
+
+    def safety(self, threshold: float | None = None):
+        """The :class:`~workbench.diagnostics.SafetyReport` of the run: from the step log (every
+        step) when the run has it, else from the stored rows; None without rows."""
+        from workbench.diagnostics import full_rate_safety, safety_report
+
+        if not len(self.t) or self.M < 2:
+            return None
+        if self.step_min_distance is not None and np.isfinite(self.step_min_distance).any():
+            return full_rate_safety(self.step_t, self.step_min_distance, self.step_min_pair, self.t, self.x,
+                                    threshold, self.exact_below)
+        return safety_report(self.t, self.x, threshold)
+
+    def warnings(self, scenario=None, who: str = "the swarm") -> list:
+        """What went wrong in the run, as :class:`~workbench.run_warnings.RunWarning` (one per
+        cause): INCOMPLETE (did not reach t_final), BEST_EFFORT (steps at which (146) was
+        infeasible), NEAR_COLLISION (closest approach under the scenario's safety threshold),
+        REGULATION_MISSED / TRACKING_MISSED (steady T, J or centre error over
+        :data:`~workbench.diagnostics.REGULATION_LIMIT` / :data:`~workbench.diagnostics.TRACKING_LIMIT`)."""
+        from workbench.diagnostics import regulation_warnings
+        from workbench.run_warnings import RunWarning, WarningCode
+
+        out = []
+        status = str(getattr(self.status, "value", self.status))
+        if not self.completed:
+            out.append(RunWarning(WarningCode.INCOMPLETE, f"run {status}: {self.message}"))
+        if self.best_effort_steps:
+            out.append(RunWarning(WarningCode.BEST_EFFORT,
+                                  f"{self.best_effort_steps} of {self.n_steps} steps were best effort: the bound made "
+                                  "(146) infeasible there and the virtual inputs were not met (see residual in "
+                                  "swarm.csv)"))
+        if scenario is not None:
+            rep = self.safety(scenario.safety.threshold)
+            w = rep.warning("members") if rep is not None else None
+            if w is not None:
+                out.append(w)
+        if self.completed:
+            out.extend(regulation_warnings(self.steady_state(), who))
+        return out
 
     def steady_state(self) -> dict:
         """Errors over the window t ≥ ``steady_state_start``.
@@ -104,9 +157,10 @@ class SimulationResult:
         }
 
     def summary(self, scenario=None) -> dict:
-        """The content of ``summary.json``.  With the ``scenario`` that made the run, it also has
-        the safety diagnostics at its threshold and the provenance (source, overrides,
-        allocation, T_des, J_des, version)."""
+        """The content of ``summary.json``: the run, its steady-state errors, ``safety`` (the
+        closest approach at every step, :meth:`safety`) and ``warnings`` (:meth:`warnings`).  With
+        the ``scenario`` that made the run, the safety diagnostics are at its threshold and the
+        provenance (source, overrides, allocation, T_des, J_des, version) is there too."""
         ss = self.steady_state() if self.completed else None
         out = {
             "scenario": self.scenario,
@@ -119,11 +173,12 @@ class SimulationResult:
             "best_effort_steps": self.best_effort_steps,
             "wall_time_s": self.wall_time_s,
         }
-        if len(self.t):
-            from workbench.diagnostics import safety_report
+        rep = self.safety(None if scenario is None else scenario.safety.threshold)
+        if rep is not None:
+            out["safety"] = rep.to_dict()
+        from workbench.run_warnings import warnings_document
 
-            out["safety"] = safety_report(self.t, self.x, None if scenario is None else
-                                          scenario.safety.threshold).to_dict()
+        out["warnings"] = warnings_document(self.warnings(scenario))
         if scenario is not None:
             from workbench.provenance import scenario_provenance
 
@@ -141,7 +196,8 @@ class SimulationResult:
         for j, a in enumerate(axes):
             data[f"{a}bar_des"] = self.centre_des[:, j]
         data.update(T=self.T, J=self.J, rho=self.rho, residual=self.residual,
-                    u_inf=np.abs(self.u).reshape(len(self.t), -1).max(axis=1), T_des=self.T_des, J_des=self.J_des)
+                    u_inf=np.abs(self.u).reshape(len(self.t), -1).max(axis=1, initial=0.0) if len(self.t)
+                    else np.zeros(0), T_des=self.T_des, J_des=self.J_des)
         return pd.DataFrame(data)
 
     def agents_frame(self):

@@ -368,6 +368,7 @@ def _symbolic(sym, k, N, options):
 SMALL = DualOptions(max_iterations=8, residual_iterations=6)
 
 
+@pytest.mark.slow  # the dual solver built three ways (SX, MX, DM)
 def test_sx_mx_dm_agree():
     B, nu, _, lo = instance(9)
     N = B.shape[1]
@@ -381,6 +382,7 @@ def test_sx_mx_dm_agree():
         assert float(sx[1]) == float(mx[1]) == float(dm.iterations)
 
 
+@pytest.mark.slow  # a mapped, expanded Function build (~3 s)
 def test_symbolic_in_mapped_expanded_function_equals_numeric_api():
     B0, nu0, U, lo = instance(11)
     N = B0.shape[1]
@@ -430,6 +432,7 @@ def _backend_outputs(args, opts) -> dict:
     return outs
 
 
+@pytest.mark.slow  # six builds of the unrolled and looped solvers
 @pytest.mark.parametrize("test", list(FullStepTest))
 @pytest.mark.parametrize("case", range(3))
 def test_unrolled_looped_numpy_agree(case, test):
@@ -450,6 +453,7 @@ def test_unrolled_looped_numpy_agree(case, test):
     np.testing.assert_allclose(other.u, ref[0], atol=1e-10)
 
 
+@pytest.mark.slow  # three instances at N of several hundred, every backend and the polish
 @pytest.mark.parametrize("M, seed, frac", [(6, 507, 0.7), (6, 517, 0.995), (10, 514, 0.995)])
 def test_backends_agree_with_the_polish(M, seed, frac):
     """With the extra passes and the polish (six steps here; ``_Looped.repeat``, ``_Numeric.repeat``
@@ -620,6 +624,7 @@ def test_bad_numbers_through_the_kernel_check(backend, monkeypatch):
         assert err.value.key == key
 
 
+@pytest.mark.slow  # a cold JIT build of the dual kernel
 def test_jit_kernel_equals_interpreted(tmp_path, monkeypatch):
     """allocate(..., jit=True): the same LOOPED Function compiled (no -ffast-math, no FMA
     contraction: it rounds as the interpreter does), feasible and best effort alike."""

@@ -115,6 +115,7 @@ def _ratios(loop, keys_bound_measured, count=STARTS, seed=SEED):
     return rows
 
 
+@pytest.mark.slow  # closed loops from many random starts
 def test_aggregation_bounds_6_7_15_hold_over_random_starts(loops):
     """r̄ (6) ≥ sup_{t ≥ t̄} max_i ‖x_i - x̄‖, t̄ (7) ≥ the time every agent has entered the ball,
     and (15) ≥ the final max ‖e_i‖, over 20 starts drawn from a seed.  r̄ is conservative by a
@@ -125,12 +126,14 @@ def test_aggregation_bounds_6_7_15_hold_over_random_starts(loops):
     assert ratio.min() > 2.0  # conservative: the real swarm is much smaller than r̄
 
 
+@pytest.mark.slow  # closed loops from many random starts
 def test_foraging_bounds_hold_over_random_starts(loops):
     """Plane: (6)-(7) unchanged; quadratic: r_1 (40) ≥ the final radius; 20 starts each."""
     _ratios(loops("foraging-plane"), [("r_bar", "measured_radius"), ("t_bar", "measured_time")])
     _ratios(loops("foraging-quadratic", (("simulation.t_final", 4.0),)), [("r1", "measured_radius")])
 
 
+@pytest.mark.slow  # a long Chapter 2 run (~2.5 s)
 def test_unbounded_repulsion_bound_22(loops):
     """(18)-(22): g_a = a, g_r = b/r² → e_rms ≤ sqrt(b/(2a)) at rest, over 20 starts.  With equality
     in (18)-(19) the proof's inequality (20) is an identity at rest: Σ_i x_iᵀ ẋ_i = -a Σ_pairs r² + b P = 0
@@ -166,6 +169,7 @@ def test_formation_distances_within_1pct_after_reaching_and_sliding(loops):
     assert b["measured_time_within_1pct"] < r.t_final
 
 
+@pytest.mark.slow  # closed loops from many random starts
 def test_formation_reaching_bound_over_random_starts(loops):
     """(32) with the square-root form ≥ the measured reaching time over 20 random starts."""
     loop = loops("formation")

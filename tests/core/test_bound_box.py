@@ -63,6 +63,7 @@ def _cli(*args):
     return p.returncode, p.stdout, p.stderr
 
 
+@pytest.mark.slow  # three CLI subprocesses
 def test_cli_refuses_bad_and_contradicting_boxes(tmp_path):
     rc, out, err = _cli("simulate", "--set", "allocation.method=saturated", "--set", "allocation.u_max=[1,2,3]",
                         "--out", str(tmp_path / "a"))
@@ -72,7 +73,7 @@ def test_cli_refuses_bad_and_contradicting_boxes(tmp_path):
                         "--out", str(tmp_path / "b"))
     assert rc == 2 and "workbench simulate: error: --u-max:" in err and "contradicts" in err
     assert not (tmp_path / "b").exists() and "Traceback" not in err
-    rc, out, err = _cli("feasibility", "--grid", "--T", "5", "--J", "5", "--set", "allocation.u_max=20",
+    rc, out, err = _cli("feasibility", "--grid", "--T", "5", "--J", "5", "--set", "allocation.u_max=[20,20,20,20,20,20]",
                         "--set", "allocation.u_min=-10", "--shape-lower", "-1", "--out", str(tmp_path / "c"))
     assert rc == 2 and "workbench feasibility: error: --shape-lower:" in err and "contradict" in err
     assert not (tmp_path / "c").exists()

@@ -33,6 +33,7 @@ def test_thesis_3_4_steady_state(base_run):
         assert (base_run / f"{name}.png").stat().st_size > 1000
 
 
+@pytest.mark.slow  # T and J recomputed row by row from agents.csv of the 20 s run
 def test_swarm_csv_T_J_recomputed_from_agents_csv(base_run):
     """T (97) and J (101) in swarm.csv equal those recomputed from agents.csv."""
     swarm = pd.read_csv(base_run / "swarm.csv")
@@ -78,6 +79,7 @@ def test_bad_input_exits_2_naming_the_key(tmp_path, capsys, setting, key):
     assert not list(tmp_path.iterdir())  # no half-written staging folder either
 
 
+@pytest.mark.slow  # console-script subprocesses (~5 s); in-process bad-input tests stay fast
 def test_console_script_bad_input_no_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "workbench", "simulate", "--set", "dt=0", "--out", str(tmp_path / "x")],
                           capture_output=True, text=True, timeout=120)

@@ -19,6 +19,7 @@ def test_saturated_with_loose_bound_equals_pinv():
     np.testing.assert_allclose(a.x, b.x, atol=1e-7)
 
 
+@pytest.mark.slow  # a saturated run of the dual solver (~3 s); test_step_allocators checks a saturated closed loop fast
 def test_saturated_bound_holds_and_residual_logged():
     r = ClosedLoop(_short(**{"allocation.method": "saturated", "allocation.u_max": 5.0})).run()
     assert r.completed

@@ -36,13 +36,19 @@ def test_pairs_listed_closest_first_and_chunking_is_exact():
 
 
 def test_base_run_near_collision_is_reported():
-    """Issue 11 case 10: in the base run two members come within about 0.0116 at t = 1.2 s,
-    against a balance distance B/A = 1 (threshold 0.5)."""
+    """Issue 11 case 10, measured at every step (issue 20): in the base run members 1 and 2 pass
+    within 0.0116 of each other at the row t = 1.20 s, and within about a fifth of that at full rate
+    shortly after, against a balance distance B/A = 1 (threshold 0.5).  The rows' measurement of
+    the same run is kept as an upper bound."""
     from workbench.config.scenario import load_scenario
     from workbench.simulation import simulate
 
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 2.0})
-    s = simulate(sc).summary(sc)["safety"]
-    assert s["threshold"] == 0.5
-    assert s["min_distance"] == pytest.approx(0.0116, abs=2e-3) and s["t_min_distance"] == pytest.approx(1.2, abs=0.05)
-    assert len(s["pairs_below"]) >= 1
+    r = simulate(sc)
+    s = r.summary(sc)["safety"]
+    rows = safety_report(r.t, r.x, 0.5)
+    assert s["threshold"] == 0.5 and s["measured"] == "every step" and s["pair"] == [1, 2]
+    assert rows.min_distance == pytest.approx(0.0116, abs=2e-4) and rows.t_min_distance == pytest.approx(1.2, abs=1e-9)
+    assert s["min_distance"] < rows.min_distance / 3 and 1.2 < s["t"] < 1.21
+    assert len(s["pairs_below"]) >= 1 and s["pairs_below"][0]["agents"] == [1, 2]
+    assert [w["code"] for w in r.summary(sc)["warnings"]][0] == "near_collision"

@@ -22,6 +22,7 @@ def _loop(U=None, solver="dual", t_final=1.0, **over):
     return ClosedLoop(load_scenario("thesis-3.4", base))
 
 
+@pytest.mark.slow  # two closed loops against the Python reference path
 @pytest.mark.parametrize("U", [25.0, 20.0])
 def test_compiled_dual_loop_equals_python_reference_path(U):
     """(146) by the dual solver inside the step = qpOASES in Python, to 1e-9 over 2 s, with the box
@@ -46,6 +47,7 @@ def test_window_continuation_equals_one_window():
     np.testing.assert_allclose(np.r_[a.log.u_inf, b.log.u_inf], one.log.u_inf, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # a saturated run to its first violation (~2 s)
 def test_stop_on_infeasible_stops_at_the_first_violation():
     loop = _loop(5.0)
     e, n = loop.engine, loop.scenario.simulation.n_steps
@@ -118,6 +120,7 @@ def test_strategy_from_the_scenario():
     assert _loop(10.0, "qpoases").engine.strategy is AllocationStrategy.QPOASES
 
 
+@pytest.mark.slow  # a cold JIT build of the thesis-3.4 engine
 def test_jit_equals_interpreted_and_is_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5})

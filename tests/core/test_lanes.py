@@ -155,25 +155,27 @@ def _same(a, b):
     assert a.status is b.status and a.k_end == b.k_end and a.first_violation == b.first_violation
     for name in ("t", "z", "u", "state_end"):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
-    for f in ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept"):
+    for f in ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept", "min_distance", "min_pair",
+              "robot_min_distance", "robot_min_pair"):
         assert np.array_equal(getattr(a.log, f), getattr(b.log, f), equal_nan=True), f
+    assert np.isfinite(a.log.min_distance).all()  # the closest approach is logged (the robots' NaN: none)
 
 
 @pytest.fixture(scope="module")
-def engines(tmp_path_factory):
-    """JIT engines of thesis-3.4 (dual and pinv), compiled once into a temporary cache."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("WORKBENCH_CACHE", str(tmp_path_factory.mktemp("jit")))
-        out = {}
-        for method in ("saturated", "pinv"):
-            sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": method})
-            loop = ClosedLoop(sc, compile=Compile.JIT)
-            assert loop.engine._lane_kernel() is not None
-            loop.engine.prepare()
-            out[method] = (loop.engine, loop.engine.initial_state(loop.initial_state()))
-        yield out
+def engines():
+    """JIT engines of thesis-3.4 (dual and pinv), compiled once into the test run's one cache
+    (tests/conftest.py), where the acceptance map of tests/feasibility finds the same libraries."""
+    out = {}
+    for method in ("saturated", "pinv"):
+        sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": method})
+        loop = ClosedLoop(sc, compile=Compile.JIT)
+        assert loop.engine._lane_kernel() is not None
+        loop.engine.prepare()
+        out[method] = (loop.engine, loop.engine.initial_state(loop.initial_state()))
+    yield out
 
 
+@pytest.mark.slow  # the JIT engines fixture (a cold build of two thesis-3.4 engines)
 @pytest.mark.parametrize("method", ["saturated", "pinv"])
 @pytest.mark.parametrize("stop", [True, False])
 def test_batched_lanes_equal_each_member_run_alone(method, stop, engines):
@@ -224,6 +226,7 @@ def test_the_steps_looped_stage_a_is_the_unrolled_one_bit_for_bit():
     assert cases == 40
 
 
+@pytest.mark.slow  # the JIT engines fixture, and a second lane kernel built
 def test_a_narrower_machine_gets_the_same_runs(engines, monkeypatch):
     """The kernel built for 4 lanes (an AVX2 machine's width) gives the same runs as 8 lanes and as
     each member alone: the lane width changes the code, never the numbers."""

@@ -15,6 +15,8 @@ from tests.feasibility.conftest import RESOLUTION, T_FINAL
 from workbench.config.scenario import load_scenario
 from workbench.feasibility.store import COLUMNS, POINT_COLUMNS, point_filename, read_point_scan
 
+pytestmark = pytest.mark.slow  # the map fixture (a JIT map in a subprocess) and JIT closed loops
+
 
 def val(row, key):
     return float(row[key])

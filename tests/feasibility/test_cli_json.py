@@ -4,7 +4,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow  # a JIT map in a subprocess (two workers)
 def test_json_stdout_is_clean(tmp_path):
     out = tmp_path / "map"
     proc = subprocess.run([sys.executable, "-m", "workbench", "feasibility", "--grid", "--T", "5", "--J", "5,20",

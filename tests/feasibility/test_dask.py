@@ -13,6 +13,7 @@ from workbench.config.settings import Compile  # noqa: E402
 from workbench.feasibility import FeasibilitySettings, run_grid  # noqa: E402
 
 
+@pytest.mark.slow  # two JIT maps, one on a Dask cluster
 def test_dask_equals_local(tmp_path):
     settings = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}),
                                                  tolerance=0.5, resolution=0.5, compile=Compile.JIT)

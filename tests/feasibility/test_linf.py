@@ -66,6 +66,7 @@ def test_rank_deficient_inconsistent_is_inf():
     assert u_lp(B, np.array([1.0, 2.0])) == pytest.approx(1 / 3)
 
 
+@pytest.mark.slow  # many LPs (~4 s)
 def test_max_u_lp_is_exact_with_pruning():
     rng = np.random.default_rng(11)
     Bs = rng.normal(size=(400, 4, 12))
@@ -94,6 +95,7 @@ def test_facet_minors_equal_primal_lp(k, N):
     assert np.allclose(u_lp_facets(Bs, nus), lp, rtol=1e-9, atol=0)
 
 
+@pytest.mark.slow  # LPs along a closed-loop window
 def test_face_upper_bounds_are_valid_and_tight_along_a_smooth_window():
     """The bounds from the samples' optimal faces never fall below u_lp (they are ‖u‖∞ of inputs
     meeting ν), and along a smooth B(t), ν(t) they equal it wherever the face does not change."""

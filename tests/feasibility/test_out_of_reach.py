@@ -7,7 +7,10 @@ minimum allowable value).
 import csv
 import json
 
+import pytest
 
+
+@pytest.mark.slow  # a JIT map in a subprocess
 def test_out_of_reach_is_an_empty_cell(cli, tmp_path):
     out = tmp_path / "o"
     rc, stdout, err = cli("--grid", "--T", "5", "--J", "5,20", "--u-upper", "5", "--out", str(out), "--workers", "1", "--jit",

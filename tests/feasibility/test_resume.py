@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 T_VALUES = (5.0, 7.5, 10.0, 12.5, 15.0, 17.5)  # enough points that the interrupt lands mid-map
 ARGS = ["--grid", "--T", ",".join(f"{t:g}" for t in T_VALUES), "--J", "5", "--workers", "1", "--tolerance", "1.0",
         "--resolution", "0.5", "--jit", "--no-plots", "--set", "simulation.t_final=3"]
@@ -20,6 +22,7 @@ def rows(path):
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow  # a JIT map in a subprocess, interrupted, then resumed
 def test_interrupt_then_resume(cli, tmp_path):
     out = tmp_path / "map"
     csv_path = out / "feasibility.csv"
@@ -65,7 +68,7 @@ def test_interrupt_then_resume(cli, tmp_path):
     assert rows(csv_path) == after
 
 
-def test_resume_refuses_other_settings_and_repairs_a_cut_line(tmp_path):
+def test_resume_refuses_other_settings_and_a_cut_line(tmp_path):
     import pytest
 
     from workbench.config.scenario import load_scenario
@@ -78,12 +81,20 @@ def test_resume_refuses_other_settings_and_repairs_a_cut_line(tmp_path):
     s = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=1.0)
     out = tmp_path / "m"
     out.mkdir()
+    atomic_write_json(out / "run.json", {"files": ["feasibility.csv", "settings.json"]})  # a map's folder
     atomic_write_json(out / SETTINGS_FILE, s.identity())
     good = "5.0,5.0,13.0,14.0,2,4.5,18.0,18.5,1,0.01,12.5,19.4,300,scan,ok,1.0\n"
-    (out / "feasibility.csv").write_text(",".join(COLUMNS) + "\n" + good + "10.0,5.0,2")  # cut by a crash
+    cut = ",".join(COLUMNS) + "\n" + good + "10.0,5.0,2"  # cut by a crash
+    (out / "feasibility.csv").write_text(cut)
     other = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=0.5)
     with pytest.raises(InputError, match="tolerance"):
         run_grid(other, [5.0], [5.0], out, resume=True, progress=False)
+    # a file it cannot parse whole is an error naming file:line, and is never truncated
+    with pytest.raises(InputError, match="no final newline") as exc:
+        run_grid(s, [5.0], [5.0], out, resume=True, progress=False)
+    assert exc.value.key.endswith("feasibility.csv:3")
+    assert (out / "feasibility.csv").read_text() == cut
+    (out / "feasibility.csv").write_text(cut[: cut.rindex("\n") + 1])  # the user deletes the cut line
     run = run_grid(s, [5.0], [5.0], out, resume=True, progress=False)  # nothing to compute
     assert run.computed == () and run.skipped == ((5.0, 5.0),)
     assert (out / "feasibility.csv").read_text().endswith(good)

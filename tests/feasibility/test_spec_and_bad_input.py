@@ -36,6 +36,7 @@ def _one_line_exit_2(rc, out, err):
     return lines[0]
 
 
+@pytest.mark.slow  # a CLI subprocess per case
 @pytest.mark.parametrize("args, words", [
     (["--T", "5:20"], "--T"),
     (["--J", "5:20:0"], "count must be >= 1"),
@@ -56,10 +57,12 @@ def test_cli_bad_input(cli, tmp_path, args, words):
     assert not (tmp_path / "o" / "feasibility.csv").exists()
 
 
+@pytest.mark.slow  # CLI subprocesses
 def test_cli_requires_grid(cli, tmp_path):
     assert "--grid" in _one_line_exit_2(*cli("--out", str(tmp_path / "o")))
 
 
+@pytest.mark.slow  # a CLI subprocess waiting on a scheduler
 def test_scheduler_nobody_answers_is_a_one_line_error(cli, tmp_path):
     line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(tmp_path / "o"),
                                  "--scheduler", "tcp://127.0.0.1:1", timeout=60))
@@ -88,10 +91,14 @@ def test_scheduler_connection_gives_up_within_10_s(monkeypatch):
     assert seen["timeout"] is not None and 0 < seen["timeout"] <= 10
 
 
+@pytest.mark.slow  # three CLI subprocesses
 def test_existing_results_are_not_overwritten(cli, tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "feasibility.csv").write_text("keep me\n")
     line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(out)))
-    assert "--resume" in line and "--force" in line
+    assert "run.json" in line  # no run wrote it: neither --resume nor --force touches it
+    for flag in ("--resume", "--force"):
+        line = _one_line_exit_2(*cli("--grid", "--T", "5", "--J", "5", "--out", str(out), flag))
+        assert "run.json" in line
     assert (out / "feasibility.csv").read_text() == "keep me\n"

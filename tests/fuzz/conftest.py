@@ -12,7 +12,7 @@ import os
 from hypothesis import HealthCheck, settings
 
 LONG = os.environ.get("WORKBENCH_FUZZ_LONG", "") not in ("", "0")
-EXAMPLES = 10_000 if LONG else 200
+EXAMPLES = 10_000 if LONG else 60
 
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=not LONG, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,

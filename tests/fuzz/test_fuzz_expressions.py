@@ -65,3 +65,63 @@ def test_expression_of_named_variables(text, value):
             e.check_finite(y=np.linspace(-3, 3, 31))
         except InputError as exc:
             assert exc.key == "sigma"
+
+
+# ----------------------------------------------------------------------------- issue 25
+#: domain-restricted pieces: each undefined on part of [0, 20]
+RESTRICTED = st.sampled_from(["log(t-30)", "log(5-t)", "sqrt(t-3)", "sqrt(10-t)", "acos(t+5)", "asin(t/10)",
+                              "acos(t-1)", "1/(t-2)", "(t-4)**0.5", "log(t)", "t**-1", "tan(t)", "atan2(t-1, 0)"])
+SAFE = st.sampled_from(["t", "1", "5", "cos(t)", "t/3", "exp(-t)", "2.5"])
+
+
+def _wrapped(children):
+    return st.one_of(
+        st.tuples(st.sampled_from(["min", "max"]), children, children).map(lambda p: f"{p[0]}({p[1]}, {p[2]})"),
+        st.tuples(children, st.sampled_from(["+", "-", "*", "/"]), children).map(lambda p: f"({p[0]}) {p[1]} ({p[2]})"),
+        children.map(lambda c: f"0*({c})"),
+        children.map(lambda c: f"({c}) - ({c})"),
+        st.tuples(st.sampled_from(["abs", "sin", "exp", "atan"]), children).map(lambda p: f"{p[0]}({p[1]})"),
+    )
+
+
+ROUND2_TEXT = st.recursive(st.one_of(RESTRICTED, SAFE), _wrapped, max_leaves=8)
+_ORACLE = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
+           "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
+           "abs": np.abs, "atan2": np.arctan2, "min": np.minimum, "max": np.maximum, "pi": np.pi, "e": np.e}
+
+
+def _oracle(text, t):
+    """The text evaluated element-wise with NumPy, whose minimum/maximum propagate NaN and which
+    never simplifies 0*x: an independent reference.  Only for texts the parser accepted (names
+    from its whitelist), so the restricted eval below runs nothing but those functions."""
+    with np.errstate(all="ignore"):
+        return np.broadcast_to(np.asarray(eval(text, {"__builtins__": {}}, {**_ORACLE, "t": t}), float), t.shape)
+
+
+@FUZZ
+@given(ROUND2_TEXT)
+def test_accepted_expressions_are_defined_everywhere(text):
+    """If check_finite accepts an expression, NumPy finds every value finite at the samples --
+    including the arguments min and max would have swallowed."""
+    try:
+        e = TimeExpression(text, "targets.T_des")
+        e.check_finite(t=T)
+    except InputError as exc:
+        assert exc.key == "targets.T_des" and "\n" not in exc.message
+        return
+    try:
+        ref = _oracle(text, T)
+    except (OverflowError, ZeroDivisionError, ValueError):
+        return
+    assert np.isfinite(ref).all(), f"{text} accepted but undefined at t = {T[~np.isfinite(ref)][0]}"
+
+
+@FUZZ
+@given(ROUND2_TEXT)
+def test_derivative_check_never_crashes(text):
+    try:
+        e = TimeExpression(text, "targets.J_des")
+        e.check_finite(t=T)
+        e.check_derivatives(2, t=T)
+    except InputError as exc:
+        assert exc.key == "targets.J_des" and "\n" not in exc.message

@@ -88,3 +88,69 @@ def test_arbitrary_bytes(tmp_path_factory, data):
         load_scenario(path)
     except InputError:
         pass
+
+
+# ----------------------------------------------------------------------------- issue 25
+from workbench.config.scenario import read_scenario, scenario_kind  # noqa: E402
+from workbench.systems import kind_module  # noqa: E402
+
+HUGE_INTS = st.one_of(st.integers(min_value=2**64, max_value=10**400), st.integers(max_value=-(2**64),
+                                                                                   min_value=-(10**400)))
+#: where a string belongs, an array or a table (the issue's ``interaction.family = [nan, nan]``)
+WRONG_FOR_STRINGS = st.one_of(st.lists(st.floats(), max_size=3), st.dictionaries(st.text(max_size=4), st.floats(),
+                                                                                  max_size=2), HUGE_INTS)
+ROUND2 = st.one_of(HUGE_INTS, WRONG_FOR_STRINGS, SCALARS)
+OTHER_KINDS = ("aggregation", "aggregation-unbounded", "formation", "foraging-plane", "foraging-gaussian",
+               "foraging-quadratic", "thesis-5.2")
+
+
+def _kind_base(name):
+    raw, _ = read_scenario(name)
+    raw["simulation"]["t_final"] = 0.01
+    raw["simulation"]["output_every"] = 1
+    return raw
+
+
+KIND_BASES = {name: _kind_base(name) for name in OTHER_KINDS}
+KIND_PATHS = {name: sorted(_paths(raw)) + [("profile", "kind"), ("profile", "sigma"), ("wmr", "servo_params"),
+                                            ("agents", "count"), ("agents", "seed"), ("dimension",), ("name",),
+                                            ("interaction", "family")]
+              for name, raw in KIND_BASES.items()}
+
+
+@FUZZ
+@given(st.sampled_from(OTHER_KINDS), st.data())
+def test_other_kinds_mutated(name, data):
+    """Chapter 2 and Chapter 5 scenarios with huge integers and arrays/tables where strings belong
+    anywhere: accepted or an InputError naming a key, never TypeError/OverflowError."""
+    raw = _copy(KIND_BASES[name])
+    for path, value in data.draw(st.lists(st.tuples(st.sampled_from(KIND_PATHS[name]), ROUND2), min_size=1,
+                                          max_size=3)):
+        _set(raw, path, value)
+    try:
+        kind = scenario_kind(raw)
+        kind_module(kind).load(raw, name) if kind != "energetic-swarm" else from_dict(raw)
+    except InputError as exc:
+        assert exc.key and "\n" not in exc.message
+
+
+@FUZZ
+@given(st.sampled_from(PATHS), st.one_of(HUGE_INTS, WRONG_FOR_STRINGS))
+def test_huge_ints_and_wrong_types_in_toml(tmp_path_factory, path, value):
+    """Through the file reader: a TOML file holding a huge integer anywhere is refused naming the key."""
+    raw = _copy(BASE)
+    _set(raw, path, value)
+    try:
+        text = tomli_w.dumps(raw)
+    except (TypeError, ValueError):
+        return
+    f = tmp_path_factory.mktemp("r") / "s.toml"
+    f.write_text(text, encoding="utf-8")
+    try:
+        load_scenario(f)
+    except InputError as exc:
+        assert "\n" not in str(exc)
+        if isinstance(value, int) and not isinstance(value, bool) and len(path) > 0:
+            assert exc.key == ".".join(path) or exc.key == str(f), exc
+        return
+    assert not (isinstance(value, int) and not isinstance(value, bool)), "a huge integer was accepted"

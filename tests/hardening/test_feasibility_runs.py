@@ -35,6 +35,7 @@ def settings():
 def folder_with(tmp_path, body, with_settings=True):
     out = tmp_path / "m"
     out.mkdir()
+    atomic_write_json(out / "run.json", {"files": ["feasibility.csv", "settings.json"]})  # a map's folder
     if with_settings:
         atomic_write_json(out / SETTINGS_FILE, settings().identity())
     (out / "feasibility.csv").write_text(",".join(COLUMNS) + "\n" + body)
@@ -74,6 +75,7 @@ def test_a_locked_folder_is_refused(tmp_path):
             run_grid(settings(), [5.0], [5.0], out, resume=True, progress=False)
 
 
+@pytest.mark.slow  # a CLI subprocess waiting on a scheduler
 def test_bad_scheduler_is_one_line_without_hang_or_traceback(tmp_path):
     """A bad --scheduler gave a good message, then a 10 s hang and a Client.__del__ traceback."""
     rc, out, err = run_workbench("feasibility", "--grid", "--T", "5", "--J", "5", "--out", str(tmp_path / "o"),
@@ -127,7 +129,7 @@ def _start_and_wait_for_a_point(out):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("how", ["SIGTERM"])  # SIGINT (Ctrl-C) takes the same path; add it to check both
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGTERM_GROUP"])  # SIGINT (Ctrl-C) takes the same path
 def test_stop_keeps_finished_points_and_leaves_no_worker(tmp_path, how):
     """Ctrl-C and SIGTERM waited for the point in flight and then threw it away (pool.shutdown()
     cleared pool._processes before the terminate loop).  Both are KeyboardInterrupt in the parent
@@ -138,6 +140,8 @@ def test_stop_keeps_finished_points_and_leaves_no_worker(tmp_path, how):
     done = _rows(out / "feasibility.csv")
     if how == "SIGINT":
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole foreground group
+    elif how == "SIGTERM_GROUP":  # `timeout`, a batch system: the workers get it too, and ignore it
+        os.killpg(proc.pid, signal.SIGTERM)
     else:
         proc.send_signal(signal.SIGTERM)
     # the stop is checked on the mechanism (workers terminated, point in flight not awaited), not by a

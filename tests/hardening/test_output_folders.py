@@ -16,18 +16,21 @@ def simulate(*args):
     return main(["simulate", *args, *SHORT])
 
 
+@pytest.mark.slow  # two full CLI runs with figures (~5 s)
 def test_existing_out_is_refused_without_force_and_replaced_whole_with_it(tmp_path, capsys):
-    """An existing --out kept the previous run's PNGs beside the new CSVs."""
+    """An existing --out kept the previous run's PNGs beside the new CSVs.  (A file the run did not
+    write is never deleted: tests/hardening/test_round2_outputs.py.)"""
     out = tmp_path / "run"
-    assert simulate("--out", str(out)) == 0
-    (out / "old.png").write_bytes(b"previous run")
+    assert main(["simulate", "--out", str(out), "--set", "t_final=0.2", "--quiet"]) == 0  # with its figures
+    pngs = [p.name for p in out.iterdir() if p.suffix == ".png"]
+    assert pngs
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     capsys.readouterr()
     line = one_line(simulate("--out", str(out)), capsys)
     assert "--force" in line
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # untouched
-    assert simulate("--out", str(out), "--force") == 0
-    assert not (out / "old.png").exists()  # replaced as a whole, nothing of the old run kept
+    assert simulate("--out", str(out), "--force") == 0  # --no-plots
+    assert not any((out / n).exists() for n in pngs)  # replaced as a whole, nothing of the old run kept
     assert (out / "summary.json").exists() and not leftovers(tmp_path)
 
 
@@ -162,7 +165,9 @@ def test_best_effort_run_says_so(tmp_path, capsys):
     err = capsys.readouterr().err
     s = json.loads((out / "summary.json").read_text())
     assert code == 0 and s["best_effort_steps"] > 0
-    assert "warning" in err and "best effort" in err and len(err.strip().splitlines()) == 1
+    lines = err.strip().splitlines()  # one line per cause (issue 20): best effort, and what it led to
+    assert any(line.startswith("workbench simulate: warning [best_effort]:") for line in lines), err
+    assert all(": warning [" in line for line in lines), err
     assert s["status"] in ("completed_best_effort", "completed")  # the engine's distinct status (issue 7)
 
 
@@ -186,12 +191,13 @@ def test_force_replaces_a_map_with_its_points_folder(tmp_path):
     while a points/ holding anything but regular files is still refused."""
     out = tmp_path / "map"
     out.mkdir()
-    (out / RUN_RECORD).write_text("{}")
+    (out / RUN_RECORD).write_text('{"files": ["points/*.csv"]}')  # what a map's run.json lists
     (out / "points").mkdir()
     (out / "points" / "5_5.csv").write_text("U,feasible\n")
     with OutputFolder(out, force=True) as folder:
         folder.open_in_place()
     assert not (out / "points").exists() and (out / RUN_RECORD).is_file()
+    (out / RUN_RECORD).write_text('{"files": ["points/*.csv"]}')
     (out / "points").mkdir()
     (out / "points" / "inner").mkdir()
     with pytest.raises(InputError, match="inner"):

@@ -78,7 +78,7 @@ def test_nan_rows_are_dropped_with_a_counted_warning(tmp_path, capsys, files):
     df.to_csv(tmp_path / "n.csv", index=False)
     rc, out, err = run(["identify", tmp_path / "n.csv", "--json", "--no-per-experiment"], capsys)
     assert rc == 0
-    assert "warning: dropped 4 row(s) with missing values" in err
+    assert "warning [data_quality]: dropped 4 row(s) with missing values" in err
     doc = json.loads(out)
     assert doc["data"]["samples"] == len(df) - 4
     assert any("dropped 4" in w for w in doc["data"]["warnings"])
@@ -161,6 +161,7 @@ def test_json_document_shape(files, capsys):
     assert set(doc["averaged"]["a1"]) == {"value", "min", "max", "std"}
 
 
+@pytest.mark.slow  # a WMR output-error fit (~4 s)
 def test_wmr_json_names_and_table(files, capsys):
     rc, out, _ = run(["identify", files["wmr_multi"], *GEO, "--json", "--no-per-experiment"], capsys)
     assert rc == 0
@@ -192,6 +193,7 @@ def test_generate_then_identify_then_report(tmp_path, capsys, files):
     assert doc["validation"]["nrmse"] < 0.01
 
 
+@pytest.mark.slow  # CLI subprocesses
 def test_console_script_subprocess(tmp_path, files):
     exe = shutil.which("workbench")
     cmd = [exe] if exe else [sys.executable, "-m", "workbench"]

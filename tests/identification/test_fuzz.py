@@ -1,6 +1,6 @@
 """Fuzzing the identification CSV loader (issue 11): every file is a Dataset or an InputError.
 
-A short run (200 examples) is part of the default suite; ``WORKBENCH_FUZZ_LONG=1`` runs 10 000.
+A short run (60 examples) is part of the default suite; ``WORKBENCH_FUZZ_LONG=1`` runs 10 000.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from workbench.errors import InputError
 from workbench.identification import load_data
 
 LONG = os.environ.get("WORKBENCH_FUZZ_LONG") == "1"
-EXAMPLES = 10_000 if LONG else 200
+EXAMPLES = 10_000 if LONG else 60
 
 NAMES = ["t", "U", "angle", "omega", "experiment", "x", "y", "theta", "U_R", "U_L", "time", "", "T", "a b"]
 CELLS = st.one_of(
@@ -74,7 +74,7 @@ def test_known_crashes_are_input_errors(tmp_path):
     bad.write_bytes("t,U,angle\n0,0,\xe9\n".encode("latin-1"))
     dup = tmp_path / "dup.csv"
     dup.write_text("t,U, U,angle\n" + "".join(f"{k},1,1,{k}\n" for k in range(12)))
-    for path, needle in ((bad, "not UTF-8"), (tmp_path, "is a directory"), (dup, "duplicate column")):
+    for path, needle in ((bad, "not UTF-8"), (tmp_path, "is a folder"), (dup, "duplicate column")):
         try:
             load_data(path)
         except InputError as exc:

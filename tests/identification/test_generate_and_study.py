@@ -76,6 +76,7 @@ def test_equation_error_json_via_cli(files, capsys):
     assert any("camera rate" in w and "central differences" in w for w in doc["identifiability"]["warnings"])
 
 
+@pytest.mark.slow  # a WMR fit with its report and figures
 def test_wmr_report(files, tmp_path, capsys):
     rc = main(["identify", str(files["wmr_multi"]), "--wheel-radius", "0.033", "--axle-length", "0.12",
                "--no-per-experiment", "--report", str(tmp_path / "r"), "--validate", str(files["wmr_ic6"])])
@@ -86,6 +87,7 @@ def test_wmr_report(files, tmp_path, capsys):
     assert "a1_R" in text and "G(s)" in text
 
 
+@pytest.mark.slow  # a study rerun (Chapter 4, short mode)
 def test_study_short(tmp_path):
     spec = importlib.util.spec_from_file_location("chapter_4", ROOT / "studies" / "chapter_4.py")
     mod = importlib.util.module_from_spec(spec)

@@ -97,12 +97,13 @@ def test_dropped_frames_are_reported(files):
     assert gaps and 0.1 * data.n_samples < n_missing < 0.25 * data.n_samples
 
 
+@pytest.mark.slow  # a design and its replay (~2.5 s); test_design_round2 keeps design-experiment fast
 def test_design_experiment_json_and_schedule_replay(tmp_path, capsys):
     out = tmp_path / "sched.csv"
     rc = main(["design-experiment", "servo", "--duration", "1.2", "--segments", "6", "--max-correlation", "0.9999", "--max-iter", "15", "--out", str(out), "--json"])
     doc = json.loads(capsys.readouterr().out)
-    assert rc == 0 and set(doc) == {"schedule", "predicted", "baseline"}
-    assert set(doc["predicted"]) == {"names", "std_error", "correlation"} == set(doc["baseline"])
+    assert rc == 0 and {"schedule", "predicted", "baseline", "criterion", "solver", "settings", "warnings"} == set(doc)
+    assert set(doc["predicted"]) == {"names", "std_error", "correlation", "log_det"} == set(doc["baseline"])
     sched = np.array(doc["schedule"])
     assert np.all(np.abs(sched[:, 1]) <= 1.0 + 1e-9) and sched[-1, 0] == 1.2
     assert np.allclose(sched[:, 0] * 25, np.round(sched[:, 0] * 25))    # switches on camera frames
@@ -138,6 +139,7 @@ def test_contradictions_are_one_line_errors(argv, needle, capsys, tmp_path):
     assert not (tmp_path / "o.csv").exists()
 
 
+@pytest.mark.slow  # per-experiment fits (~2 s)
 def test_per_experiment_average_warns_against_the_pooled_interval(files):
     res = identify(load_data(files["servo_multi"]))
     warned = [w for w in res.identifiability.warnings if "per-experiment average" in w]

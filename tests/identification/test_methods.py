@@ -69,6 +69,7 @@ def test_acceptance_servo_multi_amplitude(files):
     assert set(res.averaged) == {"a1", "a2", "a3"}
 
 
+@pytest.mark.slow  # several fits (~2 s)
 def test_step_pair_alone_cannot_separate_a1_a3(files):
     res = identify(load_data(files["servo_pair"]), per_experiment=False)
     idf = res.identifiability
@@ -79,6 +80,7 @@ def test_step_pair_alone_cannot_separate_a1_a3(files):
     assert ee.method == "equation-error"
 
 
+@pytest.mark.slow  # a WMR fit of six parameters (~2 s)
 def test_acceptance_wmr_all_six_within_3_percent(files, geometry):
     res = identify(load_data(files["wmr_multi"]), geometry=geometry, per_experiment=False)
     err = rel(res, WMR)

@@ -4,6 +4,9 @@ import importlib.util
 from pathlib import Path
 
 import pandas as pd
+import pytest
+
+pytestmark = pytest.mark.slow  # a study rerun
 
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "chapter_2.py"
 

@@ -4,8 +4,11 @@ import importlib.util
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 import workbench.systems.wmr_swarm  # noqa: F401  (the engine's ca.round shim, see that module)
+
+pytestmark = pytest.mark.slow  # a study rerun
 
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "chapter_5.py"
 

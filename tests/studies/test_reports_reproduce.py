@@ -3,6 +3,11 @@
 Each case of ``reports/section_3_4/steady_state.csv`` is rerun at its full horizon (20 s; pinv,
 interpreted: well under a second each) and every number of its row must come back to 1e-8
 relative (the CSV keeps 10 significant digits).
+
+The CSV may have been written on another machine; 1e-8 is far above what rounding changes: the
+run is regulated (T, J and the centre converge), and perturbing the initial state by 1e-15 or
+1e-13 relative (the size of a different BLAS kernel's or ``-march`` target's rounding) moved
+these six numbers by at most 1.5e-11 relative (the base case, measured 2026-12-18).
 """
 
 import importlib.util

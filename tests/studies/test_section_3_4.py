@@ -7,6 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+pytestmark = pytest.mark.slow  # a study rerun
+
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "section_3_4.py"
 
 
@@ -38,6 +40,8 @@ def test_short_study_writes_report(report):
     # safety diagnostics in the table and the report
     assert {"min_distance", "t_min_distance", "pairs_below"} <= set(table.columns)
     assert "min_distance" in text and (table["min_distance"] > 0).all()
+    # measured at every step, the closest approach is never wider than the rows' (issue 20)
+    assert (table["min_distance"] <= table["min_distance_rows"]).all() and "every integration step" in text
     # base_inputs.png is the unsaturated run, not Figs. 12-13
     assert "unsaturated" in text
 

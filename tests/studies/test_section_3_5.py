@@ -4,6 +4,10 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # a study rerun (a JIT map, twice)
+
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "section_3_5.py"
 
 

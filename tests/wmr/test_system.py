@@ -69,6 +69,7 @@ def test_guard_178_in_the_reset_counts():
     assert _reset_at(b, z, 0.123)[s + 3] == 0.01
 
 
+@pytest.mark.slow  # two camera runs (~3 s)
 def test_camera_noise_is_seeded_gaussian_and_held():
     sc = scenario("thesis-5.4", **{"camera.rate": 25.0, "camera.noise": 0.02, "camera.noise_heading": 0.05})
     b = W.build(sc)
@@ -110,6 +111,7 @@ def _final_poses(sc, t_final):
     return r.wmr.pose[-1]
 
 
+@pytest.mark.slow  # two WMR runs (~2 s)
 def test_ideal_servos_reduce_to_the_kinematic_model():
     base = {"allocation.method": "pinv", "simulation.dt": 2e-4, "simulation.t_final": 0.3}
     kin = _final_poses(scenario("thesis-5.2", **base), 0.3)
@@ -131,6 +133,7 @@ def _cli(args, capsys):
 def test_cli_writes_wmr_outputs(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = _cli(["thesis-5.4", "--out", str(out), "--set", "t_final=0.4", "--set", "allocation.method=pinv",
+                              "--set", "allocation.u_max=inf",  # (145) applies no bound: the file's ±25 must go
                               "--plant", "actuated", "--no-plots"], capsys)
     assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
@@ -178,7 +181,7 @@ def test_servo_params_from_identify_json(tmp_path):
     doc = {"model": "wmr", "parameters": {k: {"value": v * 1.1} for k, v in W.TABLE_9.items()}}
     f = tmp_path / "wmr.json"
     f.write_text(json.dumps(doc))
-    sc = scenario("thesis-5.4", **{"wmr.servo_params": str(f)})
+    sc = scenario("thesis-5.4", **{"wmr.servo_params": str(f), "wmr.plant": "actuated"})
     assert sc.wmr.servo == pytest.approx(tuple(1.1 * W.TABLE_9[k] for k in W.wmr_model.PARAMETERS))
 
 

@@ -4,35 +4,99 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+from pathlib import Path
 
 from workbench.cli.identify import add_geometry_arguments, geometry_from
 
+#: DesignOptions field -> the flag that sets it (errors from the library name the field)
+FLAGS = {"duration": "--duration", "rate": "--rate", "u_max": "--u-max", "noise": "--noise",
+         "noise_theta": "--noise-theta", "prior": "--prior", "segments": "--segments",
+         "max_correlation": "--max-correlation", "starts": "--starts", "max_iter": "--max-iter"}
+#: flags that describe a WMR (refused on a servo)
+WMR_ONLY = ("--wheel-radius", "--wheel-radius-right", "--wheel-radius-left", "--axle-length", "--geometry",
+            "--noise-theta")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from workbench.identification.design import DesignOptions
+
+    d = DesignOptions()
     parser.add_argument("model", choices=("servo", "wmr"))
-    parser.add_argument("--duration", type=float, default=15.0, metavar="S", help="experiment length (default 15 s)")
-    parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
-    parser.add_argument("--u-max", type=float, default=1.0, metavar="U", help="amplitude limit |U| (default 1 V)")
-    parser.add_argument("--noise", type=float, default=0.01, metavar="SIGMA",
-                        help="camera noise std: rad (servo angle) or m (WMR x, y) (default 0.01)")
+    parser.add_argument("--duration", type=float, metavar="S", help=f"experiment length (default {d.duration:g} s)")
+    parser.add_argument("--rate", type=float, metavar="HZ", help=f"camera rate (default {d.rate:g} Hz)")
+    parser.add_argument("--u-max", type=float, metavar="U", help=f"amplitude limit |U| (default {d.u_max:g} V)")
+    parser.add_argument("--noise", type=float, metavar="SIGMA",
+                        help=f"camera noise std: rad (servo angle) or m (WMR x, y) (default {d.noise:g})")
     parser.add_argument("--noise-theta", type=float, metavar="SIGMA", help="WMR theta noise std, rad (default --noise)")
     parser.add_argument("--prior", metavar="FILE|a1,a2,a3",
                         help="prior parameters: a result.json / identify --json file, or values in the model's "
                              "order (default Table 4 right motor / Table 9)")
-    parser.add_argument("--segments", type=int, default=None, metavar="K", help="number of held levels")
-    parser.add_argument("--max-correlation", type=float, default=0.85, metavar="R",
-                        help="cap on every predicted |correlation| (default 0.85)")
-    parser.add_argument("--max-iter", type=int, default=150, metavar="N", help="IPOPT iteration limit per start (default 150)")
-    parser.add_argument("--out", metavar="FILE", help="write the schedule CSV (t,U or t,U_R,U_L; zero-order held)")
+    parser.add_argument("--segments", type=int, default=None, metavar="K",
+                        help=f"number of held levels (default {d.segments})")
+    parser.add_argument("--max-correlation", type=float, metavar="R",
+                        help=f"cap on every predicted |correlation| (default {d.max_correlation:g})")
+    parser.add_argument("--starts", type=int, metavar="N",
+                        help=f"IPOPT starts tried until one converges (default {d.starts})")
+    parser.add_argument("--max-iter", type=int, metavar="N", help=f"IPOPT iteration limit per start (default {d.max_iter})")
+    parser.add_argument("--out", metavar="FILE", help="write the schedule CSV (t,U or t,U_R,U_L; zero-order held); "
+                                                      "checked before computing")
+    parser.add_argument("--force", action="store_true", help="replace --out if it is an existing regular file")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     add_geometry_arguments(parser)
+
+
+def options_from(args):
+    """The :class:`~workbench.identification.design.DesignOptions` of the command line (flags not
+    given keep the library's defaults); errors name the flag."""
+    from workbench.errors import InputError
+    from workbench.identification.design import DesignOptions, parse_prior
+
+    if args.model == "servo":
+        for flag in WMR_ONLY:
+            if getattr(args, flag.lstrip("-").replace("-", "_")) is not None:
+                raise InputError(flag, "applies to a WMR only, not to a servo")
+    kw = {f: getattr(args, f) for f in FLAGS if f != "prior" and getattr(args, f) is not None}
+    geometry = geometry_from(args)
+    if args.model == "wmr" and geometry is None:
+        raise InputError("--wheel-radius", "a WMR design needs --wheel-radius (or --wheel-radius-right and "
+                                           "--wheel-radius-left) and --axle-length, or --geometry FILE")
+    try:
+        prior = parse_prior(args.prior, args.model)
+        return DesignOptions(args.model, prior=prior, geometry=geometry, **kw)
+    except InputError as exc:
+        if exc.key in FLAGS:
+            raise InputError(FLAGS[exc.key], exc.message) from None
+        raise
+
+
+def _missing_parents(path: str) -> list:
+    """The ancestors of ``path`` that do not exist yet (deepest first): removed again, if still
+    empty, when the run ends without writing (nothing is left behind)."""
+    out, anc = [], Path(path).parent
+    while not os.path.lexists(anc) and anc != anc.parent:
+        out.append(anc)
+        anc = anc.parent
+    return out
+
+
+def _remove_empty(folders) -> None:
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            break
 
 
 def format_table(result) -> str:
     p, b = result.predicted, result.baseline
     lines = [f"D-optimal {result.options.model} schedule: {len(result.schedule.levels)} levels over "
              f"{result.options.duration:g} s at {result.options.rate:g} Hz, |U| <= {result.options.u_max:g}, noise "
-             f"{result.options.noise:g} (solver: {result.solver_status})", "",
+             f"{result.options.noise:g}",
+             f"solver: {result.status.value} (IPOPT {result.solver_status} after "
+             f"{result.starts[result.chosen].iterations} iterations, start {result.starts[result.chosen].start + 1} "
+             f"of {len(result.starts)} tried)",
+             f"criterion log det (relative parameters): design {p.log_det:.6g}, step pair {b.log_det:.6g}", "",
              f"{'parameter':<10}{'prior':>12}{'SE design':>12}{'SE step pair':>14}{'ratio':>8}"]
     for n, v in zip(p.names, p.values):
         ratio = b.std_error[n] / p.std_error[n] if p.std_error[n] > 0 else float("inf")
@@ -47,22 +111,32 @@ def format_table(result) -> str:
 
 
 def run(args) -> int:
-    from workbench.identification.design import DesignOptions, design_experiment, parse_prior, write_schedule
+    """Check every option and the output location, design, then print and write (see
+    ``docs/cli.md``, ``design-experiment``): exit 0, 2 (bad input, nothing written), 3 (a warning
+    under ``--strict``), 130 (SIGINT/SIGTERM: nothing written)."""
+    from workbench.cli._common import finish
+    from workbench.errors import InputError
+    from workbench.identification.design import design_experiment, write_schedule
+    from workbench.io import check_output_file
 
-    geometry = geometry_from(args)
-    prior = parse_prior(args.prior, args.model)
-    kw = {} if args.segments is None else {"segments": args.segments}
-    opts = DesignOptions(args.model, args.duration, args.rate, args.u_max, args.noise, args.noise_theta, prior,
-                         geometry=geometry, max_correlation=args.max_correlation, max_iter=args.max_iter, **kw)
-    if args.out:
-        from workbench.io import atomic_write_text  # noqa: F401 (fail early on a bad path below)
-    result = design_experiment(opts)
-    if args.out:
-        write_schedule(result.schedule, args.out)
+    opts = options_from(args)
+    if args.force and args.out is None:
+        raise InputError("--force", "replaces the --out file; there is no --out")
+    target, created = None, []
+    if args.out is not None:
+        created = _missing_parents(args.out) if args.out else []
+        target = check_output_file(args.out, force=args.force, key="--out")
+    try:
+        result = design_experiment(opts)
+        if target is not None:
+            write_schedule(result.schedule, target)
+    except BaseException:
+        _remove_empty(created)
+        raise
     if args.json:
         print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
     else:
         print(format_table(result))
         if args.out:
             print(f"\nschedule written to {args.out}")
-    return 0
+    return finish(args, result.warnings)

@@ -1,4 +1,14 @@
-"""``workbench feasibility --grid``: the map u_sat_min(T, J) of Section 3.5 (Figs. 14-15)."""
+"""``workbench feasibility --grid``: the map u_sat_min(T, J) of Section 3.5 (Figs. 14-15).
+
+Every flag is checked before anything runs (an InputError naming it, exit 2): numbers are read
+strictly (:func:`workbench.feasibility.spec.number_text`: ``1_0``, ``inf`` refused), the limits of
+:class:`~workbench.feasibility.settings.FeasibilitySettings` hold (tolerance below ``--u-upper``,
+``--u-transient`` at most ``--u-upper``, a scan of at most ``MAX_SCAN_VALUES`` values a window),
+the grid's size and work are estimated, and ``--set`` may not set what the map itself sets at each
+point (the targets, the allocation method, a scalar bound).  Points out of reach, diverged or
+failed are warnings (stderr, ``"warnings"`` in ``--json``, exit 3 under ``--strict``); a point
+that failed still gives exit 1.
+"""
 
 from __future__ import annotations
 
@@ -17,24 +27,27 @@ def add_arguments(p) -> None:
                    help=f"T_des values: start:stop:count or a comma list (default {DEFAULT_SPEC}, (147))")
     p.add_argument("--J", dest="J_spec", default=DEFAULT_SPEC, metavar="SPEC",
                    help=f"J_des values (default {DEFAULT_SPEC}, (148))")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder DIR (default {DEFAULT_OUT})")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder DIR (default {DEFAULT_OUT})")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    where.add_argument("--workers", help="local worker processes (default: all cores)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--resume", action="store_true", help="continue DIR: skip points already in feasibility.csv")
-    p.add_argument("--force", action="store_true", help="replace the results in DIR")
-    p.add_argument("--u-upper", type=float, default=DEFAULT_U_UPPER,
+    p.add_argument("--resume", action="store_true",
+                   help="continue DIR, a map a feasibility run wrote (its run.json and settings.json, same settings): "
+                        "skip points already in feasibility.csv")
+    p.add_argument("--force", action="store_true",
+                   help="replace DIR if it holds only what a run wrote (anything else is named and kept)")
+    p.add_argument("--u-upper", default=DEFAULT_U_UPPER,
                    help=f"largest bound searched; a point infeasible there is out of reach (default {DEFAULT_U_UPPER:g})")
-    p.add_argument("--u-transient", type=float, metavar="U",
+    p.add_argument("--u-transient", metavar="U",
                    help="allowed bound before the steady-state window while it is searched (default --u-upper)")
     p.add_argument("--method", choices=("scan", "bisection"), default="scan",
                    help="scan: every U at --resolution, boundaries refined (default); bisection: today's map definition")
-    p.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION,
-                   help=f"step of the scan of U (default {DEFAULT_RESOLUTION:g})")
-    p.add_argument("--tolerance", type=float, default=None,
+    p.add_argument("--resolution", default=None,
+                   help=f"step of the scan of U (default {DEFAULT_RESOLUTION:g}; --method scan only)")
+    p.add_argument("--tolerance", default=None,
                    help=f"scan: width to which each boundary is refined (default {DEFAULT_SCAN_TOLERANCE:g}); "
                         f"bisection: its tolerance (default {DEFAULT_TOLERANCE:g})")
-    p.add_argument("--t-settle", type=float, default=0.0, metavar="T",
+    p.add_argument("--t-settle", default=0.0, metavar="T",
                    help="leave [0, T) out of the transient reading (it runs at the allowed bound there; default 0)")
     p.add_argument("--shape-lower", metavar="VALUES", default=None,
                    help="bounds at scan value U are U*lower <= u <= U*upper: lower as 1, M (per agent) or N "
@@ -58,50 +71,92 @@ def run(args) -> int:
     from workbench.feasibility.grid import RESUME_HINT, check_grid_size
     from workbench.feasibility.settings import BoundShape, Method
 
+    from workbench.feasibility.settings import DEFAULT_RESOLUTION
+    from workbench.feasibility.spec import whole_number_text
+
     if not args.grid:
         raise InputError("--grid", "required (the map over a grid is the only mode)")
     T_values = parse_spec(args.T_spec, "--T", "T")
     J_values = parse_spec(args.J_spec, "--J", "J")
-    if args.workers is not None and args.workers < 1:
-        raise InputError("--workers", f"must be >= 1, got {args.workers}")
+    workers = None if args.workers is None else whole_number_text(args.workers, "--workers")
+    if workers is not None and workers < 1:
+        raise InputError("--workers", f"must be >= 1, got {workers}")
     if args.resume and args.force:
         raise InputError("--resume", "give either --resume or --force, not both")
-    scenario = load_scenario(args.scenario, parse_set_options(args.overrides))
+    method = Method(args.method)
+    if args.resolution is not None and method is Method.BISECTION:
+        raise InputError("--resolution", "applies to --method scan only (a bisection has no resolution)")
+    overrides = parse_set_options(args.overrides)
+    _check_overrides(overrides)
+    scenario = load_scenario(args.scenario, overrides)
     shape = BoundShape(_values(args.shape_lower, "--shape-lower"), _values(args.shape_upper, "--shape-upper"))
     shape.arrays(scenario.dimension * scenario.M, scenario.dimension)  # checked before anything runs
-    settings = FeasibilitySettings.from_scenario(scenario, u_upper=args.u_upper, tolerance=args.tolerance,
-                                                 transient_bound=args.u_transient,
-                                                 compile=Compile.JIT if args.jit else scenario.simulation.compile,
-                                                 method=Method(args.method), resolution=args.resolution,
-                                                 t_settle=args.t_settle, shape=shape)
+    settings = FeasibilitySettings.from_scenario(
+        scenario, u_upper=_number(args.u_upper, "--u-upper"), tolerance=_number(args.tolerance, "--tolerance"),
+        transient_bound=_number(args.u_transient, "--u-transient"),
+        compile=Compile.JIT if args.jit else scenario.simulation.compile, method=method,
+        resolution=DEFAULT_RESOLUTION if args.resolution is None else _number(args.resolution, "--resolution"),
+        t_settle=_number(args.t_settle, "--t-settle"), shape=shape)
     check_grid_size(T_values, J_values, settings)
     with output_folder(args, args.out, keep=args.resume, hint=RESUME_HINT) as out:
-        grid = run_grid(settings, T_values, J_values, out, workers=args.workers, scheduler=args.scheduler,
+        grid = run_grid(settings, T_values, J_values, out, workers=workers, scheduler=args.scheduler,
                         resume=args.resume, force=args.force, progress=not args.quiet)
         if not args.no_plots:
             from workbench.plots.feasibility import write_map_figures
 
             write_map_figures(grid.results, grid.fit, grid.out)
+    from workbench.cli._common import finish
+
     if args.json:
         _print_json(grid)
     else:
         _print_summary(grid)
-    return 1 if grid.failed else 0
+    return finish(args, grid.warnings, 1 if grid.failed else 0)
+
+
+#: ``--set`` keys the map sets itself at every point (T_des, J_des from --T/--J; the saturated
+#: allocation (146) whose bound it scans): giving them is a contradiction
+_SET_BY_THE_MAP = {
+    "targets.T_des": "set at each point by --T",
+    "targets.J_des": "set at each point by --J",
+    "allocation.u_max_transient": "the map scans the bound: use --u-transient",
+    "allocation.t_transient": "the map's transient window is the scenario's steady_state_start: use --t-settle",
+}
+
+
+def _check_overrides(overrides: dict) -> None:
+    """Refuse a ``--set`` that the map would silently replace (the key named)."""
+    from workbench.errors import InputError
+
+    for key, why in _SET_BY_THE_MAP.items():
+        if key in overrides:
+            raise InputError(key, f"{why}; --set {key} would be ignored")
+    method = overrides.get("allocation.method")
+    if method is not None and method != "saturated":
+        raise InputError("allocation.method", f"the map runs the saturated allocation (146) at every point and scans "
+                                              f"its bound; {method!r} would be ignored (with pinv every point saturates)")
+    u_max = overrides.get("allocation.u_max")
+    if u_max is not None and not isinstance(u_max, list):
+        raise InputError("allocation.u_max", "the map scans the bound (--u-upper, --resolution); a scalar u_max would "
+                                             "be ignored (a per-input list gives the box's shape)")
+
+
+def _number(text, key):
+    """A flag's number read strictly (None: not given; a number: its default)."""
+    from workbench.feasibility.spec import number_text
+
+    if text is None or isinstance(text, (int, float)):
+        return text
+    return number_text(text, key)
 
 
 def _values(text, key):
     """A comma list of numbers (None: not given)."""
-    from workbench.errors import InputError
+    from workbench.feasibility.spec import number_text
 
     if text is None:
         return None
-    try:
-        vals = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise InputError(key, f"expected comma-separated numbers, got {text!r}") from None
-    if not all(v == v and abs(v) != float("inf") for v in vals):
-        raise InputError(key, "values must be finite")
-    return vals
+    return tuple(number_text(x, key) for x in text.split(","))
 
 
 def _print_json(grid) -> None:
@@ -109,9 +164,12 @@ def _print_json(grid) -> None:
     import json
 
     rows = [{k: v for k, v in dataclasses.asdict(r).items() if k not in ("scan", "scan_transient")} for r in grid.results]
+    from workbench.run_warnings import warnings_document
+
     doc = {"out": str(grid.out), "points": rows, "fit": grid.fit,
            "computed": len(grid.computed), "taken_from_file": len(grid.skipped),
-           "failed": [{"T_des": T, "J_des": J, "message": msg} for T, J, msg in grid.failed]}
+           "failed": [{"T_des": T, "J_des": J, "message": msg} for T, J, msg in grid.failed],
+           "warnings": warnings_document(grid.warnings)}
     print(json.dumps(doc, indent=2))
 
 

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from workbench.cli._common import finish
 from workbench.cli.identify import add_geometry_arguments, geometry_from
+
+#: flags that describe a WMR (refused on a servo) and a servo (refused on a WMR)
+WMR_ONLY = ("--wheel-radius", "--wheel-radius-right", "--wheel-radius-left", "--axle-length", "--geometry",
+            "--noise-theta")
+SERVO_ONLY = ("--motor", "--output")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--noise", type=float, default=0.01, metavar="SIGMA",
                         help="camera noise std: rad (angle), rad/s (omega) or m (x, y) (default 0.01)")
     parser.add_argument("--noise-theta", type=float, metavar="SIGMA", help="WMR theta noise std, rad (default --noise)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed, 0 ... 2**64-1 (default 0)")
     parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically; checked first)")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -26,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, metavar="S",
                         help="length of each experiment (s, default 15; a schedule has its own)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a true parameter")
-    parser.add_argument("--motor", choices=("right", "left"), default="right", help="servo: Table 4 column")
-    parser.add_argument("--output", choices=("angle", "omega"), default="angle", help="servo measurement")
+    parser.add_argument("--motor", choices=("right", "left"), help="servo: Table 4 column (default right)")
+    parser.add_argument("--output", choices=("angle", "omega"), help="servo measurement (default angle)")
     parser.add_argument("--wrap", action="store_true", help="wrap angles to (-pi, pi] like a camera")
     add_geometry_arguments(parser)
 
@@ -36,7 +42,7 @@ def run(args) -> int:
     from workbench.identification import generate
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments
-    from workbench.identification.synthetic import true_parameters
+    from workbench.identification.synthetic import check_seed, plan_work, true_parameters
     from workbench.io import atomic_write_csv, check_output_file
 
     from workbench.errors import InputError
@@ -48,7 +54,16 @@ def run(args) -> int:
         raise InputError("--schedule", "replays its own inputs; it contradicts --experiment")
     if args.schedule is not None and args.duration is not None:
         raise InputError("--duration", "a schedule has its own length (its last row); drop --duration")
+    not_here = SERVO_ONLY if args.model == "wmr" else WMR_ONLY
+    for flag in not_here:
+        if getattr(args, flag.lstrip("-").replace("-", "_")) is not None:
+            other = "servo" if args.model == "wmr" else "WMR"
+            raise InputError(flag, f"applies to a {other} only, not to a {args.model}")
+    motor = args.motor or "right"
+    output = args.output or "angle"
+    check_seed(args.seed)
     overrides = parse_assignments("--set", args.set, SPECS[args.model].param_names)
+    true_parameters(args.model, overrides, motor)  # the physical limits of (157), before anything else
     geometry = geometry_from(args)
     check_output_file(args.out, force=args.force)
     exps = [load_schedule(args.schedule, args.model)] if args.schedule else args.experiment
@@ -56,15 +71,17 @@ def run(args) -> int:
     from workbench.identification.experiments import expand
     from workbench.progress import Progress
 
-    n_exps = len(list(expand(exps, args.model)))
+    expanded = list(expand(exps, args.model))
+    n_exps = len(expanded)
+    plan_work(expanded, args.rate, duration)  # the work estimated before anything is allocated
     with Progress(total=n_exps, label="generate-data", unit=" experiments", enabled=not args.quiet) as bar:
         frame = generate(args.model, exps, overrides, args.noise, args.seed, args.rate, duration,
-                         geometry, args.output, args.noise_theta, args.wrap, args.motor,
+                         geometry, output, args.noise_theta, args.wrap, motor,
                          progress=lambda done, total, note: bar.update_to(done, note=note))
         bar.update_to(n_exps)
     atomic_write_csv(args.out, frame)
-    truth = true_parameters(args.model, overrides, args.motor)
+    truth = true_parameters(args.model, overrides, motor)
     exps = list(dict.fromkeys(frame["experiment"]))
     print(f"wrote {args.out}: {len(frame)} rows, experiments {', '.join(exps)}; truth "
           + ", ".join(f"{k}={v:g}" for k, v in truth.items()))
-    return 0
+    return finish(args, ())

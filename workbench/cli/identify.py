@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 import numpy as np
 
-from workbench.cli._common import add_force_argument, output_folder
+from workbench.cli._common import add_force_argument, finish, output_folder
 
 
 def add_geometry_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,23 +61,29 @@ def _fmt(x, width=12):
     return f"{x:>{width}.6g}" if x is not None and np.isfinite(x) else f"{'-':>{width}}"
 
 
+def _g(x, spec: str = ".4g") -> str:
+    """``x`` formatted by ``spec``, or ``-`` for a value the result does not have (None, NaN, inf:
+    the JSON document carries those as null)."""
+    return format(x, spec) if isinstance(x, (int, float)) and np.isfinite(x) else "-"
+
+
 def format_table(res: dict) -> str:
     """The human-readable summary printed without ``--json``."""
     lines = []
     d = res["data"]
     shooting = f" ({res['settings']['shooting']} shooting)" if res["settings"].get("shooting") else ""
     lines.append(f"{res['model']} identification, {res['method']}{shooting}: {len(d['experiments'])} experiment(s), "
-                 f"{d['samples']} samples, median sample time {d['sample_time_median']:.4g} s")
+                 f"{d['samples']} samples, median sample time {_g(d['sample_time_median'])} s")
     ee = res.get("equation_error") or {}
     if res.get("robust"):
         r = res["robust"]
         lines.append(f"loss huber:{r['delta']:g}: {r['downweighted_frames']} of {r['frames']} frames down-weighted, "
                      f"{len(r['outliers'])} outlier residual(s) beyond {r['outlier_threshold_sigma']:g} robust std devs")
         for o in r["outliers"][:10]:
-            lines.append(f"  outlier: experiment {o['experiment']} t={o['t']:.4g} s {o['channel']} residual "
-                         f"{o['residual']:+.4g}")
+            lines.append(f"  outlier: experiment {o['experiment']} t={_g(o['t'])} s {o['channel']} residual "
+                         f"{_g(o['residual'], '+.4g')}")
     for name, g in d.get("gaps", {}).items():
-        lines.append(f"dropped frames in {name}: {g['missing_frames']} in {g['count']} gap(s), longest {g['longest']:.4g} s")
+        lines.append(f"dropped frames in {name}: {g['missing_frames']} in {g['count']} gap(s), longest {_g(g['longest'])} s")
     head = f"{'parameter':<10}{'value':>12}{'std error':>12}{'ci95 low':>12}{'ci95 high':>12}"
     head += f"{'avg per-exp':>12}" if res["averaged"] else ""
     head += f"{'EE start':>12}" if ee else ""
@@ -91,17 +96,17 @@ def format_table(res: dict) -> str:
             row += _fmt(ee[name])
         lines.append(row)
     f = res["fit"]
-    lines += ["", f"fit: NRMSE {f['nrmse']:.4g}, residual RMS {f['residual_rms']:.4g}"]
+    lines += ["", f"fit: NRMSE {_g(f['nrmse'])}, residual RMS {_g(f['residual_rms'])}"]
     for name, e in f["per_experiment"].items():
-        lines.append(f"  {name:<12} n={e['n']:<5} NRMSE {e['nrmse']:.4g}  residual RMS {e['residual_rms']:.4g}")
+        lines.append(f"  {name:<12} n={e['n']:<5} NRMSE {_g(e['nrmse'])}  residual RMS {_g(e['residual_rms'])}")
     if res.get("validation"):
         v = res["validation"]
-        lines.append(f"validation on {v['source']}: NRMSE {v['nrmse']:.4g}, residual RMS {v['residual_rms']:.4g}")
+        lines.append(f"validation on {v['source']}: NRMSE {_g(v['nrmse'])}, residual RMS {_g(v['residual_rms'])}")
     idf = res["identifiability"]
-    lines += ["", f"condition number {idf['condition_number']:.4g}; correlation:"]
+    lines += ["", f"condition number {_g(idf['condition_number'])}; correlation:"]
     lines.append(" " * 10 + "".join(f"{n:>9}" for n in idf["names"]))
     for n, row in zip(idf["names"], idf["correlation"]):
-        lines.append(f"{n:<10}" + "".join(f"{c:>9.4f}" for c in row))
+        lines.append(f"{n:<10}" + "".join(f"{_g(c, '.4f'):>9}" for c in row))
     if idf["warnings"]:
         lines += ["", "warnings:"] + [f"  - {w}" for w in idf["warnings"]]
     return "\n".join(lines)
@@ -109,6 +114,7 @@ def format_table(res: dict) -> str:
 
 def run(args) -> int:
     from workbench.identification import IdentifyOptions, Loss, identify, load_data, validate
+    from workbench.identification.api import check_interval, check_size
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments, parse_bounds
 
@@ -120,30 +126,35 @@ def run(args) -> int:
     geometry = geometry_from(args)
     data = load_data(args.data, args.model, args.output)
     names = SPECS[data.model].param_names
-    if data.model == "wmr" and geometry is None:
-        from workbench.errors import InputError
+    from workbench.errors import InputError
 
+    if data.model == "wmr" and geometry is None:
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
                          " and --axle-length, or --geometry FILE.toml")
+    if data.model == "servo" and geometry is not None:
+        flag = next(f for f in ("--wheel-radius", "--wheel-radius-right", "--wheel-radius-left", "--axle-length",
+                                "--geometry") if getattr(args, f[2:].replace("-", "_")) is not None)
+        raise InputError(flag, f"describes a WMR; {args.data} holds servo data")
+    if data.model == "wmr" and args.output is not None:
+        raise InputError("--output", f"chooses a servo measurement; {args.data} holds WMR data (x, y, theta)")
     held_out = load_data(args.validate, data.model) if args.validate else None
-    report = output_folder(args, args.report, key="--report") if args.report else None  # checked before fitting
-    for w in data.warnings + (held_out.warnings if held_out else ()):
-        print(f"workbench identify: warning: {w}", file=sys.stderr)
     from dataclasses import replace
 
     options = replace(options, geometry=geometry)
     options.parameter_setup(names)
+    check_size(data)
+    check_interval(data, options, float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments]))))
+    report = output_folder(args, args.report, key="--report") if args.report is not None else None  # checked before fitting
     from workbench.progress import Progress
 
     n_fits = 1 + (len(data.experiments) if options.per_experiment and len(data.experiments) > 1 else 0)
     with Progress(total=n_fits, label="identify", unit=" fits", enabled=not args.quiet) as bar:
         result = identify(data, options, progress=lambda done, total, note: bar.update_to(done, note=note))
-    if result.robust:
-        r = result.robust
-        print(f"workbench identify: warning: Huber loss down-weighted {r['downweighted_frames']} of {r['frames']} "
-              f"frames; {len(r['outliers'])} beyond {r['outlier_threshold_sigma']:g} robust std devs", file=sys.stderr)
     if held_out is not None:
-        result = replace(result, validation=validate(result, held_out, geometry))
+        from workbench.run_warnings import RunWarning, WarningCode
+
+        held = tuple(RunWarning(WarningCode.DATA_QUALITY, f"--validate {args.validate}: {w}") for w in held_out.warnings)
+        result = replace(result, validation=validate(result, held_out, geometry), warnings=result.warnings + held)
     if args.report:
         from workbench.reports.identification import write_report
 
@@ -156,4 +167,4 @@ def run(args) -> int:
         print(format_table(doc))
         if args.report:
             print(f"\nreport written to {args.report}")
-    return 0
+    return finish(args, result.warnings)

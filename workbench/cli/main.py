@@ -46,26 +46,55 @@ def build_parser() -> argparse.ArgumentParser:
             p.set_defaults(_module=None)
             continue
         module.add_arguments(p)
+        if not any("--strict" in a.option_strings for a in p._actions):
+            from workbench.cli._common import add_strict_argument
+
+            add_strict_argument(p)
         p.set_defaults(_module=module)
     return parser
 
 
-def _sigterm_as_interrupt() -> None:
+def _sigterm_as_interrupt():
     """SIGTERM (a batch system's stop, ``kill``) ends any verb like Ctrl-C: a simulation keeps
-    what it computed, a feasibility grid stops its workers and keeps every finished point."""
+    what it computed, a feasibility grid stops its workers and keeps every finished point.
+    Returns the previous handler (``main`` puts it back when it returns, so an in-process call
+    leaves the caller's handling as it was), or None where none could be installed."""
     import signal
 
     def handler(signum, frame):
         raise KeyboardInterrupt
 
     try:
-        signal.signal(signal.SIGTERM, handler)
+        return signal.signal(signal.SIGTERM, handler)
     except (ValueError, OSError):  # not the main thread
-        pass
+        return None
+
+
+#: verbs whose interrupted run keeps what it computed (a simulation's rows, a map's finished
+#: points); the others (an optimisation, a fit, generated data) write nothing when interrupted
+KEEPS_PARTIAL = frozenset({"simulate", "feasibility"})
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    import signal
+
+    previous = _sigterm_as_interrupt()  # before the verbs' imports: a SIGTERM at start-up is exit 130 too
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            try:
+                signal.signal(signal.SIGTERM, previous)
+            except (ValueError, OSError, TypeError):
+                pass
+
+
+def _main(argv: list[str] | None) -> int:
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:
+        print("workbench: interrupted", file=sys.stderr)
+        return 130
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
         print(f"usage: workbench [--version] VERB [options]  (VERB: {', '.join(VERBS)}; "
@@ -76,7 +105,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_usage(sys.stderr)
         return 2
     args._argv = argv
-    _sigterm_as_interrupt()
     if args._module is None:
         print(f"workbench: error: '{args.verb}' is not implemented yet", file=sys.stderr)
         return 2
@@ -86,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"workbench {args.verb}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"workbench {args.verb}: interrupted; results computed so far were kept", file=sys.stderr)
+        kept = "results computed so far were kept" if args.verb in KEEPS_PARTIAL else "nothing was written"
+        print(f"workbench {args.verb}: interrupted; {kept}", file=sys.stderr)
         return 130
     except OSError as exc:  # a disk full or a folder removed under the run: one line, no traceback
         where = f": {exc.filename}" if exc.filename else ""

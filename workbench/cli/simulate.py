@@ -1,13 +1,17 @@
-"""``workbench simulate``: run one energetic-swarm scenario and write its results."""
+"""``workbench simulate``: run one scenario (any kind) and write its results.
+
+Option handling: each kind takes the options of :data:`workbench.systems.SIMULATE_OPTIONS` (any
+other is an error naming it); an option and its ``--set`` twin (:data:`TWINS`) must agree; the
+bounds ``--u-max``/``--u-max-transient`` are finite, > 0 and capped; an error about a key an
+option set names the option.  See docs/cli.md, "Scenario keys and flags per kind".
+"""
 
 from __future__ import annotations
 
 import json
 import math
-import sys
-from pathlib import Path
 
-from workbench.cli._common import add_force_argument, output_folder, progress
+from workbench.cli._common import add_force_argument, finish, output_folder, progress
 
 #: statuses of a run that reached t_final
 _COMPLETED = ("completed", "completed_best_effort")
@@ -15,7 +19,7 @@ _COMPLETED = ("completed", "completed_best_effort")
 
 def add_arguments(p) -> None:
     p.add_argument("scenario", nargs="?", default="thesis-3.4", help="built-in name or TOML path (default thesis-3.4)")
-    p.add_argument("--out", type=Path, help="output folder (default ./runs/<scenario>-<timestamp>/)")
+    p.add_argument("--out", help="output folder (default ./runs/<scenario>-<timestamp>/)")
     add_force_argument(p)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. T_des=40, dt=1e-3, agents.m=[...] (repeatable)")
@@ -35,11 +39,100 @@ def add_arguments(p) -> None:
     w.add_argument("--animate", action="store_true", help="also write animation.gif (members and WMRs)")
 
 
+#: each option of ``simulate`` that sets a scenario value, and the dotted keys it sets (its
+#: ``--set`` twins): giving both with different values is a contradiction, refused
+TWINS: dict[str, tuple[str, ...]] = {
+    "--allocation": ("allocation.method",),
+    "--u-max": ("allocation.u_max",),
+    "--u-max-transient": ("allocation.u_max_transient",),
+    "--t-transient": ("allocation.t_transient",),
+    "--jit": ("simulation.compile",),
+    "--plant": ("wmr.plant",),
+    "--low-level": ("lowlevel.controller",),
+    "--servo-params": ("wmr.servo_params",),
+    "--camera": ("camera.rate", "camera.noise"),
+}
+#: option -> attribute of the parsed arguments, for the options that apply to some kinds only
+#: (see :data:`workbench.systems.SIMULATE_OPTIONS`)
+KIND_OPTIONS: dict[str, str] = {
+    "--allocation": "allocation", "--u-max": "u_max", "--u-max-transient": "u_max_transient",
+    "--t-transient": "t_transient", "--plant": "plant", "--low-level": "low_level",
+    "--servo-params": "servo_params", "--camera": "camera", "--animate": "animate",
+}
+
+
+def _given(args, option: str) -> bool:
+    value = getattr(args, KIND_OPTIONS.get(option, option.lstrip("-").replace("-", "_")), None)
+    return value is not None and value is not False
+
+
+def _refuse_foreign_options(args, kind: str) -> None:
+    """An option that does not apply to the scenario's kind is an error naming it (``--u-max`` on a
+    Chapter 2 model, which has no allocation; ``--servo-params`` on the energetic swarm)."""
+    from workbench.errors import InputError
+    from workbench.systems import SIMULATE_OPTIONS, option_reason
+
+    allowed = SIMULATE_OPTIONS.get(kind)
+    if allowed is None:  # an unknown kind: kind_module names it
+        return
+    for option in KIND_OPTIONS:
+        if _given(args, option) and option not in allowed:
+            own = ", ".join(allowed) if allowed else "none beyond --out, --force, --set, --jit, --no-plots, --quiet"
+            raise InputError(option, f"does not apply to a scenario of kind {kind!r}: {option_reason(kind, option)} "
+                                     f"(its options: {own})")
+
+
+def _bound_option(option: str, value: float) -> float:
+    """``--u-max`` / ``--u-max-transient``: a finite bound > 0, at most MAX_INPUT_BOUND.  ``inf``
+    is refused: the unbounded allocation is the pseudo-inverse (145), ``--allocation pinv``."""
+    from workbench.config.limits import MAX_INPUT_BOUND
+    from workbench.errors import InputError
+
+    if math.isnan(value):
+        raise InputError(option, "must be a number, got nan")
+    if math.isinf(value):
+        raise InputError(option, f"must be finite, got {value} (a bound of {value} is no bound: for an unbounded "
+                                 "allocation use --allocation pinv (145))")
+    if not value > 0:
+        raise InputError(option, f"must be > 0 (the box of (146) is -U <= u <= U), got {value:g}")
+    if value > MAX_INPUT_BOUND:
+        raise InputError(option, f"{value:g} is above the cap {MAX_INPUT_BOUND:g} on input bounds (a bound that large "
+                                 "never binds: use --allocation pinv (145))")
+    return value
+
+
+def _refuse_twins(option: str, values: dict, ov: dict) -> None:
+    """``option`` sets ``values`` (dotted key -> value); a ``--set`` of one of them to something
+    else is a contradiction."""
+    from workbench.errors import InputError
+
+    for key, value in values.items():
+        if key in ov and not _same(ov[key], value):
+            raise InputError(option, f"contradicts --set {key}={ov[key]!r} ({option} sets {key} = {value!r}): "
+                                     "give one of them")
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return float(a) == float(b)
+    return a == b
+
+
 def _overrides(args) -> dict:
+    """``--set`` and the allocation options as dotted-key overrides (validated: bounds finite,
+    > 0 and capped; an option and its ``--set`` twin never both, unless they agree)."""
     from workbench.config.scenario import parse_set_options
     from workbench.errors import InputError
 
     ov = parse_set_options(args.overrides)
+    for option in ("--u-max", "--u-max-transient"):
+        value = getattr(args, KIND_OPTIONS[option])
+        if value is not None:
+            _bound_option(option, value)
+    if args.t_transient is not None and not (math.isfinite(args.t_transient) and args.t_transient >= 0):
+        raise InputError("--t-transient", f"must be a finite time >= 0, got {args.t_transient:g}")
     if args.allocation == "pinv":
         for flag, value in (("--u-max", args.u_max), ("--u-max-transient", args.u_max_transient),
                             ("--t-transient", args.t_transient)):
@@ -48,17 +141,76 @@ def _overrides(args) -> dict:
                                        "(use --allocation saturated)")
     if args.t_transient is not None and args.u_max_transient is None:
         raise InputError("--t-transient", "has no effect without --u-max-transient")
+    flags = {}
     if args.allocation:
-        ov["allocation.method"] = args.allocation
+        flags["--allocation"] = {"allocation.method": args.allocation}
     if args.u_max is not None:
-        ov["allocation.u_max"] = args.u_max
-        ov.setdefault("allocation.method", "saturated")
+        flags["--u-max"] = {"allocation.u_max": args.u_max}
     if args.u_max_transient is not None:
-        ov["allocation.u_max_transient"] = args.u_max_transient
-        ov.setdefault("allocation.method", "saturated")
+        flags["--u-max-transient"] = {"allocation.u_max_transient": args.u_max_transient}
     if args.t_transient is not None:
-        ov["allocation.t_transient"] = args.t_transient
-    return ov
+        flags["--t-transient"] = {"allocation.t_transient": args.t_transient}
+    if getattr(args, "jit", False):
+        flags["--jit"] = {"simulation.compile": "jit"}
+    for option, values in flags.items():
+        _refuse_twins(option, values, ov)
+    implied = {}
+    if (args.u_max is not None or args.u_max_transient is not None) and not args.allocation:
+        implied = {"allocation.method": "saturated"}  # --u-max implies (146) unless --set says otherwise
+    for option, values in flags.items():
+        if option != "--jit":
+            ov.update(values)
+    return {**implied, **ov}
+
+
+def _with_default_t_transient(args, overrides: dict) -> dict:
+    """``u_max_transient`` without ``t_transient``: the window ends at the steady-state start
+    (``steady_state_fraction · t_final``), as documented for ``--t-transient``."""
+    from workbench.config.scenario import _simulation, read_scenario
+    from workbench.config import validate as V
+
+    if "allocation.u_max_transient" not in overrides or "allocation.t_transient" in overrides:
+        return overrides
+    raw, _ = read_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
+    sim = _simulation(V.table(raw.get("simulation", {}), "simulation"))
+    return {**overrides, "allocation.t_transient": sim.steady_state_start}
+
+
+def _kind_overrides(args, kind: str) -> dict:
+    """The overrides of a scenario of another kind than the energetic swarm: ``--set``, and for a
+    wmr-swarm (an energetic swarm underneath) the allocation and WMR options."""
+    from workbench.config.scenario import parse_set_options
+
+    _refuse_foreign_options(args, kind)
+    if kind != "wmr-swarm":
+        return parse_set_options(args.overrides)
+    ov = _overrides(args)
+    wmr = _wmr_overrides(args)
+    option_of = {"wmr.plant": "--plant", "lowlevel.controller": "--low-level", "wmr.servo_params": "--servo-params",
+                 "camera.rate": "--camera", "camera.noise": "--camera"}
+    for key, value in wmr.items():
+        _refuse_twins(option_of[key], {key: value}, ov)
+    return _with_default_t_transient(args, {**ov, **wmr})
+
+
+class _OptionNames:
+    """Context manager: an InputError about a key that an option set is re-raised naming the option
+    (``--u-max: must be > 0`` rather than ``allocation.u_max: ...``)."""
+
+    def __init__(self, args):
+        self.names = {key: option for option, keys in TWINS.items() if _given(args, option) for key in keys}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        from workbench.errors import InputError
+
+        if isinstance(exc, InputError):
+            option = self.names.get(exc.key) or self.names.get(str(exc.key).split("[")[0])
+            if option is not None:
+                raise InputError(option, exc.message) from None
+        return False
 
 
 def _refuse_shape_contradiction(args, raw: dict) -> None:
@@ -79,6 +231,27 @@ def _refuse_shape_contradiction(args, raw: dict) -> None:
                                     "(and allocation.u_min=...), or drop --u-max")
 
 
+def _refuse_unapplied_bound(scenario) -> None:
+    """A bound beside the pseudo-inverse (145), which applies none, is a contradiction."""
+    from workbench.errors import InputError
+
+    ignored = scenario.allocation.unapplied_bound
+    if ignored is not None:
+        raise InputError(f"allocation.{ignored}", "the pseudo-inverse (145) applies no bound: allocation.method = "
+                                                  "pinv contradicts it (use saturated (146), or drop the bound)")
+
+
+def _load_kind(module, args, raw: dict, name: str):
+    """``module.load`` with option names in its errors, and (wmr-swarm) the bound check of the
+    swarm underneath."""
+    with _OptionNames(args):
+        settings = module.load(raw, name)
+        swarm = getattr(settings, "swarm", None)
+        if swarm is not None:
+            _refuse_unapplied_bound(swarm)
+    return settings
+
+
 def _status(result) -> str:
     return str(getattr(result.status, "value", result.status))
 
@@ -89,22 +262,18 @@ def run(args) -> int:
     from workbench.errors import InputError
     from workbench.simulation import ClosedLoop
 
-    overrides = _overrides(args)
     from workbench.config.scenario import DEFAULT_KIND, read_scenario, scenario_kind
 
     raw, _ = read_scenario(args.scenario)
-    if scenario_kind(raw) != DEFAULT_KIND:
-        return _run_kind(args, scenario_kind(raw))
-    _wmr_overrides(args, refuse=True)
+    kind = scenario_kind(raw)
+    _refuse_foreign_options(args, kind)
     _refuse_shape_contradiction(args, raw)
-    if "allocation.u_max_transient" in overrides and "allocation.t_transient" not in overrides:
-        base = load_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
-        overrides["allocation.t_transient"] = base.simulation.steady_state_start
-    scenario = load_scenario(args.scenario, overrides)
-    ignored = scenario.allocation.unapplied_bound
-    if ignored is not None:
-        raise InputError(f"allocation.{ignored}", "the pseudo-inverse (145) applies no bound: allocation.method = "
-                                                  "pinv contradicts it (use saturated (146), or drop the bound)")
+    if kind != DEFAULT_KIND:
+        return _run_kind(args, kind)
+    with _OptionNames(args):
+        overrides = _with_default_t_transient(args, _overrides(args))
+        scenario = load_scenario(args.scenario, overrides)
+        _refuse_unapplied_bound(scenario)
     with output_folder(args, args.out, default=("runs", scenario.name)) as out:
         loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
@@ -121,17 +290,18 @@ def run(args) -> int:
         summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
     summary["out"] = str(out.path)
     print(json.dumps(summary, indent=2))
+    return _finish(args, result, summary)
+
+
+def _finish(args, result, summary: dict) -> int:
+    """One stderr line per warning of the run (those its summary.json records: near collision,
+    regulation or tracking missed, best effort, incomplete) and the exit code: 0, 1 for a run
+    that did not finish (130 interrupted), 3 with --strict and a warning (cli._common.finish)."""
+    from workbench.run_warnings import RunWarning
+
     status = _status(result)
-    steps = summary.get("best_effort_steps") or 0
-    if status == "completed_best_effort" or (status == "completed" and steps):
-        print(f"workbench simulate: warning: {steps} of {scenario.simulation.n_steps} steps were best effort: the "
-              "bound made (146) infeasible there and the virtual inputs were not met (see residual in swarm.csv)",
-              file=sys.stderr)
-    if status not in _COMPLETED:
-        print(f"workbench simulate: run {status}: {result.message}; results up to then are in {out.path}",
-              file=sys.stderr)
-        return 130 if status == "interrupted" else 1
-    return 0
+    code = 0 if status in _COMPLETED else 130 if status == "interrupted" else 1
+    return finish(args, [RunWarning.from_dict(w) for w in summary.get("warnings", [])], code)
 
 
 def _run_kind(args, kind: str) -> int:
@@ -144,14 +314,19 @@ def _run_kind(args, kind: str) -> int:
     from workbench.io import atomic_write_text
     from workbench.systems import kind_module
 
+    from workbench.provenance import source_provenance
+
     module = kind_module(kind)
-    raw, name = read_scenario(args.scenario, {**parse_set_options(args.overrides), **_wmr_overrides(args)})
-    settings = module.load(raw, name)
+    with _OptionNames(args):
+        overrides = _kind_overrides(args, kind)
+        raw, name = read_scenario(args.scenario, overrides)
+    settings = _load_kind(module, args, raw, name)
+    provenance = source_provenance(args.scenario, overrides)
     with output_folder(args, args.out, default=("runs", name)) as out:
         with progress(args, 1.0, f"simulate {name}", unit="s") as bar:  # the run sets the total
             result = module.simulate(settings, compile=Compile.JIT if args.jit else None, progress=bar)
         with out.staged() as stage:
-            result.write(stage)
+            result.write(stage, provenance=provenance)
             atomic_write_text(stage / "scenario.toml", tomli_w.dumps(raw))
             animate = getattr(args, "animate", False)
             if not args.no_plots or animate:
@@ -162,14 +337,15 @@ def _run_kind(args, kind: str) -> int:
                     plots.figures(result, stage)
                 if animate:
                     plots.animate(result, stage)
-    summary = result.summary()
+    summary = result.summary(provenance=provenance)
     summary["out"] = str(out.path)
     print(json.dumps(summary, indent=2))
-    return 0 if result.completed else 1
+    return _finish(args, result, summary)
 
 
-def _wmr_overrides(args, refuse: bool = False) -> dict:
-    """The WMR options as scenario overrides (``refuse``: they were given for another kind)."""
+def _wmr_overrides(args) -> dict:
+    """The WMR options as scenario overrides (for a wmr-swarm scenario; :func:`_refuse_foreign_options`
+    refuses them for any other kind)."""
     from workbench.errors import InputError
 
     ov = {}
@@ -186,6 +362,4 @@ def _wmr_overrides(args, refuse: bool = False) -> dict:
         if not (math.isfinite(rate) and rate > 0 and math.isfinite(noise) and noise >= 0):
             raise InputError("--camera", f"need RATE > 0 and NOISE >= 0, got {args.camera!r}")
         ov["camera.rate"], ov["camera.noise"] = rate, noise
-    if refuse and (ov or getattr(args, "animate", False)):
-        raise InputError("--plant/--low-level/--servo-params/--camera/--animate", "only for wmr-swarm scenarios")
     return ov

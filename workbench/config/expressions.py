@@ -14,7 +14,14 @@ Every problem is an :class:`~workbench.errors.InputError` naming the key:
 - a constant part that cannot be evaluated: division by zero (``1/0``), overflow (``9**9**9``),
   a complex or undefined result (``(-1)**0.5``, ``log(0)``, ``asin(2)``).  Constant sub-expressions
   are folded in Python floats with these checks, so they never reach CasADi as ``inf``/``nan``;
-- with :meth:`Expression.check_finite`, a value that is not finite somewhere on a time horizon.
+- with :meth:`Expression.check_finite`, a value that is not finite somewhere on a time horizon --
+  of the whole expression *or of any sub-expression*: ``min``/``max`` (CasADi's ``fmin``/``fmax``)
+  return the other argument when one is NaN, and CasADi simplifies ``0*x``, ``x/x``, ``x - x``,
+  so ``max(log(t-30), 1)`` would read as 1 for t < 30.  Every operation and function call of the
+  syntax tree is evaluated at the samples with NumPy (no simplification; ``minimum``/``maximum``
+  propagate NaN), and the first one undefined there is named, with the first sample time;
+- with :meth:`Expression.check_derivatives`, a time derivative (which the sliding controllers
+  differentiate exactly) that is not finite at a sample: ``sqrt(t)`` at t = 0.
 
 Variables: :class:`TimeExpression` allows ``t`` only.  A caller that needs an expression of other
 variables (a profile σ(y) of the state, Chapter 2) builds an :class:`Expression` with
@@ -106,13 +113,67 @@ def _depth(tree: ast.AST) -> int:
     return deepest
 
 
+#: the largest integer literal in an expression (as in scenario files: 2**64 - 1)
+MAX_INTEGER = 2**64 - 1
+
+
 def _number_literal(value) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TypeError
+    if isinstance(value, int) and abs(value) > MAX_INTEGER:
+        raise OverflowError
     return float(value)  # OverflowError for an int literal beyond float range
 
 
+#: name -> NumPy function, for :func:`_node_values` (``minimum``/``maximum`` propagate NaN, as
+#: the check needs; CasADi's ``fmin``/``fmax`` would not)
+_NUMPY = {"sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
+          "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp, "log": np.log, "sqrt": np.sqrt,
+          "abs": np.abs, "atan2": np.arctan2, "min": np.minimum, "max": np.maximum}
+_NUMPY_BINARY = {ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply, ast.Div: np.divide,
+                 ast.Pow: np.power}
+
+
+def _first_undefined(tree: ast.AST, env: dict[str, np.ndarray]) -> tuple[int, ast.AST] | None:
+    """Evaluate every operation and call of a syntax tree that :class:`_Builder` accepted
+    element-wise over the samples ``env`` with NumPy, and return (first sample index, node) of the
+    first sample at which one of them is not finite -- at that sample the innermost such node
+    (post-order) -- or None.  No simplification happens here, unlike in CasADi (``0*x`` -> 0,
+    ``x/x`` -> 1, ``x - x`` -> 0), so an argument undefined at a sample shows as NaN or inf
+    whatever surrounds it.  Only the arrays on the current path are alive (depth <= MAX_DEPTH)."""
+    first: list = [None]  # (sample index, post-order position, node)
+    order = [0]
+
+    def value(node):
+        if isinstance(node, ast.Expression):
+            return value(node.body)
+        if isinstance(node, ast.Constant):
+            return np.float64(node.value)
+        if isinstance(node, ast.Name):
+            return env[node.id] if node.id in env else np.float64(CONSTANTS[node.id])
+        if isinstance(node, ast.UnaryOp):
+            v = value(node.operand)
+            return -v if isinstance(node.op, ast.USub) else v
+        if isinstance(node, ast.BinOp):
+            result = _NUMPY_BINARY[type(node.op)](value(node.left), value(node.right))
+        else:  # ast.Call (the builder allowed nothing else)
+            result = _NUMPY[node.func.id](*[value(a) for a in node.args])
+        bad = ~np.isfinite(np.atleast_1d(result))
+        if bad.any():
+            index = int(np.argmax(bad))
+            if first[0] is None or index < first[0][0]:  # ties: the earlier (innermost) node stays
+                first[0] = (index, order[0], node)
+        order[0] += 1
+        return result
+
+    with np.errstate(all="ignore"):
+        value(tree)
+    return None if first[0] is None else (first[0][0], first[0][2])
+
+
 class _Builder:
+    """Builds the CasADi expression of a syntax tree (whitelist, constants folded with checks)."""
+
     def __init__(self, expr: "Expression", symbols: dict):
         self.expr = expr
         self.symbols = symbols
@@ -129,7 +190,7 @@ class _Builder:
             except TypeError:
                 raise self.error(f"unsupported literal {node.value!r}") from None
             except OverflowError:
-                raise self.error("number too large") from None
+                raise self.error(f"number too large (an integer literal is at most 2**64 - 1 = {MAX_INTEGER})") from None
             if not math.isfinite(value):
                 raise self.error("non-finite number")
             return value
@@ -210,9 +271,13 @@ class Expression:
         if isinstance(value, bool):
             raise InputError(key, f"expected {what}, got {value!r}")
         if isinstance(value, (int, float)):
-            if not math.isfinite(value):
+            try:
+                number = float(value)
+            except OverflowError:  # an integer beyond float range (a 400-digit literal)
+                raise InputError(key, "number too large") from None
+            if not math.isfinite(number):
                 raise InputError(key, f"must be finite, got {value!r}")
-            return cls(repr(float(value)), key, variables)
+            return cls(repr(number), key, variables)
         if isinstance(value, str):
             return cls(value, key, variables)
         raise InputError(key, f"expected {what}, got {_short(value)}")
@@ -263,13 +328,73 @@ class Expression:
         out = fn.map(n)(*[a.reshape(1, -1) for a in arrays])
         return np.asarray(out, float).ravel()
 
+    def _first_bad(self, exprs: list, samples: dict) -> tuple[int, int] | None:
+        """(sample index, expression index) of the first sample at which one of ``exprs`` (SX of
+        the symbols ``_SYMBOLS``) is not finite -- the first expression at that sample -- or None."""
+        symbols = [self._symbol(v) for v in self.variables]
+        stacked = ca.vertcat(*exprs)
+        arrays = [np.atleast_1d(np.asarray(samples[v], float)).ravel() for v in self.variables]
+        n = len(arrays[0])
+        if not any(ca.depends_on(stacked, s) for s in symbols):  # constant: one evaluation serves every sample
+            out = np.repeat(np.asarray(ca.evalf(stacked), float).reshape(-1, 1), n, axis=1)
+        else:
+            fn = ca.Function("parts", symbols, [stacked])
+            out = np.asarray(fn.map(n)(*[a.reshape(1, -1) for a in arrays]), float).reshape(len(exprs), n)
+        bad = ~np.isfinite(out)
+        columns = np.flatnonzero(bad.any(axis=0))
+        if not columns.size:
+            return None
+        col = int(columns[0])
+        return col, int(np.flatnonzero(bad[:, col])[0])
+
+    def _symbol(self, name: str):
+        return _SYMBOLS.setdefault(name, ca.SX.sym(name))
+
+    def _where(self, samples: dict, index: int) -> str:
+        return ", ".join(f"{v} = {np.ravel(samples[v])[index]:.6g}" for v in self.variables)
+
     def check_finite(self, **samples) -> None:
-        """InputError naming the key and the first sample where the value is not finite."""
-        vals = self.values(**samples)
-        bad = np.flatnonzero(~np.isfinite(vals))
-        if bad.size:
-            where = ", ".join(f"{v} = {np.ravel(samples[v])[bad[0]]:.6g}" for v in self.variables)
+        """InputError naming the key and the first sample where the value -- or any
+        sub-expression that depends on a variable (a function argument, an operand) -- is not
+        finite.  ``min``, ``max`` and CasADi's simplifications would otherwise hide a domain
+        error (``max(log(t-30), 1)`` reading as 1 for t < 30)."""
+        env = {v: np.atleast_1d(np.asarray(samples[v], float)).ravel() for v in self.variables}
+        tree = self._tree()
+        found = _first_undefined(tree, env)
+        whole = self.values(**samples)  # as CasADi computes it, which is what a run uses
+        bad_whole = np.flatnonzero(~np.isfinite(whole))
+        if found is None or (bad_whole.size and bad_whole[0] < found[0]):
+            if bad_whole.size:
+                raise InputError(self.key, f"{_short(self.text)} is not finite at {self._where(samples, bad_whole[0])}")
+            return
+        index, node = found
+        where = self._where(samples, index)
+        if node is tree.body:
             raise InputError(self.key, f"{_short(self.text)} is not finite at {where}")
+        raise InputError(self.key, f"{_short(ast.unparse(node))} is undefined (not finite) at {where}, in "
+                                   f"{_short(self.text)}")
+
+    def check_derivatives(self, order: int, variable: str = "t", what: str = "", **samples) -> None:
+        """InputError naming the key and the first sample where one of the first ``order``
+        derivatives with respect to ``variable`` is not finite (``sqrt(t)`` at t = 0: the sliding
+        controllers of Section 3.2 use the exact derivatives of the targets).  ``what`` says who
+        needs them, for the message."""
+        symbols = {v: self._symbol(v) for v in self.variables}
+        expr = self.symbolic(**symbols)
+        derivatives = []
+        for _ in range(order):
+            expr = ca.jacobian(expr, symbols[variable])
+            derivatives.append(expr)
+        if not derivatives:
+            return
+        found = self._first_bad(derivatives, samples)
+        if found is None:
+            return
+        index, which = found
+        ordinal = ("first", "second", "third")[which] if which < 3 else f"order-{which + 1}"
+        need = f" ({what} needs it)" if what else ""
+        raise InputError(self.key, f"the {ordinal} derivative of {_short(self.text)} with respect to {variable} is not "
+                                   f"finite at {self._where(samples, index)}{need}")
 
 
 @dataclass(frozen=True)
@@ -292,6 +417,8 @@ class TimeExpression(Expression):
 
 #: texts already parsed without error, per variable names
 _VALID: set[tuple[str, tuple[str, ...]]] = set()
+#: one SX symbol per variable name, shared by the checks
+_SYMBOLS: dict[str, ca.SX] = {}
 
 
 def _num(x: float) -> str:

@@ -10,6 +10,7 @@ tables it comes from (``source``).  Built-in scenarios live in ``workbench/confi
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,8 @@ import numpy as np
 
 from workbench._toml import tomllib
 from workbench.config import validate as V
-from workbench.config.limits import check_run_size
+from workbench.config.limits import MAX_INPUT_BOUND, check_run_size, check_swarm_memory, run_memory_bytes, \
+    swarm_memory_parts
 from workbench.config.expressions import TimeExpression
 from workbench.config.settings import AllocationMethod, AllocationStrategy, Compile, Integrator, QPSolver, Switching
 from workbench.errors import InputError
@@ -285,27 +287,18 @@ def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     Every problem with the file (missing, a folder, unreadable, not UTF-8, not TOML) is an
     :class:`InputError` naming the file.
     """
+    from workbench.readers import read_toml
+
     path, label, builtin = _locate(name_or_path)
+    if not builtin and not os.path.lexists(path):
+        raise InputError("scenario", f"{label!r} is neither a built-in ({', '.join(builtin_names())}) nor a file")
     try:
-        if path.is_dir():
-            raise InputError(label, "is a folder, not a scenario file")
-        if not path.is_file():
-            raise InputError("scenario", f"{label!r} is neither a built-in ({', '.join(builtin_names())}) nor a file")
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise InputError(label, f"larger than {MAX_FILE_BYTES >> 20} MiB; not a scenario file")
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(label, f"cannot be read ({exc.strerror or type(exc).__name__})") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(label, f"not UTF-8 text (byte {exc.start})") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+        raw = read_toml(path, label, what="scenario file", max_bytes=MAX_FILE_BYTES)
+    except InputError:
+        raise
+    except ValueError as exc:  # e.g. an integer literal beyond Python's int-string limit (4300 digits)
         raise InputError(label, f"not valid TOML: {exc}") from None
-    except (RecursionError, MemoryError):
-        raise InputError(label, "not valid TOML: nested too deeply") from None
+    V.check_integers(raw, "")
     raw = apply_overrides(raw, dict(overrides or {}))
     name = raw.get("name", path.stem)
     return raw, name if isinstance(name, str) else path.stem
@@ -352,8 +345,9 @@ def parse_set_options(items: list[str] | None, option: str = "--set") -> dict[st
             value = tomllib.loads(f"v = {text}")["v"]
         except (tomllib.TOMLDecodeError, RecursionError, MemoryError):
             value = text
-        except ValueError:  # e.g. a huge number that TOML refuses
+        except ValueError:  # e.g. an integer beyond Python's int-string limit: refused as an expression
             value = text
+        V.check_integers(value, ALIASES.get(key, key))
         result[ALIASES.get(key, key)] = value
     return result
 
@@ -367,6 +361,7 @@ def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
         if not isinstance(dotted, str) or not dotted:
             raise InputError("--set", f"bad key {dotted!r}")
         key = ALIASES.get(dotted, dotted)
+        V.check_integers(value, key)
         parts = key.split(".")
         node = out
         for p in parts[:-1]:
@@ -410,6 +405,7 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     """Validate raw TOML tables into a :class:`Scenario`; errors name the offending key."""
     if not isinstance(raw, dict):
         raise InputError("scenario", "expected a table of sections")
+    V.check_integers(raw, "")
     if scenario_kind(raw) != DEFAULT_KIND:
         raise InputError("kind", f"this is a {scenario_kind(raw)!r} scenario, not an {DEFAULT_KIND!r} one")
     V.no_unknown_keys(raw, {"name", "kind", "source", "dimension", "interaction", "agents", "targets", "sliding",
@@ -440,6 +436,13 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     check_run_size(simulation, M, n)
     interaction = _interaction(V.table(raw["interaction"], "interaction"))
     allocation = _allocation(V.table(raw.get("allocation", {}), "allocation"), M, simulation, n)
+    parts = swarm_memory_parts(M, n, all_pairs=interaction.cutoff is None,
+                               neighbours=interaction.max_neighbours if interaction.cutoff is not None else None,
+                               reference_qp=allocation.strategy in (AllocationStrategy.QPOASES, AllocationStrategy.IPOPT),
+                               full_weights=np.ndim(allocation.weights) == 2)
+    check_swarm_memory(parts, run_memory_bytes(simulation.n_steps, simulation.output_every, M, n), M, n,
+                       "agents.count" if "count" in agents_raw or "count" in V.table(raw["agents"], "agents")
+                       else "agents.x0")
     scenario = Scenario(
         name=V.string(raw.get("name", name), "name"),
         source=V.string(raw.get("source", ""), "source"),
@@ -585,19 +588,42 @@ def _targets(r: dict, n: int, sim: SimulationSettings) -> TargetSettings:
     samples = _horizon(sim)
     for e in (*centre_t, T, J):
         e.check_finite(t=samples)
-    t_vals, j_vals = T.values(t=samples), J.values(t=samples)
-    if not (t_vals >= 0).all():
-        raise InputError("targets.T_des", f"must be >= 0 on [0, t_final], got min {t_vals.min():g}")
-    if not (j_vals > 0).all():
-        raise InputError("targets.J_des", f"must be > 0 on [0, t_final], got min {j_vals.min():g}")
+    # the sliding laws (110), (120), (129) use x̄_des', x̄_des'', T_des', J_des', J_des'' exactly
+    for e in centre_t:
+        e.check_derivatives(2, what="the centre law (110)", t=samples)
+    T.check_derivatives(1, what="the temperature law (120)", t=samples)
+    J.check_derivatives(2, what="the potential law (129)", t=samples)
+    check_positive(T, "targets.T_des", samples)
+    check_positive(J, "targets.J_des", samples)
     return TargetSettings(centre_t, T, J)
 
 
+def check_positive(expr: TimeExpression, key: str, samples: np.ndarray) -> None:
+    """T_des and J_des must be > 0 at every checked step time (a temperature (97) and a potential
+    (98) are sums of squares: a target <= 0 cannot be reached); the first offending time is named."""
+    vals = expr.values(t=samples)
+    bad = np.flatnonzero(~(vals > 0))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(key, f"must be > 0 at every step of [0, t_final]: {_short_text(expr.text)} = {vals[i]:g} at "
+                              f"t = {samples[i]:.6g} (min {np.nanmin(vals):g})")
+
+
+def _short_text(text: str, width: int = 50) -> str:
+    return repr(text) if len(text) <= width else repr(text[: width - 4] + " ...")
+
+
+#: the most step times at which expressions are checked
+HORIZON_SAMPLES = 20001
+
+
 def _horizon(sim: SimulationSettings) -> np.ndarray:
-    """The times at which expressions are checked: every step start up to 20 001 samples of
-    [0, t_final] (the step times themselves when there are fewer)."""
-    count = min(sim.n_steps + 1, 20001)
-    return np.linspace(0.0, sim.t_final, count)
+    """The step times at which expressions are checked: every step start k·dt (k = 0 … N) when
+    there are at most :data:`HORIZON_SAMPLES`, else that many step times spread evenly over
+    [0, t_final] (always including 0 and t_final)."""
+    N = sim.n_steps
+    steps = np.arange(N + 1) if N + 1 <= HORIZON_SAMPLES else np.unique(np.round(np.linspace(0, N, HORIZON_SAMPLES)))
+    return steps * sim.dt
 
 
 def _sliding(r: dict, n: int) -> SlidingSettings:
@@ -629,17 +655,33 @@ def _bounds(r: dict, M: int, n: int):
     raw_max, raw_min = r.get("u_max", math.inf), r.get("u_min")
     scalar = isinstance(raw_max, (int, float)) and not isinstance(raw_max, bool)
     if raw_min is None and scalar:
-        return V.number(raw_max, "allocation.u_max", minimum=0, strict=True, allow_inf=True), None, None
+        u_max = V.number(raw_max, "allocation.u_max", minimum=0, strict=True, allow_inf=True)
+        return _capped(u_max, "allocation.u_max"), None, None
     if "u_max" not in r:
         raise InputError("allocation.u_max", "required with allocation.u_min (the box is u_min ≤ u ≤ u_max)")
     upper = V.per_input(raw_max, "allocation.u_max", M, n)
     lower = tuple(-v for v in upper) if raw_min is None else V.per_input(raw_min, "allocation.u_min", M, n)
+    for key, values in (("allocation.u_max", upper), ("allocation.u_min", lower)):
+        for v in values:
+            _capped(abs(v), key)
     for i, (lo, hi) in enumerate(zip(lower, upper)):
+        agent, axis = divmod(i, n)
         if lo > hi:
-            agent, axis = divmod(i, n)
             raise InputError("allocation.u_min", f"u_min > u_max at input {i + 1} (agent {agent + 1}, axis "
                                                  f"{axis + 1}): {lo:g} > {hi:g}")
+        if lo == hi:
+            raise InputError("allocation.u_min", f"u_min = u_max = {lo:g} at input {i + 1} (agent {agent + 1}, axis "
+                                                 f"{axis + 1}): the box needs u_min < u_max")
     return max(upper), lower, upper
+
+
+def _capped(value: float, key: str) -> float:
+    """A finite input bound must be at most :data:`~workbench.config.limits.MAX_INPUT_BOUND`
+    (``inf`` is the documented 'no bound')."""
+    if math.isfinite(value) and value > MAX_INPUT_BOUND:
+        raise InputError(key, f"{value:g} is above the cap {MAX_INPUT_BOUND:g} on input bounds (a bound that large "
+                              "never binds: use the pseudo-inverse (145), or inf for no bound)")
+    return value
 
 
 def _allocation(r: dict, M: int, sim: SimulationSettings, n: int = 2) -> AllocationSettings:
@@ -648,7 +690,8 @@ def _allocation(r: dict, M: int, sim: SimulationSettings, n: int = 2) -> Allocat
     method = V.choice(r.get("method", "pinv"), "allocation.method", AllocationMethod)
     u_max, lower, upper = _bounds(r, M, n)
     u_tr = r.get("u_max_transient")
-    u_tr = None if u_tr is None else V.number(u_tr, "allocation.u_max_transient", minimum=0, strict=True, allow_inf=True)
+    u_tr = None if u_tr is None else _capped(V.number(u_tr, "allocation.u_max_transient", minimum=0, strict=True,
+                                                      allow_inf=True), "allocation.u_max_transient")
     t_tr = r.get("t_transient")
     t_tr = None if t_tr is None else V.number(t_tr, "allocation.t_transient", minimum=0)
     if u_tr is not None and t_tr is None:

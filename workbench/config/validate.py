@@ -8,6 +8,31 @@ from typing import Any
 from workbench.errors import InputError
 
 
+#: the largest magnitude of an integer literal accepted anywhere in a scenario (TOML or ``--set``):
+#: 2**64 - 1, the largest seed (TOML itself promises 64-bit integers; Python's reader accepts any)
+MAX_INTEGER = 2**64 - 1
+
+
+def check_integers(value: Any, key: str) -> None:
+    """InputError naming the dotted key of the first integer whose magnitude exceeds
+    :data:`MAX_INTEGER` (a 300-digit literal would overflow float conversions later).  Walks
+    nested tables and arrays without recursion."""
+    stack = [(value, key)]
+    while stack:
+        node, where = stack.pop()
+        if isinstance(node, bool):
+            continue
+        if isinstance(node, int):
+            if abs(node) > MAX_INTEGER:
+                raise InputError(where or "scenario", f"integer literal of about {int(node.bit_length() * 0.30103) + 1} digits "
+                                                      "is out of range "
+                                                      f"(at most 2**64 - 1 = {MAX_INTEGER} in magnitude)")
+        elif isinstance(node, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k)) for k, v in node.items())
+        elif isinstance(node, (list, tuple)):
+            stack.extend((v, f"{where}[{i + 1}]") for i, v in enumerate(node))
+
+
 def number(value: Any, key: str, *, minimum: float | None = None, strict: bool = False,
            allow_inf: bool = False, nonzero: bool = False) -> float:
     """A finite real number, optionally bounded below (strictly if ``strict``)."""
@@ -46,9 +71,13 @@ def integer(value: Any, key: str, *, minimum: int | None = None, maximum: int | 
     return value
 
 
-def string(value: Any, key: str) -> str:
+def string(value: Any, key: str, *, allowed=None) -> str:
+    """A string (``allowed``: one of these names); an array, a table or a number is an error
+    naming ``key`` (never a ``TypeError: unhashable type`` further on)."""
     if not isinstance(value, str):
         raise InputError(key, f"expected a string, got {_short(value)}")
+    if allowed is not None and value not in allowed:
+        raise InputError(key, f"must be one of {', '.join(allowed)}, got {_short(value)}")
     return value
 
 

@@ -50,8 +50,10 @@ def _worker_init(parent_pid: int) -> None:
     - A worker's stdout goes to /dev/null for good: the parent's stdout carries the verb's result
       (a table or JSON); solver text from workers (qpOASES writes some outside any call, e.g. at
       exit) must never reach it.  stderr is kept.
-    - Ctrl-C is the parent's to handle (it stops the workers); a worker ignores SIGINT, so it
-      prints no traceback of its own.
+    - Ctrl-C and SIGTERM are the parent's to handle (it stops the workers, keeps every finished
+      point and exits 130): a worker ignores both, so a signal sent to the whole process group
+      (a terminal's Ctrl-C, ``timeout``, a batch system) neither prints a worker's traceback nor
+      breaks the pool under the parent.
     - The worker dies with its parent (:func:`_die_with_parent`).
     """
     import signal
@@ -62,16 +64,18 @@ def _worker_init(parent_pid: int) -> None:
     os.close(devnull)
     sys.stdout = open(os.devnull, "w")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _die_with_parent(parent_pid)
 
 
 def stop_pool(pool: ProcessPoolExecutor, grace: float = 2.0) -> None:
-    """Stop a process pool now: queued work dropped, workers terminated (SIGTERM, then SIGKILL
-    after ``grace`` seconds).  The worker list is taken *before* ``shutdown``, which clears it."""
+    """Stop a process pool now: queued work dropped, workers killed (SIGKILL: they ignore SIGTERM,
+    :func:`_worker_init`, and hold nothing durable: the parent writes every result), then waited
+    for up to ``grace`` seconds each.  The worker list is taken *before* ``shutdown``, which clears it."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
     for proc in procs:
         with contextlib.suppress(Exception):
-            proc.terminate()
+            proc.kill()
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         with contextlib.suppress(Exception):

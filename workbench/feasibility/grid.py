@@ -12,9 +12,17 @@ Folder layout (``DIR``)::
 
 DIR follows the output-folder rules of every verb (:class:`workbench.io.OutputFolder`): it is
 created and locked before any point is computed (a second writer gets an InputError); a
-non-empty DIR is never written unless ``resume=True`` continues it (points already in the file
-are not recomputed; it must hold ``settings.json`` equal to this run's, and well-formed rows
-without duplicates) or ``force=True`` replaces it.
+non-empty DIR is never written unless ``resume=True`` continues it or ``force=True`` replaces it.
+
+- ``resume`` continues only a folder a feasibility run wrote: its ``run.json`` and a
+  ``settings.json`` equal to this run's; ``feasibility.csv`` is read whole and never changed
+  (a row it cannot parse, an unknown method or status, a duplicate point or a last line
+  without its newline is an error naming ``file:line``); points already in it are not
+  recomputed.  Files the user put in DIR stay where they are.
+- ``force`` replaces DIR only if everything in it is what a run wrote (``run.json`` lists it,
+  :data:`RUN_FILES`); anything else is named and DIR is left alone.
+- Points that ended out of reach, diverged or failed are warnings of the run
+  (:class:`~workbench.run_warnings.RunWarning`, :attr:`GridRun.warnings`).
 """
 
 from __future__ import annotations
@@ -30,11 +38,12 @@ from typing import Callable
 from workbench.errors import InputError
 from workbench.feasibility.executors import grid_executor
 from workbench.feasibility.fit import fit_planes
-from workbench.feasibility.point import PointResult, compute_point
+from workbench.feasibility.point import PointResult, PointStatus, compute_point
 from workbench.feasibility.settings import FeasibilitySettings
 from workbench.feasibility.store import FILENAME, POINTS_DIR, ResultLog, point_key, read_results, write_point_scan
 from workbench.io import OutputFolder, atomic_write_json, atomic_write_text
 from workbench.progress import Progress
+from workbench.run_warnings import RunWarning, WarningCode
 
 SETTINGS_FILE = "settings.json"
 #: the resolved scenario of the map (T_des, J_des and the bound are set per point)
@@ -43,6 +52,9 @@ FIT_FILE = "fit.json"
 RESUME_HINT = "pass --resume to continue it or --force to replace it"
 #: the most grid points a map may have (each is a bisection of closed-loop runs)
 MAX_POINTS = 2500
+#: what a map writes in DIR (recorded in run.json: a later --force deletes only these)
+RUN_FILES = (SETTINGS_FILE, SCENARIO_FILE, FILENAME, FIT_FILE, f"{POINTS_DIR}/*.csv",
+             "surface.png", "surface_robust.png", "contour.png")
 
 
 @dataclass(frozen=True)
@@ -67,20 +79,57 @@ class GridRun:
     computed: tuple[tuple[float, float], ...]
     skipped: tuple[tuple[float, float], ...]
     failed: tuple[tuple[float, float, str], ...]
+    warnings: tuple[RunWarning, ...] = ()
+
+
+def _points_text(points, limit: int = 4) -> str:
+    shown = ", ".join(f"T={T:g} J={J:g}" for T, J in points[:limit])
+    return shown + (f" and {len(points) - limit} more" if len(points) > limit else "")
+
+
+def grid_warnings(results, failed, u_upper: float) -> tuple[RunWarning, ...]:
+    """What went wrong in a map, one :class:`RunWarning` per cause: points out of reach (even
+    ``u_upper`` fails: the search found no bound, ``solver_not_converged``), points whose
+    transient is out of reach (the same code), points whose reference run diverged and points
+    whose computation failed (``incomplete``: no reading there)."""
+    by = {st: [(r.T_des, r.J_des) for r in results if r.status is st] for st in PointStatus}
+    out = []
+    n = len(results) + len(failed)
+    if by[PointStatus.OUT_OF_REACH]:
+        pts = by[PointStatus.OUT_OF_REACH]
+        out.append(RunWarning(WarningCode.SOLVER_NOT_CONVERGED,
+                              f"{len(pts)} of {n} points out of reach: even --u-upper = {u_upper:g} fails in the steady "
+                              f"window, u_sat_min left empty ({_points_text(pts)})"))
+    if by[PointStatus.TRANSIENT_OUT_OF_REACH]:
+        pts = by[PointStatus.TRANSIENT_OUT_OF_REACH]
+        out.append(RunWarning(WarningCode.SOLVER_NOT_CONVERGED,
+                              f"{len(pts)} of {n} points with the transient out of reach: even --u-upper = "
+                              f"{u_upper:g} fails before the steady window ({_points_text(pts)})"))
+    if by[PointStatus.DIVERGED]:
+        pts = by[PointStatus.DIVERGED]
+        out.append(RunWarning(WarningCode.INCOMPLETE,
+                              f"{len(pts)} of {n} points diverged: the reference run did not reach its end, no reading "
+                              f"({_points_text(pts)})"))
+    if failed:
+        pts = [(T, J) for T, J, _ in failed]
+        out.append(RunWarning(WarningCode.INCOMPLETE,
+                              f"{len(pts)} of {n} points failed and were not written (--resume retries them): "
+                              f"{_points_text(pts)}: {failed[0][2]}"))
+    return tuple(out)
 
 
 def _check_resume(out: Path, settings: FeasibilitySettings) -> None:
     """--resume continues DIR only if its settings.json says it was computed with ``settings``."""
+    from workbench.readers import read_json
+
     path = out / SETTINGS_FILE
-    if not path.is_file():
-        if (out / FILENAME).exists():
-            raise InputError("--resume", f"{out} has {FILENAME} but no {SETTINGS_FILE}: cannot check that it was "
-                                         "computed with these settings; use another --out or --force")
-        return
-    try:
-        old = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
-        raise InputError(str(path), "unreadable; cannot check that --resume continues the same map") from None
+    if not path.is_file() or path.is_symlink():
+        if any(True for _ in out.iterdir()):
+            raise InputError("--resume", f"{out} holds no {SETTINGS_FILE}: it is not a map a feasibility run wrote (or "
+                                         "cannot be checked against these settings); --resume continues only such a "
+                                         "folder: use another --out")
+        return  # an empty folder: a new map
+    old = read_json(path, str(path), what="settings file")
     if not isinstance(old, dict):
         raise InputError(str(path), "not a settings object; cannot check that --resume continues the same map")
     new = json.loads(json.dumps(settings.identity()))
@@ -100,9 +149,9 @@ def check_grid_size(T_values, J_values, settings: FeasibilitySettings | None = N
     if settings is not None:
         sim = settings.scenario_raw.get("simulation", {})
         steps = float(sim.get("t_final", 20.0)) / float(sim.get("dt", 1e-3))
-        probes = 2 + 2 * math.ceil(math.log2(max(2.0, settings.u_upper / settings.tolerance)))
+        probes = settings.probes_per_point
         hours = points * probes * steps * _STEP_SECONDS / 3600
-        estimate = f", about {hours:.3g} CPU hours at {probes} runs of {steps:.0f} steps a point"
+        estimate = f", up to about {hours:.3g} CPU hours at {probes:.3g} runs of {steps:.0f} steps a point"
     raise InputError(key, f"{len(T_values)} x {len(J_values)} = {points} grid points{estimate}; "
                           f"at most {MAX_POINTS} are accepted")
 
@@ -143,7 +192,7 @@ def fit_results(results) -> dict:
 
 def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers: int | None = None,
              scheduler: str | None = None, resume: bool = False, force: bool = False, progress: bool = True,
-             on_point: Callable[[PointResult], None] | None = None) -> GridRun:
+             on_point: Callable[[PointResult], None] | None = None, files: tuple[str, ...] = ()) -> GridRun:
     """Compute the readings at every (T, J) of the grid and write ``DIR`` (and ``DIR/points/`` for a scan).
 
     Parameters
@@ -163,6 +212,9 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
         Progress bar on stderr.
     on_point : callable, optional
         Called with each finished point after it is written (e.g. to stop a run in a test).
+    files : tuple of str
+        Further files the caller writes in DIR besides :data:`RUN_FILES` (names or ``fnmatch``
+        patterns, e.g. a study's ``timing.json``): recorded in run.json, so ``--force`` may replace them.
     """
     for name, values in (("--T", T_values), ("--J", J_values)):
         if not len(values):
@@ -176,24 +228,25 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
     with contextlib.ExitStack() as stack:
         folder = out if isinstance(out, OutputFolder) else stack.enter_context(
             OutputFolder(out, force=force, keep=resume, hint=RESUME_HINT))
-        return _run(settings, T_values, J_values, folder, stack, workers, scheduler, resume, progress, on_point)
+        return _run(settings, T_values, J_values, folder, stack, workers, scheduler, resume, progress, on_point,
+                    files)
 
 
 def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, scheduler, resume, progress,
-         on_point) -> GridRun:
+         on_point, files=()) -> GridRun:
     out = folder.path
     if resume:
         _check_resume(out, settings)
     points = grid_points(T_values, J_values)
     csv_path = out / FILENAME
-    existing = {point_key(r.T_des, r.J_des): r for r in read_results(csv_path, repair=True)} if resume else {}
+    existing = {point_key(r.T_des, r.J_des): r for r in read_results(csv_path)} if resume else {}
     todo = [pt for pt in points if point_key(*pt) not in existing]
     skipped = tuple(pt for pt in points if point_key(*pt) in existing)
     computed, failed = [], []
     new: dict = {}
     # connect first: an unreachable scheduler fails before DIR is touched
     pool = stack.enter_context(grid_executor(workers, scheduler)) if todo else None
-    folder.open_in_place()
+    folder.open_in_place(files=RUN_FILES + tuple(files))
     atomic_write_json(out / SETTINGS_FILE, settings.identity())
     atomic_write_text(out / SCENARIO_FILE, _scenario_toml(settings))
     bar = stack.enter_context(Progress(len(points), "feasibility", unit=" points", initial=len(skipped),
@@ -229,4 +282,5 @@ def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, sch
     results = tuple(allrows[point_key(*pt)] for pt in points if point_key(*pt) in allrows)
     fit = fit_results(results)
     atomic_write_json(out / FIT_FILE, fit)
-    return GridRun(out, results, fit, tuple(computed), skipped, tuple(failed))
+    return GridRun(out, results, fit, tuple(computed), skipped, tuple(failed),
+                   grid_warnings(results, failed, settings.u_upper))

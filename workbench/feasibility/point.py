@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -34,10 +35,26 @@ from workbench.feasibility.settings import FeasibilitySettings, Method
 from workbench.feasibility.window import lp_max, probe_feasible, shared_steps
 from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
 
-OK = "ok"
-OUT_OF_REACH = "out_of_reach"
-TRANSIENT_OUT_OF_REACH = "transient_out_of_reach"
-DIVERGED = "diverged"
+class PointStatus(str, Enum):
+    """How a grid point ended (the ``status`` column of ``feasibility.csv``)."""
+
+    #: both readings found
+    OK = "ok"
+    #: even ``--u-upper`` fails in the steady window: ``u_sat_min`` is empty
+    OUT_OF_REACH = "out_of_reach"
+    #: the steady reading found, but even ``--u-upper`` fails in the transient window
+    TRANSIENT_OUT_OF_REACH = "transient_out_of_reach"
+    #: the reference run diverged: no reading
+    DIVERGED = "diverged"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+OK = PointStatus.OK
+OUT_OF_REACH = PointStatus.OUT_OF_REACH
+TRANSIENT_OUT_OF_REACH = PointStatus.TRANSIENT_OUT_OF_REACH
+DIVERGED = PointStatus.DIVERGED
 
 
 @dataclass(frozen=True)
@@ -59,7 +76,7 @@ class PointResult:
     u_lp_steady_max: float | None
     u_pinv_steady_max: float | None
     n_runs: int
-    status: str
+    status: PointStatus
     wall_s: float
     u_sat_robust: float | None = None
     n_intervals: int | None = None
@@ -67,9 +84,13 @@ class PointResult:
     u_sat_robust_transient: float | None = None
     n_intervals_transient: int | None = None
     t_binding_transient: float | None = None
-    method: str = "scan"
+    method: Method = Method.SCAN
     scan: ScanResult | None = field(default=None, repr=False, compare=False)
     scan_transient: ScanResult | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):  # a status or method as text (a CSV row) becomes its enum; ValueError if unknown
+        object.__setattr__(self, "status", PointStatus(self.status))
+        object.__setattr__(self, "method", Method(self.method))
 
 
 def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):

@@ -23,6 +23,9 @@ DEFAULT_RESOLUTION = 0.05
 DEFAULT_RESIDUAL_TOLERANCE = 1e-6
 #: the finest bisection tolerance, relative to u_upper (about 30 steps)
 MIN_RELATIVE_TOLERANCE = 1e-9
+#: most values the scan of one window may sweep (its worst case, a sweep of [0, --u-upper] at
+#: --resolution: 4000 at the defaults); each value is a closed-loop run of the batch, held in memory
+MAX_SCAN_VALUES = 20_000
 
 
 class Method(str, Enum):
@@ -151,12 +154,48 @@ class FeasibilitySettings:
                                             f"[0, {self.u_upper:g}]; at least {MIN_RELATIVE_TOLERANCE * self.u_upper:g}")
         if self.method is Method.BISECTION and (self.t_settle > 0 or not self.shape.symmetric):
             raise InputError("--method", "--t-settle and bound shapes need --method scan")
-        if not (math.isfinite(self.resolution) and self.resolution > 0):
+        if self.tolerance >= self.u_upper:
+            raise InputError("--tolerance", f"{self.tolerance:g} is not below --u-upper = {self.u_upper:g}: the search "
+                                            "would end before its first step")
+        if not (isinstance(self.resolution, (int, float)) and math.isfinite(self.resolution) and self.resolution > 0):
             raise InputError("--resolution", f"must be a finite number > 0, got {self.resolution!r}")
+        if self.method is Method.SCAN:
+            if self.resolution > self.u_upper:
+                raise InputError("--resolution", f"{self.resolution:g} is over --u-upper = {self.u_upper:g}: the scan "
+                                                 "would run one value")
+            sweep = self.sweep_values
+            if sweep > MAX_SCAN_VALUES:
+                raise InputError("--resolution", f"{self.resolution:g} asks for up to {sweep:.3g} closed-loop runs a "
+                                                 f"window ([0, {self.u_upper:g}] in steps of {self.resolution:g}; about "
+                                                 f"{self.probes_per_point:.3g} a point); at most {MAX_SCAN_VALUES} a "
+                                                 f"window: a --resolution of at least "
+                                                 f"{self.u_upper / MAX_SCAN_VALUES:.3g} (or a smaller --u-upper)")
         if not (math.isfinite(self.t_settle) and self.t_settle >= 0):
             raise InputError("--t-settle", f"must be a finite number >= 0, got {self.t_settle!r}")
         if self.transient_bound is not None and not (math.isfinite(self.transient_bound) and self.transient_bound > 0):
             raise InputError("--u-transient", f"must be a finite number > 0, got {self.transient_bound!r}")
+        if self.transient_bound is not None and self.transient_bound > self.u_upper:
+            raise InputError("--u-transient", f"{self.transient_bound:g} is over --u-upper = {self.u_upper:g}: the "
+                                              "transient's allowed bound lies within the range searched")
+
+    @property
+    def sweep_values(self) -> float:
+        """The most values the scan of one window sweeps: [0, u_upper] at the resolution (its
+        worst case; a real scan sweeps [floor, top] only)."""
+        ratio = self.u_upper / self.resolution
+        return math.ceil(ratio - 1e-9) if math.isfinite(ratio) else math.inf
+
+    @property
+    def probes_per_point(self) -> float:
+        """An upper estimate of the closed-loop runs one grid point makes, both windows.
+
+        Scan: per window the sweep (:attr:`sweep_values`), the run at ``u_upper`` and two
+        boundaries refined from δ to the tolerance (log2(δ/tol) runs each).  Bisection: per
+        window the two ends and log2(u_upper/tol) midpoints."""
+        if self.method is Method.BISECTION:
+            return 2 * (2 + math.ceil(math.log2(max(2.0, self.u_upper / self.tolerance))))
+        refine = math.ceil(math.log2(self.resolution / self.tolerance)) if self.tolerance < self.resolution else 0
+        return 2 * (1 + self.sweep_values + 2 * refine)
 
     @property
     def allowed_transient_bound(self) -> float:

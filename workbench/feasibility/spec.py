@@ -4,11 +4,16 @@ A SPEC is either ``start:stop:count`` (``count`` equally spaced values from ``st
 ``stop`` inclusive, like ``numpy.linspace``; ``count = 1`` gives ``start`` alone) or a comma
 list ``5,10,20``.  Every value must be a finite number > 0 (T_des and J_des of (147)-(148));
 duplicates are refused.  Bad input raises :class:`~workbench.errors.InputError`.
+
+Numbers are read strictly (:func:`number_text`, :func:`whole_number_text`): ASCII decimal
+notation only (``10``, ``12.5``, ``1e-3``); Python's ``float``/``int`` would also take ``1_0``,
+`` 5 ``, ``infinity`` or other scripts' digits, which are refused here.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -19,14 +24,35 @@ from workbench.errors import InputError
 MAX_COUNT = 1_000_000
 
 
-def _number(text: str, option: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(option, f"{what} {text.strip()!r} is not a number") from None
+#: a number in ASCII decimal notation (what ``repr`` of a float writes, and what a user types)
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,6})?")
+_WHOLE = re.compile(r"[+-]?[0-9]{1,18}")
+
+
+def number_text(text: str, key: str, what: str = "value") -> float:
+    """A finite number written in decimal notation (``12.5``, ``1e-3``); else an InputError
+    naming ``key``.  ``inf``, ``nan``, ``1_0``, blanks inside and numbers that overflow are refused."""
+    t = text.strip() if isinstance(text, str) else text
+    if not isinstance(t, str) or not DECIMAL.fullmatch(t):
+        if isinstance(t, str) and t.lstrip("+-").lower() in ("inf", "infinity", "nan"):
+            raise InputError(key, f"{what} must be finite, got {t!r}")
+        raise InputError(key, f"{what} {text!r} is not a number (decimal notation, e.g. 12.5 or 1e-3)")
+    value = float(t)
     if not math.isfinite(value):
-        raise InputError(option, f"{what} must be finite, got {text.strip()!r}")
+        raise InputError(key, f"{what} must be finite, got {t!r}")
     return value
+
+
+def whole_number_text(text: str, key: str, what: str = "value") -> int:
+    """A whole number in decimal digits (at most 18 of them); else an InputError naming ``key``."""
+    t = text.strip() if isinstance(text, str) else text
+    if not isinstance(t, str) or not _WHOLE.fullmatch(t):
+        raise InputError(key, f"{what} {text!r} is not a whole number")
+    return int(t)
+
+
+def _number(text: str, option: str, what: str) -> float:
+    return number_text(text, option, what)
 
 
 def parse_spec(text: str, option: str = "SPEC", quantity: str = "value") -> tuple[float, ...]:
@@ -50,11 +76,7 @@ def parse_spec(text: str, option: str = "SPEC", quantity: str = "value") -> tupl
             raise InputError(option, f"{s!r}: expected start:stop:count")
         start = _number(parts[0], option, "start")
         stop = _number(parts[1], option, "stop")
-        c = parts[2].strip()
-        try:
-            count = int(c)
-        except ValueError:
-            raise InputError(option, f"count {c!r} is not a whole number") from None
+        count = whole_number_text(parts[2], option, "count")
         if count < 1:
             raise InputError(option, f"count must be >= 1, got {count}")
         if count > MAX_COUNT:

@@ -42,6 +42,7 @@ from workbench.identification.output_error import substeps_for
 from workbench.identification.results import Identifiability, IdentificationResult, ParameterEstimate
 from workbench.identification.simulate import SPECS, nuisance_names
 from workbench.identification.validation import predictions, validate  # noqa: F401 (public API)
+from workbench.run_warnings import RunWarning, WarningCode
 
 PER_EXPERIMENT_MAX_ITER = 30  # single-experiment fits are often unidentifiable; do not chase the valley
 
@@ -111,6 +112,7 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
     setup = opts.parameter_setup(SPECS[data.model].param_names)
     names = setup.names
     dt = float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments])))
+    check_interval(data, opts, dt)
     try:
         with np.errstate(all="ignore"):
             core = (_output_error(data, opts, setup) if opts.method == Method.OUTPUT_ERROR
@@ -137,11 +139,14 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
     fnames = [names[i] for i in core.free_idx]
     corr = st.correlation(core.cov) if core.cov.size else np.zeros((0, 0))
     warns = st.warnings_for(fnames, p[core.free_idx], se_free, corr, dt, opts.method.value, at_bounds)
+    coded = [RunWarning(WarningCode.UNIDENTIFIABLE, w) for w in warns]
     if not core.converged:
         warns.append("the output-error iteration did not converge within the iteration limit")
+        coded.append(RunWarning(WarningCode.SOLVER_NOT_CONVERGED, warns[-1]))
     if core.robust and core.robust["outliers"]:
         warns.append(f"{len(core.robust['outliers'])} frame residual(s) beyond {core.robust['outlier_threshold_sigma']:g} "
                      f"robust standard deviations (likely mis-detections) were down-weighted by the Huber loss")
+        coded.append(RunWarning(WarningCode.DATA_QUALITY, warns[-1]))
     per, averaged = {}, {}
     if opts.per_experiment and len(data.experiments) > 1:
         start = {n: float(v) for n, v in zip(names, p) if n not in setup.fix}
@@ -162,17 +167,38 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
                 warns.append(f"{n}: the per-experiment average {averaged[n]['value']:.6g} (the thesis's way) differs "
                              f"from the pooled fit {est.value:.6g} by more than its 95 % interval (+/-{half:.3g}); "
                              f"the experiments disagree or are individually unidentifiable: use the pooled estimate")
+                coded.append(RunWarning(WarningCode.UNIDENTIFIABLE, warns[-1]))
     ident = Identifiability(tuple(fnames), tuple(tuple(float(c) for c in row) for row in corr), float(core.cond),
                             tuple(warns))
     settings = {**opts.to_dict(), **core.settings,
                 "fixed": setup.fix, "bounds": {k: list(v) for k, v in setup.bounds.items()},
                 "initial": setup.initial,
                 "geometry": opts.geometry.to_dict() if opts.geometry is not None and data.model == "wmr" else None}
+    gaps = data_gaps(data, dt)
     info = {"source": data.source, "output": data.output, "experiments": [e.name for e in data.experiments],
             "samples": data.n_samples, "sample_time_median": dt, "warnings": list(data.warnings),
-            "gaps": data_gaps(data, dt)}
+            "gaps": gaps}
+    quality = [RunWarning(WarningCode.DATA_QUALITY, w) for w in data.warnings]
+    quality += [RunWarning(WarningCode.DATA_QUALITY, f"dropped frames in {name}: {g['missing_frames']} in {g['count']} "
+                                                     f"gap(s), longest {g['longest']:.4g} s")
+                for name, g in gaps.items()]
+    if core.robust and core.robust.get("downweighted_frames"):
+        r = core.robust
+        quality.append(RunWarning(WarningCode.DATA_QUALITY, f"Huber loss down-weighted {r['downweighted_frames']} of "
+                                                            f"{r['frames']} frames"))
     return IdentificationResult(data.model, opts.method.value, params, core.fit, ident, per, averaged, None, info,
-                                settings, core.start, core.robust)
+                                settings, core.start, core.robust, tuple(quality + coded))
+
+
+def check_interval(data: Dataset, opts: IdentifyOptions, dt: float) -> None:
+    """A multiple-shooting node spacing the user gave (``--interval``) must lie between the
+    median sample period and the longest experiment's length (issue 25)."""
+    if opts.shooting != Shooting.MULTIPLE or opts.interval is None:
+        return
+    longest = max(float(e.t[-1] - e.t[0]) for e in data.experiments)
+    if not dt <= opts.interval <= longest:
+        raise InputError("--interval", f"{opts.interval:g} s: the multiple-shooting node spacing must lie between the "
+                         f"sample period ({dt:.4g} s) and the longest experiment's length ({longest:.4g} s)")
 
 
 def data_gaps(data: Dataset, dt: float) -> dict:

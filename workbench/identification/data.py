@@ -6,6 +6,11 @@ with its own time axis, starting from rest.  Inputs are zero-order held (ERRATA 
 Every problem a user can cause raises :class:`~workbench.errors.InputError` naming the column,
 row or value.  Rows with a missing value (empty, ``NaN``, ``NA``) are dropped with a warning that
 gives their count; a cell that is present but not a number is an error.
+
+Files are read through :mod:`workbench.readers` (regular files only, size cap, UTF-8); the
+contents are bounded by :data:`MIN_SAMPLE_INTERVAL`, :data:`MAX_TIME`, :data:`MAX_INPUT`,
+:data:`MAX_OUTPUT` and, for the geometry, :data:`MIN_LENGTH`/:data:`MAX_LENGTH` (see
+``docs/identification.md``, "Input limits").
 """
 
 from __future__ import annotations
@@ -13,7 +18,6 @@ from __future__ import annotations
 import difflib
 import io
 import math
-from workbench._toml import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +30,16 @@ SERVO_INPUTS = ("U",)
 WMR_INPUTS = ("U_R", "U_L")
 WMR_OUTPUTS = ("x", "y", "theta")
 MIN_SAMPLES = 10
+#: supported range of a wheel radius or axle length (m): 0.1 mm to 100 m
+MIN_LENGTH, MAX_LENGTH = 1e-4, 100.0
+#: shortest sample interval accepted (s): a 1 MHz camera; closer samples are a unit or clock error
+MIN_SAMPLE_INTERVAL = 1e-6
+#: latest sample time accepted (s), about 116 days
+MAX_TIME = 1e7
+#: largest input magnitude accepted in a data file (V); also the cap of generate-data's inputs
+MAX_INPUT = 100.0
+#: largest measurement magnitude accepted (rad, rad/s or m)
+MAX_OUTPUT = 1e9
 _MISSING = {"", "nan", "na", "n/a", "null", "none"}
 
 
@@ -91,20 +105,31 @@ def make_geometry(wheel_radius=None, wheel_radius_right=None, wheel_radius_left=
                   axle_length=None, toml_file=None) -> Geometry:
     """Build a :class:`Geometry` from options or a TOML file (keys ``wheel_radius`` or
     ``wheel_radius_right``/``wheel_radius_left``, and ``axle_length``; optionally in a
-    ``[geometry]`` table).  Options given explicitly override the file."""
+    ``[geometry]`` table).  Options given explicitly override the file, which is read through
+    :func:`workbench.readers.read_toml`; every value must be a number (not a boolean or a string)
+    and every length lie within :data:`MIN_LENGTH` to :data:`MAX_LENGTH` metres."""
     values = {}
     if toml_file is not None:
-        try:
-            doc = tomllib.loads(Path(toml_file).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(str(toml_file), "geometry file not found") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(str(toml_file), f"not a valid TOML file ({exc})") from None
-        doc = doc.get("geometry", doc)
+        from workbench.readers import read_toml
+
+        key = str(toml_file)
+        doc = read_toml(toml_file, key, what="geometry file")
+        if "geometry" in doc:
+            if set(doc) != {"geometry"}:
+                extra = sorted(set(doc) - {"geometry"})
+                raise InputError(extra[0], f"in {key}: give the geometry either at the top level or in a "
+                                 f"[geometry] table, not both")
+            doc = doc["geometry"]
+            if not isinstance(doc, dict):
+                raise InputError("geometry", f"in {key}: expected a [geometry] table, got {type(doc).__name__} "
+                                 f"{_short(doc)}")
         known = {"wheel_radius", "wheel_radius_right", "wheel_radius_left", "axle_length"}
         for k, v in doc.items():
             if k not in known:
                 raise InputError(k, f"unknown geometry key in {toml_file}; expected one of {sorted(known)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(k, f"in {key}: expected a length in metres (a number), got "
+                                 f"{type(v).__name__} {_short(v)}")
             values[k] = v
     given = {"wheel_radius": wheel_radius, "wheel_radius_right": wheel_radius_right,
              "wheel_radius_left": wheel_radius_left, "axle_length": axle_length}
@@ -121,12 +146,19 @@ def make_geometry(wheel_radius=None, wheel_radius_right=None, wheel_radius_left=
     for name, v in (("wheel_radius_right", rr), ("wheel_radius_left", rl), ("axle_length", values["axle_length"])):
         try:
             f = float(v)
-        except (TypeError, ValueError):
-            raise InputError(name, f"{v!r} is not a number") from None
+        except (TypeError, ValueError, OverflowError):
+            raise InputError(name, f"{_short(v)} is not a number") from None
         if not math.isfinite(f) or f <= 0:
-            raise InputError(name, f"must be a positive length in metres, got {v!r}")
+            raise InputError(name, f"must be a positive length in metres, got {_short(v)}")
+        if not MIN_LENGTH <= f <= MAX_LENGTH:
+            raise InputError(name, f"{f:g} m is outside the supported range {MIN_LENGTH:g} to {MAX_LENGTH:g} m")
         out.append(f)
     return Geometry(*out)
+
+
+def _short(value, width: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 _ALIASES = {"t": ("time", "time_s", "t_s", "timestamp", "T"), "U": ("u", "voltage", "V", "input"),
@@ -172,6 +204,47 @@ def _header(text: str):
     return None
 
 
+def _extra_cells(text: str, width: int):
+    """The first line (1-based) of ``text`` with a non-empty cell beyond the header's ``width``
+    columns, or ``None`` (a trailing comma on every row is only an empty last cell)."""
+    import csv
+
+    seen_header = False
+    for number, line in enumerate(text.splitlines(), 1):
+        body = line.split("#")[0]
+        if not body.strip():
+            continue
+        if not seen_header:
+            seen_header = True
+            continue
+        cells = next(csv.reader([body]), [])
+        if any(c.strip() for c in cells[width:]):
+            return number
+    return None
+
+
+def read_csv_text(text: str, key: str) -> pd.DataFrame:
+    """A CSV text as a frame of strings (header stripped), every problem an :class:`InputError`
+    naming ``key``.  The first column is never taken as the index (pandas does that when every
+    data row ends with a comma); a row with more non-empty cells than the header is an error
+    naming its line."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", pd.errors.ParserWarning)
+            frame = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, skipinitialspace=True,
+                                comment="#", index_col=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError, OverflowError, MemoryError) as exc:
+        raise InputError(key, f"cannot be read as CSV ({(str(exc).splitlines() or [''])[0]})") from None
+    if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
+        line = _extra_cells(text, len(frame.columns))
+        if line is not None:
+            raise InputError(key, f"line {line} has more cells than the header ({len(frame.columns)} columns)")
+    frame.columns = [str(c).strip() for c in frame.columns]
+    return frame.reset_index(drop=True)
+
+
 def load_data(path, model: str | None = None, output: str | None = None) -> Dataset:
     """Read and validate an identification CSV.
 
@@ -192,24 +265,17 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
     Raises
     ------
     InputError
-        For missing/misnamed columns, non-numeric cells, time not strictly increasing within an
-        experiment, fewer than 10 samples, an input zero throughout.
+        For a path that is not a regular file within the size cap, missing/misnamed columns,
+        non-numeric cells, a row with more cells than the header, time not strictly increasing
+        within an experiment, negative or too late times, samples closer than
+        :data:`MIN_SAMPLE_INTERVAL`, values beyond :data:`MAX_INPUT`/:data:`MAX_OUTPUT`, fewer
+        than 10 samples, an input zero throughout, measurements that never change.
     """
+    from workbench.readers import read_text
+
     path = Path(path)
-    if path.is_dir():
-        raise InputError(str(path), "is a directory, not a data file")
-    try:
-        text = path.read_bytes().decode("utf-8")
-        frame = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False, skipinitialspace=True,
-                            comment="#")
-    except FileNotFoundError:
-        raise InputError(str(path), "data file not found") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(str(path), f"is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError, OverflowError) as exc:
-        raise InputError(str(path), f"cannot be read as CSV ({(str(exc).splitlines() or [''])[0]})") from None
-    except OSError as exc:
-        raise InputError(str(path), f"cannot be read ({exc.strerror or exc})") from None
+    text = read_text(path, str(path), what="data file")
+    frame = read_csv_text(text, str(path))
     frame.columns = [str(c).strip() for c in frame.columns]
     cols = list(frame.columns)
     seen = set()
@@ -289,8 +355,25 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
             hint = "" if "experiment" in cols else "; label experiments with an 'experiment' column"
             raise InputError("t", f"time is not strictly increasing in {label}: t={t[k + 1]:g} in row "
                              f"{r[k + 1]} follows t={t[k]:g} in row {r[k]}{hint}")
+        r = rownum[sel]
+        if t[0] < 0:
+            raise InputError("t", f"negative time t={t[0]:g} in row {r[0]} ({label}): times are seconds from the "
+                             f"experiment's start, t >= 0")
+        if t[-1] > MAX_TIME:
+            raise InputError("t", f"t={t[-1]:g} s in row {r[-1]} ({label}) is beyond the longest supported "
+                             f"experiment, {MAX_TIME:g} s")
+        if d.min() < MIN_SAMPLE_INTERVAL:
+            k = int(np.argmin(d))
+            raise InputError("t", f"samples {d[k]:.3g} s apart in rows {r[k]}-{r[k + 1]} ({label}): below the "
+                             f"shortest supported sample interval, {MIN_SAMPLE_INTERVAL:g} s")
         u = np.vstack([values[c][sel] for c in inputs])
         y = np.vstack([values[c][sel] for c in outputs])
+        for c, row in [*zip(inputs, u), *zip(outputs, y)]:
+            cap = MAX_INPUT if c in inputs else MAX_OUTPUT
+            if np.abs(row).max() > cap:
+                k = int(np.argmax(np.abs(row)))
+                raise InputError(c, f"{row[k]:g} in row {r[k]} ({label}) is beyond the supported magnitude {cap:g} "
+                                 f"({'V' if c in inputs else 'rad, rad/s or m'})")
         for i, c in enumerate(outputs):
             # unwrap only what a camera wrapped: values within [-pi, pi] (continuous data are left
             # alone, so a mis-detected frame cannot shift every later sample by 2 pi)
@@ -304,4 +387,7 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
     for i, c in enumerate(inputs):
         if not any(np.any(e.u[i]) for e in experiments):
             raise InputError(c, "input is zero throughout the file: its wheel's parameters cannot be identified")
+    if all(np.ptp(e.y, axis=1).max() == 0 for e in experiments):
+        raise InputError(outputs[0], f"{', '.join(outputs)} never change{'s' if len(outputs) == 1 else ''} in the "
+                         f"file: the measurements carry no information about the parameters")
     return Dataset(model, output, inputs, outputs, tuple(experiments), tuple(warnings), str(path))

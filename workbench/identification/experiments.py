@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from workbench.errors import InputError
+from workbench.identification.data import MAX_INPUT, MAX_TIME
 
 #: Table 4 (servo, right and left motors) and Table 9 (motors on the WMR)
 DEFAULT_PARAMETERS = {
@@ -86,6 +87,8 @@ def parse_experiment(spec: str, model: str) -> ExperimentDef:
         raise InputError("--experiment", f"amplitudes in {spec!r} must be numbers") from None
     if not all(np.isfinite(values)):
         raise InputError("--experiment", f"amplitudes in {spec!r} must be finite numbers")
+    if max(map(abs, values)) > MAX_INPUT:
+        raise InputError("--experiment", f"amplitudes in {spec!r} must lie within +/-{MAX_INPUT:g} V")
     if len(values) != nu:
         raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model}")
     if not any(values):
@@ -131,19 +134,12 @@ def load_schedule(path, model: str) -> Schedule:
 
     import pandas as pd
 
+    from workbench.identification.data import read_csv_text
+    from workbench.readers import read_text
+
     path = Path(path)
     key = str(path)
-    if path.is_dir():
-        raise InputError(key, "is a directory, not a schedule file")
-    try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True, comment="#")
-    except FileNotFoundError:
-        raise InputError(key, "schedule file not found") from None
-    except UnicodeDecodeError:
-        raise InputError(key, "is not UTF-8 text") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError, OSError) as exc:
-        raise InputError(key, f"cannot be read as CSV ({(str(exc).splitlines() or [''])[0]})") from None
-    frame.columns = [str(c).strip() for c in frame.columns]
+    frame = read_csv_text(read_text(path, key, what="schedule file"), key)
     need = ("t",) + SCHEDULE_COLUMNS[model]
     for c in need:
         if c not in frame.columns:
@@ -166,7 +162,13 @@ def load_schedule(path, model: str) -> Schedule:
     if np.any(np.diff(t) <= 0):
         k = int(np.flatnonzero(np.diff(t) <= 0)[0])
         raise InputError("t", f"time is not strictly increasing in {key} (row {k + 3})")
+    if t[-1] > MAX_TIME:
+        raise InputError("t", f"t = {t[-1]:g} s in row {t.size + 1} of {key}: a schedule ends by {MAX_TIME:g} s")
     levels = np.column_stack([vals[c] for c in SCHEDULE_COLUMNS[model]])[:-1]
+    if levels.size and np.abs(levels).max() > MAX_INPUT:
+        i, j = np.unravel_index(int(np.argmax(np.abs(levels))), levels.shape)
+        raise InputError(SCHEDULE_COLUMNS[model][j], f"{levels[i, j]:g} V in row {i + 2} of {key} is beyond the "
+                         f"input cap +/-{MAX_INPUT:g} V")
     if not np.any(levels):
         raise InputError(SCHEDULE_COLUMNS[model][0], "the schedule's input is zero throughout")
     return Schedule(f"schedule:{path.stem}", model, tuple(map(float, t)), tuple(map(tuple, levels)),

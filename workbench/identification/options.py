@@ -57,6 +57,8 @@ DEFAULT_HUBER_DELTA = 1.345
 EPS_START = 0.05
 DEFAULT_EPS = 1e-3
 DEFAULT_INTERVAL = 1.0
+#: supported range of the smoothing widths ``--epsilon`` / ``eps_start`` (rad/s)
+MIN_EPS, MAX_EPS = 1e-6, 1.0
 #: refuse problems whose dense Jacobian would exceed this many bytes
 MAX_JACOBIAN_BYTES = 2 * 1024 ** 3
 MAX_EXPERIMENTS = 2000
@@ -173,8 +175,12 @@ class IdentifyOptions:
         if isinstance(self.loss, str):
             object.__setattr__(self, "loss", Loss.parse(self.loss))
         for key, v in (("--epsilon", self.eps), ("--epsilon-start", self.eps_start)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(key, f"must be a positive number, got {v!r}")
+            if not MIN_EPS <= v <= MAX_EPS:
+                raise InputError(key, f"{v:g} rad/s is outside the supported smoothing widths {MIN_EPS:g} to "
+                                 f"{MAX_EPS:g} rad/s (sgn(w) -> tanh(w/EPS): a wider one is no sign at all, a "
+                                 f"narrower one a discontinuity RK4 cannot resolve)")
         if self.eps_start < self.eps:
             object.__setattr__(self, "eps_start", float(self.eps))
         if self.interval is not None:
@@ -210,9 +216,11 @@ class IdentifyOptions:
                     raise InputError(k, f"unknown parameter in {kind}; expected one of {', '.join(names)}")
         fix = {k: float(v) for k, v in self.fix.items()}
         initial = {k: float(v) for k, v in self.initial.items()}
-        for k, v in list(fix.items()) + list(initial.items()):
-            if not math.isfinite(v):
-                raise InputError(k, f"value must be finite, got {v}")
+        from workbench.identification.specs import check_servo_parameter
+
+        for kind, given in (("--fix", fix), ("--initial", initial)):
+            for k, v in given.items():  # the physical limits of (157): a1 > 0, a2 >= 0, caps
+                check_servo_parameter(k, v, f"{kind} {k}")
         both = [k for k in names if k in fix and k in initial]
         if both:
             k = both[0]

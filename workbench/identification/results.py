@@ -10,7 +10,12 @@
      "averaged": {name: {"value", "min", "max", "std"}},
      "equation_error": {name: value} (output error only: its robust equation-error start),
      "robust": {...} (Huber loss only: scale, down-weighted frames, outliers),
-     "validation": {...} or null, "data": {...}, "settings": {...}}
+     "validation": {...} or null, "data": {...}, "settings": {...},
+     "warnings": [{"code", "message"}]}
+
+``warnings`` are the :class:`~workbench.run_warnings.RunWarning` s of the fit: ``unidentifiable``
+(the identifiability warnings, also kept as strings in ``identifiability.warnings``),
+``solver_not_converged`` and ``data_quality`` (rows dropped, dropped frames, Huber down-weighting).
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from workbench.run_warnings import warnings_document
 
 
 def _f(x):
@@ -129,6 +136,7 @@ class IdentificationResult:
     settings: dict = field(default_factory=dict)
     equation_error: dict | None = None
     robust: dict | None = None
+    warnings: tuple = ()
 
     def values(self) -> dict:
         """Parameter values by name."""
@@ -151,4 +159,5 @@ class IdentificationResult:
             "validation": self.validation,
             "data": self.data,
             "settings": self.settings,
+            "warnings": warnings_document(self.warnings),
         })

@@ -122,6 +122,8 @@ class ClosedLoop:
         step_active = np.zeros(n_steps, dtype=int)
         ran = len(log.t)
         step_res[:ran], step_uinf[:ran], step_active[:ran] = log.residual, log.u_inf, log.active
+        step_dmin, step_pair = np.full(n_steps, np.nan), np.zeros((n_steps, 2))
+        step_dmin[:ran], step_pair[:ran] = log.min_distance, log.min_pair  # the closest approach, every step
         status = traj.status
         return SimulationResult(
             scenario=self.scenario.name, n=n, M=M, dt=sim.dt, t_final=sim.t_final,
@@ -133,6 +135,8 @@ class ClosedLoop:
             step_active_bounds=step_active, status=status, message=traj.message, wall_time_s=traj.wall_time_s,
             best_effort_steps=log.best_effort_steps,
             step_iterations=np.pad(log.iterations, (0, n_steps - ran)),
+            step_min_distance=step_dmin, step_min_pair=step_pair,
+            exact_below=getattr(self.swarm.system.auxiliary, "cutoff", None),
         )
 
 

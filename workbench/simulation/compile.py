@@ -1,13 +1,38 @@
 """Optional JIT compilation of engine Functions with the machine's C compiler, cached on disk.
 
-``jit(fn)`` generates C code for a ``casadi.Function`` (``Function.generate``), hashes the code
-together with the compiler flags and the CPU, compiles it once into a shared library under the
-cache folder and loads it with ``casadi.external``.  A second call with the same Function -- in
-this process or a later one -- loads the cached library without compiling.
+``jit(fn)`` generates C code for a ``casadi.Function`` (``Function.generate``), compiles it once
+into a shared library under the cache folder and loads it with ``casadi.external``.  A second
+call with the same Function -- in this process or a later one -- loads the cached library without
+compiling.
 
-The cache folder is ``$WORKBENCH_CACHE`` if set, else ``$XDG_CACHE_HOME/workbench/jit`` (default
-``~/.cache/workbench/jit``).  Without a working C compiler the Function is returned as it is
-(interpreted) and :func:`jit` warns once, in one line.
+Settings (environment variables):
+
+``WORKBENCH_CACHE``
+    The cache folder; else ``$XDG_CACHE_HOME/workbench/jit`` (default ``~/.cache/workbench/jit``).
+``WORKBENCH_JIT_MARCH``
+    The target of the generated machine code, passed as ``-march=VALUE`` (:func:`march`).
+    Default ``native``: the instructions of this CPU (AVX-512 where it has them).  ``x86-64``
+    gives generic code that runs on any x86-64 processor (SSE2 only; what a library built for
+    another machine would run), e.g. ``x86-64-v3`` the AVX2 level.  Only the instruction set
+    changes: every target compiles without fast-math and without FMA contraction, so each
+    rounds as the interpreter does (``.ci/run`` runs the engine's tests with ``x86-64``).
+    A value the compiler refuses is an :class:`~workbench.errors.InputError` naming the variable.
+``CC``
+    The C compiler (else ``cc``, ``gcc`` or ``clang`` on PATH).
+
+The cache key (:func:`cache_key`) is a SHA-256 of the code, the flags (target included), the
+compiler's path and its ``--version`` output (read once per process), CasADi's version and, for
+``-march=native``, the CPU's model and feature flags: a compiler upgrade, another CasADi or
+another target never loads a stale library.
+
+The compiler runs in a process group of its own (:func:`_run_compiler`): when the command is
+interrupted (Ctrl-C, SIGTERM -- which the CLI turns into the same ``KeyboardInterrupt``) or the
+build fails, the whole group (driver, ``cc1``, ``as``, ``ld``) is killed and reaped before the
+exception goes on, and the partial library is removed; nothing keeps compiling after the command
+has exited.
+
+Without a working C compiler the Function is returned as it is (interpreted) and :func:`jit`
+warns once, in one line.
 """
 
 from __future__ import annotations
@@ -16,7 +41,9 @@ import hashlib
 import math
 import os
 import platform
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -28,12 +55,21 @@ import casadi as ca
 import numpy as np
 
 from workbench.config.settings import Compile  # noqa: F401 - re-exported
+from workbench.errors import InputError
 
-#: flags of every compilation: no -ffast-math (NaN and Inf must survive for the divergence check) and no
-#: FMA contraction, so compiled and interpreted runs round alike.  ``-fno-semantic-interposition``: the
-#: generated code's helpers (``casadi_sq``, ``casadi_fmax``, ...) are exported symbols, which ``-fPIC``
-#: alone calls through the PLT, never inlined; with it they are inlined (the pinv step ran 2.8× faster)
-FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-semantic-interposition", "-fPIC", "-shared")
+#: flags of every compilation besides the target (:func:`flags`): no -ffast-math (NaN and Inf must
+#: survive for the divergence check) and no FMA contraction, so compiled and interpreted runs round
+#: alike.  ``-fno-semantic-interposition``: the generated code's helpers (``casadi_sq``,
+#: ``casadi_fmax``, ...) are exported symbols, which ``-fPIC`` alone calls through the PLT, never
+#: inlined; with it they are inlined (the pinv step ran 2.8× faster)
+BASE_FLAGS = ("-O3", "-ffp-contract=off", "-fno-semantic-interposition", "-fPIC", "-shared")
+
+#: the environment variable of the code's target (``-march=``) and its default
+MARCH_VARIABLE = "WORKBENCH_JIT_MARCH"
+DEFAULT_MARCH = "native"
+_MARCH_VALUE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*\Z")
+#: seconds allowed for ``$CC --version``
+_VERSION_TIMEOUT = 30.0
 
 #: fmax/fmin inline, with glibc's results (C99: the other operand when one is NaN; x when x >= y,
 #: resp. x <= y, so fmax(+0, -0) = +0 and fmax(-0, +0) = -0, as glibc gives).  Without it every
@@ -72,6 +108,21 @@ class CompilerUnavailable(RuntimeError):
     """No C compiler could build the generated code."""
 
 
+def march() -> str:
+    """The code's target: ``$WORKBENCH_JIT_MARCH`` (default ``native``), checked to be one word
+    (letters, digits, ``._+-``; not an option) -- else an InputError naming the variable."""
+    value = os.environ.get(MARCH_VARIABLE, "").strip() or DEFAULT_MARCH
+    if not _MARCH_VALUE.match(value):
+        raise InputError(MARCH_VARIABLE, f"{value!r} is not a -march target (one word such as native, x86-64, "
+                                         "x86-64-v3, skylake-avx512)")
+    return value
+
+
+def flags(extra_flags: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The flags of a compilation: :data:`BASE_FLAGS`, ``-march=`` :func:`march`, ``extra_flags``."""
+    return (*BASE_FLAGS[:1], f"-march={march()}", *BASE_FLAGS[1:], *extra_flags)
+
+
 def cache_dir() -> Path:
     """The folder that holds compiled libraries."""
     if os.environ.get("WORKBENCH_CACHE"):
@@ -87,6 +138,18 @@ def compiler() -> str | None:
         if name and shutil.which(name):
             return shutil.which(name)
     return None
+
+
+@lru_cache(maxsize=8)
+def compiler_version(cc: str) -> str:
+    """The compiler's ``--version`` output (stdout and stderr, stripped), read once per process and
+    compiler; '' if it does not answer (the cache key then still holds the compiler's path)."""
+    try:
+        proc = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=_VERSION_TIMEOUT,
+                              stdin=subprocess.DEVNULL)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return (proc.stdout + proc.stderr).strip()
 
 
 @lru_cache(maxsize=1)
@@ -106,9 +169,15 @@ def _cpuinfo() -> str:
 
 
 def cpu_flags() -> frozenset[str]:
-    """The CPU's feature flags (e.g. ``avx512f``), as /proc/cpuinfo lists them."""
-    flags = next((line for line in _cpuinfo().splitlines() if line.startswith("flags")), "")
-    return frozenset(flags.partition(":")[2].split())
+    """The feature flags (e.g. ``avx512f``) the compiled code may use: the CPU's, as /proc/cpuinfo
+    lists them, for ``-march=native``; none beyond the baseline for any other target (generic code
+    is not assumed to have this CPU's extensions; x86-64's SSE2 is in every level).  The lane
+    kernels choose their vector width by it (``lanes.lane_width``: 2 doubles on a generic target,
+    instead of 8-wide vectors the compiler would have to emulate)."""
+    if march() != DEFAULT_MARCH:
+        return frozenset()
+    line = next((line for line in _cpuinfo().splitlines() if line.startswith("flags")), "")
+    return frozenset(line.partition(":")[2].split())
 
 
 @lru_cache(maxsize=1)
@@ -155,18 +224,30 @@ def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
     return ca.external(name, str(lib))
 
 
-def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
-    """The shared library of C source ``code`` (:func:`runtime_patched`), compiled once with
-    :data:`FLAGS` (+ ``extra_flags``) and cached under ``folder`` (default
-    :func:`cache_dir`), keyed by a hash of the code, the flags,
-    the compiler and the CPU.  Raises :class:`CompilerUnavailable` without a working compiler."""
+def cache_key(code: str, build_flags: tuple[str, ...]) -> str:
+    """The cache key of C source ``code`` compiled with ``build_flags`` (:func:`flags`): a SHA-256
+    (24 hex digits) of the code, the flags, the compiler's path and ``--version`` output
+    (:func:`compiler_version`), CasADi's version and -- when the target is ``native``, whose code
+    depends on the CPU -- the CPU's model and feature flags.  Raises :class:`CompilerUnavailable`
+    without a compiler."""
     cc = compiler()
     if cc is None:
         raise CompilerUnavailable("no C compiler found (set CC or install gcc)")
-    folder = folder or cache_dir()
-    flags = (*FLAGS, *extra_flags)
+    cpu = _cpu_tag() if "-march=native" in build_flags else ""
+    parts = (code, " ".join(build_flags), cc, compiler_version(cc), f"casadi {ca.__version__}", cpu)
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
+
+
+def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
+    """The shared library of C source ``code`` (:func:`runtime_patched`), compiled once with
+    :func:`flags` (+ ``extra_flags``) and cached under ``folder`` (default :func:`cache_dir`) by
+    :func:`cache_key`.  Raises :class:`CompilerUnavailable` without a working compiler, and an
+    InputError naming ``WORKBENCH_JIT_MARCH`` if the compiler refuses that target."""
+    build_flags = flags(extra_flags)
     code = runtime_patched(code)
-    key = hashlib.sha256((code + " ".join(flags) + cc + _cpu_tag()).encode()).hexdigest()[:24]
+    key = cache_key(code, build_flags)
+    cc = compiler()
+    folder = folder or cache_dir()
     lib = folder / f"{name}-{key}.so"
     if lib.exists():
         return lib
@@ -175,13 +256,50 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
         src = Path(tmp) / f"{name}.c"
         src.write_text(code)
         partial = folder / f".{lib.name}.{os.getpid()}.tmp"
-        proc = subprocess.run([cc, *flags, str(src), "-o", str(partial), "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
+        try:
+            returncode, stderr = _run_compiler([cc, *build_flags, str(src), "-o", str(partial), "-lm"])
+            if returncode != 0:
+                first = (stderr.strip().splitlines() or ["unknown error"])[0]
+                if march() != DEFAULT_MARCH and ("march" in stderr or "target CPU" in stderr):  # gcc, clang
+                    raise InputError(MARCH_VARIABLE, f"{Path(cc).name} refuses -march={march()}: {first}")
+                raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
+            os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
+        finally:
             partial.unlink(missing_ok=True)
-            first = (proc.stderr.strip().splitlines() or ["unknown error"])[0]
-            raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
-        os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
     return lib
+
+
+def _run_compiler(argv: list[str]) -> tuple[int, str]:
+    """Run the compiler in a process group of its own: (exit code, stderr).
+
+    The driver starts ``cc1``, ``as`` and ``ld`` as its own children; killing the driver alone
+    would leave them running.  On any exception while it runs (``KeyboardInterrupt`` from Ctrl-C
+    or the CLI's SIGTERM handler, a failure) the whole group gets SIGKILL and the driver is reaped
+    before the exception goes on.  The group is not the terminal's foreground group, so Ctrl-C
+    reaches the compiler only through this, after Python has seen it."""
+    proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        _, stderr = proc.communicate()
+    except BaseException:
+        _kill_group(proc)
+        raise
+    return proc.returncode, stderr
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """SIGKILL the process group led by ``proc`` (its pid is the group's id) and reap ``proc``."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):  # the group is gone already
+        pass
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:  # pragma: no cover - SIGKILL is not refused
+        pass
+    for stream in (proc.stdout, proc.stderr):
+        if stream is not None:
+            stream.close()
 
 
 class FastCall:
@@ -230,4 +348,4 @@ class FastCall:
 
 def describe() -> str:
     """One line: compiler and cache folder (for benchmarks and --version)."""
-    return f"compiler {compiler() or 'none'}, flags {' '.join(FLAGS)}, cache {cache_dir()} ({sys.platform})"
+    return f"compiler {compiler() or 'none'}, flags {' '.join(flags())}, cache {cache_dir()} ({sys.platform})"

@@ -41,11 +41,18 @@ from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
 from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
 from workbench.simulation.compile import FastCall as _FastCall
 from workbench.simulation.compile import jit
+from workbench.simulation import separation as _separation
 from workbench.simulation.integrators import STRATEGIES
 
-#: rows of the per-step log, in order
-LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")
+#: rows of the per-step log of the allocation, in order
+ALLOCATION_LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")
+#: rows of the per-step log, in order: the allocation's, then the closest approach of each group of
+#: :data:`workbench.simulation.separation.GROUPS` (``[d_min, i, j]``, NaN where the system has none)
+LOG_FIELDS = ALLOCATION_LOG_FIELDS + ("min_distance", "min_i", "min_j",
+                                      "robot_min_distance", "robot_min_i", "robot_min_j")
 _NLOG = len(LOG_FIELDS)
+_NALLOC = len(ALLOCATION_LOG_FIELDS)
+assert _NLOG - _NALLOC == _separation.SIZE  # the layout of separation_function
 
 
 class RunStatus(str, Enum):
@@ -159,6 +166,9 @@ class System:
     sync_every : int
     auxiliary : Auxiliary or None
         Values refreshed between chunks; they are the last ``auxiliary.size`` entries of p.
+    separation : casadi.Function or None
+        ``(z, p) -> [d_min, i, j] per group`` (:func:`~workbench.simulation.separation.separation_function`):
+        the closest approach the step logs at its starting state; None: the log's rows are NaN.
     """
 
     name: str
@@ -168,6 +178,7 @@ class System:
     reset: ca.Function | None = None
     sync_every: int = 0
     auxiliary: Auxiliary | None = None
+    separation: ca.Function | None = None
 
     @property
     def nz(self) -> int:
@@ -181,7 +192,8 @@ class System:
     def symbolic_type(self):
         """SX if every Function of the system is SX (it can then be expanded into one SX step)."""
         fns = [self.dynamics] + ([self.allocation.virtual] if self.allocation else []) + \
-              ([self.reset] if self.reset is not None else [])
+              ([self.reset] if self.reset is not None else []) + \
+              ([self.separation] if self.separation is not None else [])
         return ca.SX if all(f.is_a("SXFunction") for f in fns) else ca.MX
 
 
@@ -223,13 +235,19 @@ class EngineOptions:
 # ----------------------------------------------------------------------------- results
 @dataclass(frozen=True)
 class StepLog:
-    """The allocation log of every step of a window (arrays of length K).
+    """The log of every step of a window (arrays of length K): the allocation and the closest
+    approach.
 
     ``residual`` ‖Bu − ν‖, ``u_inf`` max|u|, ``active`` bounds within 1e-9 relative,
     ``feasible`` whether (146) itself was solved (False: best effort), ``iterations`` of the
     allocator, ``nu_norm`` ‖ν‖, ``kept`` whether u is (145) itself (the pseudo-inverse lay in the
     box and met ν, so the allocator kept it: the step is then the same for every box containing
     that u -- the prefix argument of the feasibility scan).
+
+    ``min_distance`` the smallest distance between two of the swarm's members at the state the
+    step starts from (before its reset), ``min_pair`` (K, 2) that pair (0-based, i < j); the same
+    for the robots of Chapter 5 (``robot_min_distance``, ``robot_min_pair``).  NaN for a group the
+    system does not have (:mod:`workbench.simulation.separation`).
     """
 
     t: np.ndarray
@@ -240,11 +258,26 @@ class StepLog:
     iterations: np.ndarray
     nu_norm: np.ndarray
     kept: np.ndarray
+    min_distance: np.ndarray | None = None
+    min_pair: np.ndarray | None = None
+    robot_min_distance: np.ndarray | None = None
+    robot_min_pair: np.ndarray | None = None
 
     @classmethod
     def from_matrix(cls, t: np.ndarray, m: np.ndarray) -> "StepLog":
         m = np.asarray(m, float).reshape(_NLOG, -1)
-        return cls(np.asarray(t, float), m[0], m[1], m[2].astype(int), m[3] > 0.5, m[4].astype(int), m[5], m[6] > 0.5)
+        return cls(np.asarray(t, float), m[0], m[1], m[2].astype(int), m[3] > 0.5, m[4].astype(int), m[5], m[6] > 0.5,
+                   m[7], m[8:10].T, m[10], m[11:13].T)
+
+    def closest(self, group: str = "members"):
+        """``(d_min, pair (i, j) 0-based, t)`` of the closest approach over the window's steps, of a
+        group of :data:`~workbench.simulation.separation.GROUPS`; None without steps or values."""
+        d, pair = (self.min_distance, self.min_pair) if group == "members" else \
+            (self.robot_min_distance, self.robot_min_pair)
+        if d is None or not d.size or not np.isfinite(d).any():
+            return None
+        k = int(np.nanargmin(d))
+        return float(d[k]), (int(pair[k, 0]), int(pair[k, 1])), float(self.t[k])
 
     @property
     def best_effort_steps(self) -> int:
@@ -421,12 +454,14 @@ class Engine:
         M = S if st is not AllocationStrategy.DUAL else ca.MX  # the dual uses a short-circuit if_else
         state = M.sym("state", self.nz + self.n_warm)
         t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * self.N + 1)
+        sep = self._separation_rows(state[: self.nz], p)  # at the step's starting state, before its reset
         z = self._reset(state[: self.nz], t, p)
         extra = []
         if st is AllocationStrategy.NONE:
             u = M.zeros(self.N)
-            log = M.zeros(_NLOG)
+            log = M.zeros(_NALLOC)
             log[3] = 1
+            log = ca.vertcat(log, sep)
             state_next = self.integrate(z, u, t, p)
         else:
             B, nu, u_p = self.control_pinv(z, t, p)
@@ -436,7 +471,7 @@ class Engine:
             else:
                 kept = self._inside(B, nu, u_p, lo, hi)
                 u, feasible, iters, warm_next = self._dual_branch(B, nu, u_p, lo, hi, state[self.nz :], kept)
-            log = self._log(B, nu, u, lo, hi, feasible, iters, kept)
+            log = ca.vertcat(self._log(B, nu, u, lo, hi, feasible, iters, kept), sep)
             state_next = ca.vertcat(self.integrate(z, u, t, p), warm_next)
             if record_virtual:
                 extra = [ca.vec(B), nu]
@@ -446,6 +481,21 @@ class Engine:
         names = ["state_next", "u", "log"] + (["B", "nu"] if extra else [])
         fn = ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
         return fn
+
+    def _separation_rows(self, z, p):
+        """The log's closest-approach rows ``[d_min, i, j]`` per group at plant state z (NaN
+        without a ``System.separation``): a reduction inside the step."""
+        if self.system.separation is None:
+            return ca.DM([math.nan] * _separation.SIZE)
+        return self.system.separation(z, p)
+
+    def separation_at(self, z, p=None) -> np.ndarray:
+        """The closest-approach rows of the log at plant state z, evaluated numerically (the
+        reference path, and the end state of a window)."""
+        if self.system.separation is None:
+            return np.full(_separation.SIZE, np.nan)
+        return np.asarray(self.system.separation(np.asarray(z, float)[: self.nz], self.p if p is None else p),
+                          float).ravel()
 
     def _reset(self, z, t, p):
         if self.system.reset is not None and self.system.sync_every > 0:
@@ -464,23 +514,27 @@ class Engine:
         k, N, nz = self.k_virtual, self.N, self.nz
         X = ca.SX
         zs, ts, ps, bs = X.sym("z", nz), X.sym("t"), X.sym("p", self.p.size), X.sym("bounds", 4 * N + 1)
+        sep = self._separation_rows(zs, ps)  # at the step's starting state, before its reset
         z_r = self._reset(zs, ts, ps)
         B, nu, u_p = self.control_pinv(z_r, ts, ps)
         lo, hi = self._bounds_at(bs, ts)
-        pre = ca.Function("pre", [zs, ts, ps, bs], ca.cse([z_r, B, nu, u_p, lo, hi, self._inside(B, nu, u_p, lo, hi)]))
+        pre = ca.Function("pre", [zs, ts, ps, bs],
+                          ca.cse([z_r, B, nu, u_p, lo, hi, self._inside(B, nu, u_p, lo, hi), ca.densify(X(sep))]))
         zr, us, Bs, nus = X.sym("z", nz), X.sym("u", N), X.sym("B", k, N), X.sym("nu", k)
         los, his, its, kept = X.sym("lo", N), X.sym("hi", N), X.sym("iterations"), X.sym("kept")
+        seps = X.sym("separation", _separation.SIZE)
         tol = self.options.feasibility_tolerance
         feasible = ca.norm_2(ca.mtimes(Bs, us) - nus) <= tol * ca.fmax(1, ca.norm_2(nus))
-        post_out = [self.integrate(zr, us, ts, ps), self._log(Bs, nus, us, los, his, feasible, its, kept)]
-        post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its, kept], ca.cse(post_out))
+        post_out = [self.integrate(zr, us, ts, ps),
+                    ca.vertcat(self._log(Bs, nus, us, los, his, feasible, its, kept), seps)]
+        post = ca.Function("post", [zr, us, ts, ps, Bs, nus, los, his, its, kept, seps], ca.cse(post_out))
         self._dual_parts = (pre, post)
         M = ca.MX
         state = M.sym("state", nz + self.n_warm)
         t, p, bounds = M.sym("t"), M.sym("p", self.p.size), M.sym("bounds", 4 * N + 1)
-        z1, B1, nu1, up1, lo1, hi1, inside = pre(state[:nz], t, p, bounds)
+        z1, B1, nu1, up1, lo1, hi1, inside, sep1 = pre(state[:nz], t, p, bounds)
         u, _, iters, warm_next = self._dual_branch(B1, nu1, up1, lo1, hi1, state[nz:], inside)
-        z_next, log = post(z1, u, t, p, B1, nu1, lo1, hi1, iters, inside)
+        z_next, log = post(z1, u, t, p, B1, nu1, lo1, hi1, iters, inside, sep1)
         outs = [ca.vertcat(z_next, warm_next), u, log] + ([ca.vec(B1), nu1] if record_virtual else [])
         names = ["state_next", "u", "log"] + (["B", "nu"] if record_virtual else [])
         return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
@@ -588,7 +642,7 @@ class Engine:
         return ca.Function("row", [state, ts, p, bounds], res)
 
     def _row(self, record_virtual: bool) -> ca.Function:
-        """``output_every`` steps: ``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[6×E](, B, ν))``."""
+        """``output_every`` steps: ``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[_NLOG×E](, B, ν))``."""
         if record_virtual not in self._rows:
             self._rows[record_virtual] = self._compiled(self._row_graph(record_virtual))
         return self._rows[record_virtual]
@@ -621,8 +675,9 @@ class Engine:
     def allocate_at(self, state, t: float, bounds: BoundSchedule) -> tuple[np.ndarray, np.ndarray]:
         """The input and log the step would use at ``state``, ``t`` (nothing is integrated)."""
         if self.allocator is not None:
-            u, log, _ = self._python_allocation(np.asarray(state, float)[: self.nz], t, bounds, None)
-            return u, log
+            z = np.asarray(state, float)[: self.nz]
+            u, log, _ = self._python_allocation(z, t, bounds, None)
+            return u, np.concatenate([log, self.separation_at(z)])
         out = self.step_function()(state, t, self.p, bounds.vector())
         return np.asarray(out[1]).ravel(), np.asarray(out[2]).ravel()
 
@@ -845,7 +900,7 @@ class Engine:
                         xcols.append(o[3:])
                         s = o[0]
                     new_S = s
-                    logs_r = np.stack(cols, axis=2)  # (6, b, steps)
+                    logs_r = np.stack(cols, axis=2)  # (_NLOG, b, steps)
                     member_logs = lambda j: logs_r[:, j, :]  # noqa: E731
                     member_rows = lambda j: (S[:nz, j][None, :], u0[:, j][None, :])  # noqa: E731
                     member_extra = lambda j: [np.stack([x[i][:, j] for x in xcols], axis=1)  # noqa: E731
@@ -893,7 +948,7 @@ class Engine:
 
     def _batch_chunk(self, R: int, b: int, record_virtual: bool) -> "_FastCall":
         """R rows of b members: ``(S[ns×b], ts[1×R·b·E], p, bounds[(4N+1)×b]) -> (S after each row
-        [ns×R·b], u at each row start [N×R·b], logs [6×R·b·E](, B, ν))`` (cached by (R, b))."""
+        [ns×R·b], u at each row start [N×R·b], logs [_NLOG×R·b·E](, B, ν))`` (cached by (R, b))."""
         key = ("batch", R, b, record_virtual)
         if key not in self._chunks:
             E = self.options.output_every
@@ -945,9 +1000,11 @@ class Engine:
                 row = (k - k0) % E == 0
                 if row:  # the row holds the state before this step's reset, as the compiled path does
                     zs.append(z.copy())
+                sep = self.separation_at(z, p)  # at the step's starting state, before its reset
                 if reset is not None and k % self.system.sync_every == 0:
                     z = np.asarray(reset(z, t, p)).ravel()
                 u, log, (B, nu) = self._python_allocation(z, t, bounds, u_prev, p)
+                log = np.concatenate([log, sep])
                 u_prev = u
                 if row:
                     us.append(u)

@@ -14,8 +14,8 @@ What is vectorised is generated from the SX Functions' own algorithm (``instruct
 ``instruction_input``, ...), not from text:
 
 * a step that is one SX Function (``pinv`` (145), no allocation): the whole step;
-* the ``dual`` strategy (146): the SX Function before the allocation (reset, controller
-  (139)-(142), (145) and the box test), stage A of the dual solver (UNROLLED: an SX Function) and
+* the ``dual`` strategy (146): the SX Function before the allocation (the closest approach of
+  :mod:`~workbench.simulation.separation`, reset, controller (139)-(142), (145) and the box test), stage A of the dual solver (UNROLLED: an SX Function) and
   the SX Function after the allocation (RK4 and the step's log) are vectorised.  Stage A runs
   when a lane's (145) is not kept; the full solver (LOOPED, CasADi's own generated C) runs per
   lane, only where stage A did not meet (146) -- the branches the step's ``Function.conditional``
@@ -132,7 +132,8 @@ def vector_c(fn: ca.Function, name: str) -> str:
 
 
 def lane_width() -> int:
-    """Doubles per vector register of this machine (what -march=native gives)."""
+    """Doubles per vector register of the JIT target (``WORKBENCH_JIT_MARCH``; with the default
+    ``native``, what this machine has: 8 with AVX-512, 4 with AVX2, else 2)."""
     flags = cpu_flags()
     return 8 if "avx512f" in flags else 4 if "avx2" in flags else 2
 
@@ -197,7 +198,8 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
 """
 
 _DRIVER_DUAL = r"""
-/* pre (vectorised) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
+/* pre (vectorised; it also gives the closest approach at the step's starting state, which post
+   appends to the log) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
    -> the full solver per lane where stage A did not meet (146) -> post (vectorised).  A lane
    takes branch 0 of the step's Function.conditional exactly where the step does: where
    (long long) c == 0, the conversion of CasADi's generated Switch (casadi_to_int). */
@@ -213,15 +215,15 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
     wb_v st[NS], tv, pv[NP > 0 ? NP : 1], bv[NB];
     wb_v zr[NZ], Bv[NK * NN], nuv[NK], upv[NN], lov[NN], hiv[NN], ins;
     wb_v uA[NN], wA[NWARM], itA, okA;
-    wb_v uv[NN], itv, zn[NZ], lv[NLOG];
+    wb_v uv[NN], itv, zn[NZ], lv[NLOG], sepv[NSEP];
     wb_gather(st, S0, NS, b, g);
     wb_gather(bv, bnd, NB, b, g);
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
     const wb_v* pre_arg[4] = {st, &tv, pv, bv};
-    wb_v* pre_res[7] = {zr, Bv, nuv, upv, lov, hiv, &ins};
+    wb_v* pre_res[8] = {zr, Bv, nuv, upv, lov, hiv, &ins, sepv};  /* sepv: the closest approach at st */
     const wb_v* a_arg[6] = {Bv, nuv, upv, lov, hiv, st + NZ};
     wb_v* a_res[4] = {uA, wA, &itA, &okA};
-    const wb_v* post_arg[10] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins};
+    const wb_v* post_arg[11] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins, sepv};
     wb_v* post_res[2] = {zn, lv};
     for (int r = 0; r < R; ++r) {
       for (int e = 0; e < E; ++e) {
@@ -330,7 +332,7 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
         with open(os.path.join(tmp, "wb_full.c")) as fh:
             full_code = fh.read()
     extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
-             "FULL_RES": full.sz_res()}
+             "FULL_RES": full.sz_res(), "NSEP": pre.numel_out(pre.n_out() - 1)}
     code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
             + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _DRIVER_DUAL)
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)

@@ -36,3 +36,32 @@ def kind_module(kind: str):
 KINDS["aggregation"] = "workbench.systems.classic"  # Section 2.1 A-B, (1)-(22)
 KINDS["foraging"] = "workbench.systems.classic"  # Section 2.1 D, (35)-(41)
 KINDS["formation"] = "workbench.systems.classic"  # Section 2.1 C, (23)-(34)
+
+#: the ``workbench simulate`` options each kind takes beyond those of every kind (``--out``,
+#: ``--force``, ``--set``, ``--jit``, ``--no-plots``, ``--quiet``, ``--strict``).  Any other of
+#: them is an error naming it (``workbench.cli.simulate``); docs/cli.md lists them per kind.
+_ALLOCATION_OPTIONS = ("--allocation", "--u-max", "--u-max-transient", "--t-transient")
+SIMULATE_OPTIONS: dict[str, tuple[str, ...]] = {
+    "energetic-swarm": _ALLOCATION_OPTIONS,  # Chapter 3: (145)/(146)
+    "wmr-swarm": (*_ALLOCATION_OPTIONS, "--plant", "--low-level", "--servo-params", "--camera", "--animate"),
+    "aggregation": (),  # Section 2.1 A-B: no inputs, nothing to allocate
+    "foraging": (),  # Section 2.1 D
+    "formation": (),  # Section 2.1 C: the law (30) acts directly, no allocator
+}
+
+_WHY = {
+    "--allocation": "the model has no allocation (145)/(146)",
+    "--u-max": "the model has no allocation, so no input bound",
+    "--u-max-transient": "the model has no allocation, so no input bound",
+    "--t-transient": "the model has no allocation, so no input bound",
+    "--plant": "only for wmr-swarm scenarios (this one has no WMR layer)",
+    "--low-level": "only for wmr-swarm scenarios (this one has no WMR layer)",
+    "--servo-params": "only for wmr-swarm scenarios with --plant actuated (this one has no WMR servos)",
+    "--camera": "only for wmr-swarm scenarios (this one has no WMR layer to observe)",
+    "--animate": "only for wmr-swarm scenarios (the only kind animated)",
+}
+
+
+def option_reason(kind: str, option: str) -> str:
+    """Why ``option`` does not apply to ``kind`` (for the error message)."""
+    return _WHY.get(option, "not an option of this kind")

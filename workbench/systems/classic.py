@@ -37,10 +37,11 @@ from workbench.io import atomic_write_csv, atomic_write_json
 from workbench.results import _axis_names as _axes, agents_long_frame
 from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
+from workbench.simulation.separation import closest_pair_sx, separation_function
 
 __all__ = ["ClassicKind", "ProfileKind", "ClassicInteraction", "ProfileSettings", "FormationSettings",
            "ClassicScenario", "ClassicLoop", "ClassicResult", "load", "simulate", "initial_conditions",
-           "profile_values", "distance_error", "build", "measure_bounds"]
+           "profile_values", "distance_error", "build", "measure_bounds", "safety_threshold"]
 
 
 class ClassicKind(str, Enum):
@@ -180,6 +181,7 @@ _FAMILY_KEYS = {"gaussian": ("a", "b", "c"), "linear-unbounded": ("a", "b", "c1"
 
 def load(raw: dict, name: str) -> ClassicScenario:
     """Validate the raw tables of an ``aggregation``, ``foraging`` or ``formation`` scenario."""
+    V.check_integers(raw, "")
     kind = V.choice(raw.get("kind"), "kind", ClassicKind)
     sections = {"aggregation": {"interaction"}, "foraging": {"interaction", "profile"}, "formation": {"formation"}}[kind.value]
     V.no_unknown_keys(raw, {"name", "kind", "source", "dimension", "agents", "simulation", *sections}, "")
@@ -205,8 +207,19 @@ def load(raw: dict, name: str) -> ClassicScenario:
         if not gap > interaction.parameters["c1"]:
             raise InputError("agents.x0", f"two agents start {gap:.3g} apart, inside the private area c1 = "
                                           f"{interaction.parameters['c1']:g} of (18)-(19)")
-    return ClassicScenario(str(raw.get("name", name)), kind, str(raw.get("source", "")), n, x0, v0, interaction,
-                           profile, formation, sim, draw)
+    return ClassicScenario(V.string(raw.get("name", name), "name"), kind, V.string(raw.get("source", ""), "source"), n,
+                           x0, v0, interaction, profile, formation, sim, draw)
+
+
+#: the dimensions a classic scenario may have: the models of Section 2.1 hold in any n ≥ 1; the
+#: cap keeps a typo (``dimension = 1e6``) from building a graph of millions of states
+MAX_DIMENSION = 3
+
+
+def _dimension(raw: dict, default) -> int:
+    """``dimension``: a whole number 1 … :data:`MAX_DIMENSION` (as Chapter 3's scenarios: 2.5 is
+    an error, not 2)."""
+    return V.integer(raw.get("dimension", default), "dimension", minimum=1, maximum=MAX_DIMENSION)
 
 
 def _positions(agents: dict, raw: dict):
@@ -221,13 +234,13 @@ def _positions(agents: dict, raw: dict):
         seed = agents.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise InputError("agents.seed", f"must be a whole number >= 0, got {seed!r}")
-        n = int(V.number(raw.get("dimension", 2), "dimension", minimum=1))
+        n = _dimension(raw, 2)
         pts = _draw(agents["x0"], "agents.x0", n, M, np.random.default_rng(seed))
         return V.matrix(pts, "agents.x0", M, n), n, {"spec": agents["x0"], "seed": seed}
     x0 = agents["x0"]
     if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
         raise InputError("agents.x0", "expected a list of M positions (or agents.count with a box/disc)")
-    n = int(V.number(raw.get("dimension", len(x0[0])), "dimension", minimum=1))
+    n = _dimension(raw, len(x0[0]))
     if len(x0) < 2:
         raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {len(x0)}")
     pts = V.matrix(x0, "agents.x0", len(x0), n)
@@ -237,9 +250,7 @@ def _positions(agents: dict, raw: dict):
 
 
 def _interaction(r: dict) -> ClassicInteraction:
-    family = r.get("family", "gaussian")
-    if family not in _FAMILY_KEYS:
-        raise InputError("interaction.family", f"must be one of {', '.join(_FAMILY_KEYS)}, got {family!r}")
+    family = V.string(r.get("family", "gaussian"), "interaction.family", allowed=tuple(_FAMILY_KEYS))
     names = _FAMILY_KEYS[family]
     V.no_unknown_keys(r, {"family", *names}, "interaction")
     values = {}
@@ -258,9 +269,9 @@ _PROFILE_KEYS = {"plane": {"a_sigma", "b_sigma"}, "quadratic": {"A_sigma", "c_si
 
 
 def _profile(r: dict, n: int) -> ProfileSettings:
-    kind = r.get("kind")
-    if kind not in _PROFILE_KEYS:
-        raise InputError("profile.kind", f"unknown profile {kind!r}; known: {', '.join(_PROFILE_KEYS)}")
+    if "kind" not in r:
+        raise InputError("profile.kind", f"missing; known: {', '.join(_PROFILE_KEYS)}")
+    kind = V.string(r["kind"], "profile.kind", allowed=tuple(_PROFILE_KEYS))
     V.no_unknown_keys(r, {"kind", *_PROFILE_KEYS[kind]}, "profile")
     b = V.number(r.get("b_sigma", 0.0), "profile.b_sigma")
 
@@ -374,7 +385,7 @@ def build(sc: ClassicScenario) -> ClassicSystem:
     xb = C.centre(x)
     e = ca.sqrt(ca.sum1((x - xb) ** 2)).T
     outputs = ca.Function("outputs", [z, t, p], [xb, e, extra], ["z", "t", "p"], ["centre", "e", "extra"])
-    system = System(sc.name, dyn, np.asarray(p_vals, float))
+    system = System(sc.name, dyn, np.asarray(p_vals, float), separation=_separation(z, p, n, M))
     return ClassicSystem(system, outputs, np.asarray(sc.x0, float).ravel(), n, M, 1)
 
 
@@ -408,7 +419,13 @@ def _formation_system(sc: ClassicScenario, u, t) -> ClassicSystem:
                        ca.sqrt(ca.sum1(s**2)).T)
     outputs = ca.Function("outputs", [z, t, p], [xb, e, extra], ["z", "t", "p"], ["centre", "e", "extra"])
     z0 = np.concatenate([np.asarray(sc.x0, float).ravel(), np.asarray(sc.v0, float).ravel()])
-    return ClassicSystem(System(sc.name, dyn, np.asarray(p_vals, float)), outputs, z0, n, M, 2)
+    return ClassicSystem(System(sc.name, dyn, np.asarray(p_vals, float), separation=_separation(z, p, n, M)),
+                         outputs, z0, n, M, 2)
+
+
+def _separation(z, p, n: int, M: int):
+    """The closest approach of the agents (positions: the first n·M states) for the step's log."""
+    return separation_function(ca.SX, z.numel(), p.numel(), [lambda zz, pp: closest_pair_sx(ca.reshape(zz[: n * M], n, M))])
 
 
 # --------------------------------------------------------------------------- results
@@ -429,6 +446,8 @@ class ClassicResult:
         Model-specific rows of :class:`ClassicSystem` ``outputs``.
     bounds : dict
         Each analytic bound next to its measured value (see :meth:`summary`).
+    step_t, step_min_distance, step_min_pair : ndarray (n_steps,), (n_steps,), (n_steps, 2), optional
+        The closest approach of two agents at every step (the step log's reduction) and its pair.
     """
 
     scenario: str
@@ -448,10 +467,39 @@ class ClassicResult:
     message: str
     wall_time_s: float
     settings: ClassicScenario = field(repr=False)
+    step_t: np.ndarray | None = field(default=None, repr=False)
+    step_min_distance: np.ndarray | None = field(default=None, repr=False)
+    step_min_pair: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def completed(self) -> bool:
         return RunStatus(self.status).finished
+
+    def safety(self):
+        """The closest approach at every step (:func:`workbench.diagnostics.full_rate_safety`) at
+        :func:`safety_threshold`."""
+        from workbench.diagnostics import full_rate_safety, safety_report
+
+        if not len(self.t):
+            return None
+        th = safety_threshold(self.settings)
+        if self.step_min_distance is not None and np.isfinite(self.step_min_distance).any():
+            return full_rate_safety(self.step_t, self.step_min_distance, self.step_min_pair, self.t, self.x, th)
+        return safety_report(self.t, self.x, th)
+
+    def warnings(self) -> list:
+        """INCOMPLETE (the run did not reach t_final) and NEAR_COLLISION (two agents closer than
+        :func:`safety_threshold`), as :class:`~workbench.run_warnings.RunWarning`."""
+        from workbench.run_warnings import RunWarning, WarningCode
+
+        out = []
+        if not self.completed:
+            out.append(RunWarning(WarningCode.INCOMPLETE, f"run {RunStatus(self.status).value}: {self.message}"))
+        rep = self.safety()
+        w = rep.warning("agents") if rep is not None else None
+        if w is not None:
+            out.append(w)
+        return out
 
     @property
     def radius(self) -> np.ndarray:
@@ -467,11 +515,21 @@ class ClassicResult:
         """Pair distances ``‖x_i - x_j‖`` (K, M, M)."""
         return np.linalg.norm(self.x[:, :, None, :] - self.x[:, None, :, :], axis=3)
 
-    def summary(self) -> dict:
-        return {"scenario": self.scenario, "kind": self.kind.value, "M": self.M, "n": self.n, "dt": self.dt,
-                "t_final": self.t_final, "status": RunStatus(self.status).value, "message": self.message,
-                "bounds": _clean(self.bounds), "centre_final": self.centre[-1].tolist(),
-                "wall_time_s": self.wall_time_s}
+    def summary(self, provenance: dict | None = None) -> dict:
+        """``summary.json``: the run, ``bounds``, ``safety`` (closest approach at every step),
+        ``warnings``, and the ``provenance`` given (:func:`workbench.provenance.source_provenance`;
+        the version always)."""
+        from workbench import __version__
+        from workbench.run_warnings import warnings_document
+
+        rep = self.safety()
+        out = {"scenario": self.scenario, "kind": self.kind.value, "M": self.M, "n": self.n, "dt": self.dt,
+               "t_final": self.t_final, "status": RunStatus(self.status).value, "message": self.message,
+               "bounds": _clean(self.bounds), "centre_final": self.centre[-1].tolist(),
+               "wall_time_s": self.wall_time_s, "safety": None if rep is None else _clean(rep.to_dict()),
+               "warnings": warnings_document(self.warnings()), "workbench_version": __version__}
+        out.update(provenance or {})
+        return out
 
     def swarm_frame(self):
         import pandas as pd
@@ -495,12 +553,27 @@ class ClassicResult:
     def agents_frame(self):
         return agents_long_frame(self.t, self.x, self.v)
 
-    def write(self, folder: str | Path) -> None:
+    def write(self, folder: str | Path, provenance: dict | None = None) -> None:
         """``agents.csv`` (long: t, agent, positions[, velocities]), ``swarm.csv``, ``summary.json``."""
         folder = Path(folder)
         atomic_write_csv(folder / "swarm.csv", self.swarm_frame())
         atomic_write_csv(folder / "agents.csv", self.agents_frame())
-        atomic_write_json(folder / "summary.json", self.summary())
+        atomic_write_json(folder / "summary.json", self.summary(provenance))
+
+
+def safety_threshold(sc: ClassicScenario) -> float:
+    """The distance under which two agents of a Chapter 2 scenario count as a near collision (the
+    ``safety.threshold`` of ``summary.json``), as Chapter 3's default: half the balance distance δ
+    of the pair interaction, ``g_a(δ) = g_r(δ)`` -- δ = sqrt(c ln(b/a)) for the Gaussian (2)-(3),
+    δ = c1 + sqrt(b/a) for (18)-(19) -- and never less than the private-area radius c1 of
+    (18)-(19); for the formation, half the smallest desired distance d_ij (34), the balance
+    distance of its pair potentials."""
+    if sc.kind is ClassicKind.FORMATION:
+        d = np.asarray(sc.formation.d, float)
+        return 0.5 * float(d[~np.eye(len(d), dtype=bool)].min())
+    g = sc.interaction.parameters
+    delta = float(sc.interaction.model().balance_distance(g))
+    return max(0.5 * delta, float(g.get("c1", 0.0)))
 
 
 def _clean(d):
@@ -562,8 +635,10 @@ class ClassicLoop:
         N = b.n * b.M
         x = Z[:, :N].reshape(K, b.M, b.n)
         v = Z[:, N:].reshape(K, b.M, b.n) if b.order == 2 else None
+        log = traj.log
         partial = ClassicResult(sc.name, sc.kind, b.n, b.M, sim.dt, sim.t_final, T, x, v, centre, e,
-                                extra.reshape(K, -1), {}, traj.status, traj.message, traj.wall_time_s, sc)
+                                extra.reshape(K, -1), {}, traj.status, traj.message, traj.wall_time_s, sc,
+                                step_t=log.t, step_min_distance=log.min_distance, step_min_pair=log.min_pair)
         return replace(partial, bounds=measure_bounds(partial))
 
 

@@ -24,6 +24,8 @@ from workbench.control.virtual import VirtualController, build_virtual_controlle
     thesis_outputs
 from workbench.models.swarm import SwarmModel
 from workbench.simulation.engine import AllocationProblem, Auxiliary, BoundSchedule, System
+from workbench.simulation.separation import closest_pair_all_mx, closest_pair_neighbours, closest_pair_sx, \
+    separation_function
 
 
 @dataclass(frozen=True)
@@ -165,8 +167,10 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
         ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
     )
     (dynamics, virtual, outputs), p_value, slots = _fold_constants((dynamics, virtual, outputs), p_value, slots)
+    separation = separation_function(ca.SX, 2 * n * M, p_value.size,
+                                     [lambda zz, pp: closest_pair_sx(ca.reshape(zz[: n * M], n, M))])
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
-                    allocation=AllocationProblem(virtual, scenario.weights()))
+                    allocation=AllocationProblem(virtual, scenario.weights()), separation=separation)
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
     return EnergeticSwarm(system, model, controller, outputs, z0, slots)
@@ -300,8 +304,13 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
         ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
     )
     p_value = np.concatenate([p_model, np.zeros(aux.size if aux else 0)])
+    if aux is not None:  # over the neighbour lists: O(M·K), exact below the cut-off (simulation/separation.py)
+        closest = lambda zz, pp: closest_pair_neighbours(ca.reshape(zz[: n * M], n, M), pp[p_model.size :])  # noqa: E731
+    else:
+        closest = lambda zz, pp: closest_pair_all_mx(ca.reshape(zz[: n * M], n, M))  # noqa: E731
+    separation = separation_function(ca.MX, 2 * n * M, n_p, [closest])
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
-                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux)
+                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation)
     ag = scenario.agents
     z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
     return EnergeticSwarm(system, model, controller, out_fn, z0, slots)

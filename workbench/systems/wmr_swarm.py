@@ -144,17 +144,21 @@ class WmrSwarmScenario:
 
 
 def _servo_file(path: str) -> dict:
-    """(157)'s parameters of a WMR from the JSON of ``workbench identify --json``."""
-    import json
+    """(157)'s parameters of a WMR from the JSON of ``workbench identify --json``, read through
+    :func:`workbench.readers.read_json` (a regular file, size and depth capped) and checked against
+    the servo limits of :class:`workbench.identification.specs.ServoLimits` (a1 > 0, a2 >= 0,
+    |a3| and magnitudes capped, finite)."""
+    from workbench.identification.specs import check_servo_parameter
+    from workbench.readers import read_json
 
     key = "wmr.servo_params"
     p = Path(path)
-    if not p.is_file():
+    if not p.exists() and not p.is_symlink():
         raise InputError(key, f"{path}: no such file")
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(key, f"{path}: not valid JSON ({exc.__class__.__name__})") from None
+        doc = read_json(p, key, what="servo-parameter JSON file")
+    except InputError as exc:
+        raise InputError(key, f"{path}: {exc.message}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("parameters"), dict):
         raise InputError(key, f"{path}: not an identification result (no 'parameters' table)")
     model = doc.get("model")
@@ -164,11 +168,12 @@ def _servo_file(path: str) -> dict:
     for name in wmr_model.PARAMETERS:
         entry = doc["parameters"].get(name)
         value = entry.get("value") if isinstance(entry, dict) else entry
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if value is None:
             raise InputError(key, f"{path}: parameter {name} missing or not a finite number")
-        values[name] = float(value)
-    if values["a1_R"] == 0 or values["a1_L"] == 0:
-        raise InputError(key, f"{path}: a1 = 0 leaves the wheel uncontrollable")
+        try:
+            values[name] = check_servo_parameter(name, value, key)
+        except InputError as exc:
+            raise InputError(key, f"{path}: parameter {exc.message}") from None
     return values
 
 
@@ -199,9 +204,13 @@ def _wmr(r: dict, M: int) -> WmrSettings:
         raise InputError("wmr.disturbance", "expected two expressions of t (x and y)")
     dist = tuple(TimeExpression.of(e, f"wmr.disturbance[{j + 1}]") for j, e in enumerate(dist))
     source = "Table 9"
-    if r.get("servo_params"):
-        servo = _servo_file(str(r["servo_params"]))
-        source = str(r["servo_params"])
+    servo_params = V.string(r.get("servo_params", ""), "wmr.servo_params")
+    if servo_params and plant is Plant.KINEMATIC:
+        raise InputError("wmr.servo_params", "the kinematic plant (165) has no servos, so servo parameters would be "
+                                             "ignored: use wmr.plant = \"actuated\" (--plant actuated), or drop them")
+    if servo_params:
+        servo = _servo_file(servo_params)
+        source = servo_params
     else:
         s = V.table(r.get("servo", TABLE_9), "wmr.servo")
         V.no_unknown_keys(s, set(wmr_model.PARAMETERS), "wmr.servo")
@@ -495,8 +504,20 @@ def build(sc: WmrSwarmScenario, compile: Compile | None = None) -> WmrSwarmSyste
     B, nu = virtual_s(zs, t, p)
     virtual = ca.Function("virtual", [z, t, p], [B, nu], ["z", "t", "p"], ["B", "nu"])
     system = System(name=sc.name, dynamics=dynamics, parameters=ssys.parameters,
-                    allocation=AllocationProblem(virtual, ssys.allocation.weights), reset=reset, sync_every=1)
+                    allocation=AllocationProblem(virtual, ssys.allocation.weights), reset=reset, sync_every=1,
+                    separation=_separation(lay, ssys.parameters.size))
     return WmrSwarmSystem(system, sw, lay, wmr_outputs, gains, initial_state(sc, sw.z0, lay))
+
+
+def _separation(lay: Layout, n_p: int):
+    """The step log's closest approaches: of the swarm's members (the first 2nM states are x, v)
+    and of the robots themselves (their true positions, not the camera's)."""
+    from workbench.simulation.separation import closest_pair_sx, separation_function
+
+    n, M = 2, lay.M
+    members = lambda zz, pp: closest_pair_sx(ca.reshape(zz[: n * M], n, M))  # noqa: E731
+    robots = lambda zz, pp: closest_pair_sx(ca.horzcat(*[zz[lay.start(i) : lay.start(i) + 2] for i in range(M)]))  # noqa: E731
+    return separation_function(ca.SX, lay.nz, n_p, [members, robots])
 
 
 def initial_state(sc: WmrSwarmScenario, swarm_z0: np.ndarray, lay: Layout) -> np.ndarray:
@@ -549,6 +570,22 @@ class WmrLayerResult:
     centre: np.ndarray | None = None  # (K, 2): x̄ (95) of the robots themselves
     T: np.ndarray | None = None  # (K,): T (97) of the robots (velocities v (cos θ, sin θ))
     J: np.ndarray | None = None  # (K,): J (101) of the robots
+    step_t: np.ndarray | None = field(default=None, repr=False)  # (n_steps,)
+    #: (n_steps,), (n_steps, 2): the robots' closest approach at every step (the step log's) and its pair
+    step_min_distance: np.ndarray | None = field(default=None, repr=False)
+    step_min_pair: np.ndarray | None = field(default=None, repr=False)
+
+    def safety(self, threshold: float | None = None):
+        """The robots' own closest approach (true positions, every step) and the pairs below
+        ``threshold`` (:func:`workbench.diagnostics.full_rate_safety`)."""
+        from workbench.diagnostics import full_rate_safety, safety_report
+
+        if not len(self.t) or self.pose.shape[1] < 2:
+            return None
+        x = self.pose[..., :2]
+        if self.step_min_distance is not None and np.isfinite(self.step_min_distance).any():
+            return full_rate_safety(self.step_t, self.step_min_distance, self.step_min_pair, self.t, x, threshold)
+        return safety_report(self.t, x, threshold)
 
     def errors(self) -> dict:
         """RMS and max tracking error of each WMR over t ≥ t_start (5 s in the thesis runs)."""
@@ -607,13 +644,54 @@ class WmrSwarmResult:
     def wall_time_s(self) -> float:
         return self.swarm.wall_time_s
 
-    def summary(self) -> dict:
-        s = self.swarm.summary()
+    def robots_safety(self):
+        """The robots' closest approach at :func:`robot_safety_threshold`."""
+        return self.wmr.safety(robot_safety_threshold(self.scenario))
+
+    def warnings(self) -> list:
+        """The swarm model's warnings (:meth:`workbench.results.SimulationResult.warnings`: INCOMPLETE,
+        BEST_EFFORT, the members' NEAR_COLLISION, its REGULATION_MISSED / TRACKING_MISSED), then the
+        robots': NEAR_COLLISION under :func:`robot_safety_threshold`, their own T, J and centre
+        against the same limits, and TRACKING_MISSED for each robot whose RMS tracking error over the
+        steady window exceeds :data:`workbench.diagnostics.TRACKING_LIMIT`."""
+        from workbench.diagnostics import TRACKING_LIMIT, regulation_warnings
+        from workbench.run_warnings import RunWarning, WarningCode
+
+        out = self.swarm.warnings(self.scenario.swarm, who="the swarm model")
+        rep = self.robots_safety()
+        w = rep.warning("robots") if rep is not None else None
+        if w is not None:
+            out.append(w)
+        if self.completed:
+            sw = self.swarm
+            out.extend(regulation_warnings(self.wmr.macroscopic_errors(sw.centre_des, sw.T_des, sw.J_des),
+                                           "the robots"))
+            rms = self.wmr.errors()["rms_error"]
+            off = [(i + 1, e) for i, e in enumerate(rms) if not (np.isfinite(e) and e <= TRACKING_LIMIT)]
+            if off:
+                listed = ", ".join(f"WMR {i} {e:.3g}" for i, e in off)
+                out.append(RunWarning(WarningCode.TRACKING_MISSED,
+                                      f"robots off their members' paths in the steady window (RMS error {listed}; "
+                                      f"limit {TRACKING_LIMIT:g} m)"))
+        return out
+
+    def summary(self, provenance: dict | None = None) -> dict:
+        """``summary.json``: the swarm model's (Chapter 3's, with its scenario: safety at the members'
+        threshold and the provenance), ``wmr`` (tracking errors, the robots' own T, J, centre, and
+        ``safety``: the robots' own closest approach at every step), ``warnings`` (:meth:`warnings`)
+        and the ``provenance`` given (:func:`workbench.provenance.source_provenance`)."""
+        from workbench.run_warnings import warnings_document
+
         sc = self.scenario
+        s = self.swarm.summary(sc.swarm)
+        s["scenario_source"] = s.get("scenario_source") or sc.name
+        s.update(provenance or {})
         wmr = self.wmr.errors() if self.completed else {"rms_error": None, "max_error": None}
         if self.completed:
             sw = self.swarm
             wmr["robots"] = self.wmr.macroscopic_errors(sw.centre_des, sw.T_des, sw.J_des)
+        rep = self.robots_safety()
+        wmr["safety"] = None if rep is None else rep.to_dict()
         wmr.update(singularity_resets=self.wmr.singularity_resets, t_start=self.wmr.t_start,
                    plant=sc.wmr.plant.value, low_level=sc.lowlevel.controller.value,
                    T_swarm=sc.sync.T_swarm if sc.sync.enabled else None,
@@ -626,15 +704,25 @@ class WmrSwarmResult:
                    servo=sc.wmr.servo_source if sc.wmr.plant is Plant.ACTUATED else None)
         s["u_ext_max"] = self.u_ext_max
         s["wmr"] = wmr
+        s["warnings"] = warnings_document(self.warnings())
         return s
 
-    def write(self, folder) -> None:
+    def write(self, folder, provenance: dict | None = None) -> None:
         from workbench.io import atomic_write_csv, atomic_write_json
 
         folder = Path(folder)
         self.swarm.write(folder)
         atomic_write_csv(folder / "wmr.csv", self.wmr.frame())
-        atomic_write_json(folder / "summary.json", self.summary())
+        atomic_write_json(folder / "summary.json", self.summary(provenance))
+
+
+def robot_safety_threshold(sc: WmrSwarmScenario) -> float:
+    """The distance between two robots' centres under which they count as a near collision: the
+    axle length L (``wmr.axle_length``; 0.12 m in the thesis runs, ERRATA 9).  A robot's body is
+    at least as wide as its axle, so two centres closer than L mean bodies at most L/2 in radius
+    touching -- a lower estimate of a collision.  (The members' threshold is the swarm's
+    ``[safety] threshold``, half the balance distance by default: 0.5 m in thesis-5.2/5.4.)"""
+    return float(sc.wmr.L)
 
 
 class WmrSwarmLoop:
@@ -679,6 +767,8 @@ class WmrSwarmLoop:
         pad = lambda a, fill=np.nan: np.concatenate([a, np.full(n_steps - ran, fill)])  # noqa: E731
         E = sim.output_every
         residual = np.append(log.residual[::E], np.nan)[:K]
+        step_t = sim.dt * np.arange(n_steps)
+        pad_pair = lambda a: np.vstack([a, np.zeros((n_steps - ran, 2))])  # noqa: E731
         swarm = SimulationResult(
             scenario=sc.name, n=n, M=M, dt=sim.dt, t_final=t_final,
             steady_state_start=sim.steady_state_fraction * t_final,
@@ -688,7 +778,8 @@ class WmrSwarmLoop:
             step_t=sim.dt * np.arange(n_steps), step_residual=pad(log.residual), step_u_inf=pad(log.u_inf),
             step_active_bounds=pad(log.active, 0).astype(int), status=traj.status, message=traj.message,
             wall_time_s=traj.wall_time_s, best_effort_steps=log.best_effort_steps,
-            step_iterations=pad(log.iterations, 0).astype(int))
+            step_iterations=pad(log.iterations, 0).astype(int),
+            step_min_distance=pad(log.min_distance), step_min_pair=pad_pair(log.min_pair))
         wo = b.wmr_outputs.map(K)(Z.T, U.T, T.reshape(1, -1), p)
         shape = lambda a, r: np.asarray(a).reshape(r, K, M).transpose(1, 2, 0)  # noqa: E731
         pose, v, om, ref, err, wheels, Uv = (shape(a, r) for a, r in zip(wo, (3, 1, 1, 2, 1, 2, 2)))
@@ -698,7 +789,9 @@ class WmrSwarmLoop:
         layer = WmrLayerResult(T, pose, v[..., 0], om[..., 0], ref, err[..., 0], wheels, Uv,
                                int(round(traj.z_end[b.layout.counter])) if np.isfinite(traj.z_end).all() else -1,
                                b.layout.actuated, swarm.steady_state_start, centre=np.asarray(mac[0]).T,
-                               T=np.asarray(mac[2]).ravel(), J=np.asarray(mac[4]).ravel())
+                               T=np.asarray(mac[2]).ravel(), J=np.asarray(mac[4]).ravel(), step_t=step_t,
+                               step_min_distance=pad(log.robot_min_distance),
+                               step_min_pair=pad_pair(log.robot_min_pair))
         u_max = float(np.nanmax(log.u_inf)) if ran else float("nan")
         return WmrSwarmResult(sc, swarm, layer, u_max, b.gains)
 
@@ -759,4 +852,4 @@ def simulate(settings: WmrSwarmScenario, compile: Compile | None = None, progres
 
 
 __all__ = ["load", "simulate", "build", "WmrSwarmLoop", "WmrSwarmScenario", "WmrSwarmResult", "Plant",
-           "t_swarm_study", "TSwarmRow"]
+           "t_swarm_study", "TSwarmRow", "robot_safety_threshold"]

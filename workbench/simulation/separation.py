@@ -1,0 +1,119 @@
+"""The closest approach of a step, as a reduction inside the step Function.
+
+Every step's log (:data:`workbench.simulation.engine.LOG_FIELDS`) carries, per *group* of bodies
+(:data:`GROUPS`: the swarm's members, and the robots of Chapter 5), the smallest distance between
+two of them and the pair, ``[d_min, i, j]`` with ``0 <= i < j`` (0-based; NaN for a group the
+system does not have).  It is measured at the state each step starts from (``t_k = k·dt``, before
+the step's reset), so with the run's end state the log covers every ``t_k`` of a run -- the same
+states the trajectory rows hold with ``output_every = 1``, whatever ``output_every`` is.
+
+The pair is carried in the log (the argmin of the reduction), not recovered afterwards.
+
+Three forms, one per way the step is built:
+
+* :func:`closest_pair_sx` -- a scalar (SX) graph over all M(M−1)/2 pairs (small swarms; the lane
+  kernels vectorise it with the rest of the step, bit for bit);
+* :func:`closest_pair_all_mx` -- matrix (MX) expressions over all pairs (large swarms without a
+  cut-off: graph size O(1), work O(M²), as their u^in);
+* :func:`closest_pair_neighbours` -- over the Verlet neighbour lists of a cut-off interaction
+  (:class:`~workbench.systems.energetic.NeighbourLists`; work O(M·K), linear in M).  The lists hold
+  every pair within ``r_c + skin`` and stay valid over a chunk (the engine redoes a chunk over
+  which they went stale), so every pair closer than r_c at any step is listed: the minimum over
+  the listed pairs **is the exact minimum whenever it is below the cut-off r_c**.  When it is not,
+  the true minimum is at least r_c too (a closer pair would be listed), and the value reported is
+  an upper bound of it (the closest listed pair).
+
+Squared distances are compared and the root taken once (√ is monotone and correctly rounded, so
+this is the minimum of the distances themselves); ties go to the first pair in the scan order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+#: the groups of bodies whose closest approach the log carries, in order
+GROUPS = ("members", "robots")
+#: log rows per group: d_min, i, j
+ROWS_PER_GROUP = 3
+#: rows of the log the separation takes
+SIZE = ROWS_PER_GROUP * len(GROUPS)
+
+
+def closest_pair_sx(X) -> list:
+    """``[d_min, i, j]`` over all pairs of the columns of ``X`` (SX, n × M), i < j 0-based."""
+    n, M = X.shape
+    if M < 2:
+        return [ca.SX(math.nan), ca.SX(math.nan), ca.SX(math.nan)]
+    best, bi, bj = None, None, None
+    for i in range(M):
+        for j in range(i + 1, M):
+            d2 = ca.sumsqr(X[:, i] - X[:, j]) if n > 1 else (X[0, i] - X[0, j]) ** 2
+            if best is None:
+                best, bi, bj = d2, ca.SX(float(i)), ca.SX(float(j))
+                continue
+            closer = d2 < best
+            best = ca.if_else(closer, d2, best)
+            bi = ca.if_else(closer, float(i), bi)
+            bj = ca.if_else(closer, float(j), bj)
+    return [ca.sqrt(best), bi, bj]
+
+
+def _pair_of(masked, rows: int):
+    """First (column-major) position q of the minimum of ``masked`` (rows × cols): (d², q, row, col)."""
+    d2 = ca.mmin(masked)
+    q = ca.find(ca.vec(masked) == d2)
+    col = ca.floor(q / rows)
+    return d2, q, q - col * rows, col
+
+
+def closest_pair_all_mx(X) -> list:
+    """``[d_min, i, j]`` over all pairs of the columns of ``X`` (MX, n × M)."""
+    n, M = X.shape
+    r2 = 0
+    for a in range(n):
+        xa = X[a, :]
+        r2 = r2 + (ca.repmat(xa.T, 1, M) - ca.repmat(xa, M, 1)) ** 2
+    lower = ca.DM([[1.0 if r > c else 0.0 for c in range(M)] for r in range(M)])  # each pair once
+    masked = ca.if_else(lower, r2, math.inf)
+    d2, _, r, c = _pair_of(masked, M)
+    return [ca.sqrt(d2), c, r]  # r > c
+
+
+def closest_pair_neighbours(X, neighbours) -> list:
+    """``[d_min, i, j]`` over the pairs of neighbour lists ``neighbours`` (M·K,, agent-major,
+    unused slots holding the agent itself, as :func:`workbench.models.interaction.internal_inputs_neighbours`).
+    Exact below the cut-off (see the module docstring)."""
+    n, M = X.shape
+    K = neighbours.numel() // M
+    theirs_idx = ca.reshape(neighbours, K, M)  # column i: i's neighbours
+    mine_idx = ca.repmat(ca.DM(list(range(M))).T, K, 1)
+    r2 = 0
+    for a in range(n):
+        xa = X[a, :].T
+        r2 = r2 + (ca.repmat(xa.T, K, 1) - ca.reshape(xa[neighbours], K, M)) ** 2
+    masked = ca.if_else(theirs_idx == mine_idx, math.inf, r2)
+    d2, q, _, i = _pair_of(masked, K)
+    j = neighbours[q]
+    return [ca.sqrt(d2), ca.fmin(i, j), ca.fmax(i, j)]
+
+
+def separation_function(sym, nz: int, n_p: int, groups) -> ca.Function:
+    """``(z, p) -> [d_min, i, j] per group of GROUPS`` (``SIZE`` × 1) for the engine's step.
+
+    ``groups`` lists, per group of :data:`GROUPS` (or None where the system has none), a function
+    ``(z, p) -> [d_min, i, j]`` of the symbols (built with one of the forms above)."""
+    z, p = sym.sym("z", nz), sym.sym("p", n_p)
+    out = []
+    groups = list(groups) + [None] * (len(GROUPS) - len(groups))
+    for g in groups:
+        out.extend(g(z, p) if g is not None else [math.nan] * ROWS_PER_GROUP)
+    expr = ca.vertcat(*out)
+    if sym is ca.SX:
+        expr = ca.cse(expr)
+    return ca.Function("separation", [z, p], [expr], ["z", "p"], ["separation"])
+
+
+__all__ = ["GROUPS", "ROWS_PER_GROUP", "SIZE", "closest_pair_sx", "closest_pair_all_mx", "closest_pair_neighbours",
+           "separation_function"]
