@@ -1,6 +1,7 @@
 """Closed loop: saturated vs pseudo-inverse, divergence handling, n = 3, sgn switching."""
 
 import numpy as np
+import pytest
 
 from workbench.config.scenario import load_scenario
 from workbench.simulation import ClosedLoop
