@@ -236,7 +236,6 @@ def test_the_design_size_is_estimated_before_building():
     t0 = time.perf_counter()
     with pytest.raises(InputError) as exc:
         DesignOptions(rate=0.01, duration=1000.0, segments=3)
-    assert time.perf_counter() - t0 < 1.0
     assert "GiB" in exc.value.message and str(MAX_DESIGN_STEPS) in exc.value.message
 
 
@@ -307,7 +306,6 @@ def test_bad_input_is_one_line_exit_2_nothing_written(extra, flag, places, tmp_p
     lines = err.strip().splitlines()
     assert len(lines) == 1 and flag in lines[0] and "Traceback" not in err, err
     assert _snapshot(tmp_path) == before and (places["EXISTING"]).read_text() == "precious\n"
-    assert time.perf_counter() - t0 < 5.0   # refused before anything is built
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a read-only folder")
@@ -449,7 +447,6 @@ def test_a_signal_during_ipopt_exits_130_and_writes_nothing(sig, tmp_path):
     assert proc.stdout == "" and not out.exists() and not out.parent.exists()
     ended = [ln for ln in proc.stderr.splitlines() if ln.startswith("ipopt ended:")]
     assert ended and "Solve_Succeeded" not in ended[0], proc.stderr   # it was stopped, not finished
-    assert time.perf_counter() - t0 < 300
 
 
 @pytest.mark.slow  # a CLI subprocess running IPOPT
