@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -173,25 +174,51 @@ def test_generic_target_rounds_as_native_and_interpreted(tmp_path, monkeypatch):
 
 
 # --------------------------------------------------------------------------- OpenBLAS kernels
-def openblas_cores() -> list[str]:
-    """The kernel family (corename) of every OpenBLAS loaded in this process after importing numpy
-    and scipy.linalg (numpy and scipy each bundle one), read from the libraries themselves."""
+@dataclass(frozen=True)
+class OpenBLAS:
+    """One OpenBLAS library mapped into this process: its file, the kernel family it runs
+    (corename) and whether it was built with ``DYNAMIC_ARCH`` (only such a build picks its kernels
+    at load time, and only it honours ``OPENBLAS_CORETYPE``).  A fixed-target build -- CasADi bundles
+    one, ``libcasadi-tp-openblas.so``, built for ``CORE2`` -- runs the same kernels on every x86-64
+    machine, so no second pass is needed for it."""
+
+    path: str
+    core: str
+    dynamic: bool
+
+
+def _query(lib, suffix: str) -> str | None:
+    for prefix in ("openblas_get_", "scipy_openblas_get_"):
+        for tail in ("", "64_"):
+            fn = getattr(lib, prefix + suffix + tail, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                return fn().decode()
+    return None
+
+
+def openblas_libraries() -> list[OpenBLAS]:
+    """Every OpenBLAS mapped in this process after importing numpy and scipy.linalg (numpy and
+    scipy each bundle one; others may be loaded by then, CasADi's among them), read from the
+    libraries themselves (``openblas_get_corename`` and ``openblas_get_config``, as threadpoolctl
+    does)."""
     import numpy  # noqa: F401 - loads numpy's OpenBLAS
     import scipy.linalg  # noqa: F401 - and scipy's
 
-    names = []
     with open("/proc/self/maps") as fh:
         mapped = {line.split()[-1] for line in fh if len(line.split()) >= 6}
-    paths = sorted(p for p in mapped if "openblas" in os.path.basename(p).lower() and ".so" in p)
-    for path in paths:
+    found = []
+    for path in sorted(p for p in mapped if "openblas" in os.path.basename(p).lower() and ".so" in p):
         lib = ctypes.CDLL(path)
-        for symbol in _CORENAME:
-            fn = getattr(lib, symbol, None)
-            if fn is not None:
-                fn.restype = ctypes.c_char_p
-                names.append(fn().decode())
-                break
-    return names
+        core, config = _query(lib, "corename"), _query(lib, "config")
+        if core is not None:
+            found.append(OpenBLAS(path, core, "DYNAMIC_ARCH" in (config or "").split()))
+    return found
+
+
+def openblas_cores() -> list[str]:
+    """The kernel family of every dynamic-architecture OpenBLAS loaded (see :class:`OpenBLAS`)."""
+    return [lib.core for lib in openblas_libraries() if lib.dynamic]
 
 
 def alternative_kernel() -> str:
@@ -211,12 +238,16 @@ def _cores_in_subprocess(coretype: str | None) -> list[str]:
     return out.stdout.strip().split(",")
 
 
-@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or not sys.platform.startswith("linux"),
-                    reason="OpenBLAS kernel families of x86-64 Linux")
+_X86_LINUX = pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or not sys.platform.startswith("linux"),
+                                reason="OpenBLAS kernel families of x86-64 Linux")
+
+
+@_X86_LINUX
 def test_openblas_honours_another_kernel_family():
     """numpy's and scipy's OpenBLAS run the kernel family OPENBLAS_CORETYPE names (the second CI
     pass depends on it), and it is another family than the one this machine picks by itself; if
-    this process was started with OPENBLAS_CORETYPE (the second pass), it runs that family."""
+    this process was started with OPENBLAS_CORETYPE (the second pass), every dynamic-architecture
+    OpenBLAS loaded in it runs that family, whatever other tests of this worker loaded before."""
     default = _cores_in_subprocess(None)
     if not default or default == [""]:
         pytest.skip("numpy does not use OpenBLAS here")
@@ -224,7 +255,22 @@ def test_openblas_honours_another_kernel_family():
     assert _cores_in_subprocess(other) == [other] * len(default), (default, other)
     asked = os.environ.get("OPENBLAS_CORETYPE")
     if asked:
-        assert {c.lower() for c in openblas_cores()} == {asked.lower()}
+        assert {c.lower() for c in openblas_cores()} == {asked.lower()}, openblas_libraries()
+
+
+@_X86_LINUX
+def test_casadis_openblas_is_a_fixed_target_build():
+    """The OpenBLAS CasADi bundles (loaded here by its LAPACK-backed linear solver) is a
+    fixed-target build: it reports the same kernel family whatever OPENBLAS_CORETYPE says, so the
+    second pass cannot move it and need not.  If a CasADi release ships a dynamic build instead,
+    this fails, and the second pass's assertion above then covers that library too."""
+    A = ca.DM([[4.0, 1.0], [1.0, 3.0]])
+    x = ca.solve(A, ca.DM([1.0, 2.0]), "lapackqr")  # loads libcasadi-tp-openblas where CasADi links it
+    np.testing.assert_allclose(np.asarray(A @ x).ravel(), [1.0, 2.0], rtol=0, atol=1e-14)
+    casadis = [lib for lib in openblas_libraries() if "casadi" in os.path.basename(lib.path).lower()]
+    if not casadis:
+        pytest.skip("this CasADi build does not map an OpenBLAS of its own")
+    assert all(not lib.dynamic for lib in casadis), casadis
 
 
 # --------------------------------------------------------------------------- interrupting a build
@@ -312,6 +358,7 @@ def _big_source() -> str:
 
 _BUILD = """
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from workbench.simulation.compile import build_library
 try:
