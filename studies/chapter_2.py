@@ -10,11 +10,14 @@ and whether any start violated it.
 
 Usage::
 
-    python studies/chapter_2.py            # 20 starts per scenario, seed 20261214
-    python studies/chapter_2.py --short    # 2 starts (used by the tests)
+    python studies/chapter_2.py                                   # 20 starts per scenario, seed 20261214
+    python studies/chapter_2.py --out reports/chapter_2 --force   # regenerates the committed report
+    python studies/chapter_2.py --short                           # 2 starts (used by the tests)
 
-Writes ``reports/chapter_2/report.md``, ``bounds.csv`` (every start), ``bounds_summary.csv``,
-``<scenario>_trajectories.png``, ``<scenario>_size.png`` and ``<scenario>_summary.json``.
+Writes ``report.md``, ``bounds.csv`` (every start), ``bounds_summary.csv``,
+``<scenario>_trajectories.png``, ``<scenario>_size.png`` and ``<scenario>_summary.json`` into
+``--out``: by default a new ``runs/study-chapter_2-<timestamp>/``; an existing non-empty ``--out``
+is replaced only with ``--force`` (atomically, a folder of files only: :func:`workbench.io.study_output`).
 """
 
 from __future__ import annotations
@@ -30,7 +33,9 @@ import pandas as pd
 
 from workbench.config.scenario import read_scenario
 from workbench.control import lie
-from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text, staged_directory
+from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text, study_output
+from workbench.progress import Progress
+from workbench.plots import headless_backend, save_figure
 from workbench.systems import classic as K
 
 SCENARIOS = ["aggregation", "aggregation-unbounded", "foraging-plane", "foraging-quadratic", "foraging-gaussian",
@@ -58,25 +63,29 @@ def _scenario(name: str) -> K.ClassicScenario:
     return K.load(raw, n)
 
 
-def run(args, stage: Path) -> tuple[pd.DataFrame, dict]:
+def run(args, stage: Path, bar: Progress | None = None) -> tuple[pd.DataFrame, dict]:
+    """The nominal run and ``args.starts`` random starts of every scenario (one advance of ``bar``
+    per closed-loop run)."""
     from workbench.plots.classic import size, trajectories
 
     rows, nominal = [], {}
     for name in SCENARIOS:
-        t0 = time.perf_counter()
         loop = K.ClassicLoop(_scenario(name))
         res = loop.run()
+        if bar is not None:
+            bar.advance(note=f"{name}: nominal run")
         nominal[name] = res
-        trajectories(res, stage / f"{name}_trajectories.png")
-        size(res, stage / f"{name}_size.png")
+        save_figure(trajectories(res), stage / f"{name}_trajectories.png")
+        save_figure(size(res), stage / f"{name}_size.png")
         atomic_write_json(stage / f"{name}_summary.json", res.summary())
         for k, x0 in enumerate(K.initial_conditions(loop.scenario, args.starts, args.seed)):
             b = loop.run(x0).bounds
+            if bar is not None:
+                bar.advance(note=f"{name}: start {k + 1} of {args.starts}")
             for sc, bound, measured, eq, what in PAIRS:
                 if sc == name:
                     rows.append({"scenario": name, "start": k, "equation": eq, "bound_key": bound,
                                  "measured_key": measured, "bound": b.get(bound), "measured": b.get(measured)})
-        print(f"{name}: nominal + {args.starts} starts ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
     return pd.DataFrame(rows), nominal
 
 
@@ -109,6 +118,8 @@ def markdown(summary: pd.DataFrame, nominal: dict, args, elapsed: float) -> str:
     cmd = f"python studies/chapter_2.py{' --short' if args.short else ''}"
     if not args.short and (args.starts != 20 or args.seed != 20261214):
         cmd += f" --starts {args.starts} --seed {args.seed}"
+    if args.out is not None:
+        cmd += f" --out {args.out}" + (" --force" if args.force else "")
     L = ["# Chapter 2 study: classic swarm models against their analytic bounds", "",
          f"Command: `{cmd}`.  Random starts: {args.starts} per scenario, drawn with numpy `default_rng({args.seed})` "
          "from each scenario's own `agents.x0` box (`workbench.systems.classic.initial_conditions`).  "
@@ -173,24 +184,36 @@ def markdown(summary: pd.DataFrame, nominal: dict, args, elapsed: float) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="2 starts per scenario (for tests)")
-    ap.add_argument("--starts", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=20261214)
-    ap.add_argument("--out", default="reports/chapter_2")
+    ap.add_argument("--starts", type=int, default=20, help="random initial conditions per scenario (default 20)")
+    ap.add_argument("--seed", type=int, default=20261214, help="seed of the starts (default 20261214)")
+    ap.add_argument("--out", default=None,
+                    help="report folder (default a new runs/study-chapter_2-<timestamp>/; the committed report: "
+                         "--out reports/chapter_2 --force)")
+    ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
+    headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     if args.short:
         args.starts = 2
     t0 = time.perf_counter()
-    with staged_directory(Path(args.out)) as stage:
-        table, nominal = run(args, stage)
+    with study_output(args.out, "chapter_2", force=args.force) as folder, folder.staged() as stage, \
+            Progress(len(SCENARIOS) * (1 + args.starts), "chapter 2", unit=" runs", enabled=not args.quiet) as bar:
+        table, nominal = run(args, stage, bar)
         summary = summarise(table)
         atomic_write_csv(stage / "bounds.csv", table)
         atomic_write_csv(stage / "bounds_summary.csv", summary)
         atomic_write_text(stage / "report.md", markdown(summary, nominal, args, time.perf_counter() - t0))
-    print(f"wrote {args.out}/report.md")
+    print(f"wrote {folder.path / 'report.md'}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from workbench.errors import InputError
+
+    try:
+        sys.exit(main())
+    except InputError as exc:  # e.g. --out exists without --force: one line, exit 2
+        print(f"chapter_2.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

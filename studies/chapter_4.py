@@ -19,11 +19,15 @@ interval coverage; a D-optimal experiment; the Huber loss on mis-detected frames
 
 Usage::
 
-    python studies/chapter_4.py            # full study (about 25 min on 2 shared cores)
-    python studies/chapter_4.py --short    # a few seeds of each part (used by the tests)
+    python studies/chapter_4.py                                   # full study (about 25 min on 2 shared cores)
+    python studies/chapter_4.py --out reports/chapter_4 --force   # regenerates the committed report
+    python studies/chapter_4.py --short                           # a few seeds of each part (used by the tests)
 
-Writes ``reports/chapter_4/report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``,
-``coverage.csv``, ``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png``.
+Writes ``report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``, ``coverage.csv``,
+``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png`` into ``--out``: by
+default a new ``runs/study-chapter_4-<timestamp>/``; an existing non-empty ``--out`` is replaced
+only with ``--force`` (checked before anything is computed; replaced atomically at the end, a
+folder of files only: :func:`workbench.io.study_output`).
 """
 
 from __future__ import annotations
@@ -49,7 +53,9 @@ from workbench.identification.options import DEFAULT_EPS, EPS_START
 from workbench.identification.output_error import substeps_for
 from workbench.identification.simulate import SPECS
 from workbench.identification.synthetic import true_parameters
-from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
+from workbench.io import atomic_write_csv, atomic_write_text, study_output
+from workbench.progress import Progress, write_line
+from workbench.plots import headless_backend, new_figure, save_figure
 
 GEOMETRY = dict(wheel_radius=0.033, axle_length=0.12)  # an assumed WMR (the thesis gives none, ERRATA 9)
 WMR_NOISE_THETA_RATIO = 2.0  # theta noise (rad) per position noise (m)
@@ -59,7 +65,7 @@ IDEAL_Z = float(stats.norm.ppf(0.975))
 
 
 def log(msg):
-    print(msg, file=sys.stderr, flush=True)
+    write_line(msg)
 
 
 def fit_rows(data, opts, truth, extra):
@@ -67,7 +73,7 @@ def fit_rows(data, opts, truth, extra):
     res = identify(data, opts)
     dt = time.perf_counter() - t0
     rows = []
-    for name, p in res.parameters.items():
+    for name, p in res.estimates.items():
         lo, hi = p.ci95
         rows.append({**extra, "method": opts.method.value, "parameter": name, "estimate": p.value,
                      "std_error": p.std_error, "covered": bool(lo <= truth[name] <= hi), "seconds": dt})
@@ -173,13 +179,15 @@ def design_part(args, tmp: Path):
     write_schedule(d.schedule, sched_path)
     sched = load_schedule(sched_path, "servo")
     rows = []
-    for i in range(args.design_seeds):
-        seed = 90_000 + i
-        path = tmp / f"design_{seed}.csv"
-        atomic_write_csv(path, generate("servo", [sched], noise=0.01, seed=seed))
-        r, _ = fit_rows(load_data(path), IdentifyOptions(per_experiment=False), TRUTH, {"seed": seed})
-        rows += r
-        log(f"design fit {i + 1}/{args.design_seeds}")
+    with Progress(args.design_seeds, "chapter 4: fits of the designed experiment", unit=" fits",
+                  enabled=not args.quiet) as bar:
+        for i in range(args.design_seeds):
+            seed = 90_000 + i
+            path = tmp / f"design_{seed}.csv"
+            atomic_write_csv(path, generate("servo", [sched], noise=0.01, seed=seed))
+            r, _ = fit_rows(load_data(path), IdentifyOptions(per_experiment=False), TRUTH, {"seed": seed})
+            rows += r
+            bar.advance(note=f"seed {seed}")
     return d, seconds, sched_path, pd.DataFrame(rows)
 
 
@@ -194,6 +202,7 @@ def corrupt(frame, cols, mags, frac, seed):
 def huber_part(args, tmp: Path, geometry):
     rows = []
     cases = [("servo", s) for s in range(args.huber_seeds)] + [("wmr", s) for s in range(args.huber_wmr_seeds)]
+    bar = Progress(len(cases), "chapter 4: Huber loss", unit=" files", enabled=not args.quiet)
     for model, i in cases:
         seed = 50_000 + i
         if model == "servo":
@@ -214,36 +223,57 @@ def huber_part(args, tmp: Path, geometry):
                 rows += r
             except Exception as exc:  # the study records a failure rather than stopping
                 rows.append({"model": model, "seed": seed, "loss": loss, "error": f"{type(exc).__name__}: {exc}"})
-        log(f"huber {model} seed {seed}")
+        bar.advance(note=f"{model} seed {seed}")
+    bar.close()
     return pd.DataFrame(rows)
 
 
 def figure(est: pd.DataFrame, path: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """errors.png: the relative error of each parameter, one panel per model and parameter, a box
+    per noise level and method (the methods side by side, in the legend)."""
     est = est.assign(rel=100 * (est["estimate"] - est["parameter"].map(TRUTH)) / est["parameter"].map(TRUTH).abs())
     models = list(dict.fromkeys(est["model"]))
-    fig, axes = plt.subplots(len(models), 1, figsize=(12, 3.8 * len(models)), squeeze=False)
-    short = {"thesis": "T", "equation-error": "EE", "output-error": "OE"}
-    for ax, model in zip(axes[:, 0], models):
-        sub = est[est["model"] == model]
-        labels, data = [], []
-        for (noise, param, method), grp in sub.groupby(["noise", "parameter", "method"], sort=False):
-            labels.append(f"{param}\n{short[method]} {noise:g}")
-            data.append(grp["rel"].to_numpy())
-        ax.boxplot(data)
-        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=5)
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_yscale("symlog", linthresh=1.0)
-        ax.set_ylabel("relative error (%)")
-        ax.set_title(f"{model}: thesis (T), equation-error variant (EE), output error (OE), per noise level")
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    params = {m: list(dict.fromkeys(est.loc[est["model"] == m, "parameter"])) for m in models}
+    cols = 3
+    rows = [(m, params[m][k:k + cols]) for m in models for k in range(0, len(params[m]), cols)]
+    fig = new_figure((11, 2.9 * len(rows) + 0.6))
+    axes = fig.subplots(len(rows), cols, squeeze=False)
+    methods = list(dict.fromkeys(est["method"]))
+    colours = {m: f"C{k}" for k, m in enumerate(methods)}
+    width = 0.8 / len(methods)
+    noise_unit = {"servo": "angle noise σ [rad]", "wmr": "position noise σ [m] (θ: 2σ rad)"}
+    for r, (model, names) in enumerate(rows):
+        for c in range(cols):
+            ax = axes[r, c]
+            if c >= len(names):
+                ax.set_visible(False)
+                continue
+            sub = est[(est["model"] == model) & (est["parameter"] == names[c])]
+            levels = sorted(sub["noise"].unique())
+            for k, method in enumerate(methods):
+                data = [sub.loc[(sub["noise"] == lv) & (sub["method"] == method), "rel"].to_numpy() for lv in levels]
+                pos = np.arange(len(levels)) + (k - (len(methods) - 1) / 2) * width
+                box = ax.boxplot(data, positions=pos, widths=0.9 * width, patch_artist=True, manage_ticks=False,
+                                 flierprops={"markersize": 2}, medianprops={"color": "k"})
+                for patch in box["boxes"]:
+                    patch.set_facecolor(colours[method])
+                    patch.set_alpha(0.6)
+            ax.set_xticks(np.arange(len(levels)), [f"{lv:g}" for lv in levels], fontsize=9)
+            ax.axhline(0, color="k", lw=0.6)
+            ax.set_yscale("symlog", linthresh=1.0)
+            ax.set_title(f"{model}: {names[c]}", fontsize=10)
+            ax.set_xlabel(noise_unit.get(model, "noise σ"), fontsize=9)
+            ax.set_ylabel("relative error [%]", fontsize=9)
+            ax.tick_params(labelsize=8)
+            ax.grid(alpha=0.3)
+    from matplotlib.patches import Patch
+
+    names = {"thesis": "thesis (159)-(161)", "equation-error": "equation error (ZOH variant)",
+             "output-error": "output error"}
+    fig.legend([Patch(facecolor=colours[m], alpha=0.6) for m in methods], [names.get(m, m) for m in methods],
+               loc="outside lower center", ncol=len(methods), fontsize=9)
+    fig.suptitle("Relative error of the estimates over the seeds, per noise level and method")
+    save_figure(fig, path)
 
 
 def _pct(x):
@@ -251,7 +281,8 @@ def _pct(x):
 
 
 def markdown(summary, coverage, thesis_a1, design, huber, args, elapsed) -> str:
-    cmd = "python studies/chapter_4.py" + (" --short" if args.short else "")
+    cmd = "python studies/chapter_4.py" + (" --short" if args.short else "") + \
+        ("" if args.out is None else f" --out {args.out}" + (" --force" if args.force else ""))
     if args.seeds != 50 and not args.short:
         cmd += f" --seeds {args.seeds}"
     if args.coverage_seeds != 200 and not args.short:
@@ -383,14 +414,25 @@ class _Serial:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="a few seeds of each part (for tests)")
     ap.add_argument("--seeds", type=int, default=50, help="seeds per level for the three-method comparison")
     ap.add_argument("--coverage-seeds", type=int, default=200,
                     help="seeds per level for output error's interval coverage (the first --seeds are shared)")
-    ap.add_argument("--out", default="reports/chapter_4")
+    ap.add_argument("--out", default=None,
+                    help="report folder (default a new runs/study-chapter_4-<timestamp>/; the committed report: "
+                         "--out reports/chapter_4 --force)")
+    ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
     ap.add_argument("--workers", type=int, default=2, help="processes for the method comparison")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
+    folder = study_output(args.out, "chapter_4", force=args.force)  # checked (and locked) before computing
+    with folder:
+        return _main(args, folder)
+
+
+def _main(args, folder) -> int:
+    headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     if args.short:
         args.seeds, args.coverage_seeds, cases = 2, 3, [("servo", 0.01), ("wmr", 0.005)]
         args.design_duration, args.design_segments, args.design_seeds = 2.0, 10, 1
@@ -402,7 +444,7 @@ def main(argv=None) -> int:
     geometry = make_geometry(**GEOMETRY)
     rows, t0 = [], time.perf_counter()
     thesis_a1 = {m: identify(load_data("data/identification/servo_multi.csv"), method=m,
-                             per_experiment=False).parameters["a1"].value for m in METHODS}
+                             per_experiment=False).estimates["a1"].value for m in METHODS}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         d, dsec, sched_path, dfits = design_part(args, tmp)
@@ -412,17 +454,17 @@ def main(argv=None) -> int:
         jobs = [(model, level, noise, 1000 * level + i, METHODS if i < args.seeds else ("output-error",))
                 for level, (model, noise) in enumerate(cases) for i in range(args.coverage_seeds)]
         pool = ProcessPoolExecutor(max_workers=args.workers) if args.workers > 1 else None
-        with pool or _Serial() as ex:
+        with pool or _Serial() as ex, Progress(len(jobs), "chapter 4: methods and coverage", unit=" fits",
+                                               enabled=not args.quiet) as bar:
             futures = [ex.submit(run_case, m, lv, n, s, tmp, geometry, ms) for m, lv, n, s, ms in jobs]
             for k, fut in enumerate(futures, 1):
                 rows += fut.result()
-                log(f"[{k}/{len(jobs)}] {jobs[k - 1][0]} noise={jobs[k - 1][2]:g} seed={jobs[k - 1][3]} "
-                    f"({time.perf_counter() - t0:.0f} s)")
+                bar.advance(note=f"{jobs[k - 1][0]} noise={jobs[k - 1][2]:g} seed={jobs[k - 1][3]}")
     est = pd.DataFrame(rows)
     summary = summarise(est[est["comparison"]])
     coverage = coverage_table(est)
     elapsed = time.perf_counter() - t0
-    with staged_directory(Path(args.out)) as stage:
+    with folder.staged() as stage:
         atomic_write_csv(stage / "estimates.csv", est)
         atomic_write_csv(stage / "summary.csv", summary)
         atomic_write_csv(stage / "coverage.csv", coverage)
@@ -433,9 +475,15 @@ def main(argv=None) -> int:
         figure(est[est["comparison"]], stage / "errors.png")
         atomic_write_text(stage / "report.md", markdown(summary, coverage, thesis_a1, (d, dsec, dfits), huber, args,
                                                                 elapsed))
-    print(f"wrote {args.out}/report.md")
+    print(f"wrote {folder.path / 'report.md'}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from workbench.errors import InputError
+
+    try:
+        sys.exit(main())
+    except InputError as exc:  # e.g. --out exists without --force: one line, exit 2
+        print(f"chapter_4.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

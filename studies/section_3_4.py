@@ -13,10 +13,16 @@ disturbance changes T and J while the homogeneous one does not, (b) T and J regu
 and (c) by halving dt, which part of each error is sampling error (the controller is sampled
 and held over dt).
 
-Usage: python studies/section_3_4.py [--out reports/section_3_4] [--short]
+Usage::
 
-``--short`` shortens the horizon to 4 s (steady window t ≥ 2 s) for a quick check; it is what the
-tests run.  The simulation is deterministic (no random numbers): the scenario file and the
+    python studies/section_3_4.py                                     # -> runs/study-section_3_4-<timestamp>/
+    python studies/section_3_4.py --out reports/section_3_4 --force   # regenerates the committed report
+    python studies/section_3_4.py --short                             # 4 s horizon (what the tests run)
+
+``--out`` defaults to a new ``runs/study-section_3_4-<timestamp>/``; an existing non-empty ``--out``
+is replaced only with ``--force`` (atomically, and only a folder of files a study writes:
+:func:`workbench.io.study_output`).  ``--short`` shortens the horizon to 4 s (steady window
+t ≥ 2 s) for a quick check.  The simulation is deterministic (no random numbers): the scenario file and the
 command reproduce every number.
 """
 
@@ -34,9 +40,11 @@ import pandas as pd
 from workbench.config.scenario import load_scenario
 from workbench.control.virtual import parameter_vector
 from workbench.diagnostics import pairwise_distances, safety_report
-from workbench.io import atomic_write_csv, atomic_write_text, staged_directory
+from workbench.io import atomic_write_csv, atomic_write_text, study_output
+from workbench.progress import Progress
 from workbench.models.interaction import FAMILIES
 from workbench.models.swarm import SwarmModel
+from workbench.plots import headless_backend, new_figure, save_figure
 from workbench.plots import swarm as figs
 from workbench.simulation import ClosedLoop
 from workbench.simulation.integrators import STRATEGIES
@@ -122,35 +130,41 @@ def _case_row(name, fig, T_des, J_des, sc, r):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="Reproduce thesis Section 3.4 (Figs. 1-11)")
-    ap.add_argument("--out", type=Path, default=Path("reports/section_3_4"))
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=None,
+                    help="report folder (default a new runs/study-section_3_4-<timestamp>/; the committed report: "
+                         "--out reports/section_3_4 --force)")
+    ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
     ap.add_argument("--short", action="store_true", help="4 s horizon, for a quick check")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
+    headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     t_final = 4.0 if args.short else None
     rows = []
-    with staged_directory(args.out) as out:
+    with study_output(args.out, "section_3_4", force=args.force) as folder, folder.staged() as out, \
+            Progress(len(CASES) + len(HETERO), "section 3.4", unit=" runs", enabled=not args.quiet) as bar:
         for k, (name, T_des, J_des, fig) in enumerate(CASES, 1):
             start = time.perf_counter()
             sc = case_scenario(T_des, J_des, t_final)
             r = ClosedLoop(sc).run()
             rows.append(_case_row(name, fig, T_des, J_des, sc, r))
             atomic_write_csv(out / f"{name}_swarm.csv", r.swarm_frame())
-            figs.trajectories(r, out / f"{name}_trajectories.png",
-                              title=f"T_des = {T_des:g}, J_des = {J_des:g} (cf. {fig})")
+            save_figure(figs.trajectories(r, title=f"T_des = {T_des:g}, J_des = {J_des:g} (cf. {fig})"),
+                        out / f"{name}_trajectories.png")
             if name == "base":
-                figs.size(r, out / "base_size.png")
-                figs.centre_tracking(r, out / "base_centre.png")
-                figs.temperature(r, out / "base_temperature.png")
-                figs.potential(r, out / "base_potential.png")
-                figs.inputs(r, out / "base_inputs.png")
-            print(f"[{k}/{len(CASES)}] {name}: T err {rows[-1]['T_rms_rel_error']:.2e}, J err "
-                  f"{rows[-1]['J_rms_rel_error']:.2e}, rho_mean {rows[-1]['rho_mean']:.2f}, min distance "
-                  f"{rows[-1]['min_distance']:.3g} ({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
+                save_figure(figs.size(r), out / "base_size.png")
+                save_figure(figs.centre_tracking(r), out / "base_centre.png")
+                save_figure(figs.temperature(r), out / "base_temperature.png")
+                save_figure(figs.potential(r), out / "base_potential.png")
+                save_figure(figs.inputs(r), out / "base_inputs.png")
+            bar.advance(note=f"{name}: T err {rows[-1]['T_rms_rel_error']:.2e}, J err "
+                             f"{rows[-1]['J_rms_rel_error']:.2e}, rho_mean {rows[-1]['rho_mean']:.2f}, min distance "
+                             f"{rows[-1]['min_distance']:.3g} ({time.perf_counter() - start:.1f} s)")
         table = pd.DataFrame(rows)
         atomic_write_csv(out / "steady_state.csv", table)
-        hetero, sampling, contrast = _heterogeneous(out, t_final)
+        hetero, sampling, contrast = _heterogeneous(out, t_final, bar)
         atomic_write_text(out / "report.md", _report(table, hetero, sampling, contrast, args))
-    print(f"wrote {args.out / 'report.md'}")
+    print(f"wrote {folder.path / 'report.md'}")
     return 0
 
 
@@ -159,8 +173,9 @@ HETERO = [("base", "thesis-3.4", 1e-3), ("base_dt/2", "thesis-3.4", 5e-4),
           ("heterogeneous", "thesis-3.4-heterogeneous", 1e-3), ("heterogeneous_dt/2", "thesis-3.4-heterogeneous", 5e-4)]
 
 
-def _heterogeneous(out: Path, t_final):
-    """Open-loop contrast, closed-loop regulation and dt halving for thesis-3.4-heterogeneous."""
+def _heterogeneous(out: Path, t_final, bar: Progress | None = None):
+    """Open-loop contrast, closed-loop regulation and dt halving for thesis-3.4-heterogeneous (one
+    advance of ``bar`` per closed-loop run)."""
     over = {} if t_final is None else {"simulation.t_final": t_final}
     sc = load_scenario("thesis-3.4-heterogeneous", over)
     # (a) controller off
@@ -189,10 +204,11 @@ def _heterogeneous(out: Path, t_final):
         if name == "heterogeneous":
             result = r
             atomic_write_csv(out / "heterogeneous_swarm.csv", r.swarm_frame())
-            figs.temperature(r, out / "heterogeneous_temperature.png")
-            figs.potential(r, out / "heterogeneous_potential.png")
-        print(f"[{name}] T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
-              f"({time.perf_counter() - start:.1f} s)", file=sys.stderr, flush=True)
+            save_figure(figs.temperature(r), out / "heterogeneous_temperature.png")
+            save_figure(figs.potential(r), out / "heterogeneous_potential.png")
+        if bar is not None:
+            bar.advance(note=f"{name}: T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
+                             f"({time.perf_counter() - start:.1f} s)")
     hetero = pd.DataFrame(rows)[["case", "scenario", "dt", "T_rms_rel_error", "J_rms_rel_error", "centre_rms_error",
                                  "u_inf_max", "min_distance", "t_min_distance", "pair", "min_distance_rows",
                                  "pairs_below", "min_distance_median_ss", "warnings", "status"]]
@@ -224,20 +240,17 @@ def _rel(a, b) -> float:
 
 
 def _open_loop_figure(t, Ts, Js, path):
-    import matplotlib.pyplot as plt
-
-    from workbench.plots._common import save_figure
-
-    fig, axes = plt.subplots(2, 1, figsize=(6, 4.8), sharex=True)
+    fig = new_figure((7.6, 4.8))
+    axes = fig.subplots(2, 1, sharex=True)
     labels = ("d = 0", "homogeneous d (Section 3.4)", "heterogeneous d")
     styles = ("k-", "C0--", "C3-")
-    for ax, ys, name in ((axes[0], Ts, "T (97)"), (axes[1], Js, "J (101)")):
+    for ax, ys, name in ((axes[0], Ts, "T (97) [m²/s²]"), (axes[1], Js, "J (101) [m²]")):
         for y, lab, st in zip(ys, labels, styles):
             ax.plot(t, y, st, lw=1, label=lab)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
     axes[0].set_title("Controller off (u^ext = 0): T and J under each disturbance")
-    axes[0].legend(fontsize=7)
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     axes[1].set_xlabel("t [s]")
     save_figure(fig, path)
 
@@ -247,7 +260,8 @@ def _pct(v) -> str:
 
 
 def _report(table: pd.DataFrame, hetero: pd.DataFrame, sampling: pd.DataFrame, contrast: pd.DataFrame, args) -> str:
-    cmd = "python studies/section_3_4.py" + (" --short" if args.short else "")
+    cmd = "python studies/section_3_4.py" + (" --short" if args.short else "") + \
+        ("" if args.out is None else f" --out {args.out}" + (" --force" if args.force else ""))
     fmt = table.drop(columns=["safety_threshold"]).copy()
     for c in ("T_rms_rel_error", "J_rms_rel_error"):
         fmt[c] = fmt[c].map(_pct)
@@ -368,4 +382,10 @@ def _has_tabulate() -> bool:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from workbench.errors import InputError
+
+    try:
+        sys.exit(main())
+    except InputError as exc:  # e.g. --out exists without --force: one line, exit 2
+        print(f"section_3_4.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

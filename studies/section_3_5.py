@@ -15,11 +15,15 @@
 
 Usage::
 
-    python studies/section_3_5.py --jit      # 7×7 grid, t_final 20 s
+    python studies/section_3_5.py --jit                                     # 7×7 grid, t_final 20 s
+    python studies/section_3_5.py --jit --out reports/section_3_5 --force   # regenerates the committed report
     python studies/section_3_5.py --short    # 2×2 grid, t_final 8 s (used by tests)
 
-Writes ``reports/section_3_5/report.md`` with its figures; the map's own folder
-(``map/``: feasibility.csv, fit.json, ...) is kept, and a rerun resumes it.
+Writes ``report.md`` with its figures into ``--out``: by default a new
+``runs/study-section_3_5-<timestamp>/``.  The map's own folder (``OUT/map/``: feasibility.csv,
+fit.json, ...) follows the rules of ``workbench feasibility``: a rerun with the same ``--out`` and
+settings resumes it, ``--force`` recomputes it (replacing only what a map run wrote); the report's
+files in ``--out`` are written in place.
 """
 
 from __future__ import annotations
@@ -42,7 +46,9 @@ from workbench.feasibility.executors import grid_executor
 from workbench.feasibility.point import point_scenario
 from workbench.feasibility.scan import Verdict, intervals_of
 from workbench.feasibility.store import point_filename, read_point_scan, write_point_scan
-from workbench.io import atomic_write_json, atomic_write_text
+from workbench.io import atomic_write_json, atomic_write_text, study_folder
+from workbench.plots import headless_backend, save_figure
+from workbench.progress import Progress
 from workbench.plots import feasibility as figs
 from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
@@ -75,9 +81,12 @@ N_CONFIRM = 20
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--short", action="store_true", help="2×2 grid at t_final 8 s (for tests)")
-    ap.add_argument("--out", type=Path, default=ROOT / "reports" / "section_3_5")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="report folder (default a new runs/study-section_3_5-<timestamp>/; the committed report: "
+                         "--out reports/section_3_5 --force); an existing one's map is resumed")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default all cores)")
     ap.add_argument("--force", action="store_true", help="recompute the map instead of resuming it")
     ap.add_argument("--jit", action="store_true", help="compile the step (cached on disk)")
@@ -91,8 +100,9 @@ def main(argv=None) -> int:
     ap.add_argument("--map", type=Path, default=None,
                     help="the map's folder (default OUT/map); an existing one with the same settings is resumed")
     args = ap.parse_args(argv)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
+    # an existing --out is continued (its map resumed, or recomputed with --force): study_folder's force
+    out: Path = study_folder(args.out, "section_3_5", force=True)
     t_final = 8.0 if args.short else 20.0
     T_spec, J_spec = ("5,20", "5,20") if args.short else ("5:20:7", "5:20:7")
     base = load_scenario("thesis-3.4", {"simulation.t_final": t_final})
@@ -103,8 +113,8 @@ def main(argv=None) -> int:
     say(f"Figs. 12-13: saturated allocation at ±5, t_final {t_final:g} s")
     sat5 = ClosedLoop(base.with_overrides({"allocation.method": "saturated", "allocation.u_max": 5.0}),
                       compile=compile_).run()
-    figs.saturated_inputs(sat5, out / "fig12_inputs_u5.png", agent=1, bounds=[(0, t_final, 5.0)])
-    figs.residual(sat5, out / "fig13_residual_u5.png")
+    save_figure(figs.saturated_inputs(sat5, agent=1, bounds=[(0, t_final, 5.0)]), out / "fig12_inputs_u5.png")
+    save_figure(figs.residual(sat5), out / "fig13_residual_u5.png")
     s5 = window_stats(sat5, t_ss)
 
     # ---- the map (Fig. 15), by the scan
@@ -116,7 +126,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]  # what else the machine ran shows in the wall time
     grid = run_grid(settings, parse_spec(T_spec), parse_spec(J_spec), map_dir, workers=args.workers,
-                    resume=resume, force=args.force, files=("timing.json",))
+                    resume=resume, force=args.force, files=("timing.json",), progress=not args.quiet)
     map_wall = time.perf_counter() - t0
     timing = map_dir / "timing.json"  # the wall time of the run that computed the map (a resume keeps it)
     if not grid.skipped:
@@ -145,15 +155,17 @@ def main(argv=None) -> int:
         extra = [(s_settle, pt) for pt in which if pt in FIVE]
     five, settle = _five_points(five_settings, grid, map_dir, points, out / "five", args.workers,
                                 reuse=args.resolution == five_settings.resolution and
-                                settings.tolerance == five_settings.tolerance, extra=extra)
+                                settings.tolerance == five_settings.tolerance, extra=extra, quiet=args.quiet)
     stored = {(T, J): read_point_scan(folder / "points" / point_filename(T, J)) for (T, J), (_, folder) in five.items()}
-    figs.feasible_sets({f"T={T:g}, J={J:g}": rows for (T, J), rows in stored.items()}, out / "feasible_sets.png")
+    save_figure(figs.feasible_sets({f"T={T:g}, J={J:g}": rows for (T, J), rows in stored.items()}),
+                out / "feasible_sets.png")
     # the feasible intervals from the stored scans (points/T_J.csv): a map read back from disk has
     # no scan objects, and a resumed study must write the report a fresh one writes
     intervals = {pt: tuple(_stored_intervals(rows[w], five_settings.u_upper) for w in ("steady", "transient"))
                  for pt, rows in stored.items()}
     say("plain closed-loop runs at 20 probed U per point")
-    confirm = {pt: confirm_point(five_settings, pt, stored[pt]["steady"], t_ss) for pt in five}
+    with Progress(len(five) * N_CONFIRM, "section 3.5: confirmation runs", unit=" runs", enabled=not args.quiet) as bar:
+        confirm = {pt: confirm_point(five_settings, pt, stored[pt]["steady"], t_ss, bar=bar) for pt in five}
     atomic_write_json(out / "confirmation.json", {f"{T:g}_{J:g}": rows for (T, J), rows in confirm.items()})
 
 
@@ -166,8 +178,9 @@ def main(argv=None) -> int:
         two = ClosedLoop(base.with_overrides({"allocation.method": "saturated", "allocation.u_max": U_ss,
                                               "allocation.u_max_transient": U_tr, "allocation.t_transient": t_ss}),
                          compile=compile_).run()
-        figs.saturated_inputs(two, out / "fig14_two_stage.png", agent=1, bounds=[(0, t_ss, U_tr), (t_ss, t_final, U_ss)],
-                              title=f"Two-stage limits: ±{U_tr:.2f} before t = {t_ss:g} s, ±{U_ss:.2f} after (cf. Fig. 14)")
+        save_figure(figs.saturated_inputs(two, agent=1, bounds=[(0, t_ss, U_tr), (t_ss, t_final, U_ss)],
+                                          title=f"Two-stage limits: ±{U_tr:.2f} before t = {t_ss:g} s, ±{U_ss:.2f} "
+                                                "after (cf. Fig. 14)"), out / "fig14_two_stage.png")
         fig14 = (U_tr, U_ss, window_stats(two, t_ss))
 
     say("writing report.md")
@@ -185,7 +198,8 @@ def _compute(settings, points, workers) -> dict:
         return {pt: f.result() for pt, f in futs.items()}
 
 
-def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, extra=()) -> tuple[dict, dict]:
+def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, extra=(),
+                 quiet: bool = False) -> tuple[dict, dict]:
     """({(T, J): (PointResult, folder holding points/T_J.csv)}, {(T, J): PointResult of ``extra``}): the
     map's own scans when they are at the same resolution, else computed here; ``extra`` (settings,
     point) pairs (the --t-settle comparison) run in the same pool."""
@@ -199,18 +213,22 @@ def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, 
     settle = {}
     if todo or extra:
         say(f"scans at δ = {settings.resolution:g} for {len(todo)} of the five points, {len(extra)} with --t-settle")
-        with grid_executor(workers, None) as pool:
+        with grid_executor(workers, None) as pool, \
+                Progress(len(todo) + len(extra), "section 3.5: five points", unit=" points", enabled=not quiet) as bar:
             futs = {pt: pool.submit(compute_point, settings, *pt) for pt in todo}
             sfuts = {pt: pool.submit(compute_point, s, *pt) for s, pt in extra}
             for pt, f in futs.items():
                 r = f.result()
                 write_point_scan(folder, r)
                 out[pt] = (r, folder)
-            settle = {pt: f.result() for pt, f in sfuts.items()}
+                bar.advance(note=f"T={pt[0]:g} J={pt[1]:g}")
+            for pt, f in sfuts.items():
+                settle[pt] = f.result()
+                bar.advance(note=f"T={pt[0]:g} J={pt[1]:g} with --t-settle")
     return {pt: out[pt] for pt in points}, settle
 
 
-def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM) -> list[dict]:
+def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM, bar=None) -> list[dict]:
     """Re-run 20 probed U (seeded by the point) as plain closed loops: the window ``ClosedLoop.run``
     runs from t = 0, with ``allocation.u_max = U``, ``u_max_transient = --u-upper`` before t_ss
     (``workbench simulate --u-max U --set allocation.u_max_transient=200 --set
@@ -234,6 +252,8 @@ def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM) ->
         U = r["U"]
         loop.bounds = BoundSchedule.symmetric(U, e.N, U_transient=settings.u_upper, t_switch=t_ss)
         traj = e.run_window(e.initial_state(loop.initial_state()), 0, sim.n_steps, loop.bounds)
+        if bar is not None:
+            bar.advance(note=f"T={T:g} J={J:g} U={U:.3f}")
         met = traj.log.met(settings.residual_tolerance)
         steady_ok = bool(traj.status.finished and met[k_ss:].all() and len(met) == sim.n_steps)
         first = None if steady_ok else float(traj.log.t[k_ss:][~met[k_ss:]][0]) if (~met[k_ss:]).any() else None
@@ -271,7 +291,8 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, fiv
     cmd = "python studies/section_3_5.py" + (" --short" if short else "") + (" --jit" if args.jit else "") + \
         (f" --resolution {args.resolution:g}" if args.resolution != 0.05 else "") + \
         (f" --tolerance {args.tolerance:g}" if args.tolerance is not None else "") + \
-        (f" --settle-points '{args.settle_points}'" if args.settle_points != "all" else "")
+        (f" --settle-points '{args.settle_points}'" if args.settle_points != "all" else "") + \
+        ("" if args.out is None else f" --out {args.out}") + (" --force" if args.force else "")
     L = []
     L.append("# Section 3.5: control allocation with saturation and the feasibility map\n")
     L.append(f"Generated by `{cmd}`. Scenario `thesis-3.4` "
@@ -487,4 +508,10 @@ def differences(grid, fit) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from workbench.errors import InputError
+
+    try:
+        sys.exit(main())
+    except InputError as exc:  # e.g. an --out that is a file: one line, exit 2
+        print(f"section_3_5.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -49,6 +49,8 @@ SLOW_FIXTURES = {
     ("tests/feasibility/", "grid"): "the 2x2 acceptance map: a JIT map in a subprocess",
     ("tests/core/test_lanes.py", "engines"): "two JIT engines of thesis-3.4 (saturated, pinv)",
     ("tests/studies/test_section_3_4.py", "report"): "the Section 3.4 study rerun (short mode)",
+    ("tests/core/test_cli_simulate.py", "base_run"): "the README's default simulate (20 s simulated, figures)",
+    ("tests/identification/test_design_round2.py", "small_run"): "a design-experiment through the CLI, a subprocess",
 }
 
 
@@ -59,6 +61,9 @@ def pytest_configure(config):
     # never see their SIGINT.  A handled signal is reset to its default across exec instead.
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    # every JIT library at -O1 (workbench.simulation.compile.OPTIMISATION_VARIABLE): less than half
+    # the cold builds (the lane kernels 40 s -> 17 s), the same bits (tests/test_portability.py)
+    os.environ.setdefault("WORKBENCH_JIT_OPTIMISATION", "fast-build")
     if not os.environ.get("WORKBENCH_CACHE"):
         _OWN_CACHE = tempfile.mkdtemp(prefix="workbench-test-jit-")
         os.environ["WORKBENCH_CACHE"] = _OWN_CACHE

@@ -45,8 +45,10 @@ ALTERNATIVES = ("Haswell", "Sandybridge")
 # --------------------------------------------------------------------------- the cache key
 @pytest.fixture
 def key_parts(monkeypatch):
-    """A fixed compiler (path and version) and CPU, so that cache_key runs no subprocess."""
+    """A fixed compiler (path and version) and CPU, so that cache_key runs no subprocess; each
+    library at its own optimisation level (the suite's WORKBENCH_JIT_OPTIMISATION unset)."""
     monkeypatch.delenv(C.MARCH_VARIABLE, raising=False)
+    monkeypatch.delenv(C.OPTIMISATION_VARIABLE, raising=False)
     monkeypatch.setattr(C, "compiler", lambda: "/usr/bin/cc")
     monkeypatch.setattr(C, "compiler_version", lambda cc: "cc (Debian 12.2.0-14) 12.2.0")
     monkeypatch.setattr(C, "_cpu_tag", lambda: "cpu-a")
@@ -81,6 +83,39 @@ def test_cache_key_changes_with_each_part(key_parts):
     mp.setattr(C, "_cpu_tag", lambda: "cpu-a")
     assert C.cache_key(code, C.flags()) == generic  # generic code does not depend on the CPU
     assert len({base, *changed.values()}) == len(changed) + 1, changed
+
+
+def test_optimisation_is_the_last_o_flag_and_part_of_the_key(key_parts):
+    """FAST_BUILD adds -O1 after BASE_FLAGS' -O3 (gcc takes the last -O), FAST_CODE adds nothing;
+    the two give different cache keys, so a library is never loaded for the other level."""
+    code = "double f(double x) { return x; }"
+    fast_code, fast_build = (C.flags(o.value) for o in (C.Optimisation.FAST_CODE, C.Optimisation.FAST_BUILD))
+    assert fast_code == C.flags() and [f for f in fast_code if f.startswith("-O")] == ["-O3"]
+    assert [f for f in fast_build if f.startswith("-O")] == ["-O3", "-O1"]
+    assert C.cache_key(code, fast_code) != C.cache_key(code, fast_build)
+    key_parts.setenv(C.OPTIMISATION_VARIABLE, "fast-build")  # what the test suite runs
+    assert C.flags() == fast_build and C.flags(C.Optimisation.FAST_BUILD.value) == fast_build
+    key_parts.setenv(C.OPTIMISATION_VARIABLE, "fastest")
+    with pytest.raises(InputError) as err:
+        C.flags()
+    assert err.value.key == C.OPTIMISATION_VARIABLE and "fastest" in str(err.value)
+
+
+def test_the_dual_step_is_built_fast_and_the_lanes_and_pinv_fast_code(monkeypatch):
+    """The engine asks for FAST_BUILD for the dual step's row and chunk, FAST_CODE for the pinv
+    step (no compilation here: jit is replaced by a recorder)."""
+    from workbench.config.scenario import load_scenario
+    from workbench.config.settings import Compile
+    from workbench.simulation import ClosedLoop
+    from workbench.simulation import engine as E
+
+    asked = {}
+    monkeypatch.setattr(E, "jit", lambda fn, **kw: asked.setdefault(fn.name(), kw["optimisation"]) and fn)
+    for method, want in (("saturated", C.Optimisation.FAST_BUILD), ("pinv", C.Optimisation.FAST_CODE)):
+        asked.clear()
+        sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.01, "allocation.method": method})
+        ClosedLoop(sc, compile=Compile.JIT).engine.prepare()
+        assert asked and set(asked.values()) == {want}, (method, asked)
 
 
 def test_compiler_version_is_asked_once_per_process(monkeypatch):
@@ -148,8 +183,9 @@ def _special_function() -> ca.Function:
 
 
 def test_generic_target_rounds_as_native_and_interpreted(tmp_path, monkeypatch):
-    """``WORKBENCH_JIT_MARCH=x86-64`` and ``native`` build two libraries (two keys) whose results
-    are the interpreter's bit for bit (no FMA contraction, no fast-math on either), on random and
+    """``WORKBENCH_JIT_MARCH=x86-64`` and ``native``, and native at -O1 (the test suite's
+    ``WORKBENCH_JIT_OPTIMISATION=fast-build``), build three libraries (three keys) whose results
+    are the interpreter's bit for bit (no FMA contraction, no fast-math on any), on random and
     special values; a target the compiler refuses is an InputError naming the variable."""
     if C.compiler() is None:
         pytest.skip("no C compiler")
@@ -159,10 +195,11 @@ def test_generic_target_rounds_as_native_and_interpreted(tmp_path, monkeypatch):
     inputs += [np.array([0.0, -0.0, np.inf, -np.inf, 1e-310, 2.0]), np.array([np.nan, 1.0, -1.0, 0.5, 1e300, -1e-300])]
     want = [np.asarray(f(v)).ravel() for v in inputs]
     built = {}
-    for target in ("native", "x86-64"):
+    for target, level in (("native", "per-library"), ("x86-64", "per-library"), ("native", "fast-build")):
         monkeypatch.setenv(C.MARCH_VARIABLE, target)
+        monkeypatch.setenv(C.OPTIMISATION_VARIABLE, level)  # -O3, and -O1 as the test suite builds
         g = C.jit(f, tmp_path)
-        built[target] = set(tmp_path.glob("*.so")) - set().union(*built.values())
+        built[target, level] = set(tmp_path.glob("*.so")) - set().union(*built.values())
         for v, w in zip(inputs, want):
             np.testing.assert_array_equal(np.asarray(g(v)).ravel(), w)
     assert all(len(libs) == 1 for libs in built.values()), built
@@ -242,6 +279,7 @@ _X86_LINUX = pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or
                                 reason="OpenBLAS kernel families of x86-64 Linux")
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 @_X86_LINUX
 def test_openblas_honours_another_kernel_family():
     """numpy's and scipy's OpenBLAS run the kernel family OPENBLAS_CORETYPE names (the second CI
@@ -370,6 +408,7 @@ except KeyboardInterrupt:
 _linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process table of /proc")
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 @_linux
 def test_sigint_during_a_build_leaves_no_compiler(tmp_path):
     """build_library interrupted by SIGINT once the compiler proper runs: exit 130 at once, no

@@ -26,13 +26,16 @@ workbench, steady window):
 - :data:`REGULATION_LIMIT` = 5 % RMS relative error of T or J (thesis-3.4: 0.009 % / 0.003 %, at
   most 0.05 % for T_des, J_des up to 40; thesis-3.4-heterogeneous: 0.53 % / 0.41 %; thesis-5.2:
   0.014 % / 0.026 %; thesis-5.4: 0.021 % / 0.0016 %, with the 25 Hz camera at most 4.7 %; the
-  actuated thesis-5.4 with identified servos: 42 % / 450 %).  5 % is also what Section 5.4 asks of
+  actuated thesis-5.4 with identified servos, robots at their voltage limit 99.6 % of the run:
+  37 % / 28 %, the robots' own 89 % / 43 %; thesis-5.4-lab actuated: 0.086 % / 0.005 %,
+  reports/chapter_5/report.md).  5 % is also what Section 5.4 asks of
   T and J.
 - :data:`TRACKING_LIMIT` = 0.5 (length units; m in Chapter 5) RMS of ‖x̄ − x̄_des‖, and of each
   robot's tracking error (thesis-3.4: 0.171 for every T_des, J_des of Figs. 6-11;
   thesis-3.4-heterogeneous: 0.026; thesis-5.2: 0.108; thesis-5.4: 0.056, the robots' centre 0.096,
   the robots' tracking at most 0.08, with the point-ahead law 0.196, with the camera and
-  T_swarm = 2 s 0.27; the actuated thesis-5.4: robots' centre 6 m, tracking 2.7 m).
+  T_swarm = 2 s 0.27; the actuated thesis-5.4: tracking 2.2 m RMS over the whole run;
+  thesis-5.4-lab actuated: 0.023 m).
 
 So the thesis's runs at their defaults warn only of the near collisions they have (and thesis-5.2
 of its 15 best-effort steps).

@@ -39,12 +39,18 @@ def _umask() -> int:
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temporary file + rename), with the usual
     permissions (0666 less the umask, not mkstemp's 0600)."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically, like :func:`atomic_write_text` (a figure's PNG, PDF
+    or SVG: :func:`workbench.plots.save_figure`)."""
     path = _writable_file(Path(path), str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
@@ -552,3 +558,36 @@ def staged_directory(final: str | os.PathLike, record: dict | None = None) -> It
     with OutputFolder(final, force=True, key=str(final), record=record, require_record=False) as out:
         with out.staged() as stage:
             yield stage
+
+
+def study_output(final: str | os.PathLike | None, name: str, *, force: bool = False, key: str = "--out",
+                 record: dict | None = None) -> OutputFolder:
+    """The report folder of a study built in one piece (:meth:`OutputFolder.staged`): ``final``, or
+    a new ``runs/study-<name>-<timestamp>`` when None.  An existing non-empty ``final`` is an
+    :class:`InputError` naming ``key`` unless ``force``; with ``force`` it is replaced atomically,
+    and only if it holds nothing but regular files (and the subfolders runs write), as
+    :func:`staged_directory` replaces a study's ``reports/<name>/``."""
+    return OutputFolder(final, force=force, key=key, default=("runs", f"study-{name}"), record=record,
+                        require_record=False)
+
+
+def study_folder(final: str | os.PathLike | None, name: str, *, force: bool = False, key: str = "--out") -> Path:
+    """The folder a study writes in place (its runs in subfolders, or a map it resumes): ``final``,
+    or a new ``runs/study-<name>-<timestamp>`` when None.  An existing non-empty ``final`` is an
+    :class:`InputError` naming ``key`` unless ``force``; with ``force`` the study overwrites its own
+    files in it and deletes nothing."""
+    if final is None:
+        folder = OutputFolder(None, key=key, default=("runs", f"study-{name}"), require_record=False)
+        try:
+            return folder.open_in_place()
+        finally:
+            folder.close()
+    path = check_location(final, key)
+    st = _stat(path, key)
+    if st is not None and not stat.S_ISDIR(st.st_mode):
+        raise InputError(key, f"{path} exists and is {kind(st.st_mode)}, not a folder")
+    if st is not None and any(True for _ in path.iterdir()) and not force:
+        raise InputError(key, f"{path} is not empty; pass --force to write over it (the study overwrites its own "
+                              f"files and deletes nothing) or choose another {key}")
+    path.mkdir(parents=True, exist_ok=True)
+    return path

@@ -12,6 +12,10 @@ Usage::
     with Progress(total=20.0, label="simulate thesis-3.4", unit="s") as bar:
         bar.update_to(t)               # absolute position, e.g. simulated time
         bar.advance(note="T=5 J=5")    # one more item (a grid point), with a note
+        bar.note("T=5 J=5: probes 40/120")  # what is happening inside an item, position unchanged
+
+:func:`write_line` prints a message line (e.g. "compiling ... once") without breaking a bar that
+is being redrawn on the terminal.
 """
 
 from __future__ import annotations
@@ -91,6 +95,16 @@ class Progress:
         if done >= self.total:
             self.close()
 
+    def note(self, text: str, *, force: bool = False) -> None:
+        """Show ``text`` without moving the position: on a terminal as the bar's note; in a log as
+        a plain line, at most one every ``log_interval`` seconds unless ``force``."""
+        if not self.enabled or self._closed:
+            return
+        if self._bar is not None:
+            self._bar.set_postfix_str(text, refresh=True)
+        elif force or time.perf_counter() - self._last_line >= self.log_interval:
+            self._line(text)
+
     def advance(self, n: float = 1, note: str = "") -> None:
         """``n`` more units done."""
         self.update_to(self.done + n, note)
@@ -136,3 +150,16 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def write_line(text: str, stream=None) -> None:
+    """``text`` as one line on ``stream`` (default stderr); on a terminal through tqdm, so that a
+    bar being redrawn stays below it."""
+    stream = stream if stream is not None else sys.stderr
+    if bool(getattr(stream, "isatty", lambda: False)()):
+        from tqdm import tqdm
+
+        tqdm.write(text, file=stream)
+    else:
+        stream.write(text + "\n")
+        stream.flush()

@@ -1,14 +1,55 @@
-"""Result objects (python-control style: they carry time, states, inputs and solver statistics)
-and their CSV/JSON writers, all atomic."""
+"""Result objects (they carry time, states, inputs and solver statistics) and their CSV/JSON/MAT
+writers, all atomic.
+
+In a notebook every public result shows itself briefly: ``repr()`` is a few lines (status, sizes,
+the headline numbers; never the arrays) and ``_repr_html_`` the same as a table.  The helpers
+:func:`format_number`, :func:`text_summary` and :func:`html_table` make those for every result
+object of the library (simulation, identification, feasibility, experiment design).
+"""
 
 from __future__ import annotations
 
+import html
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from workbench.io import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text, check_output_file
+
+#: longest ``repr()`` of a result object (characters): a few lines, whatever the run's size
+REPR_LIMIT = 1000
+
+
+def format_number(x, spec: str = ".4g", missing: str = "-") -> str:
+    """``x`` formatted by ``spec``; ``missing`` for None, NaN or a value that is not a number."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return missing
+    if np.isnan(v):
+        return missing
+    return format(v, spec)
+
+
+def text_summary(title: str, lines=(), limit: int = REPR_LIMIT) -> str:
+    """A result's ``repr()``: the ``title`` line and indented ``lines``, cut to ``limit`` characters."""
+    text = "\n".join([title] + [f"  {line}" for line in lines if line])
+    return text if len(text) <= limit else text[: limit - 5].rstrip() + " ..."
+
+
+def html_table(rows, *, header=None, caption: str | None = None) -> str:
+    """A small HTML ``<table>`` of ``rows`` (sequences of cells, escaped), for ``_repr_html_``."""
+    out = ["<table>"]
+    if caption:
+        out.append(f"<caption style='text-align:left'><b>{html.escape(str(caption))}</b></caption>")
+    if header:
+        out.append("<thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr></thead>")
+    out.append("<tbody>")
+    for row in rows:
+        out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
 
 
 def _rms(a: np.ndarray) -> float:
@@ -94,6 +135,143 @@ class SimulationResult:
     @property
     def n_steps(self) -> int:
         return int(round(self.t_final / self.dt))
+
+    # ------------------------------------------------------------------ python-control style
+    @property
+    def time(self) -> np.ndarray:
+        """The saved times (K,), ``t`` (python-control's name)."""
+        return self.t
+
+    @property
+    def output_labels(self) -> list[str]:
+        """Names of the rows of :attr:`outputs`: ``T`` (97), ``J`` (101) and the centre x̄ (95) per
+        axis, ``xbar``, ``ybar`` (, ``zbar``)."""
+        return ["T", "J"] + [f"{a}bar" for a in _axis_names(self.n)]
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """The swarm's outputs (2 + n, K), rows :attr:`output_labels`: T, J, x̄, ȳ (, z̄)."""
+        return np.vstack([self.T.reshape(1, -1), self.J.reshape(1, -1), np.asarray(self.centre).T.reshape(self.n, -1)])
+
+    def _agent_labels(self, prefix: str) -> list[str]:
+        return [f"{prefix}_{i + 1}.{a}" for i in range(self.M) for a in _axis_names(self.n)]
+
+    def to_timeresponse(self):
+        """The run as a :class:`control.TimeResponseData` (python-control), so that its tools apply
+        (``resp.time``, ``resp.outputs``, ``t, y = resp``, ``resp.to_pandas()``, ``resp.plot()``).
+
+        * ``time``: :attr:`t`;
+        * ``outputs`` (2 + n, K): T (97), J (101), x̄, ȳ (, z̄) (95), labels :attr:`output_labels`;
+        * ``inputs`` (M n, K): the allocated external inputs u_i^ext (``u_1.x``, ``u_1.y``, ...);
+        * ``states`` (2 M n, K): positions x_i then velocities v_i (``x_1.x``, ..., ``v_1.x``, ...).
+
+        Targets (T_des, J_des, x̄_des) and the step log stay on the result (:meth:`to_dataframe`).
+        """
+        import control
+
+        K = len(self.t)
+        states = np.vstack([np.asarray(self.x).reshape(K, -1).T, np.asarray(self.v).reshape(K, -1).T])
+        inputs = np.asarray(self.u).reshape(K, -1).T
+        return control.TimeResponseData(
+            np.asarray(self.t), self.outputs, states=states, inputs=inputs, issiso=False,
+            output_labels=self.output_labels, state_labels=self._agent_labels("x") + self._agent_labels("v"),
+            input_labels=self._agent_labels("u"), title=f"swarm {self.scenario}", sysname=self.scenario,
+            success=bool(self.completed), message=self.message)
+
+    def to_dataframe(self, agents: bool = False):
+        """One row per saved time: the columns of ``swarm.csv`` (:meth:`swarm_frame`: t, x̄, x̄_des,
+        T, J, rho, residual, u_inf, T_des, J_des); with ``agents=True`` also every member's position,
+        velocity and input in wide form (``x_1.x``, ``v_1.x``, ``u_1.x``, ... as in
+        :meth:`to_timeresponse`).  For the long per-agent form see :meth:`agents_frame`."""
+        import pandas as pd
+
+        frame = self.swarm_frame()
+        if not agents:
+            return frame
+        K = len(self.t)
+        wide = {}
+        for prefix, arr in (("x", self.x), ("v", self.v), ("u", self.u)):
+            for label, col in zip(self._agent_labels(prefix), np.asarray(arr).reshape(K, -1).T):
+                wide[label] = col
+        return pd.concat([frame, pd.DataFrame(wide)], axis=1)
+
+    def to_mat(self, path) -> Path:
+        """Write the run as a MATLAB ``.mat`` file (``scipy.io.savemat``, atomically): every array
+        under its attribute's name (``t``, ``x``, ``v``, ``u`` (K × M × n), ``centre``, ``T``, ``J``,
+        ``step_t``, ...), ``output_labels`` and the scenario, status and message as strings.  An
+        existing regular file is replaced; a folder, device or unwritable place is an
+        :class:`~workbench.errors.InputError` naming ``path``.  Returns the path written."""
+        import io
+
+        from scipy.io import savemat
+
+        target = check_output_file(path, force=True, key="path")
+        doc = {"scenario": self.scenario, "status": str(getattr(self.status, "value", self.status)),
+               "message": self.message, "n": self.n, "M": self.M, "dt": self.dt, "t_final": self.t_final,
+               "steady_state_start": self.steady_state_start, "wall_time_s": self.wall_time_s,
+               "best_effort_steps": self.best_effort_steps, "output_labels": np.array(self.output_labels, dtype=object)}
+        for name in ("t", "x", "v", "u", "centre", "centre_des", "T", "T_des", "J", "J_des", "rho", "residual",
+                     "step_t", "step_residual", "step_u_inf", "step_active_bounds", "step_iterations",
+                     "step_min_distance", "step_min_pair"):
+            value = getattr(self, name)
+            if value is not None:
+                doc[name] = np.asarray(value)
+        if self.exact_below is not None:
+            doc["exact_below"] = self.exact_below
+        buf = io.BytesIO()
+        savemat(buf, doc, do_compression=True)
+        return atomic_write_bytes(target, buf.getvalue())
+
+    # ------------------------------------------------------------------ notebook display
+    def _headline(self) -> dict:
+        """The numbers a reader looks at first (cheap: no safety scan of the rows)."""
+        ss = self.steady_state() if self.completed and len(self.t) else None
+        d = self.step_min_distance
+        closest = None
+        if d is not None and np.isfinite(d).any():
+            k = int(np.nanargmin(d))
+            closest = (float(d[k]), float(self.step_t[k]))
+        return {"status": str(getattr(self.status, "value", self.status)), "steady": ss, "closest": closest}
+
+    def __repr__(self) -> str:
+        h = self._headline()
+        ss = h["steady"]
+        lines = []
+        if ss is not None:
+            lines.append(f"steady state from t={format_number(ss['t_start'])} s: T rms rel. error "
+                         f"{format_number(ss['T_rms_rel_error'], '.3g')}, "
+                         f"J {format_number(ss['J_rms_rel_error'], '.3g')}, centre rms error "
+                         f"{format_number(ss['centre_rms_error'], '.3g')}; max|u| {format_number(ss['u_inf_max'])}, "
+                         f"max residual {format_number(ss['residual_max'], '.3g')}")
+        elif self.message:
+            lines.append(f"message: {self.message[:200]}")
+        closest = (f"closest approach {h['closest'][0]:.4g} at t={h['closest'][1]:.4g} s; " if h["closest"] else "")
+        lines.append(f"{closest}best-effort steps {self.best_effort_steps}; wall time {self.wall_time_s:.3g} s")
+        lines.append(f"arrays: t {np.shape(self.t)}, x/v/u {np.shape(self.x)}, centre {np.shape(self.centre)}, "
+                     f"T/J/rho {np.shape(self.T)}, step log {np.shape(self.step_t)}; to_timeresponse(), "
+                     f"to_dataframe(), summary()")
+        return text_summary(f"SimulationResult {self.scenario!r}: {h['status']} (M={self.M}, n={self.n}, "
+                            f"0 to {self.t_final:g} s, dt={self.dt:g} s: {self.n_steps} steps, {len(self.t)} rows)",
+                            lines)
+
+    def _repr_html_(self) -> str:
+        h = self._headline()
+        ss = h["steady"] or {}
+        rows = [("scenario", self.scenario), ("status", h["status"]), ("members M, dimension n", f"{self.M}, {self.n}"),
+                ("time", f"0 to {self.t_final:g} s, dt {self.dt:g} s ({self.n_steps} steps, {len(self.t)} rows)")]
+        if ss:
+            rows += [(f"T rms rel. error (t ≥ {format_number(ss['t_start'])} s)",
+                      format_number(ss["T_rms_rel_error"], ".3g")),
+                     ("J rms rel. error", format_number(ss["J_rms_rel_error"], ".3g")),
+                     ("centre rms error", format_number(ss["centre_rms_error"], ".3g")),
+                     ("max |u| (steady window)", format_number(ss["u_inf_max"])),
+                     ("max residual ‖Bu − ν‖", format_number(ss["residual_max"], ".3g"))]
+        if h["closest"]:
+            rows.append(("closest approach", f"{h['closest'][0]:.4g} at t = {h['closest'][1]:.4g} s"))
+        rows += [("best-effort steps", self.best_effort_steps), ("wall time", f"{self.wall_time_s:.3g} s")]
+        if self.message:
+            rows.append(("message", self.message))
+        return html_table(rows, caption="SimulationResult")
 
     def safety(self, threshold: float | None = None):
         """The :class:`~workbench.diagnostics.SafetyReport` of the run: from the step log (every

@@ -199,6 +199,7 @@ def u15_window():
     return loop, tr
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_closed_loop_at_U15_every_step(u15_window):
     """Every step of the U = 15 run, on its own B and ν: a feasible step's u is qpOASES's
     (``SaturatedAllocator``) to the conditioning bound :func:`kkt_distance`; a best-effort step's

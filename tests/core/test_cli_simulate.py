@@ -53,6 +53,7 @@ def test_swarm_csv_T_J_recomputed_from_agents_csv(base_run):
     assert checked == len(swarm)
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_higher_temperature(tmp_path):
     """Second set of Section 3.4 at its extreme, T_des = 40: T error < 1 %, J error < 5 %."""
     out = tmp_path / "t40"

@@ -101,13 +101,19 @@ def test_neighbour_lists_log_the_exact_minimum():
 
 def test_all_pairs_matrix_form():
     """The all-pairs matrix form (large swarms without a cut-off) and the scalar form give numpy's
-    minimum and its pair."""
+    minimum and its pair; on a lattice (many pairs at the same distance) both take the first pair
+    in np.triu_indices order (ties to the first pair in the scan order, separation.py)."""
     from workbench.simulation.separation import closest_pair_all_mx, closest_pair_sx
     import casadi as ca
 
     rng = np.random.default_rng(5)
-    for M in (2, 3, 17, 45):
+    for M, lattice in ((2, False), (3, False), (17, False), (45, False), (12, True), (30, True)):
         x = rng.normal(size=(2, M))
+        if lattice:  # M distinct points of a 6 x 6 integer grid: distance 1 between many pairs, exactly
+            cells = rng.choice(36, size=M, replace=False)
+            x = np.stack([cells % 6, cells // 6]).astype(float)
+            d_all = pairwise_distances(x.T[None])[0]
+            assert np.count_nonzero(d_all == d_all.min()) >= 3  # ties to break
         X, Y = ca.MX.sym("x", 2, M), ca.SX.sym("x", 2, M)
         mx = np.asarray(ca.Function("f", [X], [ca.vertcat(*closest_pair_all_mx(X))])(x)).ravel()
         sx = np.asarray(ca.Function("g", [Y], [ca.vertcat(*closest_pair_sx(Y))])(x)).ravel()
@@ -135,6 +141,7 @@ def test_full_rate_safety_closed_form():
     assert full_rate_safety(step_t, step_d, pair, t_rows, x, threshold=0.3).warning() is None  # strictly below
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_summary_value_does_not_depend_on_output_every(tmp_path, capsys):
     """`workbench simulate --set output_every=1` and `=50` (short run) give the same
     safety.min_distance, time and pair, bit for bit (the same steps), and one stderr line per
@@ -156,6 +163,7 @@ def test_summary_value_does_not_depend_on_output_every(tmp_path, capsys):
                  "--strict"]) == 3
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_warnings_of_a_result():
     """INCOMPLETE for a diverged run; BEST_EFFORT for (146) infeasible at some steps; the steady
     errors over the limits for a run too short to settle."""

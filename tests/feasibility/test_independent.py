@@ -61,10 +61,17 @@ def _boundaries(scan):
 
 
 def test_the_scans_boundaries(setup):
+    """The boundary that sets u_sat_min (the last failing probe below it and the first working
+    one, ≤ the tolerance apart) and the one that sets u_sat_robust, by the independent loop (each
+    probe an 8 s run of it, about 10 s: the other boundaries, when there are more, are the scan's
+    own and covered by tests/feasibility/test_scan.py)."""
     sw, x, v, k_ss, n, row, scan = setup
     pairs = _boundaries(scan)
     assert pairs and int(row["n_intervals"]) >= 1
-    for a, b in pairs:
+    u_min, u_rob = float(row["u_sat_min"]), float(row["u_sat_robust"])
+    headline = [(a, b) for a, b in pairs if b["U"] in (u_min, u_rob) and b["feasible"]]
+    assert headline and headline[0][1]["U"] == u_min, (pairs, u_min)
+    for a, b in headline:
         for probe in (a, b):
             r = ind.run(sw, x, v, k_ss, n, probe["U"])
             assert r.ok == probe["feasible"], probe

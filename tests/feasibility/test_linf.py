@@ -37,6 +37,7 @@ def test_u_lp_matches_brute_force(seed):
     assert np.abs(res.u).max() == pytest.approx(res.value, rel=1e-12)
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_batched_dual_equals_primal():
     rng = np.random.default_rng(7)
     Bs = rng.normal(size=(300, 4, 12))

@@ -70,3 +70,30 @@ def test_the_bisection_lands_where_the_scan_starts(points):
     assert b.status is OK and b.method is Method.BISECTION and b.u_sat_robust is None
     assert s.u_sat_min - TOLERANCE - 1e-9 <= b.u_sat_min <= s.u_sat_robust + TOLERANCE + 1e-9
     assert b.u_pinv_steady_max == pytest.approx(s.u_pinv_steady_max, rel=1e-12)  # the same unsaturated run
+
+
+def test_probe_batches_are_bounded_and_change_no_reading(monkeypatch, points):
+    """A scan's probes run PROBE_BATCH members a call at most (memory bounded by the slice, not
+    by the number of probes, issue 25); slicing them three at a time gives the same verdicts, bit
+    for bit, as the default slices (members of a batch run independently)."""
+    from workbench.feasibility import point as P
+    from workbench.simulation.engine import Engine
+
+    sizes = []
+    original = Engine.run_batch
+
+    def spy(self, state0, k0, k1, bounds_list, **kw):
+        sizes.append(len(list(bounds_list)))
+        return original(self, state0, k0, k1, bounds_list, **kw)
+
+    monkeypatch.setattr(Engine, "run_batch", spy)
+    monkeypatch.setattr(P, "PROBE_BATCH", 3)
+    sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.4})
+    settings = FeasibilitySettings.from_scenario(sc, method=Method.SCAN, resolution=RESOLUTION, tolerance=TOLERANCE)
+    sliced = compute_point(settings, 5.0, 5.0)
+    assert sizes and max(sizes) <= 3 and any(n == 3 for n in sizes)
+    ref = points[Method.SCAN]
+    for a, b in ((ref.scan, sliced.scan), (ref.scan_transient, sliced.scan_transient)):
+        assert [(v.U, v.feasible, v.t_violation, v.u_used) for v in a.verdicts] == \
+               [(v.U, v.feasible, v.t_violation, v.u_used) for v in b.verdicts]
+    assert (sliced.u_sat_min, sliced.u_sat_robust) == (ref.u_sat_min, ref.u_sat_robust)

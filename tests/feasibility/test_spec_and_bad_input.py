@@ -58,8 +58,13 @@ def test_cli_bad_input(cli, tmp_path, args, words):
 
 
 @pytest.mark.slow  # CLI subprocesses
-def test_cli_requires_grid(cli, tmp_path):
-    assert "--grid" in _one_line_exit_2(*cli("--out", str(tmp_path / "o")))
+def test_cli_needs_no_grid(cli, tmp_path):
+    """--grid is an accepted no-op (issue 21): without it the checks run as with it -- here the
+    bad --u-upper is the error, not a missing --grid -- and with it nothing changes."""
+    for extra in ((), ("--grid",)):
+        line = _one_line_exit_2(*cli("--T", "5", "--J", "5", "--u-upper", "-3", "--out", str(tmp_path / "o"), *extra))
+        assert "--u-upper" in line and "--grid" not in line
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.slow  # a CLI subprocess waiting on a scheduler

@@ -3,6 +3,7 @@
 import datetime
 import math
 
+import pytest
 import tomli_w
 from hypothesis import given
 from hypothesis import strategies as st
@@ -70,6 +71,7 @@ def test_mutated_scenario_file(tmp_path_factory, mutations):
     assert s.simulation.n_steps >= 1 and math.isfinite(s.simulation.t_final)
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 @FUZZ
 @given(st.dictionaries(st.text(max_size=12), VALUES, max_size=8))
 def test_arbitrary_tables(raw):

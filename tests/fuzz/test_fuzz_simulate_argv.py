@@ -59,6 +59,25 @@ def _servo_file(folder):
     return str(path)
 
 
+def _simulate(tmp_path_factory, scenario, options):
+    """``simulate SCENARIO OPTIONS`` (two steps, no figures, quiet, a fresh --out) in a fresh
+    empty working folder: (argv, exit code, the --out path, the working folder)."""
+    work = tmp_path_factory.mktemp("cwd")
+    out = work.parent / f"{work.name}-out"
+    argv = ["simulate", scenario, *options, "--set", "t_final=0.002", "--set", "output_every=1", "--no-plots",
+            "--quiet", "--out", str(out)]
+    here = os.getcwd()
+    os.chdir(work)
+    try:
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: a usage error
+            code = exc.code
+    finally:
+        os.chdir(here)
+    return argv, code, out, work
+
+
 def test_simulate_argv(tmp_path_factory):
     servo = _servo_file(tmp_path_factory.mktemp("servo"))
     runs = {"count": 0}
@@ -66,19 +85,7 @@ def test_simulate_argv(tmp_path_factory):
     @settings(FUZZ, max_examples=LONG_EXAMPLES if LONG else EXAMPLES)
     @given(SCENARIOS, _options(servo))
     def check(scenario, options):
-        work = tmp_path_factory.mktemp("cwd")
-        out = work.parent / f"{work.name}-out"
-        argv = ["simulate", scenario, *options, "--set", "t_final=0.002", "--set", "output_every=1", "--no-plots",
-                "--quiet", "--out", str(out)]
-        here = os.getcwd()
-        os.chdir(work)
-        try:
-            try:
-                code = main(argv)
-            except SystemExit as exc:  # argparse: a usage error
-                code = exc.code
-        finally:
-            os.chdir(here)
+        argv, code, out, work = _simulate(tmp_path_factory, scenario, options)
         assert code in (0, 1, 2, 3), (argv, code)
         if code == 2:
             assert not out.exists(), f"exit 2 but {out} was written: {argv}"
@@ -87,3 +94,47 @@ def test_simulate_argv(tmp_path_factory):
 
     check()
     assert runs["count"] >= 1
+
+
+class _Started(Exception):
+    """Raised in place of building the closed loop: the argv passed every check before it."""
+
+
+#: the validation-layer fuzz: every example stops where the run would be built, so an example
+#: costs the parsing and the scenario's checks only (about 0.1-0.3 s): 10 000 in the long run
+VALIDATION_EXAMPLES = 40
+LONG_VALIDATION_EXAMPLES = 10_000
+
+
+def test_simulate_argv_validation(tmp_path_factory, monkeypatch):
+    """The same generated argv, with the closed loop (Chapter 3) and every other kind's
+    ``simulate`` replaced by :class:`_Started`: each example exits 2 with one line and writes
+    nothing, or reaches the build; never another exception.  The checks made while building (the
+    neighbour lists' capacity, say) and the runs themselves are fuzzed by :func:`test_simulate_argv`."""
+    import workbench.simulation as simulation
+    from workbench.systems import KINDS, kind_module
+
+    def started(*_a, **_k):
+        raise _Started
+
+    monkeypatch.setattr(simulation, "ClosedLoop", started)  # the energetic swarm (Ch. 3)
+    for kind in KINDS:  # Chapter 2's kinds and the WMR swarm
+        monkeypatch.setattr(kind_module(kind), "simulate", started)
+    servo = _servo_file(tmp_path_factory.mktemp("servo"))
+    seen = {"started": 0, "refused": 0}
+
+    @settings(FUZZ, max_examples=LONG_VALIDATION_EXAMPLES if LONG else VALIDATION_EXAMPLES)
+    @given(SCENARIOS, _options(servo))
+    def check(scenario, options):
+        try:
+            argv, code, out, work = _simulate(tmp_path_factory, scenario, options)
+        except _Started:
+            seen["started"] += 1
+            return
+        assert code == 2, (argv, code)  # nothing ran: only a refusal can end an example before the build
+        seen["refused"] += 1
+        assert not out.exists(), f"exit 2 but {out} was written: {argv}"
+        assert not any(work.iterdir()), f"exit 2 but the working folder holds {list(work.iterdir())}: {argv}"
+
+    check()
+    assert seen["started"] >= 1 and seen["refused"] >= 1, seen

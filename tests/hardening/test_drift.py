@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from workbench.progress import Progress
 
@@ -27,6 +28,7 @@ def test_swarm_csv_columns_as_documented():
         assert cols in text, f"{doc} does not list the swarm.csv columns as written: {cols}"
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_tomllib_only_through_the_fallback():
     """requires-python >= 3.10, but tomllib is 3.11+: every reader goes through workbench._toml."""
     offenders = []

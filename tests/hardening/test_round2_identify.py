@@ -320,6 +320,16 @@ def test_chunked_simulation_matches_one_trajectory():
     assert np.allclose(chunked, one, rtol=0, atol=1e-12 * max(1.0, np.abs(one).max()))
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @pytest.mark.slow
 def test_generate_data_honours_sigterm(tmp_path):
     """A long generation ignored SIGTERM (one compiled call over the experiment): now exit 130
@@ -332,10 +342,11 @@ def test_generate_data_honours_sigterm(tmp_path):
     seen = []
     reader = threading.Thread(target=lambda: seen.extend(iter(lambda: p.stderr.read(1), b"")), daemon=True)
     reader.start()
-    deadline = time.monotonic() + 30  # the progress bar shows once the simulation has begun, or the start is slow
-    while b"generate-data:" not in b"".join(seen) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(2)
+    # inside the experiment's simulation: the process has used 2 s of CPU past its imports (about
+    # 1-3 s) -- its first progress line comes only after the first experiment, 20 000 s long
+    deadline = time.monotonic() + 60
+    while _cpu_seconds(p.pid) < 4 and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.1)
     t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
     p.wait(timeout=60)

@@ -300,9 +300,54 @@ def test_swarm_1000_j_des_cos_t_over_its_own_horizon_is_positive():
 
 # ----------------------------------------------------------------------------- 5. large M
 def test_large_swarm_refused_before_building(refused):
-    line = refused("swarm-1000", "--set", "agents.count=20000", "--set", "t_final=0.01", key="agents.count",
-                   words=("GiB", "WORKBENCH_MAX_MEMORY_BYTES"))
-    assert "11.9 GiB" in line  # the dense 40 000 x 40 000 W the issue saw
+    """The issue's command: 20 000 agents in swarm-1000's disc (20 times its density) have up to
+    about 480 others within r_c = 3, more than the lists' capacity K = 96: refused from the initial
+    state's counts, before anything is built (the command takes a few seconds and about 0.1 GB)."""
+    line = refused("swarm-1000", "--set", "agents.count=20000", "--set", "t_final=0.01",
+                   key="interaction.max_neighbours", words=("more than 96",))
+    assert int(line.split(" has ")[1].split()[0]) > 96
+
+
+def _same_density(M):
+    """swarm-1000's density (1000 agents in a disc of radius 15) at M agents, J_des = M R² / 4."""
+    radius = 15.0 * math.sqrt(M / 1000)
+    return {"agents.count": M, "agents.x0.disc.radius": radius, "J_des": M * radius**2 / 4, "t_final": 0.01}
+
+
+def test_large_swarm_at_its_density_is_within_the_budget():
+    """At swarm-1000's density the memory is linear in M (neighbour lists, the diagonal W):
+    20 000 agents are accepted by the estimate under the 4 GiB budget (measured: 1.55 GB peak,
+    89 s for t_final = 0.01 on this machine; benchmarks/ and the issue note), and the estimate is
+    linear in M: the neighbour part at 2M is twice that at M."""
+    scenario = load_scenario("swarm-1000", _same_density(20000))
+    assert scenario.M == 20000
+    parts = [limits.swarm_memory_parts(M, 2, all_pairs=False, neighbours=96, reference_qp=False, full_weights=False)
+             for M in (10000, 20000)]
+    assert all(len(p) == 1 for p in parts)
+    (small,), (large,) = (p.values() for p in parts)
+    assert large == 2 * small
+
+
+@pytest.mark.slow
+def test_large_swarm_peak_memory_is_under_its_estimate(tmp_path):
+    """A real run at M = 2000 (neighbour lists, pinv) in a subprocess: its peak RSS is under the
+    estimate that admits it (so the estimate refuses only what would not fit)."""
+    import subprocess
+    import sys
+
+    M = 2000
+    overrides = _same_density(M) | {"output_every": 10}
+    sets = [a for k, v in overrides.items() for a in ("--set", f"{k}={v}")]
+    code = ("import resource, sys; from workbench.cli.main import main; "
+            f"c = main(['simulate', 'swarm-1000', *{sets!r}, '--no-plots', '--quiet', '--out', {str(tmp_path / 'run')!r}]); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024); sys.exit(c)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    peak = int(out.stdout.strip().splitlines()[-1])
+    parts = limits.swarm_memory_parts(M, 2, all_pairs=False, neighbours=96, reference_qp=False, full_weights=False)
+    sim = load_scenario("swarm-1000", overrides).simulation
+    estimate = limits._BASELINE_BYTES + sum(parts.values()) + limits.run_memory_bytes(sim.n_steps, 10, M, 2)
+    assert peak <= estimate, (peak, estimate)
 
 
 def test_large_all_pairs_swarm_refused(refused, tmp_path):
@@ -327,15 +372,16 @@ def test_memory_budget_env(monkeypatch):
 
 
 def test_memory_estimate_parts():
-    """The dense W of (144) is exactly 8 N² bytes (N = nM); the estimate covers the peaks measured
-    when it was calibrated (0.47 GB all pairs at M = 1000, 2.66 GB with neighbour lists at M = 8000,
-    2-D), and the swarms the thesis runs stay far under the budget."""
-    parts = limits.swarm_memory_parts(20000, 2, all_pairs=False, neighbours=96, reference_qp=False, full_weights=False)
-    assert parts["the engine's dense N x N weighting W of (144)"] == 8 * 40000**2
-    measured = {(1000, True): 0.47e9, (8000, False): 2.66e9}
+    """The estimate covers the peaks measured when it was calibrated (2-D: 0.47 GB all pairs at
+    M = 1000; with neighbour lists 0.85 GB at M = 10 000 and 1.55 GB at M = 20 000, limits.py), the
+    reference solvers add their dense N x N QP (5 · 8 N² bytes with W), and the swarms the thesis
+    runs stay far under the budget."""
+    qp = limits.swarm_memory_parts(1000, 2, all_pairs=False, neighbours=96, reference_qp=True, full_weights=False)
+    assert qp["the dense QP of (146) and W (qpOASES/IPOPT), N x N"] == 5 * 8 * 2000**2
+    measured = {(1000, True): 0.47e9, (10000, False): 0.85e9, (20000, False): 1.55e9}
     for (M, all_pairs), peak in measured.items():
         p = limits.swarm_memory_parts(M, 2, all_pairs=all_pairs, neighbours=None if all_pairs else 96,
                                       reference_qp=False, full_weights=False)
-        assert sum(p.values()) + limits._BASELINE_BYTES >= peak
+        assert peak <= sum(p.values()) + limits._BASELINE_BYTES <= 1.5 * peak
     for name in ("thesis-3.4", "swarm-1000"):
         load_scenario(name, {"t_final": 0.01})  # accepted

@@ -12,7 +12,7 @@ import pytest
 @pytest.mark.slow
 def test_sigterm_keeps_the_results(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "workbench", "simulate", "--out", str(out), "--no-plots",
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", "simulate", "--out", str(out), "--no-plots", "--json",
                              "--set", "t_final=200"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = proc.stderr.readline()  # the first progress line: the run has started
     assert first.startswith("simulate thesis-3.4:"), first

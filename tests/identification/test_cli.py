@@ -143,6 +143,7 @@ def test_unknown_file_and_generate_errors(tmp_path, capsys):
     assert not (tmp_path / "x.csv").exists()
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_json_document_shape(files, capsys):
     rc, out, err = run(["identify", files["servo_multi"], "--json"], capsys)
     assert rc == 0
@@ -172,6 +173,7 @@ def test_wmr_json_names_and_table(files, capsys):
     assert rc == 0 and "a1 and a3 cannot be separated" in out and "EE start" in out
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_generate_then_identify_then_report(tmp_path, capsys, files):
     rc, out, _ = run(["generate-data", "servo", "--experiment", "IC1", "step:0.2", "--noise", "0.01", "--seed",
                       "5", "--out", tmp_path / "g.csv"], capsys)

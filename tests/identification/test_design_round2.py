@@ -196,7 +196,7 @@ def test_a_run_that_did_not_converge_warns_and_strict_exits_3(tmp_path):
     """--max-iter 2: IPOPT stops at its limit on every start; the warning is in the JSON and on
     stderr (one line), exit 0, and 3 under --strict."""
     argv = [sys.executable, "-m", "workbench.cli.main", "design-experiment", "servo", *SMALL, "--max-iter", "2",
-            "--starts", "1", "--json"]
+            "--starts", "1", "--json", "--quiet"]  # --quiet: no progress lines, the warning still shows
     proc = subprocess.run(argv + ["--strict"], capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert proc.returncode == 3, proc.stderr
     doc = json.loads(proc.stdout)
@@ -338,7 +338,7 @@ def test_out_parents_are_created_and_removed_when_nothing_is_written(tmp_path, m
     the run ends without a result."""
     import workbench.identification.design as design
 
-    def fail(opts):
+    def fail(opts, progress=None):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(design, "design_experiment", fail)
@@ -521,6 +521,7 @@ def test_fuzz_argv_validation(model, pairs):
         assert exc.key not in FLAGS and "\n" not in str(exc)   # a field name never leaks to the CLI
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_design_experiment_python_api_runs_small():
     """The library entry point at a tiny size: a result with a status and finite criteria."""
     res = design_experiment(DesignOptions(duration=1.2, segments=6, max_correlation=0.9999, max_iter=30))

@@ -287,3 +287,43 @@ def test_identify_argv(small_files, data):
 @given(data=st.data())
 def test_generate_data_argv(small_files, data):
     assert _run(data.draw(generate_argv(small_files))) in (0, 2, 3)
+
+
+class _Started(Exception):
+    """Raised in place of the fit or the generation: the argv passed every check before it."""
+
+
+#: the validation-layer argv fuzz (the fit and the generation replaced by _Started): an example
+#: costs the parsing, the reading and the checks only, so the long run is 10 000 examples
+VALIDATION_EXAMPLES = 10_000 if LONG else 30
+
+
+def _run_to_start(argv) -> str:
+    """'started' (the fit or the generation was reached, and replaced by _Started), or 'refused'
+    (exit 2 with one line, or argparse's usage)."""
+    import workbench.identification as identification
+
+    def started(*_a, **_k):
+        raise _Started
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(identification, "identify", started)
+        mp.setattr(identification, "generate", started)
+        try:
+            code = _run(argv)
+        except _Started:
+            return "started"
+    assert code == 2, (argv, code)  # nothing ran: only a refusal ends an example before the work
+    return "refused"
+
+
+@settings(FUZZ, max_examples=VALIDATION_EXAMPLES)
+@given(data=st.data())
+def test_identify_argv_validation(small_files, data):
+    _run_to_start(data.draw(identify_argv(small_files)))
+
+
+@settings(FUZZ, max_examples=VALIDATION_EXAMPLES)
+@given(data=st.data())
+def test_generate_data_argv_validation(small_files, data):
+    _run_to_start(data.draw(generate_argv(small_files)))

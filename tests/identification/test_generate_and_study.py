@@ -66,7 +66,7 @@ def test_epsilon_is_settable_and_recorded(files):
     data = load_data(files["servo_multi"])
     r = identify(data, eps=0.2, per_experiment=False)
     assert r.settings["epsilon"] == 0.2 and r.settings["epsilon_continuation"] == [0.2]
-    assert r.parameters["a2"].value == pytest.approx(12.0678, rel=0.02)
+    assert r.estimates["a2"].value == pytest.approx(12.0678, rel=0.02)
 
 
 def test_equation_error_json_via_cli(files, capsys):

@@ -39,10 +39,10 @@ def test_thesis_method_is_the_literal_159_161():
     ref = literal_thesis(SERVO_MULTI)
     res = identify(load_data(SERVO_MULTI), method="thesis", per_experiment=False)
     assert res.method == "thesis"
-    assert res.parameters["a1"].value == pytest.approx(227.7, rel=0.01)           # issue 12
-    np.testing.assert_allclose([res.parameters[k].value for k in ("a1", "a2", "a3")], ref, rtol=1e-9)
+    assert res.estimates["a1"].value == pytest.approx(227.7, rel=0.01)           # issue 12
+    np.testing.assert_allclose([res.estimates[k].value for k in ("a1", "a2", "a3")], ref, rtol=1e-9)
     variant = identify(load_data(SERVO_MULTI), method="equation-error", per_experiment=False)
-    assert variant.parameters["a1"].value == pytest.approx(303.3, rel=0.01)
+    assert variant.estimates["a1"].value == pytest.approx(303.3, rel=0.01)
 
 
 def test_options_are_enums_and_result_objects():
@@ -60,7 +60,7 @@ def test_output_error_is_unbiased_on_noise_free_data(tmp_path):
     atomic_write_csv(tmp_path / "s.csv", generate("servo", ["servo-multi"], noise=0.0, seed=0))
     res = identify(load_data(tmp_path / "s.csv"), per_experiment=False)
     for k, v in SERVO.items():
-        assert abs(res.parameters[k].value / v - 1) < 2e-5, (k, res.parameters[k].value)
+        assert abs(res.estimates[k].value / v - 1) < 2e-5, (k, res.estimates[k].value)
     assert res.settings["epsilon_continuation"] == [0.05, 0.001] and res.settings["refined_intervals"] > 0
 
 
@@ -73,13 +73,14 @@ def corrupted(tmp_path, seed=21, frac=0.03):
     return tmp_path / "bad.csv", int(bad.sum())
 
 
+@pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_huber_fits_mis_detected_frames(tmp_path, capsys):
     path, nbad = corrupted(tmp_path)
     res = identify(load_data(path), loss="huber", per_experiment=False)
-    err = {k: abs(res.parameters[k].value / v - 1) for k, v in SERVO.items()}
+    err = {k: abs(res.estimates[k].value / v - 1) for k, v in SERVO.items()}
     assert err["a1"] < 0.02 and err["a2"] < 0.02 and err["a3"] < 0.10, err      # issue 12
     assert res.robust["downweighted_frames"] >= nbad and len(res.robust["outliers"]) >= 0.8 * nbad
-    assert all(np.isfinite(res.parameters[k].std_error) for k in SERVO)
+    assert all(np.isfinite(res.estimates[k].std_error) for k in SERVO)
     # least squares on the same file: a result or a one-line error, never a traceback
     rc = main(["identify", str(path), "--no-per-experiment"])
     err_text = capsys.readouterr().err
@@ -144,5 +145,5 @@ def test_per_experiment_average_warns_against_the_pooled_interval(files):
     res = identify(load_data(files["servo_multi"]))
     warned = [w for w in res.identifiability.warnings if "per-experiment average" in w]
     for n, a in res.averaged.items():
-        lo, hi = res.parameters[n].ci95
-        assert any(w.startswith(f"{n}:") for w in warned) == (abs(a["value"] - res.parameters[n].value) > (hi - lo) / 2)
+        lo, hi = res.estimates[n].ci95
+        assert any(w.startswith(f"{n}:") for w in warned) == (abs(a["value"] - res.estimates[n].value) > (hi - lo) / 2)

@@ -14,7 +14,7 @@ WMR = true_parameters("wmr")
 
 
 def rel(res, truth):
-    return {k: abs(res.parameters[k].value / truth[k] - 1) for k in truth}
+    return {k: abs(res.estimates[k].value / truth[k] - 1) for k in truth}
 
 
 def test_central_differences_exact_for_quadratics_on_irregular_grids():
@@ -85,7 +85,7 @@ def test_acceptance_wmr_all_six_within_3_percent(files, geometry):
     res = identify(load_data(files["wmr_multi"]), geometry=geometry, per_experiment=False)
     err = rel(res, WMR)
     assert max(err.values()) < 0.03, err
-    assert list(res.parameters) == ["a1_R", "a2_R", "a3_R", "a1_L", "a2_L", "a3_L"]
+    assert list(res.estimates) == ["a1_R", "a2_R", "a3_R", "a1_L", "a2_L", "a3_L"]
     # the initial pose of IC#4 (Table 6) is estimated as a nuisance parameter
     ic4 = res.fit.per_experiment["IC4"].initial
     assert ic4["x0"] == pytest.approx(0.511, abs=0.01) and ic4["theta0"] == pytest.approx(0.7184, abs=0.02)
@@ -116,13 +116,14 @@ def test_general_data_irregular_wrapped_other_truth(files):
     assert err["a1"] < 0.02 and err["a2"] < 0.02 and err["a3"] < 0.10, err
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_fix_and_bounds_are_honoured(files):
     data = load_data(files["servo_multi"])
     fixed = identify(data, fix={"a3": 0.0}, per_experiment=False, max_iter=15)
-    assert fixed.parameters["a3"].value == 0.0 and fixed.parameters["a3"].std_error == 0.0
+    assert fixed.estimates["a3"].value == 0.0 and fixed.estimates["a3"].std_error == 0.0
     assert "a3" not in fixed.identifiability.names
     bounded = identify(data, bounds={"a2": (0.0, 10.0)}, per_experiment=False, max_iter=15)
-    assert bounded.parameters["a2"].value <= 10.0 + 1e-12
+    assert bounded.estimates["a2"].value <= 10.0 + 1e-12
     assert any("a2 is on its bound" in w for w in bounded.identifiability.warnings)
 
 
@@ -132,11 +133,12 @@ def test_multiple_shooting_agrees_with_single(files):
     s = identify(data, per_experiment=False)
     m = identify(data, shooting="multiple", interval=2.0, per_experiment=False)
     assert m.settings["shooting"] == "multiple" and m.fit.converged
-    for k in s.parameters:
-        assert m.parameters[k].value == pytest.approx(s.parameters[k].value, rel=1e-6)
-        assert m.parameters[k].std_error == pytest.approx(s.parameters[k].std_error, rel=1e-4)
+    for k in s.estimates:
+        assert m.estimates[k].value == pytest.approx(s.estimates[k].value, rel=1e-6)
+        assert m.estimates[k].std_error == pytest.approx(s.estimates[k].std_error, rel=1e-4)
 
 
+@pytest.mark.slow  # over 3 s: the full suite runs it, the fast tier does not
 def test_validation_nrmse_on_held_out_ic3(files):
     res = identify(load_data(files["servo_multi"]), per_experiment=False)
     good = validate(res, load_data(files["servo_ic3"]))
@@ -144,8 +146,8 @@ def test_validation_nrmse_on_held_out_ic3(files):
 
     from workbench.identification.results import ParameterEstimate
 
-    bad_params = dict(res.parameters, a1=ParameterEstimate("a1", 0.7 * res.parameters["a1"].value, 0, (0, 0)))
-    bad = validate(replace(res, parameters=bad_params), load_data(files["servo_ic3"]))
+    bad_params = dict(res.estimates, a1=ParameterEstimate("a1", 0.7 * res.estimates["a1"].value, 0, (0, 0)))
+    bad = validate(replace(res, estimates=bad_params), load_data(files["servo_ic3"]))
     assert good["nrmse"] < 0.01 < bad["nrmse"]
     assert set(good["per_experiment"]) == {"IC3"}
 

@@ -21,7 +21,7 @@ def test_short_study_writes_report(tmp_path):
     assert summary["holds"].all() and (summary["starts"] == 2).all()
     assert set(summary["scenario"]) == set(mod.SCENARIOS) - {"foraging-gaussian"}  # (41) has no bound
     text = (out / "report.md").read_text()
-    assert text.startswith("# Chapter 2 study") and "Command: `python studies/chapter_2.py --short`" in text
+    assert text.startswith("# Chapter 2 study") and f"Command: `python studies/chapter_2.py --short --out {out}`" in text
     for name in mod.SCENARIOS:
         assert f"{name}_trajectories.png" in text and (out / f"{name}_trajectories.png").stat().st_size > 1000
         assert (out / f"{name}_size.png").exists() and (out / f"{name}_summary.json").exists()

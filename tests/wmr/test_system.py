@@ -64,7 +64,7 @@ def test_guard_178_in_the_reset_counts():
     s = b.layout.start(2)
     z[s + 3] = -0.004
     r = _reset_at(b, z, 0.123)
-    assert r[s + 3] == -0.01 and r[b.layout.counter] == 1
+    assert r[s + 3] == -0.01 and r[b.layout.counter(2)] == 1 and r[b.layout.counter(1)] == 0
     z[s + 3] = 0.0
     assert _reset_at(b, z, 0.123)[s + 3] == 0.01
 
@@ -141,7 +141,7 @@ def test_cli_writes_wmr_outputs(tmp_path, capsys):
     assert summary["wmr"]["singularity_resets"] >= 0 and summary["wmr"]["plant"] == "actuated"
     head = (out / "wmr.csv").read_text().splitlines()[0].split(",")
     assert head == ["t", "agent", "x", "y", "theta", "v", "omega", "x_ref", "y_ref", "error", "omega_R", "omega_L",
-                    "U_R", "U_L"]
+                    "U_R", "U_L", "xi", "v_feedback", "guard_activations", "time_at_voltage_limit"]
     assert (out / "swarm.csv").is_file() and (out / "agents.csv").is_file()
 
 

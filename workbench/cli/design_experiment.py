@@ -42,7 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="FILE", help="write the schedule CSV (t,U or t,U_R,U_L; zero-order held); "
                                                       "checked before computing")
     parser.add_argument("--force", action="store_true", help="replace --out if it is an existing regular file")
-    parser.add_argument("--json", action="store_true", help="print one JSON document")
+    from workbench.cli._common import add_json_argument, add_quiet_argument
+
+    add_json_argument(parser, "options, schedule, predicted standard errors and correlations, solver starts")
+    add_quiet_argument(parser)
     add_geometry_arguments(parser)
 
 
@@ -88,6 +91,17 @@ def _remove_empty(folders) -> None:
             break
 
 
+def _cell(x, spec: str, width: int) -> str:
+    """``x`` formatted by ``spec``, right-aligned in ``width``; a value that does not fit is given in
+    fewer significant digits (``.3g``, then ``.2g``) -- columns never run together (a single space
+    separates them in any case)."""
+    for s in (spec, ".3g", ".2g"):
+        text = format(x, s)
+        if len(text) <= width:
+            break
+    return f"{text:>{width}}"
+
+
 def format_table(result) -> str:
     p, b = result.predicted, result.baseline
     lines = [f"D-optimal {result.options.model} schedule: {len(result.schedule.levels)} levels over "
@@ -97,15 +111,16 @@ def format_table(result) -> str:
              f"{result.starts[result.chosen].iterations} iterations, start {result.starts[result.chosen].start + 1} "
              f"of {len(result.starts)} tried)",
              f"criterion log det (relative parameters): design {p.log_det:.6g}, step pair {b.log_det:.6g}", "",
-             f"{'parameter':<10}{'prior':>12}{'SE design':>12}{'SE step pair':>14}{'ratio':>8}"]
+             f"{'parameter':<10} {'prior':>12} {'SE design':>12} {'SE step pair':>12} {'SE ratio':>10}"]
     for n, v in zip(p.names, p.values):
         ratio = b.std_error[n] / p.std_error[n] if p.std_error[n] > 0 else float("inf")
-        lines.append(f"{n:<10}{v:>12.6g}{p.std_error[n]:>12.4g}{b.std_error[n]:>14.4g}{ratio:>8.3g}")
+        lines.append(f"{n:<10} {_cell(v, '.6g', 12)} {_cell(p.std_error[n], '.4g', 12)} "
+                     f"{_cell(b.std_error[n], '.4g', 12)} {_cell(ratio, '.3g', 10)}")
     for label, pred in (("design", p), ("step pair", b)):
         lines += ["", f"predicted correlation, {label} (max |corr| {pred.max_abs_correlation:.4f}):",
-                  " " * 10 + "".join(f"{n:>9}" for n in pred.names)]
+                  " " * 10 + "".join(f" {n:>8}" for n in pred.names)]
         for n, row in zip(pred.names, pred.correlation):
-            lines.append(f"{n:<10}" + "".join(f"{c:>9.4f}" for c in row))
+            lines.append(f"{n:<10}" + "".join(f" {_cell(c, '.4f', 8)}" for c in row))
     lines += ["", "schedule (t, U...):"] + ["  " + ", ".join(f"{x:.4g}" for x in r) for r in result.schedule.rows()]
     return "\n".join(lines)
 
@@ -126,8 +141,11 @@ def run(args) -> int:
     if args.out is not None:
         created = _missing_parents(args.out) if args.out else []
         target = check_output_file(args.out, force=args.force, key="--out")
+    from workbench.progress import Progress
+
     try:
-        result = design_experiment(opts)
+        with Progress(total=opts.starts, label="design-experiment", unit=" starts", enabled=not args.quiet) as bar:
+            result = design_experiment(opts, progress=lambda done, total, note: bar.update_to(done, note=note))
         if target is not None:
             write_schedule(result.schedule, target)
     except BaseException:

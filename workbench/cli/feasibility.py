@@ -1,4 +1,4 @@
-"""``workbench feasibility --grid``: the map u_sat_min(T, J) of Section 3.5 (Figs. 14-15).
+"""``workbench feasibility``: the map u_sat_min(T, J) of Section 3.5 (Figs. 14-15) over a (T, J) grid.
 
 Every flag is checked before anything runs (an InputError naming it, exit 2): numbers are read
 strictly (:func:`workbench.feasibility.spec.number_text`: ``1_0``, ``inf`` refused), the limits of
@@ -21,8 +21,15 @@ DEFAULT_OUT = Path("runs") / "feasibility"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--grid", action="store_true", help="compute the map over a (T, J) grid (the only mode)")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help=f"built-in name or TOML path (default {DEFAULT_SCENARIO}, ERRATA 8)")
+    from workbench.cli._common import JIT_EPILOG
+
+    p.epilog = ("Prints a table of the points and the fitted planes (150); --json prints the points and the fit "
+                "as one document. Progress: one line per finished point, and inside a point the probes done / "
+                "planned. " + JIT_EPILOG)
+    p.add_argument("--grid", action="store_true",
+                   help="accepted and ignored: the map over the (T, J) grid is what feasibility always computes")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"built-in name (`workbench scenarios`) or TOML path (default {DEFAULT_SCENARIO}, ERRATA 8)")
     p.add_argument("--T", dest="T_spec", default=DEFAULT_SPEC, metavar="SPEC",
                    help=f"T_des values: start:stop:count or a comma list (default {DEFAULT_SPEC}, (147))")
     p.add_argument("--J", dest="J_spec", default=DEFAULT_SPEC, metavar="SPEC",
@@ -57,9 +64,14 @@ def add_arguments(p) -> None:
                    help="override a scenario value, e.g. simulation.t_final=10 (repeatable)")
     p.add_argument("--jit", action="store_true",
                    help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
-    p.add_argument("--no-plots", action="store_true", help="skip surface.png and contour.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print one JSON document (points, fit) instead of the table")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures surface, contour (and surface_robust)")
+    from workbench.cli._common import add_figure_arguments
+
+    add_figure_arguments(p)
+    from workbench.cli._common import add_json_argument, add_quiet_argument
+
+    add_quiet_argument(p)
+    add_json_argument(p, "points, fit, warnings")
 
 
 def run(args) -> int:
@@ -74,8 +86,9 @@ def run(args) -> int:
     from workbench.feasibility.settings import DEFAULT_RESOLUTION
     from workbench.feasibility.spec import whole_number_text
 
-    if not args.grid:
-        raise InputError("--grid", "required (the map over a grid is the only mode)")
+    from workbench.cli._common import figure_options
+
+    figures = figure_options(args, off="with --no-plots" if args.no_plots else None)
     T_values = parse_spec(args.T_spec, "--T", "T")
     J_values = parse_spec(args.J_spec, "--J", "J")
     workers = None if args.workers is None else whole_number_text(args.workers, "--workers")
@@ -104,7 +117,7 @@ def run(args) -> int:
         if not args.no_plots:
             from workbench.plots.feasibility import write_map_figures
 
-            write_map_figures(grid.results, grid.fit, grid.out)
+            write_map_figures(grid.results, grid.fit, grid.out, formats=figures.formats, dpi=figures.dpi)
     from workbench.cli._common import finish
 
     if args.json:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from workbench.cli._common import finish
+from workbench.cli._common import add_json_argument, add_quiet_argument, finish
 from workbench.cli.identify import add_geometry_arguments, geometry_from
 
 #: flags that describe a WMR (refused on a servo) and a servo (refused on a WMR)
@@ -27,7 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed, 0 ... 2**64-1 (default 0)")
     parser.add_argument("--out", required=True, metavar="FILE", help="CSV to write (atomically; checked first)")
     parser.add_argument("--force", action="store_true", help="replace --out if it exists")
-    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_quiet_argument(parser)
+    add_json_argument(parser, "the file written, its rows and experiments, the true parameters")
     parser.add_argument("--rate", type=float, default=25.0, metavar="HZ", help="camera rate (default 25 Hz)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="length of each experiment (s, default 15; a schedule has its own)")
@@ -82,6 +83,12 @@ def run(args) -> int:
     atomic_write_csv(args.out, frame)
     truth = true_parameters(args.model, overrides, motor)
     exps = list(dict.fromkeys(frame["experiment"]))
-    print(f"wrote {args.out}: {len(frame)} rows, experiments {', '.join(exps)}; truth "
-          + ", ".join(f"{k}={v:g}" for k, v in truth.items()))
+    if args.json:
+        import json
+
+        print(json.dumps({"out": str(args.out), "model": args.model, "rows": len(frame), "experiments": exps,
+                          "truth": truth, "noise": args.noise, "seed": args.seed, "rate": args.rate}, indent=2))
+    else:
+        print(f"wrote {args.out}: {len(frame)} rows, experiments {', '.join(exps)}; truth "
+              + ", ".join(f"{k}={v:g}" for k, v in truth.items()))
     return finish(args, ())

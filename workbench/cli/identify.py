@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from workbench.cli._common import add_force_argument, finish, output_folder
+from workbench.cli._common import add_figure_arguments, add_force_argument, figure_options, finish, output_folder
 
 
 def add_geometry_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +30,10 @@ def geometry_from(args):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from workbench.cli._common import JIT_EPILOG
+
+    parser.epilog = ("Prints the parameter table, the fit and the identifiability; --json prints the result "
+                     "document. Output error compiles its sensitivity functions on long records. " + JIT_EPILOG)
     parser.add_argument("data", metavar="DATA.csv", help="servo (t,U,angle|omega) or WMR (t,U_R,U_L,x,y,theta) CSV")
     parser.add_argument("--model", choices=("servo", "wmr"), help="default: detected from the columns")
     parser.add_argument("--output", choices=("angle", "omega"), help="servo measurement to fit (default: angle if present)")
@@ -49,8 +53,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bounds", action="append", metavar="NAME=LO:HI", help="bound a parameter, e.g. a2=0:100")
     parser.add_argument("--initial", action="append", metavar="NAME=VALUE", help="initial value (output error)")
     parser.add_argument("--validate", metavar="OTHER.csv", help="held-out data: simulate the fit and report NRMSE")
-    parser.add_argument("--report", metavar="DIR", help="write plots and tables to DIR (checked before fitting)")
+    parser.add_argument("--report", "--out", dest="report", metavar="DIR",
+                        help="write plots and tables to DIR (checked before fitting; --out is the same option)")
+    parser.add_argument("--compare", metavar="FIGURE",
+                        help="write the compare figure (measured against simulated, fit %% per experiment; with "
+                             "--validate the held-out data too) to FIGURE (one file per --format, default PNG; checked "
+                             "before fitting, replaced only with --force) and print the fit %% = "
+                             "100 (1 - |y - yhat|/|y - mean y|)")
     add_force_argument(parser)
+    add_figure_arguments(parser)
     parser.add_argument("--no-per-experiment", action="store_true", help="skip the per-experiment fits")
     parser.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -118,6 +129,8 @@ def run(args) -> int:
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments, parse_bounds
 
+    figures = figure_options(args, off=None if args.report is not None or args.compare is not None
+                             else "without --report or --compare")
     options = IdentifyOptions(method=args.method, shooting=args.shooting, interval=args.interval,
                               loss=Loss.parse(args.loss), eps=args.epsilon, substeps=args.substeps,
                               fix=parse_assignments("--fix", args.fix), bounds=parse_bounds(args.bounds),
@@ -145,10 +158,13 @@ def run(args) -> int:
     check_size(data)
     check_interval(data, options, float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments]))))
     report = output_folder(args, args.report, key="--report") if args.report is not None else None  # checked before fitting
+    compare_paths = compare_targets(args) if args.compare is not None else None
     from workbench.progress import Progress
 
     n_fits = 1 + (len(data.experiments) if options.per_experiment and len(data.experiments) > 1 else 0)
-    with Progress(total=n_fits, label="identify", unit=" fits", enabled=not args.quiet) as bar:
+    from workbench.cli._common import jit_notices
+
+    with Progress(total=n_fits, label="identify", unit=" fits", enabled=not args.quiet) as bar, jit_notices(args):
         result = identify(data, options, progress=lambda done, total, note: bar.update_to(done, note=note))
     if held_out is not None:
         from workbench.run_warnings import RunWarning, WarningCode
@@ -158,13 +174,71 @@ def run(args) -> int:
     if args.report:
         from workbench.reports.identification import write_report
 
-        write_report(result, data, report, geometry=geometry, validation_data=held_out)
+        write_report(result, data, report, geometry=geometry, validation_data=held_out, formats=figures.formats,
+                     dpi=figures.dpi)
         report.close()
+    comparisons = write_compare(args, result, data, held_out, geometry, compare_paths) if compare_paths else None
     doc = result.to_dict()
+    if comparisons is not None:
+        doc["compare"] = {k: c.to_dict() for k, c in comparisons.items()}
     if args.json:
         print(json.dumps(doc, indent=2, allow_nan=False))
     else:
         print(format_table(doc))
+        if comparisons is not None:
+            print("\n" + format_compare(comparisons))
+            print(f"compare figure written to {', '.join(map(str, compare_paths))}")
         if args.report:
             print(f"\nreport written to {args.report}")
     return finish(args, result.warnings)
+
+
+def compare_targets(args) -> list:
+    """The files ``--compare FIGURE`` will write (one per ``--format``, named as
+    :func:`workbench.plots.save_figure` names them), each checked now, before fitting
+    (:func:`workbench.io.check_output_file`: an existing file only with --force)."""
+    from pathlib import Path
+
+    from workbench.cli._common import figure_options
+    from workbench.io import check_location, check_output_file
+    from workbench.plots import FORMATS
+
+    path = check_location(args.compare, "--compare", what="file")
+    base = path.with_suffix("") if path.suffix.lower().lstrip(".") in FORMATS else path
+    out = [base.with_name(f"{base.name}.{fmt}") for fmt in figure_options(args).formats]
+    for target in out:
+        check_output_file(target, force=args.force, key="--compare")
+    return [Path(t) for t in out]
+
+
+def write_compare(args, result, data, held_out, geometry, paths) -> dict:
+    """``--compare``: :func:`workbench.identification.compare` on the fitted data (and the held-out
+    data), drawn by :func:`workbench.plots.identification.plot_compare` and saved."""
+    from workbench.cli._common import figure_options
+    from workbench.identification import compare
+    from workbench.plots import new_figure, save_figure
+    from workbench.plots.identification import plot_compare
+
+    comparisons = {"fitted": compare(result, data, geometry=geometry)}
+    if held_out is not None:
+        comparisons["validation"] = compare(result, held_out, geometry=geometry)
+    ny = len(data.output_names)
+    fig = new_figure((9.0, 2.4 * ny * len(comparisons) + 0.6))
+    axes = fig.subplots(ny * len(comparisons), 1, squeeze=False)[:, 0]
+    for k, c in enumerate(comparisons.values()):
+        plot_compare(c, ax=list(axes[k * ny:(k + 1) * ny]))
+    opts = figure_options(args)
+    save_figure(fig, paths[0], formats=opts.formats, dpi=opts.dpi)
+    return comparisons
+
+
+def format_compare(comparisons: dict) -> str:
+    """The fit % lines printed by ``--compare``."""
+    lines = ["compare: fit % = 100 (1 - |y - yhat| / |y - mean(y)|) per output"]
+    for label, c in comparisons.items():
+        how = "initial angle/pose estimated" if c.initial_estimated else "fitted initial angle/pose"
+        lines.append(f"{'fitted data' if label == 'fitted' else 'held-out data'} {c.source} ({how}):")
+        for e in c.experiments:
+            fits = ", ".join(f"{k} {_g(v, '.2f')} %" for k, v in e.fit_percent.items())
+            lines.append(f"  {e.name:<12} n={e.n:<5} {fits}")
+    return "\n".join(lines)

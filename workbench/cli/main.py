@@ -1,8 +1,10 @@
 """Entry point of the ``workbench`` console script.
 
 Each verb lives in its own module ``workbench.cli.<verb>`` exposing ``add_arguments(parser)`` and
-``run(args) -> int``.  Modules are imported lazily so that one verb's dependencies never slow down
-another.
+``run(args) -> int``.  Modules are imported lazily: the parser declares every verb from
+:data:`VERBS` (name -> module, one-line help), and only the module of the verb being run is
+imported (``workbench --help`` imports none; ``workbench simulate ...`` never imports SciPy's
+statistics for ``identify``).
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from workbench.errors import InputError
 
 #: verb -> (module, one-line help)
 VERBS: dict[str, tuple[str, str]] = {
-    "simulate": ("workbench.cli.simulate", "simulate an energetic swarm scenario (Ch. 3)"),
+    "simulate": ("workbench.cli.simulate", "simulate a built-in or TOML scenario of any kind (Ch. 2, 3, 5)"),
     "feasibility": ("workbench.cli.feasibility", "map the minimum allowable saturation u_sat_min(T, J) (Sec. 3.5)"),
     "identify": ("workbench.cli.identify", "identify servo or WMR parameters from a CSV (Ch. 4)"),
     "generate-data": ("workbench.cli.generate_data", "generate synthetic servo or WMR identification data (Ch. 4)"),
     "design-experiment": ("workbench.cli.design_experiment", "D-optimal input schedule for identification (Ch. 4)"),
+    "scenarios": ("workbench.cli.scenarios", "list the built-in scenarios; 'show NAME': one with every key"),
 }
 
 
@@ -30,14 +33,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(verbs=None) -> argparse.ArgumentParser:
+    """The ``workbench`` parser.  Every verb of :data:`VERBS` is declared with its help; the
+    options of ``verbs`` only (default: all) are added, which imports their modules -- ``main``
+    passes the one verb it runs, so starting the CLI imports nothing else."""
     from workbench import __version__
 
     parser = _Parser(prog="workbench", description="Energetic swarm control workbench")
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="verb", metavar="VERB", parser_class=_Parser)
+    loaded = set(VERBS) if verbs is None else set(verbs)
     for verb, (module_name, help_text) in VERBS.items():
         p = sub.add_parser(verb, help=help_text, description=help_text)
+        if verb not in loaded:
+            p.set_defaults(_module=None)
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:  # a verb not implemented yet
@@ -75,13 +85,32 @@ def _sigterm_as_interrupt():
 KEEPS_PARTIAL = frozenset({"simulate", "feasibility"})
 
 
+def _headless_figures() -> bool:
+    """The CLI draws its figures off-screen: unless ``MPLBACKEND`` names a backend already,
+    matplotlib is told to use Agg through ``MPLBACKEND``, which it reads when first imported (so
+    nothing is imported here, and a verb that draws nothing pays nothing).  A matplotlib imported
+    before (``main`` called from a notebook) is left as it is: the figures are made without
+    pyplot and need no backend.  Returns whether ``MPLBACKEND`` was set (``main`` unsets it when
+    it returns)."""
+    import os
+
+    if "MPLBACKEND" in os.environ or "matplotlib" in sys.modules:
+        return False
+    os.environ["MPLBACKEND"] = "Agg"
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
+    import os
     import signal
 
     previous = _sigterm_as_interrupt()  # before the verbs' imports: a SIGTERM at start-up is exit 130 too
+    headless = _headless_figures()  # before any verb imports matplotlib
     try:
         return _main(argv)
     finally:
+        if headless:
+            os.environ.pop("MPLBACKEND", None)
         if previous is not None:
             try:
                 signal.signal(signal.SIGTERM, previous)
@@ -90,12 +119,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        parser = build_parser()
+        parser = build_parser([argv[0]] if argv and argv[0] in VERBS else [])
     except KeyboardInterrupt:
         print("workbench: interrupted", file=sys.stderr)
         return 130
-    argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
         print(f"usage: workbench [--version] VERB [options]  (VERB: {', '.join(VERBS)}; "
               "workbench VERB --help)", file=sys.stderr)

@@ -10,15 +10,21 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
-from workbench.cli._common import add_force_argument, finish, output_folder, progress
+from workbench.cli._common import (JIT_EPILOG, add_animation_arguments, add_figure_arguments, add_force_argument,
+                                   add_json_argument, add_quiet_argument, animation_options, figure_options, finish,
+                                   jit_notices, output_folder, progress)
 
 #: statuses of a run that reached t_final
 _COMPLETED = ("completed", "completed_best_effort")
 
 
 def add_arguments(p) -> None:
-    p.add_argument("scenario", nargs="?", default="thesis-3.4", help="built-in name or TOML path (default thesis-3.4)")
+    p.epilog = ("Prints a short summary (status, regulation errors, closest approach, where the files went); "
+                "--json prints summary.json instead. " + JIT_EPILOG)
+    p.add_argument("scenario", nargs="?", default="thesis-3.4",
+                   help="built-in name (see `workbench scenarios`) or TOML path (default thesis-3.4)")
     p.add_argument("--out", help="output folder (default ./runs/<scenario>-<timestamp>/)")
     add_force_argument(p)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -29,14 +35,17 @@ def add_arguments(p) -> None:
     p.add_argument("--t-transient", type=float, help="end of the transient window [s] (default t_final/2)")
     p.add_argument("--jit", action="store_true",
                    help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    add_figure_arguments(p)
+    add_quiet_argument(p)
+    add_json_argument(p, "summary.json with the output folder")
     w = p.add_argument_group("WMR swarm (kind wmr-swarm: thesis-5.2, thesis-5.4)")
     w.add_argument("--plant", choices=["kinematic", "actuated"], help="the unicycle (165) or the actuated WMR (156)")
     w.add_argument("--low-level", choices=["dfl", "io"], help="dynamic feedback linearisation (168)-(178) or the point ahead (74)-(76)")
     w.add_argument("--servo-params", metavar="FILE", help="servo parameters (157): the JSON of `workbench identify --json` for a WMR")
     w.add_argument("--camera", metavar="RATE,NOISE", help="feed back the WMR state sampled at RATE Hz with NOISE m of noise")
     w.add_argument("--animate", action="store_true", help="also write animation.gif (members and WMRs)")
+    add_animation_arguments(w)
 
 
 #: each option of ``simulate`` that sets a scenario value, and the dotted keys it sets (its
@@ -77,7 +86,8 @@ def _refuse_foreign_options(args, kind: str) -> None:
         return
     for option in KIND_OPTIONS:
         if _given(args, option) and option not in allowed:
-            own = ", ".join(allowed) if allowed else "none beyond --out, --force, --set, --jit, --no-plots, --quiet"
+            own = ", ".join(allowed) if allowed else \
+                "none beyond --out, --force, --set, --jit, --no-plots, --quiet, --json"
             raise InputError(option, f"does not apply to a scenario of kind {kind!r}: {option_reason(kind, option)} "
                                      f"(its options: {own})")
 
@@ -264,17 +274,19 @@ def run(args) -> int:
 
     from workbench.config.scenario import DEFAULT_KIND, read_scenario, scenario_kind
 
+    figures = figure_options(args, off="with --no-plots" if args.no_plots else None)
+    animation = animation_options(args, off=None if getattr(args, "animate", False) else "without --animate")
     raw, _ = read_scenario(args.scenario)
     kind = scenario_kind(raw)
     _refuse_foreign_options(args, kind)
     _refuse_shape_contradiction(args, raw)
     if kind != DEFAULT_KIND:
-        return _run_kind(args, kind)
+        return _run_kind(args, kind, figures, animation)
     with _OptionNames(args):
         overrides = _with_default_t_transient(args, _overrides(args))
         scenario = load_scenario(args.scenario, overrides)
         _refuse_unapplied_bound(scenario)
-    with output_folder(args, args.out, default=("runs", scenario.name)) as out:
+    with output_folder(args, args.out, default=("runs", scenario.name)) as out, jit_notices(args):
         loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
             result = loop.run(bar)
@@ -286,11 +298,87 @@ def run(args) -> int:
                 alloc = scenario.allocation
                 bound = alloc.bound_at if (math.isfinite(alloc.u_max) or alloc.u_max_transient is not None) \
                     and not alloc.shaped else None  # a per-input box has no one ±bound line
-                all_figures(result, stage, bound=bound)
+                all_figures(result, stage, bound=bound, formats=figures.formats, dpi=figures.dpi)
         summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
     summary["out"] = str(out.path)
-    print(json.dumps(summary, indent=2))
+    _print(args, summary)
     return _finish(args, result, summary)
+
+
+def _g(x, spec: str = ".3g") -> str:
+    return format(x, spec) if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) else str(x)
+
+
+def _closest(safety: dict, who: str) -> str:
+    pair = safety.get("pair") or safety.get("agents") or []
+    below = safety.get("n_pairs_below") or 0
+    return (f"{who} {' and '.join(str(a) for a in pair)}, {_g(safety.get('min_distance'))} apart at t = "
+            f"{_g(safety.get('t'))} s (safety threshold {_g(safety.get('threshold'))}; "
+            f"{below} pair{'' if below == 1 else 's'} below it)")
+
+
+#: files of a run folder named first in the summary (the rest are counted)
+_MAIN_FILES = ("summary.json", "swarm.csv", "agents.csv", "wmr.csv", "scenario.toml")
+
+
+def format_summary(summary: dict, kind: str | None = None) -> str:
+    """The short summary ``simulate`` prints without ``--json`` (about ten lines): status,
+    allocation, regulation errors of T (97) and J (101) and the centre in the steady window,
+    closest approach, the WMR layer or the bounds of Ch. 2, warnings and where the files went."""
+    kind = kind or summary.get("kind", "energetic-swarm")
+    lines = [f"{summary.get('scenario')} ({kind}, M = {summary.get('M')}): {summary.get('status')}"
+             + (f" ({summary['message']})" if summary.get("message") else "")
+             + f"; t_final {_g(summary.get('t_final'))} s at dt {_g(summary.get('dt'))} s, "
+               f"wall {_g(summary.get('wall_time_s'))} s"]
+    alloc = summary.get("allocation")
+    if isinstance(alloc, dict):
+        text = f"allocation: {alloc.get('method')}"
+        if str(alloc.get("u_max")) not in ("inf", "None"):
+            text += f", |u| <= {_g(alloc.get('u_max'))}"
+        if alloc.get("u_max_transient") is not None:
+            text += f" (|u| <= {_g(alloc['u_max_transient'])} before t = {_g(alloc.get('t_transient'))} s)"
+        text += f", solver {alloc.get('solver')}; best-effort steps {summary.get('best_effort_steps', 0)}"
+        lines.append(text)
+    ss = summary.get("steady_state")
+    if isinstance(ss, dict):
+        pct = lambda v: f"{_g(100 * v)} %" if isinstance(v, (int, float)) else str(v)  # noqa: E731
+        lines.append(f"steady window t >= {_g(ss.get('t_start'))} s: T (97) off its target {_g(summary.get('T_des'))} "
+                     f"by {pct(ss.get('T_rms_rel_error'))} RMS, J (101) off {_g(summary.get('J_des'))} by "
+                     f"{pct(ss.get('J_rms_rel_error'))} RMS, centre {_g(ss.get('centre_rms_error'))} RMS off its path; "
+                     f"max |u| {_g(ss.get('u_inf_max'))}")
+    if isinstance(summary.get("bounds"), dict):
+        nums = [(k, v) for k, v in summary["bounds"].items() if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        lines.append("bounds (Ch. 2) against the measured: " + ", ".join(f"{k} {_g(v)}" for k, v in nums))
+    if isinstance(summary.get("safety"), dict):
+        who = "agents" if kind in ("aggregation", "foraging", "formation") else "members"
+        lines.append("closest approach: " + _closest(summary["safety"], who))
+    wmr = summary.get("wmr")
+    if isinstance(wmr, dict):
+        rms = [v for v in wmr.get("rms_error") or [] if isinstance(v, (int, float))]
+        text = (f"WMRs ({wmr.get('plant')}, low level {wmr.get('low_level')}, T_swarm {_g(wmr.get('T_swarm'))}): "
+                f"tracking error RMS up to {_g(max(rms)) if rms else '-'} m")
+        if isinstance(wmr.get("safety"), dict):
+            text += "; closest robots: " + _closest(wmr["safety"], "WMRs")
+        lines.append(text)
+    n_warn = len(summary.get("warnings") or [])
+    lines.append(f"{n_warn} warning{'' if n_warn == 1 else 's'}" + (" (on stderr)" if n_warn else ""))
+    out = summary.get("out")
+    if out:
+        folder = Path(out)
+        names = sorted(p.name for p in folder.iterdir() if p.name != "run.json") if folder.is_dir() else []
+        first = [n for n in _MAIN_FILES if n in names]
+        rest = len(names) - len(first)
+        lines.append(f"results in {folder}: {', '.join(first)}" + (f" and {rest} more" if rest > 0 else "")
+                     + " (--json prints summary.json)")
+    return "\n".join(lines)
+
+
+def _print(args, summary: dict, kind: str | None = None) -> None:
+    """The summary document with ``--json``, else :func:`format_summary`."""
+    if getattr(args, "json", False):
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary, kind))
 
 
 def _finish(args, result, summary: dict) -> int:
@@ -304,9 +392,10 @@ def _finish(args, result, summary: dict) -> int:
     return finish(args, [RunWarning.from_dict(w) for w in summary.get("warnings", [])], code)
 
 
-def _run_kind(args, kind: str) -> int:
+def _run_kind(args, kind: str, figures, animation) -> int:
     """``simulate`` for a model kind other than the energetic swarm (see :mod:`workbench.systems`),
-    with the same output-folder rules, progress and provenance."""
+    with the same output-folder rules, progress and provenance; ``figures``, ``animation``: the
+    :class:`~workbench.cli._common.FigureOptions` and ``AnimationOptions`` of the command line."""
     import tomli_w
 
     from workbench.config.scenario import parse_set_options, read_scenario
@@ -322,7 +411,7 @@ def _run_kind(args, kind: str) -> int:
         raw, name = read_scenario(args.scenario, overrides)
     settings = _load_kind(module, args, raw, name)
     provenance = source_provenance(args.scenario, overrides)
-    with output_folder(args, args.out, default=("runs", name)) as out:
+    with output_folder(args, args.out, default=("runs", name)) as out, jit_notices(args):
         with progress(args, 1.0, f"simulate {name}", unit="s") as bar:  # the run sets the total
             result = module.simulate(settings, compile=Compile.JIT if args.jit else None, progress=bar)
         with out.staged() as stage:
@@ -334,12 +423,13 @@ def _run_kind(args, kind: str) -> int:
 
                 plots = importlib.import_module("workbench.plots." + module.__name__.rsplit(".", 1)[-1])
                 if not args.no_plots:
-                    plots.figures(result, stage)
+                    plots.figures(result, stage, formats=figures.formats, dpi=figures.dpi)
                 if animate:
-                    plots.animate(result, stage)
+                    with progress(args, 1, "animation.gif", unit=" frames") as bar:  # animate sets the total
+                        plots.animate(result, stage, fps=animation.fps, max_frames=animation.frames, progress=bar)
     summary = result.summary(provenance=provenance)
     summary["out"] = str(out.path)
-    print(json.dumps(summary, indent=2))
+    _print(args, summary, kind)
     return _finish(args, result, summary)
 
 

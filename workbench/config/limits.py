@@ -8,13 +8,16 @@ number).  It is an estimate to refuse the impossible, not a budget.
 
 :func:`check_swarm_memory` adds what is built before the first step, from M, n, the interaction
 (all pairs or neighbour lists) and the allocation (:func:`swarm_memory_parts`), calibrated on
-measured peaks (RSS, this machine, ``t_final = 0.002``): all pairs M = 1000 / 2000 / 3000 in 2-D:
-0.47 / 1.36 / 2.50 GB; neighbour lists M = 2000 / 4000 / 8000: 0.33 / 0.83 / 2.66 GB.  The
-quadratic terms are the engine's dense N × N weighting W of (144) (N = nM; built for every run
-today, :class:`~workbench.simulation.engine.Engine`), the all-pairs kernel (91) and closest-pair
-search (about 12n + 8 M × M temporaries), and the dense QP of the reference solvers (qpOASES,
-IPOPT).  The budget is :data:`MEMORY_LIMIT_BYTES` (4 GiB), or the environment variable
-``WORKBENCH_MAX_MEMORY_BYTES`` (bytes, or with a K/M/G/T suffix: ``16G``).
+measured peaks (RSS, this machine, ``t_final = 0.002`` to ``0.01``).  All pairs: M = 1000 / 2000 /
+3000 in 2-D: 0.47 / 1.36 / 2.50 GB, quadratic in M (the kernel (91) and the closest-pair search
+as M × M matrix expressions, about 12n + 8 temporaries).  Neighbour lists (``swarm-1000`` scaled
+at its density, K = 96): M = 5000 / 10 000 / 20 000: 0.50 / 0.85 / 1.55 GB, linear in M (about
+70 kB an agent: the lists, the gathered neighbour states and CasADi's work vectors).  The
+weighting W of (144) is kept as its diagonal (N numbers, :class:`~workbench.simulation.engine.Engine`);
+only the reference solvers (qpOASES, IPOPT) build it and their dense QP as N × N matrices (N = nM),
+and a full M × M weighting is kept, expanded and inverted.  The budget is :data:`MEMORY_LIMIT_BYTES`
+(4 GiB), or the environment variable ``WORKBENCH_MAX_MEMORY_BYTES`` (bytes, or with a K/M/G/T
+suffix: ``16G``).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ MAX_INPUT_BOUND = 1e6
 _FLOAT = 8
 _STEP_LOG = 6
 _CSV_BYTES_PER_NUMBER = 16
+#: bytes per neighbour slot and coordinate-sized field, calibrated (module docstring: 70 kB an agent at K = 96, n = 2)
+_NEIGHBOUR_SLOT_BYTES = 92
 
 
 def run_memory_bytes(n_steps: int, output_every: int, M: int, n: int) -> int:
@@ -82,15 +87,14 @@ def swarm_memory_parts(M: int, n: int, *, all_pairs: bool, neighbours: int | Non
     ``reference_qp``: (146) by qpOASES or IPOPT (dense N × N QP); ``full_weights``: W given as an
     M × M matrix (kept, expanded to N × N and inverted)."""
     N = n * M
-    parts = {"the engine's dense N x N weighting W of (144)": _FLOAT * N * N}
+    parts = {}
     if all_pairs:
         parts["the all-pairs interaction (91) and closest-pair search, M x M"] = _FLOAT * (12 * n + 8) * M * M
-    else:
-        parts["engine temporaries, M x M"] = _FLOAT * M * M
     if neighbours is not None:
-        parts["the neighbour lists"] = _FLOAT * M * neighbours * (2 * n + 4)
+        parts["the neighbour-list interaction (91) and closest-pair search, linear in M"] = \
+            _NEIGHBOUR_SLOT_BYTES * M * neighbours * (2 * n + 4)
     if reference_qp:
-        parts["the dense QP of (146) (qpOASES/IPOPT)"] = 4 * _FLOAT * N * N
+        parts["the dense QP of (146) and W (qpOASES/IPOPT), N x N"] = 5 * _FLOAT * N * N
     if full_weights:
         parts["the full weighting matrix W (expanded and inverted)"] = 3 * _FLOAT * N * N
     return parts

@@ -13,7 +13,7 @@ import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -265,6 +265,77 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
 
 
+@dataclass(frozen=True)
+class BuiltinScenario:
+    """One built-in scenario as ``workbench scenarios`` lists it."""
+
+    name: str
+    #: the model kind it names (``kind = ...``; default :data:`DEFAULT_KIND`)
+    kind: str
+    #: the file's leading comment up to its ``# Command:`` line, as one line
+    description: str
+    path: Path
+
+
+def describe_builtin(name: str) -> BuiltinScenario:
+    """The :class:`BuiltinScenario` of a built-in name (an :class:`InputError` naming the known ones
+    for any other name)."""
+    from workbench.readers import read_text
+
+    if name not in builtin_names():
+        raise InputError("scenario", f"{name!r} is not a built-in scenario (built-in: {', '.join(builtin_names())})")
+    path = BUILTIN_DIR / f"{name}.toml"
+    words = []
+    for line in read_text(path, name, what="scenario file", max_bytes=MAX_FILE_BYTES).splitlines():
+        if not line.startswith("#"):
+            break
+        text = line.lstrip("#").strip()
+        if not text or text.startswith("Command:"):
+            break
+        words.append(text)
+    raw, _ = read_scenario(name)
+    return BuiltinScenario(name, scenario_kind(raw), " ".join(words).rstrip("."), path)
+
+
+def builtin_scenarios() -> tuple[BuiltinScenario, ...]:
+    """Every built-in scenario (:func:`builtin_names` order)."""
+    return tuple(describe_builtin(name) for name in builtin_names())
+
+
+class _ReadRecorder(dict):
+    """A scenario table that records what a loader reads with ``.get(key, default)`` and does not
+    find: the dotted key and the default it falls back on (a table default is recorded too, and
+    what is read from it).  Nested tables are recorders of their own."""
+
+    def __init__(self, table: dict, prefix: str, log: dict):
+        super().__init__({k: _ReadRecorder(v, f"{prefix}{k}.", log) if isinstance(v, dict) else v
+                          for k, v in table.items()})
+        self._prefix = prefix
+        self._log = log
+
+    def get(self, key, default=None):
+        if key in self:
+            return self[key]
+        name = f"{self._prefix}{key}"
+        if isinstance(default, dict):
+            self._log.setdefault(name, {})
+            return _ReadRecorder(default, name + ".", self._log)
+        self._log.setdefault(name, _deepcopy(default))
+        return default
+
+
+def defaults_read(raw: dict, load: Callable[[dict], Any]) -> dict[str, Any]:
+    """The keys a scenario leaves out and its loader falls back on: dotted key -> the default
+    ``load(raw)`` used (``None``: an optional key without a value, e.g. ``allocation.u_min``; an
+    empty dict: a table left out).  ``load`` is the kind's loader (:func:`from_dict` for the
+    energetic swarm, ``workbench.systems.<kind>.load`` for the others); the defaults are exactly
+    those of the loader's ``.get(key, default)`` reads (so they never drift from it), computed
+    for this file (e.g. a gain derived from other values).  Errors are the loader's."""
+    log: dict[str, Any] = {}
+    load(_ReadRecorder(raw, "", log))
+    return log
+
+
 #: largest scenario file read
 MAX_FILE_BYTES = 1 << 20
 #: the model kind of a scenario file without a ``kind`` key
@@ -461,8 +532,9 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
 
 def _safety(r: dict, interaction: InteractionSettings) -> SafetySettings:
     V.no_unknown_keys(r, {"threshold"}, "safety")
+    threshold = r.get("threshold")  # (read with .get: an optional key without a value, for defaults_read)
     if "threshold" in r:
-        return SafetySettings(V.number(r["threshold"], "safety.threshold", minimum=0, strict=True))
+        return SafetySettings(V.number(threshold, "safety.threshold", minimum=0, strict=True))
     from workbench.models.interaction import FAMILIES
 
     try:

@@ -12,6 +12,14 @@ calls inside its continuous dynamics.
 - :func:`pd_law` -- (172): ``u = ẍ_d + k_p (x_d − η) + k_d (ẋ_d − η̇)``.
 - :func:`singularity_guard` -- (178): ``|ξ| < ξ_min`` is replaced by ``±ξ_min`` keeping its sign
   (ξ = 0 counts as positive).
+- :func:`dfl_law` -- (172)-(173) for a robot whose speed is *measured*: the feedback is
+  ``η̇ = v_robot (cos θ, sin θ)`` (the robot's speed, e.g. ``r (ω_R + ω_L)/2`` through (154), or
+  the camera's estimate), not the compensator's own ξ; for the kinematic unicycle (165)
+  ``v_robot = ξ`` and it is the thesis's law.  With an actuated robot ξ (the speed command) is
+  held within what the servos deliver (:func:`anti_windup`, :func:`reachable_speed`).
+- :func:`reachable_speed` -- the anti-windup bound: the largest forward speed both wheels hold at
+  the voltage limit, ``v_max = min_w R_w (a1_w U_max − a3_w)/a2_w``, (157) at steady state
+  (:func:`workbench.models.servo.steady_speed`) through (154) with ω = 0.
 - :func:`point_ahead_law` -- (74)-(76) for the tip ``y = (x + D cos θ, y + D sin θ)``: its
   decoupling matrix is square with determinant D, so (75) is the exact inverse and the tip obeys
   ``ẏ = ẏ_r + K₁ e`` exactly.  (74) also lists θ as a third output; with it, (75) is a
@@ -20,6 +28,7 @@ calls inside its continuous dynamics.
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from functools import lru_cache
 
@@ -27,6 +36,7 @@ import casadi as ca
 
 from workbench.control.lie import (decoupling_matrix, dynamic_feedback_linearisation, io_linearising_feedback,
                                    point_ahead_output, unicycle)
+from workbench.models.servo import steady_speed
 
 #: (178): the threshold and the value ξ is reset to
 XI_MIN = 0.01
@@ -75,6 +85,52 @@ def pd_law(eta, eta_dot, ref, ref_dot, ref_ddot, kp, kd):
 def singularity_guard(xi, xi_min: float = XI_MIN):
     """(178): ξ if |ξ| ≥ ξ_min, else ξ_min with the sign of ξ (+ for ξ = 0)."""
     return ca.if_else(ca.fabs(xi) < xi_min, ca.if_else(xi < 0, -xi_min, xi_min), xi)
+
+
+def reachable_speed(servo, radii, U_max: float) -> float:
+    """The anti-windup bound on the compensator's ξ: the largest speed the robot holds at the
+    voltage limit ``U_max`` driving straight,
+
+    .. math:: v_{max} = \\min_{w \\in \\{R, L\\}} R_w \\, (a_{1,w} U_{max} - a_{3,w}) / a_{2,w},
+
+    i.e. (157) at steady state (``ω̇ = 0``: :func:`~workbench.models.servo.steady_speed`) per wheel,
+    through (154) with ω = 0 (both wheels at the same rim speed).  ``servo`` is (157)'s
+    ``(a1_R, a2_R, a3_R, a1_L, a2_L, a3_L)``, ``radii`` ``(R_R, R_L)``; ``inf`` for ``U_max = inf``.
+    A turning robot's outer wheel needs more, so at ``v_max`` it cannot also turn at full rate.
+    """
+    a1R, a2R, a3R, a1L, a2L, a3L = (float(a) for a in servo)
+    R_R, R_L = (float(r) for r in radii)
+    return min(R_R * steady_speed(U_max, a1R, a2R, a3R), R_L * steady_speed(U_max, a1L, a2L, a3L))
+
+
+def anti_windup(xi, v_max: float):
+    """ξ held within ``[−v_max, v_max]`` (:func:`reachable_speed`); ξ itself for ``v_max = inf``."""
+    if math.isinf(v_max):
+        return xi
+    return ca.fmin(ca.fmax(xi, -v_max), v_max)
+
+
+def dfl_law(q, xi, ref, ref_dot, ref_ddot, *, kp, kd, v_robot=None, d=0, v_max: float = math.inf,
+            xi_min: float = XI_MIN):
+    """One robot's DFL (172)-(173) fed back from the robot: ``(ξ̇, v, ω)``.
+
+    ``q`` is the pose the controller sees (true or the camera's), ``xi`` the compensator's state
+    (168), ``v_robot`` the robot's measured speed (``None``: the kinematic unicycle (165), whose
+    speed *is* the command ``ξ_g`` below -- the thesis's law).  The PD law (172) uses
+    ``η̇ = v_robot (cos θ, sin θ)``; ``d`` enters as ``η̈ = u + d`` (ERRATA 10).  The compensator
+    (173) divides by ``ξ_g = guard(clamp(ξ))``: clamped to ``±v_max`` (:func:`anti_windup`), then
+    the guard (178).  Anti-windup by conditional integration: ``ξ̇ = 0`` while ξ is at a bound and
+    ``ã`` pushes it further out (the speed command stops growing where the servos cannot follow).
+    ``v = ξ_g`` is the speed command.
+    """
+    xi_g = singularity_guard(anti_windup(xi, v_max), xi_min)
+    eta_dot = (xi_g if v_robot is None else v_robot) * ca.vertcat(ca.cos(q[2]), ca.sin(q[2]))
+    u = pd_law(q[0:2], eta_dot, ref, ref_dot, ref_ddot, kp, kd) + d
+    xi_dot, v, om = dfl_compensator()(q, xi_g, u)
+    if not math.isinf(v_max):
+        out = ca.logic_or(ca.logic_and(xi >= v_max, xi_dot > 0), ca.logic_and(xi <= -v_max, xi_dot < 0))
+        xi_dot = ca.if_else(out, 0, xi_dot)
+    return xi_dot, v, om
 
 
 @lru_cache(maxsize=None)

@@ -145,6 +145,33 @@ def dask_executor(address: str, timeout: float = CONNECT_TIMEOUT_S) -> Iterator[
         client.close()
 
 
+def _channel_init(parent_pid: int) -> None:
+    """Initializer of the progress channel's server process: like a worker, it leaves Ctrl-C and
+    SIGTERM to the parent (which shuts it down) and dies with the parent."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _die_with_parent(parent_pid)
+
+
+@contextlib.contextmanager
+def progress_channel() -> Iterator:
+    """A queue the tasks of :func:`local_executor` can put progress messages on while they run (a
+    manager's queue proxy: picklable into a task, e.g. a
+    :class:`~workbench.feasibility.point.PointProgress`); its server process is shut down when the
+    block ends, and dies with this process."""
+    from multiprocessing.managers import SyncManager
+
+    manager = SyncManager(ctx=multiprocessing.get_context("spawn"))
+    manager.start(initializer=_channel_init, initargs=(os.getpid(),))
+    try:
+        yield manager.Queue()
+    finally:
+        with contextlib.suppress(Exception):
+            manager.shutdown()
+
+
 def grid_executor(workers: int | None = None, scheduler: str | None = None):
     """The executor for a grid: Dask if ``scheduler`` is given, else a local pool."""
     if scheduler is not None:

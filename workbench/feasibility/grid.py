@@ -30,15 +30,15 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-from concurrent.futures import CancelledError, as_completed
+from concurrent.futures import FIRST_COMPLETED, CancelledError, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from workbench.errors import InputError
-from workbench.feasibility.executors import grid_executor
+from workbench.feasibility.executors import grid_executor, progress_channel
 from workbench.feasibility.fit import fit_planes
-from workbench.feasibility.point import PointResult, PointStatus, compute_point
+from workbench.feasibility.point import PointProgress, PointResult, PointStatus, compute_point
 from workbench.feasibility.settings import FeasibilitySettings
 from workbench.feasibility.store import FILENAME, POINTS_DIR, ResultLog, point_key, read_results, write_point_scan
 from workbench.io import OutputFolder, atomic_write_json, atomic_write_text
@@ -52,9 +52,11 @@ FIT_FILE = "fit.json"
 RESUME_HINT = "pass --resume to continue it or --force to replace it"
 #: the most grid points a map may have (each is a bisection of closed-loop runs)
 MAX_POINTS = 2500
-#: what a map writes in DIR (recorded in run.json: a later --force deletes only these)
+#: what a map writes in DIR (recorded in run.json: a later --force deletes only these); the
+#: figures in each format of ``--format`` (those of ``workbench.plots.FORMATS``)
 RUN_FILES = (SETTINGS_FILE, SCENARIO_FILE, FILENAME, FIT_FILE, f"{POINTS_DIR}/*.csv",
-             "surface.png", "surface_robust.png", "contour.png")
+             *(f"{figure}.{fmt}" for figure in ("surface", "surface_robust", "contour")
+               for fmt in ("png", "pdf", "svg")))
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,36 @@ class GridRun:
     skipped: tuple[tuple[float, float], ...]
     failed: tuple[tuple[float, float, str], ...]
     warnings: tuple[RunWarning, ...] = ()
+
+    def __repr__(self) -> str:
+        from collections import Counter
+
+        from workbench.results import text_summary
+
+        counts = Counter(r.status.value for r in self.results)
+        lines = [f"points: {len(self.results)} ({', '.join(f'{n} {k}' for k, n in sorted(counts.items())) or 'none'}); "
+                 f"computed {len(self.computed)}, from the file {len(self.skipped)}, failed {len(self.failed)}"]
+        lines += [f"T_des={r.T_des:g}, J_des={r.J_des:g}: u_sat_min {_g(r.u_sat_min)}, transient "
+                  f"{_g(r.u_sat_min_transient)} ({r.status.value})" for r in self.results[:6]]
+        if len(self.results) > 6:
+            lines.append(f"... and {len(self.results) - 6} more point(s); fit: {', '.join(map(str, self.fit))}")
+        lines.append(f"{len(self.warnings)} warning(s)")
+        return text_summary(f"GridRun in {self.out}", lines)
+
+    def _repr_html_(self) -> str:
+        from workbench.results import html_table
+
+        rows = [(_g(r.T_des), _g(r.J_des), r.status.value, _g(r.u_sat_min), _g(r.u_sat_min_transient),
+                 _g(r.u_sat_robust), r.n_runs) for r in self.results[:50]]
+        more = f" (first 50 of {len(self.results)})" if len(self.results) > 50 else ""
+        return html_table(rows, header=["T_des", "J_des", "status", "u_sat_min", "transient", "robust", "runs"],
+                          caption=f"feasibility map in {self.out}{more}")
+
+
+def _g(x) -> str:
+    from workbench.results import format_number
+
+    return format_number(x)
 
 
 def _points_text(points, limit: int = 4) -> str:
@@ -182,6 +214,34 @@ def _fit_reading(results, key: str) -> dict:
                       excluded=len(results) - len(have))
 
 
+def _as_completed(futures, between: Callable[[], None] | None = None, interval: float = 0.5):
+    """The futures as they complete (``concurrent.futures.as_completed``), calling ``between()``
+    at least every ``interval`` seconds while waiting (None: just wait)."""
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=None if between is None else interval, return_when=FIRST_COMPLETED)
+        if between is not None:
+            between()
+        yield from done
+
+
+def _show_point_progress(channel, bar: Progress) -> None:
+    """The messages the running points put on ``channel`` (:class:`PointProgress`), shown as the
+    bar's note: ``T=5 J=5: probes 40/120`` (at most one log line every ``log_interval``), or a JIT
+    build's line (always shown)."""
+    import queue
+
+    while True:
+        try:
+            T, J, done, planned, note = channel.get_nowait()
+        except queue.Empty:
+            return
+        except Exception:  # noqa: BLE001 - the channel closed (the run is ending): progress only
+            return
+        text = note or f"probes {done}/{planned} planned"
+        bar.note(f"T={T:g} J={J:g}: {text}", force=bool(note))
+
+
 def fit_results(results) -> dict:
     """``fit.json``: the planes (150) of u_sat_min at the top level (as before), and of each other
     reading the points have under ``readings``."""
@@ -253,9 +313,14 @@ def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, sch
                                        enabled=progress))
     if todo:
         log = stack.enter_context(ResultLog(csv_path))
-        futures = {pool.submit(compute_point, settings, T, J): (T, J) for T, J in todo}
+        # progress inside a point (probes done / planned, a JIT build) from local workers
+        channel = stack.enter_context(progress_channel()) if progress and scheduler is None else None
+        futures = {pool.submit(compute_point, settings, T, J,
+                               **({} if channel is None else {"progress": PointProgress(channel, T, J)})): (T, J)
+                   for T, J in todo}
         try:
-            for fut in as_completed(futures):
+            between = None if channel is None else (lambda: _show_point_progress(channel, bar))
+            for fut in _as_completed(futures, between):
                 T, J = futures[fut]
                 try:
                     r = fut.result()

@@ -21,10 +21,12 @@ is then left empty (never a number).  ``transient_out_of_reach`` likewise for th
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any, Callable
 
 import numpy as np
 
@@ -92,6 +94,33 @@ class PointResult:
         object.__setattr__(self, "status", PointStatus(self.status))
         object.__setattr__(self, "method", Method(self.method))
 
+    def _rows(self) -> list:
+        from workbench.results import format_number as f
+
+        rows = [("T_des, J_des", f"{f(self.T_des)}, {f(self.J_des)}"), ("status", self.status.value),
+                ("u_sat_min (steady)", f(self.u_sat_min)), ("u_sat_min (transient)", f(self.u_sat_min_transient))]
+        if self.method is Method.SCAN:
+            rows += [("u_sat_robust (steady / transient)",
+                      f"{f(self.u_sat_robust)} / {f(self.u_sat_robust_transient)}"),
+                     ("feasible intervals (steady / transient)", f"{f(self.n_intervals, '.0f')} / "
+                                                                 f"{f(self.n_intervals_transient, '.0f')}")]
+        rows += [("u_lp / u_pinv steady max", f"{f(self.u_lp_steady_max)} / {f(self.u_pinv_steady_max)}"),
+                 ("closed-loop runs", self.n_runs), ("method", self.method.value),
+                 ("wall time", f"{f(self.wall_s, '.3g')} s")]
+        return rows
+
+    def __repr__(self) -> str:
+        from workbench.results import text_summary
+
+        rows = self._rows()
+        return text_summary(f"PointResult T_des, J_des = {rows[0][1]}: {self.status.value}",
+                            ["; ".join(f"{k} {v}" for k, v in rows[2:5]), "; ".join(f"{k} {v}" for k, v in rows[5:])])
+
+    def _repr_html_(self) -> str:
+        from workbench.results import html_table
+
+        return html_table(self._rows(), caption="feasibility point (Section 3.5)")
+
 
 def point_scenario(settings: FeasibilitySettings, T_des: float, J_des: float):
     """The scenario of one grid point: T_des, J_des set, saturated allocation (146)."""
@@ -123,11 +152,63 @@ def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
     return loop
 
 
-def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
-    """Compute one grid point (a picklable top-level function, run in a worker)."""
-    if settings.method is Method.SCAN:
-        return compute_point_scan(settings, T_des, J_des)
-    return compute_point_bisection(settings, T_des, J_des)
+class ProbeCount:
+    """The probes of one point: planned so far (the scan plans each batch when it decides on it:
+    the sweep, the extensions below, each round of refinement) and done; each change is told to
+    ``progress(done, planned, note)``.  One per :func:`compute_point` call."""
+
+    def __init__(self, progress: Callable[[int, int, str], None] | None = None):
+        self.progress = progress
+        self.done = 0
+        self.planned = 0
+
+    def plan(self, n: int) -> None:
+        self.planned += n
+        self.tell()
+
+    def finish(self, n: int) -> None:
+        self.done += n
+        self.tell()
+
+    def tell(self, note: str = "") -> None:
+        if self.progress is not None:
+            self.progress(self.done, self.planned, note)
+
+
+@dataclass(frozen=True)
+class PointProgress:
+    """A picklable ``progress(done, planned, note)`` for :func:`compute_point` in a worker process:
+    puts ``(T_des, J_des, done, planned, note)`` on a queue the grid reads
+    (:func:`workbench.feasibility.executors.progress_channel`).  Best effort: a closed queue (the
+    run is ending) never fails the point."""
+
+    queue: Any
+    T_des: float
+    J_des: float
+
+    def __call__(self, done: int, planned: int, note: str = "") -> None:
+        try:
+            self.queue.put((self.T_des, self.J_des, int(done), int(planned), str(note)))
+        except Exception:  # noqa: BLE001 - progress must never end a computation
+            pass
+
+
+def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float,
+                  progress: Callable[[int, int, str], None] | None = None) -> PointResult:
+    """Compute one grid point (a picklable top-level function, run in a worker).
+
+    ``progress(done, planned, note)``, if given, is called as probes are planned and done (the
+    closed-loop runs of the scan or the bisection, :class:`ProbeCount`) and, with a ``note``, before
+    a JIT build that is not cached yet (:func:`workbench.simulation.compile.build_notices`)."""
+    count = ProbeCount(progress)
+    with contextlib.ExitStack() as stack:
+        if progress is not None:
+            from workbench.simulation.compile import build_notices
+
+            stack.enter_context(build_notices(lambda notice: count.tell(notice.line())))
+        if settings.method is Method.SCAN:
+            return compute_point_scan(settings, T_des, J_des, count)
+        return compute_point_bisection(settings, T_des, J_des, count)
 
 
 def _step_index(t: float, dt: float) -> int:
@@ -164,8 +245,11 @@ def _diverged(done) -> PointResult:
                 n_runs=0, status=DIVERGED)
 
 
-def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
-    """One point by bisection (today's map definition, kept for ``--method bisection``)."""
+def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: float,
+                            count: ProbeCount | None = None) -> PointResult:
+    """One point by bisection (today's map definition, kept for ``--method bisection``); each probe
+    is counted in ``count``."""
+    count = count if count is not None else ProbeCount()
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
     engine = loop.engine
@@ -196,7 +280,9 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
         final["run"] = pinv
 
     def steady_probe(U: float):
+        count.plan(1)
         r = window(s_ss, k_ss, n_steps, U, True)
+        count.finish(1)
         if probe_feasible(r, rtol):
             final["run"] = r
             return True, float(r.log.u_inf.max())
@@ -214,7 +300,9 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
         tr_floor = lp_max(tr_upper, rtol) or 0.0
 
         def transient_probe(U: float):
+            count.plan(1)
             r = window(s0, 0, k_ss, U, True, record=False)
+            count.finish(1)
             return (True, float(r.log.u_inf.max())) if probe_feasible(r, rtol) else (False, None)
 
         tr_witness = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) else None
@@ -261,20 +349,28 @@ def _restarts(base: Trajectory | None, Us, m: float, rtol: float, chunk: int, ev
 
 #: steps per batched call of a scan (the granularity at which failed members leave the batch)
 SCAN_CHUNK_STEPS = 250
+#: most probes run in one batch: a probe's trajectory (its rows and step log) is held until its
+#: verdict is read, so a scan's memory is bounded by this many runs, whatever the number of probes
+#: (``--resolution`` allows up to MAX_SCAN_VALUES = 20 000 a window; a default scan sweeps tens)
+PROBE_BATCH = 64
 
 
-def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float) -> PointResult:
-    """One point by the scan (:mod:`workbench.feasibility.scan`), both windows.
+def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float,
+                       count: ProbeCount | None = None) -> PointResult:
+    """One point by the scan (:mod:`workbench.feasibility.scan`), both windows; each batch of probes
+    is planned and done in ``count`` (in all, ``n_runs`` probes).
 
     Steady window [t_ss, t_final]: from the end state of the reference transient (at the allowed
     transient bound); floor = max u_lp along the (145) continuation (exact);
     top = max|u| of that continuation.  Transient window [t_settle, t_ss): from the state the
     run at ``--u-upper`` reaches at t_settle; floor = max u_lp along that run (exact); top = its
-    max|u| over the window.  Every probe of a window runs in one batched engine call
-    (:meth:`~workbench.simulation.engine.Engine.run_batch`), each starting where its run leaves
+    max|u| over the window.  The probes of a window run in batched engine calls
+    (:meth:`~workbench.simulation.engine.Engine.run_batch`, at most :data:`PROBE_BATCH` members
+    a call, each reduced to its verdict before the next call), each starting where its run leaves
     that window's base run (the (145) continuation, the run at ``--u-upper``): before that step the
     two runs are the same, bit for bit (:func:`~workbench.feasibility.window.shared_steps`).
     """
+    count = count if count is not None else ProbeCount()
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
     sim = loop.scenario.simulation
@@ -304,6 +400,7 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
         """Probes of the window [k0, k1) from ``state``; each starts where its run leaves ``base``
         (a run of this window from ``state``, kept with its rows), from base's state there."""
         def probe(Us):
+            count.plan(len(Us))
             plan = _restarts(base, Us, m_shape, rtol, chunk, E)
             out: list[Verdict | None] = [None] * len(Us)
             run = [i for i, (_, fail) in enumerate(plan) if fail is None]
@@ -311,15 +408,22 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
                 if fail is not None:  # base fails inside the shared prefix: so does the probe, there
                     out[i] = Verdict(float(Us[i]), False, (k0 + fail) * engine.dt,
                                      float(base.log.u_inf[:fail].max(initial=0.0)) if settings.shape.symmetric else None)
-            states = np.stack([state if plan[i][0] == 0 else
-                               np.concatenate([base.z[plan[i][0] // E], state[engine.nz:]]) for i in run]) \
-                if run else np.zeros((0, state.size))
-            trajs = engine.run_batch(states, k0, k1, [bounds(Us[i]) for i in run], stop_on_infeasible=True, rtol=rtol,
-                                     chunk_steps=chunk, starts=[k0 + plan[i][0] for i in run])
-            for i, tr in zip(run, trajs):
-                off = plan[i][0]
-                out[i] = _verdict(Us[i], tr, rtol, settings.shape.symmetric,
-                                  float(base.log.u_inf[:off].max(initial=0.0)) if off else 0.0)
+            count.finish(len(Us) - len(run))
+            # at most PROBE_BATCH members at once, each reduced to its verdict before the next
+            # slice: memory is bounded by the slice, not by the number of probes (members of a
+            # batch run independently, so the slicing changes no number)
+            for lo in range(0, len(run), PROBE_BATCH):
+                part = run[lo : lo + PROBE_BATCH]
+                states = np.stack([state if plan[i][0] == 0 else
+                                   np.concatenate([base.z[plan[i][0] // E], state[engine.nz:]]) for i in part])
+                trajs = engine.run_batch(states, k0, k1, [bounds(Us[i]) for i in part], stop_on_infeasible=True,
+                                         rtol=rtol, chunk_steps=chunk, starts=[k0 + plan[i][0] for i in part])
+                for i, tr in zip(part, trajs):
+                    off = plan[i][0]
+                    out[i] = _verdict(Us[i], tr, rtol, settings.shape.symmetric,
+                                      float(base.log.u_inf[:off].max(initial=0.0)) if off else 0.0)
+                del trajs
+                count.finish(len(part))
             return out
         return probe
 

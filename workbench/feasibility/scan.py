@@ -77,6 +77,15 @@ class ScanResult:
     def n_intervals(self) -> int:
         return len(self.intervals)
 
+    def __repr__(self) -> str:
+        from workbench.results import format_number as f
+
+        shown = ", ".join(f"[{f(lo)}, {f(hi)}]" for lo, hi in self.intervals[:4])
+        more = f" and {len(self.intervals) - 4} more" if len(self.intervals) > 4 else ""
+        return (f"ScanResult: u_sat_min {f(self.u_sat_min)}, u_sat_robust {f(self.u_sat_robust)}, t_binding "
+                f"{f(self.t_binding)}; feasible {shown or 'nowhere'}{more}; {len(self.verdicts)} verdicts, "
+                f"{self.n_runs} runs")
+
 
 def scan_values(floor: float, top: float, resolution: float) -> list[float]:
     """``floor + j·δ`` for every j with value < ``top`` (at least the floor itself if < top)."""

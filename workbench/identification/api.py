@@ -158,7 +158,7 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
             if progress is not None:
                 progress(2 + j, n_fits, f"experiment {e.name}")
         for n in names:
-            v = np.array([r.parameters[n].value for r in per.values()])
+            v = np.array([r.estimates[n].value for r in per.values()])
             averaged[n] = {"value": float(v.mean()), "min": float(v.min()), "max": float(v.max()),
                            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
             est = params[n]

@@ -313,6 +313,13 @@ class Prediction:
         return {"names": list(self.names), "std_error": {n: _finite_or_none(v) for n, v in self.std_error.items()},
                 "correlation": [list(r) for r in self.correlation]}
 
+    def __repr__(self) -> str:
+        from workbench.results import format_number
+
+        se = ", ".join(f"{n} {format_number(self.std_error.get(n), '.3g')}" for n in self.names)
+        return (f"Prediction: standard errors {se}; max |correlation| {self.max_abs_correlation:.3f}; "
+                f"log det {format_number(self.log_det)}")
+
 
 @dataclass(frozen=True)
 class DesignResult:
@@ -331,6 +338,34 @@ class DesignResult:
     def status(self) -> SolverStatus:
         """The overall status: that of the start whose levels were kept."""
         return self.starts[self.chosen].status
+
+    def _rows(self) -> list:
+        from workbench.results import format_number as f
+
+        o, s = self.options, self.starts[self.chosen]
+        rows = [("model", o.model), ("status", f"{self.status.value} ({s.ipopt_status}, {s.iterations} iterations; "
+                                               f"start {s.start + 1} of {len(self.starts)})"),
+                ("schedule", f"{len(self.schedule.levels)} levels over {self.schedule.duration:g} s, "
+                             f"|U| ≤ {o.u_max:g} V, {o.rate:g} Hz"),
+                ("log det (design / baseline)", f"{f(self.predicted.log_det)} / {f(self.baseline.log_det)}"),
+                ("max |correlation| (design / baseline)", f"{self.predicted.max_abs_correlation:.3f} / "
+                                                          f"{self.baseline.max_abs_correlation:.3f}")]
+        rows += [(f"std error {n} (design / baseline)", f"{f(self.predicted.std_error.get(n), '.3g')} / "
+                                                        f"{f(self.baseline.std_error.get(n), '.3g')}")
+                 for n in self.predicted.names]
+        return rows
+
+    def __repr__(self) -> str:
+        from workbench.results import text_summary
+
+        rows = self._rows()
+        return text_summary(f"DesignResult {rows[0][1]}: {rows[1][1]}", [f"{k}: {v}" for k, v in rows[2:]]
+                            + [f"{len(self.warnings)} warning(s); schedule.rows(), to_dict()"])
+
+    def _repr_html_(self) -> str:
+        from workbench.results import html_table
+
+        return html_table(self._rows(), caption="designed experiment (D-optimal)")
 
     @property
     def solver_status(self) -> str:
@@ -567,16 +602,19 @@ def _interrupts_watched():
             signal.signal(sig, prev)
 
 
-def design_experiment(opts: DesignOptions) -> DesignResult:
-    """See :func:`_design` (SIGINT/SIGTERM watched by :func:`_interrupts_watched`)."""
+def design_experiment(opts: DesignOptions, progress=None) -> DesignResult:
+    """See :func:`_design` (SIGINT/SIGTERM watched by :func:`_interrupts_watched`).
+
+    ``progress(done, total, note)``, if given, is called as each IPOPT start begins and ends
+    (``total`` = ``opts.starts``; the run stops at the first start that converges)."""
     with _interrupts_watched() as hit:
-        result = _design(opts, hit)
+        result = _design(opts, hit, progress)
     if hit:
         raise KeyboardInterrupt
     return result
 
 
-def _design(opts: DesignOptions, hit: list) -> DesignResult:
+def _design(opts: DesignOptions, hit: list, progress=None) -> DesignResult:
     """Maximise log det of the parameters' Fisher information over the input levels.
 
     Starts run in order until one converges (:class:`SolverStatus`) to a feasible design; if none
@@ -589,6 +627,8 @@ def _design(opts: DesignOptions, hit: list) -> DesignResult:
     solver = design_solver(opts, seg)
     reports, xs = [], []
     for s in range(opts.starts):
+        if progress is not None:
+            progress(s, opts.starts, f"IPOPT start {s + 1} of at most {opts.starts}")
         t0 = time.perf_counter()
         sol = solver(x0=_start(nu, K, opts.u_max, s), lbx=-opts.u_max, ubx=opts.u_max, lbg=-np.inf, ubg=0)
         stats = solver.stats()
@@ -603,6 +643,8 @@ def _design(opts: DesignOptions, hit: list) -> DesignResult:
         xs.append(np.asarray(sol["x"]).ravel())
         if rep.status.converged and rep.feasible and math.isfinite(rep.log_det):
             break
+    if progress is not None:
+        progress(opts.starts, opts.starts, f"{len(reports)} start(s) run")
     usable = [i for i, r in enumerate(reports) if r.feasible and math.isfinite(r.log_det)]
     if not usable:
         raise InputError("max_correlation", f"no schedule of {K} segments found with every |correlation| <= "

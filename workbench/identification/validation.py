@@ -15,7 +15,7 @@ from workbench.identification.simulate import SPECS, nuisance_names
 
 def _problem(result, data, geometry, weights):
     names = SPECS[data.model].param_names
-    p = np.array([result.parameters[n].value for n in names])
+    p = np.array([result.estimates[n].value for n in names])
     eps = result.settings.get("epsilon", DEFAULT_EPS)
     n_sub = result.settings.get("substeps") or substeps_for([e.dt for e in data.experiments], p, data.model,
                                                               result.settings.get("epsilon_start", EPS_START))
@@ -55,14 +55,26 @@ def predictions(result: IdentificationResult, data: Dataset, geometry: Geometry 
     with ``fit_nuisance=True``, e.g. held-out data) fits only those nuisances.  Returns
     ``{name: Yhat (ny, n)}``.
     """
+    return {k: Y for k, (Y, _) in simulated(result, data, geometry, fit_nuisance=fit_nuisance).items()}
+
+
+def simulated(result: IdentificationResult, data: Dataset, geometry: Geometry | None = None, *,
+              fit_nuisance: bool = False, initial: dict | None = None) -> dict:
+    """Like :func:`predictions`, with the nuisances used: ``{name: (Yhat (ny, n), {nuisance: value})}``.
+
+    ``initial`` (``{experiment: {nuisance: value}}``, e.g. ``{"IC1": {"angle0": 0.1}}``) gives the
+    initial angle/pose of every experiment instead of the fitted or estimated ones."""
     p, prob = _problem(result, data, geometry, np.ones(len(data.output_names)))
     qn = nuisance_names(data.model, data.output)
     per = result.fit.per_experiment
-    if not fit_nuisance and all(e.name in per for e in data.experiments):
+    if initial is not None:
+        Q = [np.array([float(initial[e.name][k]) for k in qn]) for e in data.experiments]
+    elif not fit_nuisance and all(e.name in per for e in data.experiments):
         Q = [np.array([per[e.name].initial[k] for k in qn]) for e in data.experiments]
     else:
         prob.weights = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
         Q = initial_q(data)
         if prob.nq:
             Q = fit_lm(prob, p, Q, 100).Q
-    return {e.name: Y for e, (Y, _) in zip(data.experiments, prob.simulate(p, Q))}
+    return {e.name: (Y, {k: float(v) for k, v in zip(qn, q)})
+            for e, (Y, _), q in zip(data.experiments, prob.simulate(p, Q), Q)}

@@ -13,6 +13,8 @@ identification, Gauss-Newton Jacobians) ``sgn(omega)`` is replaced by ``tanh(ome
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 #: parameter names of (157), in order
@@ -41,6 +43,20 @@ def sign(omega, eps=None):
 def servo_acceleration(omega, U, a1, a2, a3, eps=None):
     """Right-hand side of (157): ``a1 U - a2 omega - a3 sgn(omega)``."""
     return a1 * U - a2 * omega - a3 * sign(omega, eps)
+
+
+def steady_speed(U, a1, a2, a3):
+    """The speed (157) settles at under a constant voltage ``U > 0``: ``ω̇ = 0`` with ``ω > 0`` gives
+
+    .. math:: \\omega_\\infty = (a_1 U - a_3) / a_2
+
+    (by symmetry ``−ω_∞`` under ``−U``).  ``inf`` when ``a2 = 0`` (no viscous friction: the wheel
+    never settles); ``0`` when ``a1 U ≤ a3`` (the Coulomb friction holds the wheel).  Plain floats.
+    """
+    drive = float(max(a1 * U - a3, 0))
+    if a2 <= 0:
+        return math.inf if drive else drive
+    return drive / a2
 
 
 def servo_ode(smooth: bool = True) -> ca.Function:

@@ -7,14 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.plots._common import plt, save_figure
+from workbench.plots._common import DEFAULT_DPI, TIME_LABEL, axes_for, legend_outside, save_all
 
 __all__ = ["figures", "trajectories", "size"]
 
 
-def trajectories(result, path: Path) -> Path:
-    """Agent paths in the plane (start ○, end ●), the centre, and the ball of the bound if there is one."""
-    fig, ax = plt.subplots(figsize=(6, 5.5))
+def trajectories(result, *, ax=None):
+    """Agent paths in the plane (start ○, end ●), the centre, and the ball of the bound if there
+    is one; returns the Figure (drawn into ``ax`` if given)."""
+    fig, ax = axes_for(ax, (7.2, 5.5))
     sc = result.settings
     prof = sc.profile
     if prof is not None and result.n == 2:
@@ -35,11 +36,13 @@ def trajectories(result, path: Path) -> Path:
         for i, j in zip(*iu):
             ax.plot(result.x[-1, [i, j], 0], result.x[-1, [i, j], 1], color="tab:green", lw=0.6)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.plot([], [], "o", mfc="none", color="0.3", ms=4, label="start")
+    ax.plot([], [], "o", color="k", ms=4, label="end")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     ax.set_title(f"{result.scenario}: agent paths")
-    ax.legend(loc="best", fontsize=8)
-    return save_figure(fig, path)
+    legend_outside(ax)
+    return fig
 
 
 def _profile_contours(ax, result) -> None:
@@ -53,9 +56,10 @@ def _profile_contours(ax, result) -> None:
     ax.clabel(cs, fontsize=6)
 
 
-def size(result, path: Path) -> Path:
-    """max_i ‖x_i - x̄‖ against time with the bound, or (formation) the distance error and ‖s‖."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+def size(result, *, ax=None):
+    """max_i ‖x_i - x̄‖ against time with the bound, or (formation) the distance error and ‖s‖;
+    returns the Figure (drawn into ``ax`` if given)."""
+    fig, ax = axes_for(ax, (7.4, 3.5))
     b = result.bounds
     if result.settings.formation is not None:
         from workbench.systems.classic import distance_error
@@ -65,7 +69,7 @@ def size(result, path: Path) -> Path:
         ax.axhline(0.01, color="0.5", ls=":", lw=1, label="1 %")
         if b.get("t_reach_bound") is not None and b["t_reach_bound"] <= result.t[-1]:
             ax.axvline(b["t_reach_bound"], color="tab:red", lw=1, label="reaching-time bound (32)")
-        ax.set_ylabel("error")
+        ax.set_ylabel("relative error [-], |s_ij| [m/s]")
     else:
         ax.plot(result.t, result.radius, label="max_i ‖x_i − x̄‖")
         ax.plot(result.t, result.e_rms, label="e_rms")
@@ -75,15 +79,15 @@ def size(result, path: Path) -> Path:
                                                                       "r1": "tab:red", "e_rms_bound_22": "tab:purple"}[key])
         if b.get("t_bar") is not None:
             ax.axvline(b["t_bar"], color="0.4", ls=":", lw=1, label="t̄ (7)")
-        ax.set_ylabel("size")
-    ax.set_xlabel("t [s]")
+        ax.set_ylabel("size, e_rms [m]")
+    ax.set_xlabel(TIME_LABEL)
     ax.set_title(f"{result.scenario}: " + ("distance error and sliding variable" if result.settings.formation is not None
                                           else "size against its bound"))
-    ax.legend(fontsize=8)
-    return save_figure(fig, path)
+    legend_outside(ax)
+    return fig
 
 
-def figures(result, folder) -> list[Path]:
-    """trajectories.png and size.png in ``folder``."""
-    folder = Path(folder)
-    return [trajectories(result, folder / "trajectories.png"), size(result, folder / "size.png")]
+def figures(result, folder, *, formats=("png",), dpi: float = DEFAULT_DPI) -> list[Path]:
+    """Save ``trajectories`` and ``size`` in ``folder`` (one file per format); returns the paths."""
+    return save_all([("trajectories", trajectories(result)), ("size", size(result))], folder, formats=formats,
+                    dpi=dpi)

@@ -8,7 +8,9 @@ Files written (atomically, through :func:`workbench.io.staged_directory`):
 * ``fit_<experiment>.png`` -- measured against simulated outputs (Figs. 22-44 style);
 * ``residuals.png``, ``autocorrelation.png`` -- residuals and their autocorrelation;
 * ``transfer_function.png`` -- step response of ``a1/(s + a2)`` per motor (python-control);
-* ``validation_<experiment>.png`` with ``--validate``.
+* ``validation_<experiment>.png`` with ``--validate``;
+
+each figure once per format of ``formats`` (``--format``: PNG by default, also PDF, SVG).
 
 Plotting is imported lazily, so importing this module does not load matplotlib.
 """
@@ -42,14 +44,22 @@ def parameter_frame(doc: dict) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_report(result, data, out_dir, geometry=None, validation_data=None) -> Path:
+def write_report(result, data, out_dir, geometry=None, validation_data=None, *, formats=("png",),
+                 dpi: float | None = None) -> Path:
     """Write the report folder for ``result`` fitted on ``data``; returns its path.
 
     ``out_dir`` is an :class:`~workbench.io.OutputFolder` opened before the fit (the CLI's
     ``--report``: checked and locked before computing) or a path, replaced like a study's report.
+    ``formats``, ``dpi``: of the figures (:func:`workbench.plots.save_figure`; default PNG at its
+    default resolution); report.md shows the PNG (else the SVG, else links the PDF).
     """
     from workbench.identification.validation import predictions
     from workbench.plots import identification as plots
+    from workbench.plots import DEFAULT_DPI, check_formats, save_figure
+
+    formats = check_formats(formats)
+    shown = next(f for f in ("png", "svg", "pdf") if f in formats)
+    save_options = {"formats": formats, "dpi": DEFAULT_DPI if dpi is None else dpi}
 
     doc = result.to_dict()
     if isinstance(out_dir, OutputFolder):
@@ -62,31 +72,42 @@ def write_report(result, data, out_dir, geometry=None, validation_data=None) -> 
         figs = []
         for e in data.experiments:
             name = f"fit_{_safe(e.name)}.png"
-            plots.save(plots.fit_figure(e, yh[e.name], data.output_names,
-                                       f"{result.model} {result.method}: experiment {e.name}"), stage / name)
+            save_figure(plots.fit_figure(e, yh[e.name], data.output_names,
+                                         f"{result.model} {result.method}: experiment {e.name}"), stage / name,
+                        **save_options)
             figs.append(name)
-        plots.save(plots.residual_figure(data.experiments, yh, data.output_names), stage / "residuals.png")
-        plots.save(plots.autocorrelation_figure(data.experiments, yh, data.output_names), stage / "autocorrelation.png")
+        save_figure(plots.residual_figure(data.experiments, yh, data.output_names), stage / "residuals.png",
+                    **save_options)
+        save_figure(plots.autocorrelation_figure(data.experiments, yh, data.output_names),
+                    stage / "autocorrelation.png", **save_options)
         v = result.values()
         motors = ({"servo": (v["a1"], v["a2"])} if result.model == "servo"
                   else {"right": (v["a1_R"], v["a2_R"]), "left": (v["a1_L"], v["a2_L"])})
-        plots.save(plots.transfer_function_figure(motors), stage / "transfer_function.png")
+        save_figure(plots.transfer_function_figure(motors), stage / "transfer_function.png", **save_options)
         val_figs = []
         if validation_data is not None:
             yv = predictions(result, validation_data, geometry, fit_nuisance=True)
             for e in validation_data.experiments:
                 name = f"validation_{_safe(e.name)}.png"
-                plots.save(plots.fit_figure(e, yv[e.name], validation_data.output_names,
-                                           f"validation (held out): experiment {e.name}"), stage / name)
+                save_figure(plots.fit_figure(e, yv[e.name], validation_data.output_names,
+                                             f"validation (held out): experiment {e.name}"), stage / name,
+                            **save_options)
                 val_figs.append(name)
         frame = parameter_frame(doc)
         atomic_write_csv(stage / "parameters.csv", frame)
         atomic_write_json(stage / "result.json", doc)
-        atomic_write_text(stage / "report.md", _markdown(doc, motors, figs, val_figs, frame))
+        atomic_write_text(stage / "report.md", _markdown(doc, motors, figs, val_figs, frame, shown))
     return out_dir
 
 
-def _markdown(doc, motors, figs, val_figs, frame) -> str:
+def _markdown(doc, motors, figs, val_figs, frame, shown: str = "png") -> str:
+    """report.md; the figures as ``shown`` files (``png``, ``svg``: images; ``pdf``: links)."""
+
+    def figure(name: str, alt: str | None = None) -> str:
+        name = name[: -len(".png")] + "." + shown
+        alt = alt or name
+        return f"[{alt}]({name})" if shown == "pdf" else f"![{alt}]({name})"
+
     L = [f"# {doc['model']} identification ({doc['method']})", "",
          f"Data: `{doc['data']['source']}`, experiments {', '.join(doc['data']['experiments'])}, "
          f"{doc['data']['samples']} samples, median sample time {doc['data']['sample_time_median']:.4g} s.", ""]
@@ -111,7 +132,7 @@ def _markdown(doc, motors, figs, val_figs, frame) -> str:
     L += ["", "Linear part of (157) as a transfer function (python-control): "
           + "; ".join(f"{k}: G(s) = {a1:.5g}/(s + {a2:.5g}), gain {a1 / a2:.4g} rad/s/V, time constant "
                       f"{1 / a2:.4g} s" for k, (a1, a2) in motors.items() if a2 != 0), "",
-          "![step response](transfer_function.png)", "", "## Fit", "",
+          figure("transfer_function.png", "step response"), "", "## Fit", "",
           f"NRMSE {doc['fit']['nrmse']:.4g}, residual RMS {doc['fit']['residual_rms']:.4g}.", "",
           "| experiment | samples | NRMSE | residual RMS |", "|---|---|---|---|"]
     for n, e in doc["fit"]["per_experiment"].items():
@@ -126,6 +147,6 @@ def _markdown(doc, motors, figs, val_figs, frame) -> str:
     for n, row in zip(doc["identifiability"]["names"], doc["identifiability"]["correlation"]):
         L.append(f"| {n} | " + " | ".join(f"{c:+.4f}" for c in row) + " |")
     L += [""] + [f"- **warning**: {w}" for w in doc["identifiability"]["warnings"]]
-    L += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figs + ["residuals.png", "autocorrelation.png"] + val_figs]
+    L += ["", "## Figures", ""] + [figure(f) for f in figs + ["residuals.png", "autocorrelation.png"] + val_figs]
     L += ["", "Settings: `" + json.dumps(doc["settings"]) + "`", ""]
     return "\n".join(L)

@@ -33,10 +33,17 @@ has exited.
 
 Without a working C compiler the Function is returned as it is (interpreted) and :func:`jit`
 warns once, in one line.
+
+The library never prints.  A caller that wants to say so before a cold build (the CLI prints
+"compiling ... once, about N s; cached in DIR") listens with :func:`build_notices`: the listener
+gets a :class:`BuildNotice` (name, size of the C code, estimated seconds, cache folder) right
+before the compiler starts, for each library that is not in the cache yet.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import math
 import os
@@ -48,8 +55,11 @@ import subprocess
 import sys
 import tempfile
 import warnings
+from dataclasses import dataclass
+from enum import Enum
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable, Iterator
 
 import casadi as ca
 import numpy as np
@@ -118,9 +128,29 @@ def march() -> str:
     return value
 
 
+#: environment variable that builds every library with :attr:`Optimisation.FAST_BUILD` (-O1):
+#: ``fast-build``; unset (or ``per-library``) leaves each library its own level.  The test suite
+#: sets it (tests/conftest.py): its cold builds then take less than half as long, and the numbers
+#: are the same bit for bit (tests/test_portability.py compares the two levels)
+OPTIMISATION_VARIABLE = "WORKBENCH_JIT_OPTIMISATION"
+
+
+def build_everything_fast() -> bool:
+    """``$WORKBENCH_JIT_OPTIMISATION`` read: True for ``fast-build``, False when unset or
+    ``per-library``; any other value is an InputError naming the variable."""
+    value = os.environ.get(OPTIMISATION_VARIABLE, "").strip()
+    if value not in ("", "per-library", "fast-build"):
+        raise InputError(OPTIMISATION_VARIABLE, f"{value!r}: expected fast-build or per-library")
+    return value == "fast-build"
+
+
 def flags(extra_flags: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """The flags of a compilation: :data:`BASE_FLAGS`, ``-march=`` :func:`march`, ``extra_flags``."""
-    return (*BASE_FLAGS[:1], f"-march={march()}", *BASE_FLAGS[1:], *extra_flags)
+    """The flags of a compilation: :data:`BASE_FLAGS`, ``-march=`` :func:`march`, ``extra_flags``
+    (and ``-O1`` last under ``WORKBENCH_JIT_OPTIMISATION=fast-build``)."""
+    out = (*BASE_FLAGS[:1], f"-march={march()}", *BASE_FLAGS[1:], *extra_flags)
+    if build_everything_fast() and [f for f in out if f.startswith("-O")][-1] != "-O1":
+        out = (*out, *Optimisation.FAST_BUILD.value)
+    return out
 
 
 def cache_dir() -> Path:
@@ -196,7 +226,27 @@ def _warn_once(message: str) -> None:
         warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
-def jit(fn: ca.Function, folder: Path | None = None) -> ca.Function:
+class Optimisation(Enum):
+    """How hard the C compiler optimises a library: the flag added after :data:`BASE_FLAGS`'s
+    ``-O3`` (the last ``-O`` wins).  Neither changes a bit of the results (``-ffp-contract=off``,
+    no fast-math: IEEE arithmetic in the order written; tests/core/test_engine.py compares them).
+
+    Measured on the thesis-3.4 dual step (0.53 MB of C, this 2-core machine, gcc 12):
+
+    - ``FAST_CODE`` (-O3): 27 s to compile, 2.5 ms per 500 steps at U = 25;
+    - ``FAST_BUILD`` (-O1): 12 s to compile, 2.7 ms (3-8 % slower a step).
+
+    The engine builds the scalar dual step (its row and chunk libraries, where the step's time
+    goes to branches and the dual's small loops) with ``FAST_BUILD``, and everything else --
+    the pseudo-inverse step, the lane kernels, whose SIMD loops -O1 does not vectorise (2x slower
+    there) -- with ``FAST_CODE``."""
+
+    FAST_CODE = ()
+    FAST_BUILD = ("-O1",)
+
+
+def jit(fn: ca.Function, folder: Path | None = None, *,
+        optimisation: Optimisation = Optimisation.FAST_CODE) -> ca.Function:
     """``fn`` compiled to machine code (cached on disk), or ``fn`` itself without a compiler.
 
     Parameters
@@ -205,22 +255,24 @@ def jit(fn: ca.Function, folder: Path | None = None) -> ca.Function:
         Any Function CasADi can generate C code for (SX, MX, map, mapaccum, ...).
     folder : Path, optional
         Cache folder (default :func:`cache_dir`).
+    optimisation : Optimisation
+        The compiler's optimisation (:class:`Optimisation`; part of the cache key).
     """
     try:
-        return _compiled(fn, folder or cache_dir())
+        return _compiled(fn, folder or cache_dir(), optimisation.value)
     except CompilerUnavailable as exc:
         _warn_once(f"JIT unavailable ({exc}); running interpreted")
         return fn
 
 
-def _compiled(fn: ca.Function, folder: Path) -> ca.Function:
+def _compiled(fn: ca.Function, folder: Path, extra_flags: tuple[str, ...] = ()) -> ca.Function:
     name = fn.name()
     with tempfile.TemporaryDirectory(prefix="workbench-jit-") as tmp:
         src = Path(tmp) / f"{name}.c"
         cg = ca.CodeGenerator(src.name, {"with_header": False})
         cg.add(fn)
         cg.generate(tmp + os.sep)
-        lib = build_library(src.read_text(), name, folder=folder)
+        lib = build_library(src.read_text(), name, extra_flags, folder=folder)
     return ca.external(name, str(lib))
 
 
@@ -251,6 +303,9 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
     lib = folder / f"{name}-{key}.so"
     if lib.exists():
         return lib
+    listener = _BUILD_LISTENER.get()
+    if listener is not None:
+        listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
         src = Path(tmp) / f"{name}.c"
@@ -267,6 +322,54 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
         finally:
             partial.unlink(missing_ok=True)
     return lib
+
+
+#: seconds of compilation per byte of generated C, for the estimate of :class:`BuildNotice` only:
+#: gcc -O3 with :data:`BASE_FLAGS` took 39-47 µs a byte on the thesis-3.4 pinv libraries (64-92 kB,
+#: 2.5-4.4 s each) on this project's 2-core machine at load 3; the dual step's libraries are about
+#: 0.5 MB each (about 20-25 s).  Another machine or load differs: it is an order of magnitude
+COMPILE_SECONDS_PER_BYTE = 4.5e-5
+#: the same at -O1 (:attr:`Optimisation.FAST_BUILD`): 12 s against 27 s at -O3 on the 0.53 MB dual step
+COMPILE_SECONDS_PER_BYTE_O1 = 2.0e-5
+
+
+@dataclass(frozen=True)
+class BuildNotice:
+    """A library about to be compiled (not in the cache): what :func:`build_notices` listeners get."""
+
+    name: str
+    code_bytes: int
+    folder: Path
+    fast_build: bool = False
+
+    @property
+    def estimate_s(self) -> float:
+        """Rough wall time of the build (:data:`COMPILE_SECONDS_PER_BYTE`, or
+        :data:`COMPILE_SECONDS_PER_BYTE_O1` for a ``FAST_BUILD``)."""
+        return self.code_bytes * (COMPILE_SECONDS_PER_BYTE_O1 if self.fast_build else COMPILE_SECONDS_PER_BYTE)
+
+    def line(self) -> str:
+        """``compiling NAME once (SIZE of C), about N s; cached in DIR``."""
+        size = f"{self.code_bytes / 1e6:.1f} MB" if self.code_bytes >= 1e6 else f"{self.code_bytes / 1e3:.0f} kB"
+        return (f"compiling {self.name} once ({size} of C), about {max(1, round(self.estimate_s))} s; "
+                f"cached in {self.folder} (WORKBENCH_CACHE)")
+
+
+#: the listener of the current context (:func:`build_notices`); a context variable, so threads and
+#: nested callers each see their own, and it is unset again when the ``with`` block ends
+_BUILD_LISTENER: contextvars.ContextVar[Callable[[BuildNotice], None] | None] = \
+    contextvars.ContextVar("workbench_build_listener", default=None)
+
+
+@contextlib.contextmanager
+def build_notices(listener: Callable[[BuildNotice], None]) -> Iterator[None]:
+    """Within the block, ``listener(notice)`` is called before each library is compiled (a cache
+    miss of :func:`build_library`, hence of :func:`jit`); cached libraries are silent."""
+    token = _BUILD_LISTENER.set(listener)
+    try:
+        yield
+    finally:
+        _BUILD_LISTENER.reset(token)
 
 
 def _run_compiler(argv: list[str]) -> tuple[int, str]:

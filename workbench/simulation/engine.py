@@ -40,7 +40,7 @@ import numpy as np
 from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
 from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
 from workbench.simulation.compile import FastCall as _FastCall
-from workbench.simulation.compile import jit
+from workbench.simulation.compile import Optimisation, jit
 from workbench.simulation import separation as _separation
 from workbench.simulation.integrators import STRATEGIES
 
@@ -375,14 +375,16 @@ class Engine:
             W = np.asarray(system.allocation.weights, float)
             self._diagonal = W.ndim == 1 or np.allclose(W, np.diag(np.diag(W)))
             self.w_inv = 1.0 / (W if W.ndim == 1 else np.diag(W)) if self._diagonal else None
-            self.W = np.diag(W) if W.ndim == 1 else W  # (the reference path needs the matrix)
+            self._weights = W  # the diagonal as a vector (N numbers) or the SPD matrix as given
             self._W_inv_dm = ca.diag(ca.DM(self.w_inv)) if self._diagonal else ca.DM(np.linalg.inv(W))
         if strategy is AllocationStrategy.DUAL and not self._diagonal:
             strategy = self.strategy = AllocationStrategy.QPOASES  # general SPD W: the reference path
         self.control_pinv = self._control_pinv() if system.allocation is not None else None
         if strategy in (AllocationStrategy.QPOASES, AllocationStrategy.IPOPT):
             solver = QPSolver.QPOASES if strategy is AllocationStrategy.QPOASES else QPSolver.IPOPT
-            self.allocator = SaturatedAllocator(self.W, self.k_virtual, solver, options.feasibility_tolerance)
+            W = self._weights
+            W = np.diag(W) if W.ndim == 1 else W  # only the reference QP needs the N × N matrix
+            self.allocator = SaturatedAllocator(W, self.k_virtual, solver, options.feasibility_tolerance)
             self.step = None
         else:
             self.allocator = None
@@ -600,8 +602,13 @@ class Engine:
     # ------------------------------------------------------------------ compiled rows and chunks
     def _compiled(self, fn: ca.Function) -> ca.Function:
         """``fn`` compiled when the options ask for JIT -- except for large unrolled systems, whose
-        builders compile their own kernels (see :attr:`_unrolled`)."""
-        return jit(fn) if self.options.compile is Compile.JIT and not self._unrolled else fn
+        builders compile their own kernels (see :attr:`_unrolled`).  The dual step's row and chunk
+        libraries are built with :attr:`~workbench.simulation.compile.Optimisation.FAST_BUILD`
+        (-O1: less than half the cold build, 3-8 % slower a step), the rest with ``FAST_CODE``."""
+        if self.options.compile is not Compile.JIT or self._unrolled:
+            return fn
+        fast_build = self.strategy is AllocationStrategy.DUAL
+        return jit(fn, optimisation=Optimisation.FAST_BUILD if fast_build else Optimisation.FAST_CODE)
 
     def step_function(self, record_virtual: bool = False) -> ca.Function:
         """The step Function (compiled if the options say so)."""

@@ -75,8 +75,11 @@ def closest_pair_all_mx(X) -> list:
     for a in range(n):
         xa = X[a, :]
         r2 = r2 + (ca.repmat(xa.T, 1, M) - ca.repmat(xa, M, 1)) ** 2
-    lower = ca.DM([[1.0 if r > c else 0.0 for c in range(M)] for r in range(M)])  # each pair once
-    masked = ca.if_else(lower, r2, math.inf)
+    # r2 is symmetric: with the diagonal (an agent and itself) masked, the first minimum in
+    # column-major order lies in the lower triangle (its mirror comes in a later column), so the
+    # pair is the one a lower-triangle mask gives; the mask is a sparse diagonal (M numbers), not
+    # an M x M constant
+    masked = r2 + ca.DM.eye(M) * math.inf
     d2, _, r, c = _pair_of(masked, M)
     return [ca.sqrt(d2), c, r]  # r > c
 

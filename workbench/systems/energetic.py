@@ -172,7 +172,7 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
                     allocation=AllocationProblem(virtual, scenario.weights()), separation=separation)
     ag = scenario.agents
-    z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
+    z0 = _initial_state(scenario)
     return EnergeticSwarm(system, model, controller, outputs, z0, slots)
 
 
@@ -217,24 +217,36 @@ class NeighbourLists(Auxiliary):
     def _positions(self, z):
         return np.asarray(z[: self.n * self.M]).reshape(self.M, self.n)
 
+    def check_capacity(self, x, tree=None) -> None:
+        """InputError naming ``interaction.max_neighbours`` if an agent has more than ``capacity``
+        others within the cut-off r_c itself at positions ``x`` (M × n): the lists would have to
+        drop a pair that interacts.  Counts only (no lists), so it is cheap enough to run on the
+        initial state before anything is built."""
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(x) if tree is None else tree
+        within = tree.query_ball_point(x, self.cutoff, return_length=True) - 1  # not itself
+        if within.size and within.max() > self.K:
+            i = int(np.argmax(within > self.K))
+            from workbench.errors import InputError
+
+            raise InputError("interaction.max_neighbours",
+                             f"agent {i + 1} has {int(within[i])} neighbours within the cut-off, more than "
+                             f"{self.K}: raise it (or spread the agents out)")
+
     def refresh(self, z):
         from scipy.spatial import cKDTree
 
         x = self._positions(z)
         v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
         tree = cKDTree(x)
+        self.check_capacity(x, tree)
         lists = tree.query_ball_point(x, self.cutoff + self.skin)
         idx = np.repeat(np.arange(self.M), self.K).reshape(self.M, self.K).astype(float)
         for i, js in enumerate(lists):
             js = [j for j in js if j != i]
-            if len(js) > self.K:
+            if len(js) > self.K:  # the closest K: every pair within r_c fits (check_capacity)
                 d = np.linalg.norm(x[js] - x[i], axis=1)
-                if np.count_nonzero(d <= self.cutoff) > self.K:
-                    from workbench.errors import InputError
-
-                    raise InputError("interaction.max_neighbours",
-                                     f"agent {i + 1} has {np.count_nonzero(d <= self.cutoff)} neighbours within the "
-                                     f"cut-off, more than {self.K}: raise it")
                 js = [js[j] for j in np.argsort(d)[: self.K]]
             idx[i, : len(js)] = js
         speed = float(np.linalg.norm(v, axis=1).max()) if self.M else 0.0
@@ -256,16 +268,18 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     from workbench.models.interaction import internal_inputs_neighbours
     from workbench.simulation.compile import jit
 
-    model = model_for(scenario, interaction_input=True)
-    n, M = model.n, model.M
-    t = ca.SX.sym("t")
-    tg = scenario.targets
-    controller, p_model, slots, T_des, J_des = _thesis_controller(model, scenario, t)
     inter = scenario.interaction
+    n, M = scenario.dimension, scenario.M
     aux = None
     if inter.cutoff is not None:
         skin = inter.skin if inter.skin is not None else 0.3 * inter.cutoff
         aux = NeighbourLists(M, n, inter.cutoff, skin, inter.max_neighbours, scenario.simulation.dt)
+        # too many neighbours at t = 0: refused before anything is built
+        aux.check_capacity(_initial_state(scenario)[: n * M].reshape(M, n))
+    model = model_for(scenario, interaction_input=True)
+    t = ca.SX.sym("t")
+    tg = scenario.targets
+    controller, p_model, slots, T_des, J_des = _thesis_controller(model, scenario, t)
     n_p = p_model.size + (aux.size if aux else 0)
     n_int = len(model.interaction.parameter_names)
     k_int = len(parameter_vector(model, scenario)) - n_int  # interaction parameters follow the agents'
@@ -311,9 +325,13 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     separation = separation_function(ca.MX, 2 * n * M, n_p, [closest])
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
                     allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation)
+    return EnergeticSwarm(system, model, controller, out_fn, _initial_state(scenario), slots)
+
+
+def _initial_state(scenario: Scenario) -> np.ndarray:
+    """z0 = [x0; v0] of the swarm (88), agent-major."""
     ag = scenario.agents
-    z0 = np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
-    return EnergeticSwarm(system, model, controller, out_fn, z0, slots)
+    return np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
 
 
 def _all_pairs(x, family, params):
