@@ -21,9 +21,11 @@ class InputError(ValueError):
     def __init__(self, key: str, message: str):
         self.key = key
         self.message = message
-        super().__init__(f"{_one_line(str(key))}: {_one_line(str(message))}")
+        super().__init__(f"{one_line(key)}: {one_line(message)}")
 
 
-def _one_line(text: str) -> str:
-    """``text`` with control characters escaped, so that the error prints on one line."""
-    return text if text.isprintable() else repr(text)[1:-1]
+def one_line(text: str) -> str:
+    """``text`` with every character that is not printable escaped (``\\n``, ``\\x1e``,
+    ``\\u2028`` ...): an error that echoes a user's value stays one line, whatever the value held
+    (``str.splitlines`` also breaks at the separators \\x1c-\\x1e, \\x85, \\u2028, \\u2029)."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in str(text))

@@ -62,7 +62,9 @@ class RunWarning:
 
     def line(self, verb: str) -> str:
         """The stderr line: ``workbench VERB: warning [code]: message``."""
-        return f"workbench {verb}: warning [{self.code.value}]: {self.message}"
+        from workbench.errors import one_line
+
+        return f"workbench {verb}: warning [{self.code.value}]: {one_line(self.message)}"
 
 
 def warnings_document(warnings: Iterable[RunWarning]) -> list[dict]:

@@ -191,7 +191,17 @@ def _check_kernel(facts: dict, plots: bool = True) -> None:
     assert os.path.realpath(facts["executable"]) == os.path.realpath(sys.executable), facts["executable"]
     assert "inline" in facts["backend"], f"the kernel's backend is {facts['backend']!r}, not ipykernel's inline one"
     assert facts["plots_imported"] is plots
-    assert facts["backend_after"] == facts["backend"], "importing workbench.plots changed the backend"
+    assert _backend(facts["backend_after"]) == _backend(facts["backend"]), \
+        f"the backend changed: {facts['backend']!r} -> {facts['backend_after']!r}"
+
+
+def _backend(name: str) -> str:
+    """The backend a name denotes: matplotlib >= 3.9 reports ipykernel's backend as
+    ``module://matplotlib_inline.backend_inline`` before ``%matplotlib inline`` and as ``inline``
+    after it -- one backend under two names (the registry's short name is what both resolve to)."""
+    name = name.lower()
+    prefix = "module://matplotlib_inline.backend_"
+    return name[len(prefix):] if name.startswith(prefix) else name
 
 
 @pytest.mark.slow

@@ -42,3 +42,18 @@ def test_scenarios_argv(tmp_path_factory, words):
     if code == 0:
         assert out.getvalue().strip(), words
     assert not any(work.iterdir()), words
+
+
+def test_an_echoed_control_character_keeps_the_error_on_one_line(capsys):
+    """Found by the long run: argparse echoed ``\\x1e`` (a line boundary for ``str.splitlines``)
+    raw.  Every error line escapes what is not printable (workbench.errors.one_line)."""
+    from workbench.errors import InputError, one_line
+
+    assert one_line("a\nb\x1ec\u2028d \u00e9\tx") == "a\\nb\\x1ec\\u2028d \u00e9\\tx"
+    assert str(InputError("k\x85", "v\r")) == "k\\x85: v\\r"
+    try:
+        code = main(["scenarios", "list", "list", "\x1e0"])
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "\\x1e0" in err, err

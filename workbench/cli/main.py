@@ -13,7 +13,7 @@ import argparse
 import importlib
 import sys
 
-from workbench.errors import InputError
+from workbench.errors import InputError, one_line
 
 #: verb -> (module, one-line help)
 VERBS: dict[str, tuple[str, str]] = {
@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors exit with code 2 and one line."""
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
 
 def build_parser(verbs=None) -> argparse.ArgumentParser:
@@ -140,7 +140,7 @@ def _main(argv: list[str] | None) -> int:
     try:
         return int(args._module.run(args) or 0)
     except InputError as exc:
-        print(f"workbench {args.verb}: error: {exc}", file=sys.stderr)
+        print(f"workbench {args.verb}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         kept = "results computed so far were kept" if args.verb in KEEPS_PARTIAL else "nothing was written"
@@ -148,7 +148,7 @@ def _main(argv: list[str] | None) -> int:
         return 130
     except OSError as exc:  # a disk full or a folder removed under the run: one line, no traceback
         where = f": {exc.filename}" if exc.filename else ""
-        print(f"workbench {args.verb}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        print(f"workbench {args.verb}: error: {one_line(f'{exc.strerror or exc}{where}')}", file=sys.stderr)
         return 1
 
 
