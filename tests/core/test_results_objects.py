@@ -118,3 +118,18 @@ def test_wmr_swarm_and_design_results_are_short():
     design = design_experiment(DesignOptions(duration=1.2, segments=6, max_correlation=0.9999, max_iter=30))
     assert len(repr(design)) < 1000 and "levels" in repr(design) and "<table" in design._repr_html_()
     assert len(repr(design.predicted)) < 1000
+
+
+def test_a_chapter_2_result_is_short_in_a_notebook():
+    """ClassicResult (aggregation, formation, foraging): a repr of a few lines under 1,000
+    characters with the status and the bounds, and an HTML table."""
+    from workbench.config.scenario import read_scenario
+    from workbench.systems import kind_module
+
+    for name in ("aggregation", "formation"):
+        raw, scenario = read_scenario(name, {"t_final": 0.2})
+        module = kind_module(raw["kind"])
+        result = module.simulate(module.load(raw, scenario))
+        text = repr(result)
+        assert len(text) < 1000 and text.startswith(f"ClassicResult {name}") and "status: completed" in text, text
+        assert "array(" not in text and "<table>" in result._repr_html_()

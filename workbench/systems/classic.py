@@ -34,7 +34,7 @@ from workbench.config.settings import Compile, Switching
 from workbench.control.formation import formation_input, sliding_surface
 from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
-from workbench.results import _axis_names as _axes, agents_long_frame
+from workbench.results import _axis_names as _axes, agents_long_frame, format_number, html_table, text_summary
 from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 from workbench.simulation.separation import closest_pair_sx, separation_function
@@ -474,6 +474,34 @@ class ClassicResult:
     @property
     def completed(self) -> bool:
         return RunStatus(self.status).finished
+
+    def _headline(self) -> list[tuple[str, str]]:
+        """(name, value) rows for the repr and the HTML table: status, sizes, closest approach and
+        each analytic bound's numbers."""
+        rows = [("status", RunStatus(self.status).value + (f" ({self.message[:120]})" if self.message else "")),
+                ("agents", f"M = {self.M}, n = {self.n}"),
+                ("run", f"t_final = {format_number(self.t_final)} s, dt = {format_number(self.dt)} s, "
+                        f"{len(self.t)} rows, wall {format_number(self.wall_time_s, '.3g')} s")]
+        if self.step_min_distance is not None and np.size(self.step_min_distance):
+            k = int(np.nanargmin(self.step_min_distance))
+            rows.append(("closest approach", f"{format_number(self.step_min_distance[k])} at t = "
+                                             f"{format_number(self.step_t[k])} s"))
+        for name, value in self.bounds.items():
+            if isinstance(value, dict):
+                value = ", ".join(f"{k} {format_number(v)}" for k, v in value.items()
+                                  if isinstance(v, (int, float, np.floating)) and not isinstance(v, bool))
+            elif isinstance(value, (float, np.floating)):
+                value = format_number(value)
+            rows.append((name, str(value)[:160]))
+        return rows
+
+    def __repr__(self) -> str:
+        return text_summary(f"ClassicResult {self.scenario} ({self.kind.value})",
+                            [f"{name}: {value}" for name, value in self._headline()])
+
+    def _repr_html_(self) -> str:
+        return html_table(self._headline(), header=("", "value"),
+                          caption=f"ClassicResult {self.scenario} ({self.kind.value})")
 
     def safety(self):
         """The closest approach at every step (:func:`workbench.diagnostics.full_rate_safety`) at
