@@ -137,7 +137,12 @@ def test_json_has_status_settings_and_criterion(small_run):
     assert solver["status"] in {s.value for s in SolverStatus}
     assert all(s["status"] in {v.value for v in SolverStatus} for s in solver["starts"])
     assert solver["converged"] == SolverStatus(solver["status"]).converged
-    assert 1 <= len(solver["starts"]) <= 3 and solver["chosen_start"] in [s["start"] for s in solver["starts"]]
+    # the starts stop at the first that converges: it is the last one run, and the one chosen
+    converged = [s["start"] for s in solver["starts"] if SolverStatus(s["status"]).converged]
+    if solver["converged"]:
+        assert converged == [solver["starts"][-1]["start"]] == [solver["chosen_start"]], solver["starts"]
+    else:
+        assert not converged and solver["chosen_start"] in [s["start"] for s in solver["starts"]]
     from dataclasses import fields
     assert {f.name for f in fields(DesignOptions)} <= set(doc["settings"])
     assert doc["settings"]["duration"] == 1.2 and doc["settings"]["segments"] == 6

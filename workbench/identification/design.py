@@ -72,7 +72,7 @@ from workbench.errors import InputError
 from workbench.identification.data import MAX_INPUT
 from workbench.identification.experiments import DEFAULT_PARAMETERS, Schedule
 from workbench.identification.simulate import SPECS, nuisance_names, trajectory_function
-from workbench.identification.specs import check_servo_parameter
+from workbench.identification.specs import check_servo_parameter, finite_number
 from workbench.identification.synthetic import MAX_NOISE
 from workbench.run_warnings import RunWarning, WarningCode
 
@@ -703,15 +703,7 @@ def parse_prior(text, model: str, key: str = "prior") -> dict | None:
         if n not in params:
             raise InputError(key, f"{text}: parameter {n} is missing (expected {', '.join(names)})")
         v = params[n]["value"] if isinstance(params[n], dict) and "value" in params[n] else params[n]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise InputError(key, f"{text}: parameter {n} must be a number, got {v!r}"[:300])
-        try:
-            x = float(v)
-        except OverflowError:
-            raise InputError(key, f"{text}: parameter {n} is too large (not a finite float)") from None
-        if not math.isfinite(x):
-            raise InputError(key, f"{text}: parameter {n} must be finite")
-        out[n] = x
+        out[n] = finite_number(v, key, f"{text}: parameter {n}")
     return out
 
 

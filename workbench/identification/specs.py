@@ -105,17 +105,24 @@ class ServoLimits:
 SERVO_LIMITS = ServoLimits()
 
 
-def check_servo_parameter(name: str, value, key: str, *, limits: ServoLimits = SERVO_LIMITS) -> float:
-    """``value`` of servo parameter ``name`` (``a1``, ``a2``, ``a3``, or a WMR wheel's ``a1_R``
-    ...) as a float within :class:`ServoLimits`; else an :class:`InputError` naming ``key``."""
+def finite_number(value, key: str, what: str) -> float:
+    """``value`` (a JSON/TOML number, never a bool or a string) as a finite float; else an
+    :class:`InputError` naming ``key`` that says which ``what`` was wrong."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(key, f"{name} must be a number, got {value!r}")
+        raise InputError(key, f"{what} must be a number, got {value!r}"[:300])
     try:
         x = float(value)
     except OverflowError:
-        raise InputError(key, f"{name} is too large (not a finite float)") from None
+        raise InputError(key, f"{what} is too large (not a finite float)") from None
     if not math.isfinite(x):
-        raise InputError(key, f"{name} must be finite, got {value!r}")
+        raise InputError(key, f"{what} must be finite, got {value!r}")
+    return x
+
+
+def check_servo_parameter(name: str, value, key: str, *, limits: ServoLimits = SERVO_LIMITS) -> float:
+    """``value`` of servo parameter ``name`` (``a1``, ``a2``, ``a3``, or a WMR wheel's ``a1_R``
+    ...) as a float within :class:`ServoLimits`; else an :class:`InputError` naming ``key``."""
+    x = finite_number(value, key, name)
     base = name.split("_")[0]
     if base == "a1" and not 0 < x <= limits.a1_max:
         why = "a motor without gain" if x == 0 else ("a motor wired backwards" if x < 0 else "beyond the cap")
