@@ -20,6 +20,12 @@ their worker processes -- compiles a Function once and loads it from there after
 reads or fills the user's own cache (``~/.cache/workbench/jit``).  The folder is removed at the
 end of the run.  Tests about the cache itself (a cold build, a missing compiler) set their own
 folder with ``monkeypatch.setenv("WORKBENCH_CACHE", ...)``.
+
+**Fixtures computed once per run, across workers.**  A session fixture runs once per xdist
+worker, so an expensive one (the acceptance map) would be computed by each worker whose files
+ask for it.  :func:`computed_once` keeps its result in one folder of the run
+(``$WORKBENCH_TEST_SHARED``, made by the controller and removed at the end): the first worker to
+ask computes it under a lock, the others wait and read it.
 """
 
 from __future__ import annotations
@@ -30,9 +36,33 @@ import signal
 import sys
 import tempfile
 
+import fcntl
+from pathlib import Path
+from typing import Callable
+
 import pytest
 
 _OWN_CACHE: str | None = None
+_OWN_SHARED: str | None = None
+#: the run's folder of :func:`computed_once` (inherited by the xdist workers)
+SHARED_VARIABLE = "WORKBENCH_TEST_SHARED"
+
+
+def computed_once(key: str, compute: Callable[[Path], None]) -> Path:
+    """The folder ``$WORKBENCH_TEST_SHARED/key``, filled by ``compute(folder)`` once per test run,
+    whichever worker asks first (the others wait on the lock, then read).  A compute that raised
+    leaves nothing marked done, so the next asker retries and fails the same way on its own."""
+    root = Path(os.environ[SHARED_VARIABLE])
+    folder = root / key
+    done = root / f"{key}.done"
+    with open(root / f"{key}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            compute(folder)
+            done.touch()
+    return folder
 
 # Bytecode is cached even where the environment sets PYTHONDONTWRITEBYTECODE (this machine's image
 # does): without it every test process -- each xdist worker and each CLI subprocess a test starts
@@ -55,7 +85,7 @@ SLOW_FIXTURES = {
 
 
 def pytest_configure(config):
-    global _OWN_CACHE
+    global _OWN_CACHE, _OWN_SHARED
     # pytest-xdist's workers ignore SIGINT (Ctrl-C goes to the controller), and an ignored signal
     # stays ignored across exec: the CLI subprocesses that the interrupt tests start would then
     # never see their SIGINT.  A handled signal is reset to its default across exec instead.
@@ -67,6 +97,9 @@ def pytest_configure(config):
     if not os.environ.get("WORKBENCH_CACHE"):
         _OWN_CACHE = tempfile.mkdtemp(prefix="workbench-test-jit-")
         os.environ["WORKBENCH_CACHE"] = _OWN_CACHE
+    if not os.environ.get(SHARED_VARIABLE):  # the controller (or a run without xdist); workers inherit it
+        _OWN_SHARED = tempfile.mkdtemp(prefix="workbench-test-shared-")
+        os.environ[SHARED_VARIABLE] = _OWN_SHARED
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m "not slow" deselects
@@ -83,7 +116,11 @@ def pytest_report_header(config):
 
 
 def pytest_unconfigure(config):
-    global _OWN_CACHE
+    global _OWN_CACHE, _OWN_SHARED
+    if _OWN_SHARED is not None:
+        os.environ.pop(SHARED_VARIABLE, None)
+        shutil.rmtree(_OWN_SHARED, ignore_errors=True)
+        _OWN_SHARED = None
     if _OWN_CACHE is not None:
         if os.environ.get("WORKBENCH_CACHE") == _OWN_CACHE:
             del os.environ["WORKBENCH_CACHE"]

@@ -423,7 +423,40 @@ def test_sigint_during_a_build_leaves_no_compiler(tmp_path):
                                                  signal.SIGINT, ROOT)
     assert code == 130
     assert seen and not left, (seen, left)
-    assert not cache.exists() or not any(cache.iterdir())
+    assert not cache.exists() or not [p for p in cache.iterdir() if not p.name.endswith(".lock")]
+
+
+_CONCURRENT = """
+import sys
+from pathlib import Path
+from workbench.simulation.compile import build_library
+print(build_library("double twice(double x) { return 2 * x; }", "concurrent", folder=Path(sys.argv[1])))
+"""
+
+
+@_linux
+def test_concurrent_builds_of_one_library_compile_it_once(tmp_path):
+    """Three processes that need the same library at the same moment (a map's workers, two test
+    workers): the compiler runs once (the lock beside the library); the others wait and load
+    the same file.  The compiler is a wrapper that logs each compile and takes 1 s, so the three
+    overlap."""
+    cc = C.compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    log = tmp_path / "compiles.log"
+    wrapper = tmp_path / "slowcc"
+    wrapper.write_text(f"#!/bin/sh\ncase \"$*\" in *' -o '*) echo compile >> {log}; sleep 1;; esac\n"
+                       f"exec {cc} \"$@\"\n")
+    wrapper.chmod(0o755)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CC": str(wrapper)}
+    cache = tmp_path / "cache"
+    procs = [subprocess.Popen([sys.executable, "-c", _CONCURRENT, str(cache)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(3)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert len({out.strip() for out, _ in outs}) == 1  # one library, the same path for all
+    assert log.read_text().split() == ["compile"]
+    assert len(list(cache.glob("concurrent-*.so"))) == 1
 
 
 @_linux

@@ -11,6 +11,9 @@ import sys
 
 import pytest
 
+from tests.conftest import computed_once
+
+
 def run_cli(*args, timeout=600, cwd=None):
     """``workbench feasibility ...`` in a subprocess: (returncode, stdout, stderr)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -33,16 +36,20 @@ RESOLUTION = 0.1
 
 
 @pytest.fixture(scope="session")
-def grid(tmp_path_factory):
+def grid():
     """The 2×2 map T, J ∈ {5, 20} by the scan (CLI, JIT, 8 s): (DIR, rows, {(T, J): row}, fit, stderr)."""
     import csv
     import json
 
-    out = tmp_path_factory.mktemp("accept") / "map"
-    rc, stdout, err = run_cli("--grid", "--T", "5,20", "--J", "5,20", "--out", str(out), "--workers", "2", "--jit",
-                              "--resolution", str(RESOLUTION),
-                              "--set", f"simulation.t_final={T_FINAL}")
-    assert rc == 0, err
+    def compute(folder):
+        rc, _, err = run_cli("--grid", "--T", "5,20", "--J", "5,20", "--out", str(folder / "map"), "--workers", "2",
+                             "--jit", "--resolution", str(RESOLUTION), "--set", f"simulation.t_final={T_FINAL}")
+        (folder / "stderr.txt").write_text(err)
+        assert rc == 0, err
+
+    # once per run: test_acceptance.py and test_independent.py may sit on two workers
+    folder = computed_once("acceptance-map", compute)
+    out, err = folder / "map", (folder / "stderr.txt").read_text()
     with open(out / "feasibility.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     u = {(float(r["T_des"]), float(r["J_des"])): r for r in rows}

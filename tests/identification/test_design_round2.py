@@ -456,22 +456,26 @@ def test_a_signal_during_ipopt_exits_130_and_writes_nothing(sig, tmp_path):
 
 @pytest.mark.slow  # a CLI subprocess running IPOPT
 def test_sigterm_from_outside_exits_130_and_writes_nothing(tmp_path):
-    """The real CLI, SIGTERM from another process while it works (wherever it is: building,
-    optimising or predicting).  The signal is sent once the output's parent folder exists: the
-    location is checked (and the folder made) after the CLI installed its SIGTERM handler."""
+    """The real CLI, SIGTERM from another process while IPOPT runs: exit 130 within seconds, one
+    line, nothing written.  At the defaults (not SMALL: SMALL finished before its signal on an
+    AMD EPYC, which then came after the CLI had put SIGTERM's default back: -15); the signal is
+    sent when the progress line says the first start began, after the solver's build (a C++ call
+    of 10-30 s by machine, which no signal interrupts: see docs/cli.md)."""
     out = tmp_path / "new" / "s.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "workbench.cli.main", "design-experiment", "servo", *SMALL,
-                             "--max-iter", "3000", "--out", str(out)], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "workbench.cli.main", "design-experiment", "servo",
+                             "--out", str(out)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    deadline = time.monotonic() + 120
-    while not out.parent.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.5)
+    first = proc.stderr.readline()
+    assert "IPOPT start 1" in first, first
+    time.sleep(0.3)
+    sent = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=600)
-    assert proc.returncode == 130, stderr
+    stopped_after = time.monotonic() - sent
+    assert proc.returncode == 130, first + stderr
     assert not out.exists() and not out.parent.exists() and stdout == ""
-    assert len(stderr.strip().splitlines()) == 1
+    assert len(stderr.strip().splitlines()) == 1, stderr
+    assert stopped_after < 10, stopped_after  # IPOPT runs Python's handlers between evaluations
 
 
 # --------------------------------------------------------------------------- fuzz

@@ -64,22 +64,6 @@ def build_parser(verbs=None) -> argparse.ArgumentParser:
     return parser
 
 
-def _sigterm_as_interrupt():
-    """SIGTERM (a batch system's stop, ``kill``) ends any verb like Ctrl-C: a simulation keeps
-    what it computed, a feasibility grid stops its workers and keeps every finished point.
-    Returns the previous handler (``main`` puts it back when it returns, so an in-process call
-    leaves the caller's handling as it was), or None where none could be installed."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except (ValueError, OSError):  # not the main thread
-        return None
-
-
 #: verbs whose interrupted run keeps what it computed (a simulation's rows, a map's finished
 #: points); the others (an optimisation, a fit, generated data) write nothing when interrupted
 KEEPS_PARTIAL = frozenset({"simulate", "feasibility"})
@@ -101,24 +85,27 @@ def _headless_figures() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one verb: the exit code (0 done, 1 failed, 2 bad input, 3 a warning under --strict,
+    130 interrupted; ``docs/cli.md``).  SIGTERM (a batch system's stop, ``kill``) ends any verb
+    like Ctrl-C (:mod:`workbench.interrupts`): a simulation keeps what it computed, a feasibility
+    grid stops its workers and keeps every finished point.  The signal handlers and
+    ``MPLBACKEND`` are put back as they were when it returns (an in-process call leaves the
+    caller's handling alone)."""
     import os
-    import signal
 
-    previous = _sigterm_as_interrupt()  # before the verbs' imports: a SIGTERM at start-up is exit 130 too
+    from workbench.interrupts import StopRequest
+
+    stop = StopRequest()
     headless = _headless_figures()  # before any verb imports matplotlib
     try:
-        return _main(argv)
+        with stop.installed():  # before the verbs' imports: a SIGTERM at start-up is exit 130 too
+            return _main(argv, stop)
     finally:
         if headless:
             os.environ.pop("MPLBACKEND", None)
-        if previous is not None:
-            try:
-                signal.signal(signal.SIGTERM, previous)
-            except (ValueError, OSError, TypeError):
-                pass
 
 
-def _main(argv: list[str] | None) -> int:
+def _main(argv: list[str] | None, stop) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         parser = build_parser([argv[0]] if argv and argv[0] in VERBS else [])
@@ -134,6 +121,7 @@ def _main(argv: list[str] | None) -> int:
         parser.print_usage(sys.stderr)
         return 2
     args._argv = argv
+    args._stop = stop
     if args._module is None:
         print(f"workbench: error: '{args.verb}' is not implemented yet", file=sys.stderr)
         return 2
@@ -143,13 +131,23 @@ def _main(argv: list[str] | None) -> int:
         print(f"workbench {args.verb}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        kept = "results computed so far were kept" if args.verb in KEEPS_PARTIAL else "nothing was written"
-        print(f"workbench {args.verb}: interrupted; {kept}", file=sys.stderr)
-        return 130
+        return _interrupted(args.verb)
     except OSError as exc:  # a disk full or a folder removed under the run: one line, no traceback
+        if stop.requested:
+            return _interrupted(args.verb)
         where = f": {exc.filename}" if exc.filename else ""
         print(f"workbench {args.verb}: error: {one_line(f'{exc.strerror or exc}{where}')}", file=sys.stderr)
         return 1
+    except Exception:
+        if stop.requested:  # the interrupt, come out of a CasADi call as another error (workbench.interrupts)
+            return _interrupted(args.verb)
+        raise
+
+
+def _interrupted(verb: str) -> int:
+    kept = "results computed so far were kept" if verb in KEEPS_PARTIAL else "nothing was written"
+    print(f"workbench {verb}: interrupted; {kept}", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -289,20 +289,38 @@ def run(args) -> int:
     with output_folder(args, args.out, default=("runs", scenario.name)) as out, jit_notices(args):
         loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
-            result = loop.run(bar)
-        with out.staged() as stage:
-            result.write(stage, scenario)
-            if not args.no_plots:
-                from workbench.plots.swarm import all_figures
+            traj = loop.trajectory(bar)
+        with args._stop.deferred(_WRITING):  # computed: a stop from here on waits until the run is written
+            result = loop.result(traj)
+            with out.staged() as stage:
+                result.write(stage, scenario)
+                if not args.no_plots:
+                    from workbench.plots.swarm import all_figures
 
-                alloc = scenario.allocation
-                bound = alloc.bound_at if (math.isfinite(alloc.u_max) or alloc.u_max_transient is not None) \
-                    and not alloc.shaped else None  # a per-input box has no one ±bound line
-                all_figures(result, stage, bound=bound, formats=figures.formats, dpi=figures.dpi)
-        summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
+                    alloc = scenario.allocation
+                    bound = alloc.bound_at if (math.isfinite(alloc.u_max) or alloc.u_max_transient is not None) \
+                        and not alloc.shaped else None  # a per-input box has no one ±bound line
+                    all_figures(result, stage, bound=bound, formats=figures.formats, dpi=figures.dpi)
+            summary = json.loads((out.path / "summary.json").read_text(encoding="utf-8"))
     summary["out"] = str(out.path)
     _print(args, summary)
-    return _finish(args, result, summary)
+    return _stopped_after_writing(args, _finish(args, result, summary))
+
+
+#: printed when a stop request comes while a computed run is written (it then waits)
+_WRITING = "workbench simulate: stopping once the finished run is written (Ctrl-C again: stop now, keep nothing)"
+
+
+def _stopped_after_writing(args, code: int) -> int:
+    """130 if a stop request came while a computed run was being written (:class:`StopRequest.deferred
+    <workbench.interrupts.StopRequest>`): it was written whole first, and the command says so."""
+    if args._stop.requested and code != 130:
+        import sys
+
+        print(f"workbench {args.verb}: interrupted ({args._stop.name}) while writing the finished run; "
+              "its results were written whole", file=sys.stderr)
+        return 130
+    return code
 
 
 def _g(x, spec: str = ".3g") -> str:
@@ -414,7 +432,7 @@ def _run_kind(args, kind: str, figures, animation) -> int:
     with output_folder(args, args.out, default=("runs", name)) as out, jit_notices(args):
         with progress(args, 1.0, f"simulate {name}", unit="s") as bar:  # the run sets the total
             result = module.simulate(settings, compile=Compile.JIT if args.jit else None, progress=bar)
-        with out.staged() as stage:
+        with args._stop.deferred(_WRITING), out.staged() as stage:  # a stop waits until the run is written
             result.write(stage, provenance=provenance)
             atomic_write_text(stage / "scenario.toml", tomli_w.dumps(raw))
             animate = getattr(args, "animate", False)
@@ -430,7 +448,7 @@ def _run_kind(args, kind: str, figures, animation) -> int:
     summary = result.summary(provenance=provenance)
     summary["out"] = str(out.path)
     _print(args, summary, kind)
-    return _finish(args, result, summary)
+    return _stopped_after_writing(args, _finish(args, result, summary))
 
 
 def _wmr_overrides(args) -> dict:

@@ -59,9 +59,9 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import io
 import math
-import signal
-import threading
+import sys
 import time
 from dataclasses import dataclass, fields
 
@@ -74,6 +74,7 @@ from workbench.identification.experiments import DEFAULT_PARAMETERS, Schedule
 from workbench.identification.simulate import SPECS, nuisance_names, trajectory_function
 from workbench.identification.specs import check_servo_parameter, finite_number
 from workbench.identification.synthetic import MAX_NOISE
+from workbench.interrupts import StopRequest
 from workbench.run_warnings import RunWarning, WarningCode
 
 DESIGN_EPS_MIN = 0.05    # rad/s: narrowest sign smoothing of the design model
@@ -570,51 +571,40 @@ def design_solver(opts: DesignOptions, seg: np.ndarray):
                       "ipopt.tol": 1e-6, "show_eval_warnings": False, "expand": True})
 
 
+#: what CasADi writes on Python's stderr when an interrupt ends IPOPT (the stop is reported once,
+#: by the caller: the CLI's one line)
+_CASADI_INTERRUPT_WARNING = 'WARNING("KeyboardInterruptException")'
+
+
 @contextlib.contextmanager
-def _interrupts_watched():
-    """While the design runs, SIGINT and SIGTERM are recorded (the returned list) and raise
-    :class:`KeyboardInterrupt`.  CasADi runs Python's signal handlers between function
-    evaluations and, on the exception, ends IPOPT *normally* (``NonIpopt_Exception_Thrown`` or
-    ``User_Requested_Stop``), swallowing the exception: the record is how the caller learns that
-    the end was an interruption.  SIGTERM is handled like SIGINT even outside the CLI (which does
-    the same, ``cli/main.py``); an ignored signal stays ignored; outside the main thread nothing
-    is installed (the status alone is checked)."""
-    hit: list = []
-    if threading.current_thread() is not threading.main_thread():
-        yield hit
-        return
-
-    def handler(signum, frame):
-        hit.append(signum)
-        raise KeyboardInterrupt
-
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        prev = signal.getsignal(sig)
-        if prev is signal.SIG_IGN or prev is None:
-            continue
-        old[sig] = prev
-        signal.signal(sig, handler)
+def _without_casadis_interrupt_warning():
+    """CasADi's output during the block (it writes through Python's ``sys.stderr``) passed on
+    after it, less its warning line about the interrupt."""
+    buffer = io.StringIO()
     try:
-        yield hit
+        with contextlib.redirect_stderr(buffer):
+            yield
     finally:
-        for sig, prev in old.items():
-            signal.signal(sig, prev)
+        kept = [ln for ln in buffer.getvalue().splitlines(keepends=True) if _CASADI_INTERRUPT_WARNING not in ln]
+        sys.stderr.write("".join(kept))
 
 
 def design_experiment(opts: DesignOptions, progress=None) -> DesignResult:
-    """See :func:`_design` (SIGINT/SIGTERM watched by :func:`_interrupts_watched`).
+    """See :func:`_design`.  SIGINT and SIGTERM raise :class:`KeyboardInterrupt` while it runs,
+    even outside the CLI (:class:`workbench.interrupts.StopRequest`): CasADi ends IPOPT
+    *normally* on the exception and swallows it, so the request's record is how an interrupted
+    start is told from a finished one.
 
     ``progress(done, total, note)``, if given, is called as each IPOPT start begins and ends
     (``total`` = ``opts.starts``; the run stops at the first start that converges)."""
-    with _interrupts_watched() as hit:
-        result = _design(opts, hit, progress)
-    if hit:
+    with StopRequest().installed() as stop:
+        result = _design(opts, stop, progress)
+    if stop.requested:
         raise KeyboardInterrupt
     return result
 
 
-def _design(opts: DesignOptions, hit: list, progress=None) -> DesignResult:
+def _design(opts: DesignOptions, stop: StopRequest, progress=None) -> DesignResult:
     """Maximise log det of the parameters' Fisher information over the input levels.
 
     Starts run in order until one converges (:class:`SolverStatus`) to a feasible design; if none
@@ -630,11 +620,12 @@ def _design(opts: DesignOptions, hit: list, progress=None) -> DesignResult:
         if progress is not None:
             progress(s, opts.starts, f"IPOPT start {s + 1} of at most {opts.starts}")
         t0 = time.perf_counter()
-        sol = solver(x0=_start(nu, K, opts.u_max, s), lbx=-opts.u_max, ubx=opts.u_max, lbg=-np.inf, ubg=0)
+        with _without_casadis_interrupt_warning():
+            sol = solver(x0=_start(nu, K, opts.u_max, s), lbx=-opts.u_max, ubx=opts.u_max, lbg=-np.inf, ubg=0)
         stats = solver.stats()
         ipopt_status = str(stats.get("return_status", ""))
         status = SolverStatus.from_ipopt(ipopt_status)
-        if hit or status is SolverStatus.INTERRUPTED:
+        if stop.requested or status is SolverStatus.INTERRUPTED:
             raise KeyboardInterrupt   # never a result
         f = float(sol["f"])
         rep = StartReport(s, status, ipopt_status, int(stats.get("iter_count", 0)), -f if math.isfinite(f) else -math.inf,

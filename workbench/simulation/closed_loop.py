@@ -93,12 +93,15 @@ class ClosedLoop:
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> SimulationResult:
         """Simulate ``[0, t_final]``; ``progress(t, t_final)`` is called after every chunk."""
+        return self.result(self.trajectory(progress))
+
+    def trajectory(self, progress: Callable[[float, float], None] | None = None) -> Trajectory:
+        """The engine's run over ``[0, t_final]`` (what :meth:`run` turns into a result)."""
         sim = self.scenario.simulation
         dt = sim.dt
         cb = None if progress is None else (lambda k, k1: progress(k * dt, sim.t_final))
-        traj = self.engine.run_window(self.engine.initial_state(self.swarm.z0), 0, sim.n_steps, self.bounds,
+        return self.engine.run_window(self.engine.initial_state(self.swarm.z0), 0, sim.n_steps, self.bounds,
                                       progress=cb)
-        return self.result(traj)
 
     def result(self, traj: Trajectory) -> SimulationResult:
         """A :class:`SimulationResult` of a trajectory of this loop from step 0."""

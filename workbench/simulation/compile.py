@@ -23,7 +23,8 @@ Settings (environment variables):
 The cache key (:func:`cache_key`) is a SHA-256 of the code, the flags (target included), the
 compiler's path and its ``--version`` output (read once per process), CasADi's version and, for
 ``-march=native``, the CPU's model and feature flags: a compiler upgrade, another CasADi or
-another target never loads a stale library.
+another target never loads a stale library.  Processes that need the same library at once
+compile it once: a lock file beside it (:func:`_build_lock`) makes the others wait and load it.
 
 The compiler runs in a process group of its own (:func:`_run_compiler`): when the command is
 interrupted (Ctrl-C, SIGTERM -- which the CLI turns into the same ``KeyboardInterrupt``) or the
@@ -307,7 +308,9 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
     if listener is not None:
         listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
+    with _build_lock(folder / f".{lib.name}.lock"), tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
+        if lib.exists():  # another process built it while this one waited for the lock
+            return lib
         src = Path(tmp) / f"{name}.c"
         src.write_text(code)
         partial = folder / f".{lib.name}.{os.getpid()}.tmp"
@@ -322,6 +325,26 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
         finally:
             partial.unlink(missing_ok=True)
     return lib
+
+
+@contextlib.contextmanager
+def _build_lock(path: Path) -> Iterator[None]:
+    """One build of a library at a time, across processes: an exclusive ``flock`` on ``path`` (a
+    small file left beside the library).  Processes that need the same library at the same moment
+    -- the workers of a map, two test workers, two terminals -- then compile it once: the others
+    wait, and load what the first wrote.  Where ``fcntl`` is missing (not POSIX), no lock: each
+    process builds its own copy, and :func:`os.replace` still keeps the library whole."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 #: seconds of compilation per byte of generated C, for the estimate of :class:`BuildNotice` only:
