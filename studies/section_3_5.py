@@ -89,7 +89,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default all cores)")
     ap.add_argument("--force", action="store_true", help="recompute the map instead of resuming it")
-    ap.add_argument("--jit", action="store_true", help="compile the step (cached on disk)")
+    jit = ap.add_mutually_exclusive_group()  # default: simulation.compile = auto (the map compiles)
+    jit.add_argument("--jit", action="store_true", help="compile every run's step, the figures' runs too")
+    jit.add_argument("--no-jit", action="store_true", help="run everything interpreted (slow: the map ~10x)")
     ap.add_argument("--resolution", type=float, default=0.05, help="δ of the map's scan (default 0.05)")
     ap.add_argument("--tolerance", type=float, default=None,
                     help="refinement of the map's boundaries (default the scan's 0.025)")
@@ -107,7 +109,7 @@ def main(argv=None) -> int:
     T_spec, J_spec = ("5,20", "5,20") if args.short else ("5:20:7", "5:20:7")
     base = load_scenario("thesis-3.4", {"simulation.t_final": t_final})
     t_ss = base.simulation.steady_state_start
-    compile_ = Compile.JIT if args.jit else base.simulation.compile
+    compile_ = Compile.JIT if args.jit else Compile.NONE if args.no_jit else base.simulation.compile
 
     # ---- Figs. 12-13
     say(f"Figs. 12-13: saturated allocation at ±5, t_final {t_final:g} s")
@@ -289,6 +291,7 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, fiv
     short = args.short
     res = grid.results
     cmd = "python studies/section_3_5.py" + (" --short" if short else "") + (" --jit" if args.jit else "") + \
+        (" --no-jit" if args.no_jit else "") + \
         (f" --resolution {args.resolution:g}" if args.resolution != 0.05 else "") + \
         (f" --tolerance {args.tolerance:g}" if args.tolerance is not None else "") + \
         (f" --settle-points '{args.settle_points}'" if args.settle_points != "all" else "") + \
@@ -363,7 +366,7 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, fiv
                  "timings below). The five points above are scanned at δ = 0.05. A coarse scan can miss feasible "
                  "islands narrower than δ, so its u_sat_min may lie above the fine one; its u_sat_robust is the lower "
                  "end of the last interval *it* saw.\n")
-    L.append(f"`workbench feasibility --grid --T {T_spec} --J {J_spec}{' --jit' if args.jit else ''}"
+    L.append(f"`workbench feasibility --grid --T {T_spec} --J {J_spec}{' --no-jit' if args.no_jit else ''}"
              f"{f' --resolution {args.resolution:g}' if coarse else ''}"
              f"{f' --tolerance {args.tolerance:g}' if args.tolerance is not None else ''}` "
              f"(wall time: {map_wall:.0f} s{', recorded when the map was computed (map/timing.json)' if grid.skipped else ''}). "

@@ -131,7 +131,7 @@ def test_feasibility_runs_without_grid(tmp_path):
                 main(argv)
 
 
-@pytest.mark.slow  # one real point of the map (about 30 s on 2 shared cores)
+@pytest.mark.slow  # one real point of the map (5-30 s by machine, compiled by default)
 def test_feasibility_map_of_one_point_without_grid(tmp_path, capsys):
     out = tmp_path / "map"
     assert main(["feasibility", "--T", "5", "--J", "5", "--set", "t_final=4", "--workers", "1", "--no-plots",
@@ -140,7 +140,8 @@ def test_feasibility_map_of_one_point_without_grid(tmp_path, capsys):
     doc = json.loads(cap.out)
     assert [(p["T_des"], p["J_des"]) for p in doc["points"]] == [(5.0, 5.0)]
     assert (out / "feasibility.csv").is_file()
-    assert "probes" in cap.err  # progress inside the point
+    # the point's line (progress inside a point, which shows only on a long one: test_point_progress.py)
+    assert "T=5 J=5 u_sat_min=" in cap.err
 
 
 # --------------------------------------------------------------------------- every verb

@@ -99,3 +99,32 @@ def test_resume_refuses_other_settings_and_a_cut_line(tmp_path):
     assert run.computed == () and run.skipped == ((5.0, 5.0),)
     assert (out / "feasibility.csv").read_text().endswith(good)
     assert len(read_results(out / "feasibility.csv")) == 1
+
+
+def test_a_map_computed_interpreted_resumes_under_any_compile(tmp_path):
+    """How the step runs is not part of a map's identity: neither the settings' ``compile`` nor
+    the scenario's ``simulation.compile`` (the committed maps say "none": they were written before
+    ``auto`` became the default, issue 24)."""
+    from workbench.config.scenario import load_scenario
+    from workbench.config.settings import Compile
+    from workbench.feasibility import FeasibilitySettings, run_grid
+    from workbench.feasibility.grid import SETTINGS_FILE
+    from workbench.feasibility.store import COLUMNS
+    from workbench.io import atomic_write_json
+
+    old = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0,
+                                                                         "simulation.compile": "none"}),
+                                            tolerance=1.0, compile=Compile.NONE)
+    out = tmp_path / "m"
+    out.mkdir()
+    atomic_write_json(out / "run.json", {"files": ["feasibility.csv", "settings.json"]})
+    doc = old.identity()
+    doc["compile"] = "none"  # as a settings.json of an older version had it
+    doc["scenario"]["simulation"]["compile"] = "none"
+    atomic_write_json(out / SETTINGS_FILE, doc)
+    (out / "feasibility.csv").write_text(",".join(COLUMNS) + "\n"
+                                         "5.0,5.0,13.0,14.0,2,4.5,18.0,18.5,1,0.01,12.5,19.4,300,scan,ok,1.0\n")
+    new = FeasibilitySettings.from_scenario(load_scenario("thesis-3.4", {"simulation.t_final": 3.0}), tolerance=1.0)
+    assert new.compile is Compile.AUTO
+    run = run_grid(new, [5.0], [5.0], out, resume=True, progress=False)
+    assert run.computed == () and run.skipped == ((5.0, 5.0),)

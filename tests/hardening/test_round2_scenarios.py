@@ -193,7 +193,7 @@ def test_every_kind_declares_its_options():
     assert set(SIMULATE_OPTIONS) == {"energetic-swarm", *KINDS}
     for options in SIMULATE_OPTIONS.values():
         assert set(options) <= set(KIND_OPTIONS)
-    assert set(TWINS) - {"--jit"} <= set(KIND_OPTIONS)
+    assert set(TWINS) - {"--jit", "--no-jit"} <= set(KIND_OPTIONS)  # how the step runs: every kind
 
 
 @pytest.mark.parametrize("scenario", CH2)

@@ -10,6 +10,7 @@ import contextlib
 from dataclasses import dataclass
 from typing import Iterator
 
+from workbench.config.settings import JIT_PAYS_STEPS
 from workbench.errors import InputError
 from workbench.io import OutputFolder, run_record
 from workbench.plots import DEFAULT_DPI
@@ -27,6 +28,25 @@ def output_folder(args, path, *, default=None, keep: bool = False, **kw) -> Outp
     :class:`workbench.io.OutputFolder` and ``docs/cli.md`` (Output locations, --force and --resume)."""
     return OutputFolder(path, force=getattr(args, "force", False), keep=keep, default=default,
                         record=run_record(getattr(args, "_argv", None), verb=getattr(args, "verb", None)), **kw)
+
+
+def add_jit_arguments(parser, what: str = "the closed-loop step") -> None:
+    """``--jit`` / ``--no-jit`` (one or the other): force compiling ``what``, or the interpreter.
+    Without either the scenario's ``simulation.compile`` applies (default ``auto``: compiled where
+    it pays, :class:`~workbench.config.settings.Compile`)."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--jit", action="store_true",
+                   help=f"compile {what} with the C compiler even where it does not pay (cached on disk)")
+    g.add_argument("--no-jit", action="store_true",
+                   help="run interpreted (CasADi's virtual machine), even where compiling would pay")
+
+
+def compile_requested(args):
+    """The :class:`~workbench.config.settings.Compile` that ``--jit`` / ``--no-jit`` ask for, or
+    None (neither: the scenario's ``simulation.compile``)."""
+    from workbench.config.settings import Compile
+
+    return Compile.JIT if getattr(args, "jit", False) else Compile.NONE if getattr(args, "no_jit", False) else None
 
 
 def add_strict_argument(parser) -> None:
@@ -67,7 +87,9 @@ def add_quiet_argument(parser) -> None:
 
 
 #: the ``--help`` epilog of every verb that may compile with the C compiler (docs/cli.md, "JIT cache")
-JIT_EPILOG = ("JIT: a compiled library is built once per machine and kept in the cache folder $WORKBENCH_CACHE "
+JIT_EPILOG = ("JIT: by default (simulation.compile = auto) a feasibility map, a study's sweep and a run of at "
+              f"least {JIT_PAYS_STEPS} steps compile the step; a shorter run uses the compiled step if the cache holds it. "
+              "A compiled library is built once per machine and kept in the cache folder $WORKBENCH_CACHE "
               "(default $XDG_CACHE_HOME/workbench/jit, i.e. ~/.cache/workbench/jit); before a build that is not "
               "cached yet one line on stderr says what is compiled and about how long it takes (not with --quiet).")
 
@@ -183,4 +205,4 @@ def animation_options(args, *, off: str | None = None) -> AnimationOptions:
 
 __all__ = ["AnimationOptions", "FigureOptions", "JIT_EPILOG", "add_animation_arguments", "add_figure_arguments",
            "animation_options", "figure_options", "add_force_argument", "add_json_argument", "add_quiet_argument",
-           "add_strict_argument", "finish", "jit_notices", "output_folder", "progress", "Progress"]
+           "add_strict_argument", "add_jit_arguments", "compile_requested", "finish", "jit_notices", "output_folder", "progress", "Progress"]

@@ -62,8 +62,9 @@ def add_arguments(p) -> None:
     p.add_argument("--shape-upper", metavar="VALUES", default=None, help="upper, values >= 0 (default 1)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. simulation.t_final=10 (repeatable)")
-    p.add_argument("--jit", action="store_true",
-                   help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
+    from workbench.cli._common import add_jit_arguments
+
+    add_jit_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip the figures surface, contour (and surface_robust)")
     from workbench.cli._common import add_figure_arguments
 
@@ -76,7 +77,7 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from workbench.config.scenario import load_scenario, parse_set_options
-    from workbench.config.settings import Compile
+    from workbench.cli._common import compile_requested
     from workbench.errors import InputError
     from workbench.cli._common import output_folder
     from workbench.feasibility import FeasibilitySettings, parse_spec, run_grid
@@ -107,7 +108,7 @@ def run(args) -> int:
     settings = FeasibilitySettings.from_scenario(
         scenario, u_upper=_number(args.u_upper, "--u-upper"), tolerance=_number(args.tolerance, "--tolerance"),
         transient_bound=_number(args.u_transient, "--u-transient"),
-        compile=Compile.JIT if args.jit else scenario.simulation.compile, method=method,
+        compile=compile_requested(args) or scenario.simulation.compile, method=method,
         resolution=DEFAULT_RESOLUTION if args.resolution is None else _number(args.resolution, "--resolution"),
         t_settle=_number(args.t_settle, "--t-settle"), shape=shape)
     check_grid_size(T_values, J_values, settings)

@@ -13,8 +13,8 @@ import math
 from pathlib import Path
 
 from workbench.cli._common import (JIT_EPILOG, add_animation_arguments, add_figure_arguments, add_force_argument,
-                                   add_json_argument, add_quiet_argument, animation_options, figure_options, finish,
-                                   jit_notices, output_folder, progress)
+                                   add_jit_arguments, add_json_argument, add_quiet_argument, animation_options,
+                                   compile_requested, figure_options, finish, jit_notices, output_folder, progress)
 
 #: statuses of a run that reached t_final
 _COMPLETED = ("completed", "completed_best_effort")
@@ -33,8 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--u-max", type=float, help="symmetric input bound ±U of (146) (implies --allocation saturated)")
     p.add_argument("--u-max-transient", type=float, help="bound used for t < --t-transient (Fig. 14)")
     p.add_argument("--t-transient", type=float, help="end of the transient window [s] (default t_final/2)")
-    p.add_argument("--jit", action="store_true",
-                   help="compile the closed-loop step with the C compiler (cached on disk; once per machine)")
+    add_jit_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     add_figure_arguments(p)
     add_quiet_argument(p)
@@ -56,6 +55,7 @@ TWINS: dict[str, tuple[str, ...]] = {
     "--u-max-transient": ("allocation.u_max_transient",),
     "--t-transient": ("allocation.t_transient",),
     "--jit": ("simulation.compile",),
+    "--no-jit": ("simulation.compile",),
     "--plant": ("wmr.plant",),
     "--low-level": ("lowlevel.controller",),
     "--servo-params": ("wmr.servo_params",),
@@ -87,7 +87,7 @@ def _refuse_foreign_options(args, kind: str) -> None:
     for option in KIND_OPTIONS:
         if _given(args, option) and option not in allowed:
             own = ", ".join(allowed) if allowed else \
-                "none beyond --out, --force, --set, --jit, --no-plots, --quiet, --json"
+                "none beyond --out, --force, --set, --jit, --no-jit, --no-plots, --quiet, --json"
             raise InputError(option, f"does not apply to a scenario of kind {kind!r}: {option_reason(kind, option)} "
                                      f"(its options: {own})")
 
@@ -162,13 +162,15 @@ def _overrides(args) -> dict:
         flags["--t-transient"] = {"allocation.t_transient": args.t_transient}
     if getattr(args, "jit", False):
         flags["--jit"] = {"simulation.compile": "jit"}
+    if getattr(args, "no_jit", False):
+        flags["--no-jit"] = {"simulation.compile": "none"}
     for option, values in flags.items():
         _refuse_twins(option, values, ov)
     implied = {}
     if (args.u_max is not None or args.u_max_transient is not None) and not args.allocation:
         implied = {"allocation.method": "saturated"}  # --u-max implies (146) unless --set says otherwise
     for option, values in flags.items():
-        if option != "--jit":
+        if option not in ("--jit", "--no-jit"):  # passed as compile= (compile_requested), not a value
             ov.update(values)
     return {**implied, **ov}
 
@@ -268,7 +270,6 @@ def _status(result) -> str:
 
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
-    from workbench.config.settings import Compile
     from workbench.errors import InputError
     from workbench.simulation import ClosedLoop
 
@@ -287,7 +288,7 @@ def run(args) -> int:
         scenario = load_scenario(args.scenario, overrides)
         _refuse_unapplied_bound(scenario)
     with output_folder(args, args.out, default=("runs", scenario.name)) as out, jit_notices(args):
-        loop = ClosedLoop(scenario, compile=Compile.JIT if args.jit else None)
+        loop = ClosedLoop(scenario, compile=compile_requested(args))
         with progress(args, scenario.simulation.t_final, f"simulate {scenario.name}", unit="s") as bar:
             traj = loop.trajectory(bar)
         with args._stop.deferred(_WRITING):  # computed: a stop from here on waits until the run is written
@@ -417,7 +418,6 @@ def _run_kind(args, kind: str, figures, animation) -> int:
     import tomli_w
 
     from workbench.config.scenario import parse_set_options, read_scenario
-    from workbench.config.settings import Compile
     from workbench.io import atomic_write_text
     from workbench.systems import kind_module
 
@@ -431,7 +431,7 @@ def _run_kind(args, kind: str, figures, animation) -> int:
     provenance = source_provenance(args.scenario, overrides)
     with output_folder(args, args.out, default=("runs", name)) as out, jit_notices(args):
         with progress(args, 1.0, f"simulate {name}", unit="s") as bar:  # the run sets the total
-            result = module.simulate(settings, compile=Compile.JIT if args.jit else None, progress=bar)
+            result = module.simulate(settings, compile=compile_requested(args), progress=bar)
         with args._stop.deferred(_WRITING), out.staged() as stage:  # a stop waits until the run is written
             result.write(stage, provenance=provenance)
             atomic_write_text(stage / "scenario.toml", tomli_w.dumps(raw))

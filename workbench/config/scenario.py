@@ -181,7 +181,7 @@ class SimulationSettings:
     output_every: int = 10
     integrator: Integrator = Integrator.RK4
     steady_state_fraction: float = 0.5
-    compile: Compile = Compile.NONE
+    compile: Compile = Compile.AUTO
 
     @property
     def n_steps(self) -> int:
@@ -812,4 +812,4 @@ def _simulation(r: dict) -> SimulationSettings:
     if frac >= 1:
         raise InputError("simulation.steady_state_fraction", "must be < 1")
     return SimulationSettings(t_final, dt, every, V.choice(r.get("integrator", "rk4"), "simulation.integrator", Integrator),
-                              frac, V.choice(r.get("compile", "none"), "simulation.compile", Compile))
+                              frac, V.choice(r.get("compile", Compile.AUTO.value), "simulation.compile", Compile))

@@ -50,8 +50,26 @@ class Integrator(str, Enum):
     EULER = "euler"
 
 
+#: a run of at least this many steps compiles its step cold under ``Compile.AUTO``
+#: (:func:`workbench.simulation.compile.resolve`): the build then costs less than the interpreted
+#: run would.  Measured
+#: 2026-12-24 on thesis-3.4 (2-core AMD EPYC): the pinv step interpreted 15 µs a step against a
+#: 2 s cold build (even at 130 000 steps), the saturated dual step 55 µs against 8.5 s (even at
+#: 155 000); both a build's and a step's cost scale with the step's graph, so the break-even is about a
+#: number of steps, whatever the swarm
+JIT_PAYS_STEPS = 200_000
+
+
 class Compile(str, Enum):
-    """How the engine's step Functions run (``simulation.compile``, ``--jit``)."""
+    """How the engine's step Functions run (``simulation.compile``, ``--jit``, ``--no-jit``).
+
+    ``AUTO`` (the default) compiles where it pays: a feasibility map, a study's sweep and every
+    batch of runs compile (cold the first time, from the cache afterwards); one simulation uses
+    the compiled step when the cache holds it already, and compiles it cold only when the run is
+    long enough that the build pays for itself (:data:`JIT_PAYS_STEPS`
+    steps); without a C compiler, the interpreter (with one warning where it would have
+    compiled).  :func:`workbench.simulation.compile.resolve` decides."""
 
     NONE = "none"  # CasADi's virtual machine (interpreted)
     JIT = "jit"  # C code compiled once with the machine's compiler, cached on disk
+    AUTO = "auto"  # JIT where it pays (see above); for the engine: compiled if cached, else interpreted

@@ -39,7 +39,7 @@ from workbench.errors import InputError
 from workbench.feasibility.executors import grid_executor, progress_channel
 from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointProgress, PointResult, PointStatus, compute_point
-from workbench.feasibility.settings import FeasibilitySettings
+from workbench.feasibility.settings import FeasibilitySettings, comparable
 from workbench.feasibility.store import FILENAME, POINTS_DIR, ResultLog, point_key, read_results, write_point_scan
 from workbench.io import OutputFolder, atomic_write_json, atomic_write_text
 from workbench.progress import Progress
@@ -164,7 +164,7 @@ def _check_resume(out: Path, settings: FeasibilitySettings) -> None:
     old = read_json(path, str(path), what="settings file")
     if not isinstance(old, dict):
         raise InputError(str(path), "not a settings object; cannot check that --resume continues the same map")
-    new = json.loads(json.dumps(settings.identity()))
+    new, old = settings.identity(), comparable(old)
     diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
     if diff:
         raise InputError("--resume", f"{out} was computed with other settings ({', '.join(diff)} differ); "

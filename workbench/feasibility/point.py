@@ -142,11 +142,13 @@ _LOOPS: dict = {}
 
 def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
     from workbench.simulation.closed_loop import ClosedLoop
+    from workbench.simulation.compile import resolve
 
     key = (settings.scenario_json, settings.compile)
     loop = _LOOPS.get(key)
     if loop is None or not loop.set_targets(T_des, J_des):
-        loop = ClosedLoop(point_scenario(settings, T_des, J_des), compile=settings.compile)
+        # a map's probes are many runs of one step: compiling pays (AUTO is JIT with a compiler)
+        loop = ClosedLoop(point_scenario(settings, T_des, J_des), compile=resolve(settings.compile, pays=True))
         _LOOPS.clear()
         _LOOPS[key] = loop
     return loop

@@ -115,7 +115,9 @@ class FeasibilitySettings:
         The allowed bound for t < steady_state_start while the steady window is searched;
         None means ``u_upper``.
     compile : Compile
-        ``JIT`` compiles each worker's step Function (cached on disk, shared by every point).
+        ``AUTO`` (default) and ``JIT`` compile each worker's step Function (cached on disk, shared
+        by every point; ``AUTO`` runs interpreted without a C compiler, with one warning:
+        :func:`workbench.simulation.compile.resolve`); ``NONE`` interprets (``--no-jit``).
     method : Method
         ``SCAN`` (default) or ``BISECTION``.
     resolution : float
@@ -133,7 +135,7 @@ class FeasibilitySettings:
     tolerance: float | None = None
     residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE
     transient_bound: float | None = None
-    compile: Compile = Compile.NONE
+    compile: Compile = Compile.AUTO
     method: Method = Method.SCAN
     resolution: float = DEFAULT_RESOLUTION
     t_settle: float = 0.0
@@ -212,8 +214,7 @@ class FeasibilitySettings:
         d["method"] = self.method.value
         d["shape"] = {"lower": None if self.shape.lower is None else list(self.shape.lower),
                       "upper": None if self.shape.upper is None else list(self.shape.upper)}
-        d.pop("compile")  # how the step runs does not change the numbers
-        return d
+        return comparable(d)
 
     @classmethod
     def from_scenario(cls, scenario, shape: BoundShape | None = None, **kw) -> "FeasibilitySettings":
@@ -240,3 +241,16 @@ class FeasibilitySettings:
                                            f"window's start t_ss = {t_ss:g} s")
         return cls(scenario_json=json.dumps(scenario.raw, sort_keys=True), scenario_name=scenario.name,
                    shape=chosen, **kw)
+
+
+def comparable(identity: dict) -> dict:
+    """A settings document (:meth:`FeasibilitySettings.identity`, or a ``settings.json`` read back)
+    without how the step runs -- the settings' ``compile`` and the scenario's
+    ``simulation.compile`` -- which does not change the numbers: a map computed interpreted
+    resumes compiled, and one written before ``auto`` was the default resumes too."""
+    d = json.loads(json.dumps(identity))
+    d.pop("compile", None)
+    scenario = d.get("scenario")
+    if isinstance(scenario, dict) and isinstance(scenario.get("simulation"), dict):
+        scenario["simulation"].pop("compile", None)
+    return d

@@ -21,6 +21,7 @@ from workbench.config.scenario import Scenario
 from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController
 from workbench.results import SimulationResult
+from workbench.simulation.compile import for_run
 from workbench.simulation.engine import Engine, EngineOptions, RunStatus, Trajectory
 from workbench.systems.energetic import bound_schedule, energetic_swarm
 
@@ -55,16 +56,21 @@ class ClosedLoop:
     controller : VirtualController, optional
         A controller with other outputs; default: the thesis's three (Section 3.2).
     compile : Compile, optional
-        Overrides the scenario's ``simulation.compile``.
+        Overrides the scenario's ``simulation.compile`` (default ``AUTO``: a run of at least
+        :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps compiles, a shorter one uses
+        the compiled step if the cache holds it; a map passes ``JIT``).
     """
 
     def __init__(self, scenario: Scenario, controller: VirtualController | None = None,
                  compile: Compile | None = None):
         self.scenario = scenario
-        self.swarm = energetic_swarm(scenario, controller, compile)
+        requested = scenario.simulation.compile if compile is None else compile
+        #: how the step runs: the request resolved for one run of this length (compile.resolve)
+        self.compile = for_run(requested, scenario.simulation.n_steps)
+        self.swarm = energetic_swarm(scenario, controller, self.compile)
         self.controller = self.swarm.controller
         self.model = self.swarm.model
-        self.engine = Engine(self.swarm.system, engine_options(scenario, compile))
+        self.engine = Engine(self.swarm.system, engine_options(scenario, self.compile))
         self.engine.prepare()
         self.bounds = bound_schedule(scenario)
         self.p = self.engine.p

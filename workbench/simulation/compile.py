@@ -65,7 +65,7 @@ from typing import Callable, Iterator
 import casadi as ca
 import numpy as np
 
-from workbench.config.settings import Compile  # noqa: F401 - re-exported
+from workbench.config.settings import JIT_PAYS_STEPS, Compile  # noqa: F401 - Compile re-exported
 from workbench.errors import InputError
 
 #: flags of every compilation besides the target (:func:`flags`): no -ffast-math (NaN and Inf must
@@ -266,15 +266,56 @@ def jit(fn: ca.Function, folder: Path | None = None, *,
         return fn
 
 
-def _compiled(fn: ca.Function, folder: Path, extra_flags: tuple[str, ...] = ()) -> ca.Function:
+def cached_jit(fn: ca.Function, folder: Path | None = None, *,
+               optimisation: Optimisation = Optimisation.FAST_CODE) -> ca.Function | None:
+    """``fn`` compiled if its library is in the cache already (what :func:`jit` would load), else
+    None: nothing is compiled.  Costs the C code's generation (milliseconds: 0.04 s for the
+    0.5 MB dual step of thesis-3.4) and a hash.  None without a compiler, too."""
+    try:
+        code = _source(fn)
+        lib = library_path(code, fn.name(), optimisation.value, folder)
+    except CompilerUnavailable:
+        return None
+    return ca.external(fn.name(), str(lib)) if lib.exists() else None
+
+
+
+
+def resolve(requested: Compile, *, pays: bool) -> Compile:
+    """What ``requested`` means for a job: ``NONE`` and ``JIT`` as they are; ``AUTO`` is ``JIT``
+    when compiling ``pays`` (a map, a study's sweep, a batch of runs, a run of at least
+    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps), else ``AUTO`` (for the engine: the compiled step where the cache
+    holds it, else interpreted).  Without a C compiler ``AUTO`` is ``NONE``, with one warning
+    (:func:`warnings.warn`, once per process) where it would have compiled."""
+    if requested is not Compile.AUTO:
+        return requested
+    if compiler() is None:
+        if pays:
+            _warn_once("no C compiler found (set CC or install gcc): running interpreted, which is slower")
+        return Compile.NONE
+    return Compile.JIT if pays else Compile.AUTO
+
+
+def for_run(requested: Compile, n_steps: int) -> Compile:
+    """:func:`resolve` for one run of ``n_steps`` steps: a cold build pays from
+    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps on."""
+    return resolve(requested, pays=n_steps >= JIT_PAYS_STEPS)
+
+
+def _source(fn: ca.Function) -> str:
+    """The C code CasADi generates for ``fn`` (one file, no header)."""
     name = fn.name()
     with tempfile.TemporaryDirectory(prefix="workbench-jit-") as tmp:
         src = Path(tmp) / f"{name}.c"
         cg = ca.CodeGenerator(src.name, {"with_header": False})
         cg.add(fn)
         cg.generate(tmp + os.sep)
-        lib = build_library(src.read_text(), name, extra_flags, folder=folder)
-    return ca.external(name, str(lib))
+        return src.read_text()
+
+
+def _compiled(fn: ca.Function, folder: Path, extra_flags: tuple[str, ...] = ()) -> ca.Function:
+    lib = build_library(_source(fn), fn.name(), extra_flags, folder=folder)
+    return ca.external(fn.name(), str(lib))
 
 
 def cache_key(code: str, build_flags: tuple[str, ...]) -> str:
@@ -291,19 +332,26 @@ def cache_key(code: str, build_flags: tuple[str, ...]) -> str:
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:24]
 
 
+def library_path(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
+    """Where :func:`build_library` keeps the library of ``code`` (it may not exist yet): under
+    ``folder`` (default :func:`cache_dir`), named by :func:`cache_key`.  Raises
+    :class:`CompilerUnavailable` without a compiler."""
+    key = cache_key(runtime_patched(code), flags(extra_flags))
+    return (folder or cache_dir()) / f"{name}-{key}.so"
+
+
 def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
     """The shared library of C source ``code`` (:func:`runtime_patched`), compiled once with
     :func:`flags` (+ ``extra_flags``) and cached under ``folder`` (default :func:`cache_dir`) by
     :func:`cache_key`.  Raises :class:`CompilerUnavailable` without a working compiler, and an
     InputError naming ``WORKBENCH_JIT_MARCH`` if the compiler refuses that target."""
-    build_flags = flags(extra_flags)
-    code = runtime_patched(code)
-    key = cache_key(code, build_flags)
-    cc = compiler()
-    folder = folder or cache_dir()
-    lib = folder / f"{name}-{key}.so"
+    lib = library_path(code, name, extra_flags, folder)
     if lib.exists():
         return lib
+    build_flags = flags(extra_flags)
+    code = runtime_patched(code)
+    cc = compiler()
+    folder = lib.parent
     listener = _BUILD_LISTENER.get()
     if listener is not None:
         listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))

@@ -40,7 +40,7 @@ import numpy as np
 from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
 from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
 from workbench.simulation.compile import FastCall as _FastCall
-from workbench.simulation.compile import Optimisation, jit
+from workbench.simulation.compile import Optimisation, cached_jit, jit
 from workbench.simulation import separation as _separation
 from workbench.simulation.integrators import STRATEGIES
 
@@ -207,7 +207,9 @@ class EngineOptions:
     integrator : Integrator
     strategy : AllocationStrategy
     compile : Compile
-        ``NONE`` (interpreted) or ``JIT`` (C compiler, cached on disk).
+        ``NONE`` (interpreted), ``JIT`` (C compiler, cached on disk) or ``AUTO`` (each Function
+        compiled if the cache holds it, else interpreted: what
+        :func:`~workbench.simulation.compile.resolve` leaves for a job where a cold build does not pay).
     output_every : int
         A trajectory row (state and input) every this many steps.
     chunk_steps : int
@@ -605,10 +607,12 @@ class Engine:
         builders compile their own kernels (see :attr:`_unrolled`).  The dual step's row and chunk
         libraries are built with :attr:`~workbench.simulation.compile.Optimisation.FAST_BUILD`
         (-O1: less than half the cold build, 3-8 % slower a step), the rest with ``FAST_CODE``."""
-        if self.options.compile is not Compile.JIT or self._unrolled:
+        if self.options.compile is Compile.NONE or self._unrolled:
             return fn
-        fast_build = self.strategy is AllocationStrategy.DUAL
-        return jit(fn, optimisation=Optimisation.FAST_BUILD if fast_build else Optimisation.FAST_CODE)
+        level = Optimisation.FAST_BUILD if self.strategy is AllocationStrategy.DUAL else Optimisation.FAST_CODE
+        if self.options.compile is Compile.AUTO:  # compiled where the cache holds it (compile.resolve)
+            return cached_jit(fn, optimisation=level) or fn
+        return jit(fn, optimisation=level)
 
     def step_function(self, record_virtual: bool = False) -> ca.Function:
         """The step Function (compiled if the options say so)."""
@@ -663,7 +667,7 @@ class Engine:
         if key not in self._chunks:
             E = self.options.output_every
             full = R == self.rows_per_chunk and self.system.auxiliary is None
-            row = self._row(record_virtual) if not (full and self.options.compile is Compile.JIT) else \
+            row = self._row(record_virtual) if not (full and self.options.compile is not Compile.NONE) else \
                 self._uncompiled_row(record_virtual)
             acc = row.mapaccum("rows", R, [0], [0])
             state, ts = ca.MX.sym("state", self.state_size), ca.MX.sym("ts", 1, E * R)
@@ -674,7 +678,7 @@ class Engine:
         return self._chunks[key]
 
     def _uncompiled_row(self, record_virtual: bool) -> ca.Function:
-        if self.options.compile is not Compile.JIT:
+        if self.options.compile is Compile.NONE:
             return self._row(record_virtual)
         return self._row_graph(record_virtual)
 

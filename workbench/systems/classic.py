@@ -36,6 +36,7 @@ from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
 from workbench.results import _axis_names as _axes, agents_long_frame, format_number, html_table, text_summary
 from workbench.models import classic as C
+from workbench.simulation.compile import for_run
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 from workbench.simulation.separation import closest_pair_sx, separation_function
 
@@ -640,7 +641,8 @@ class ClassicLoop:
         self.built = build(scenario)
         sim = scenario.simulation
         self.engine = Engine(self.built.system, EngineOptions(
-            dt=sim.dt, integrator=sim.integrator, compile=sim.compile if compile is None else compile,
+            dt=sim.dt, integrator=sim.integrator, compile=for_run(sim.compile if compile is None else compile,
+                                                                  sim.n_steps),  # AUTO: compile.resolve
             output_every=sim.output_every))
         self.engine.prepare()
         self.p = self.engine.p
