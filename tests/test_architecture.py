@@ -67,16 +67,6 @@ KNOWN_VIOLATIONS = {
         "the engine builds the allocation step; the arrow back is allocation/api.py's, above",
     ("cycle", "results", "simulation"):
         "results.py reads RunStatus from simulation/engine.py (issue 22: a module below both)",
-    ("private", "workbench.allocation.pseudo_inverse", "workbench.allocation.dual._spd_solve"):
-        "the Cholesky solve shared with (145); to be made public (issue 22)",
-    ("private", "workbench.cli.simulate", "workbench.config.scenario._simulation"):
-        "the [simulation] table's parser; to be made public (issue 22)",
-    ("private", "workbench.systems.classic", "workbench.config.scenario._simulation"):
-        "the [simulation] table's parser; to be made public (issue 22)",
-    ("private", "workbench.systems.classic", "workbench.config.scenario._draw"):
-        "the box/disc drawing of agents.x0; to be made public (issue 22)",
-    ("private", "workbench.systems.classic", "workbench.results._axis_names"):
-        "the axis names of the CSV columns; to be made public (issue 22)",
     ("cycle", "simulation", "systems"):
         "simulation/closed_loop.py builds systems/energetic.py's System; goes when the Chapter 3 loop "
         "leaves simulation/ (issue 22, the lead's engine split)",

@@ -146,7 +146,7 @@ class SimulationResult:
     def output_labels(self) -> list[str]:
         """Names of the rows of :attr:`outputs`: ``T`` (97), ``J`` (101) and the centre x̄ (95) per
         axis, ``xbar``, ``ybar`` (, ``zbar``)."""
-        return ["T", "J"] + [f"{a}bar" for a in _axis_names(self.n)]
+        return ["T", "J"] + [f"{a}bar" for a in axis_names(self.n)]
 
     @property
     def outputs(self) -> np.ndarray:
@@ -154,7 +154,7 @@ class SimulationResult:
         return np.vstack([self.T.reshape(1, -1), self.J.reshape(1, -1), np.asarray(self.centre).T.reshape(self.n, -1)])
 
     def _agent_labels(self, prefix: str) -> list[str]:
-        return [f"{prefix}_{i + 1}.{a}" for i in range(self.M) for a in _axis_names(self.n)]
+        return [f"{prefix}_{i + 1}.{a}" for i in range(self.M) for a in axis_names(self.n)]
 
     def to_timeresponse(self):
         """The run as a :class:`control.TimeResponseData` (python-control), so that its tools apply
@@ -367,7 +367,7 @@ class SimulationResult:
         """``swarm.csv``: t, xbar, ybar(, zbar), desired centre, T, J, rho, residual, u_inf, T_des, J_des."""
         import pandas as pd
 
-        axes = _axis_names(self.n)
+        axes = axis_names(self.n)
         data = {"t": self.t}
         for j, a in enumerate(axes):
             data[f"{a}bar"] = self.centre[:, j]
@@ -399,7 +399,7 @@ def agents_long_frame(t, x, v=None, u=None):
     import pandas as pd
 
     K, M, n = x.shape
-    axes = _axis_names(n)
+    axes = axis_names(n)
     data = {"t": np.repeat(t, M), "agent": np.tile(np.arange(1, M + 1), K)}
     for prefix, arr in (("", x), ("v", v), ("u", u)):
         if arr is not None:
@@ -408,7 +408,9 @@ def agents_long_frame(t, x, v=None, u=None):
     return pd.DataFrame(data)
 
 
-def _axis_names(n: int) -> list[str]:
+def axis_names(n: int) -> list[str]:
+    """The names of the n position axes in the CSV columns and the frames: ``x``, ``y``, ``z`` up to
+    three dimensions, else ``q1 … qn``."""
     return ["x", "y", "z"][:n] if n <= 3 else [f"q{j + 1}" for j in range(n)]
 
 

@@ -283,7 +283,7 @@ class _CasadiOps:
     def spd_solve(J, b, k: int):
         if isinstance(J, ca.MX):  # the same scalar operations as one SX call: one MX instruction, not ~90
             return _spd_solve_function(k)(J, b)
-        return _spd_solve(J, b, k)
+        return spd_solve(J, b, k)
 
     @staticmethod
     def clip(z, lower, upper):
@@ -372,7 +372,7 @@ class _NumpyOps:
         """Cholesky solve by LAPACK dposv (1 µs at k = 4; the entry-by-entry Cholesky on Python floats
         took 15-35 µs); if J is not numerically SPD, that Cholesky, whose NaN the caller sees."""
         _, x, info = _dposv(J, b)
-        return x if info == 0 else _spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
+        return x if info == 0 else spd_solve(_Rows(J.tolist()), b.tolist(), k, math.sqrt, np.array)
 
     @staticmethod
     def if_else(c, a, b):
@@ -871,9 +871,11 @@ class _Rows:
         return self.rows[ij[0]][ij[1]]
 
 
-def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
-    """Solve J x = b for a small SPD J by a Cholesky factorisation written out entry by entry
-    (identical on SX, MX and DM, and expandable: no linear-solver plugin; on floats for numpy)."""
+def spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
+    """Solve J x = b for a small (k × k) SPD J by a Cholesky factorisation written out entry by
+    entry (identical on SX, MX and DM, and expandable: no linear-solver plugin; on floats for
+    numpy): the Newton system ``(B D W⁻¹Bᵀ + (ε + δ)I) d = −F`` on the dual of (146), and the
+    damped Gram system ``(B W⁻¹Bᵀ + δI) λ = ν`` of the pseudo-inverse (145)."""
     L = [[None] * k for _ in range(k)]
     for j in range(k):
         acc = J[j, j] - sum(L[j][m] * L[j][m] for m in range(j)) if j else J[j, j]
@@ -892,9 +894,9 @@ def _spd_solve(J, b, k: int, sqrt=ca.sqrt, stack=lambda x: ca.vertcat(*x)):
 
 @lru_cache(maxsize=8)
 def _spd_solve_function(k: int) -> ca.Function:
-    """:func:`_spd_solve` as an SX Function ``(J, b) -> x`` (the MX iteration's k × k solve)."""
+    """:func:`spd_solve` as an SX Function ``(J, b) -> x`` (the MX iteration's k × k solve)."""
     J, b = ca.SX.sym("J", k, k), ca.SX.sym("b", k)
-    return ca.Function(f"spd_solve_{k}", [J, b], [_spd_solve(J, b, k)])
+    return ca.Function(f"spd_solve_{k}", [J, b], [spd_solve(J, b, k)])
 
 
 #: cyclic Jacobi sweeps of :func:`_face_solve` (k ≤ 6: converged to rounding in 4 to 6)

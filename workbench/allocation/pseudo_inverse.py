@@ -54,7 +54,7 @@ def pseudo_inverse_symbolic(B, nu, W_inv):
     scale = ca.if_else(norms > ROW_TOLERANCE, 1.0 / ca.fmax(norms, ROW_TOLERANCE), 0.0)
     Bs = B * ca.repmat(scale, 1, B.size2())
     G = ca.mtimes([Bs, W_inv, Bs.T]) + DAMPING * ca.DM.eye(k)
-    from workbench.allocation.dual import _spd_solve
+    from workbench.allocation.dual import spd_solve
 
-    lam = _spd_solve(G, nu * scale, k)
+    lam = spd_solve(G, nu * scale, k)
     return ca.mtimes([W_inv, Bs.T, lam])

@@ -176,13 +176,13 @@ def _overrides(args) -> dict:
 def _with_default_t_transient(args, overrides: dict) -> dict:
     """``u_max_transient`` without ``t_transient``: the window ends at the steady-state start
     (``steady_state_fraction · t_final``), as documented for ``--t-transient``."""
-    from workbench.config.scenario import _simulation, read_scenario
+    from workbench.config.scenario import read_scenario, simulation_settings
     from workbench.config import validate as V
 
     if "allocation.u_max_transient" not in overrides or "allocation.t_transient" in overrides:
         return overrides
     raw, _ = read_scenario(args.scenario, {k: v for k, v in overrides.items() if k != "allocation.u_max_transient"})
-    sim = _simulation(V.table(raw.get("simulation", {}), "simulation"))
+    sim = simulation_settings(V.table(raw.get("simulation", {}), "simulation"))
     return {**overrides, "allocation.t_transient": sim.steady_state_start}
 
 

@@ -503,7 +503,7 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
         M = len(x0)
         if M < 2:
             raise InputError("agents.x0", f"a swarm needs M >= 2 agents, got M = {M}")
-    simulation = _simulation(V.table(raw["simulation"], "simulation"))
+    simulation = simulation_settings(V.table(raw["simulation"], "simulation"))
     check_run_size(simulation, M, n)
     interaction = _interaction(V.table(raw["interaction"], "interaction"))
     allocation = _allocation(V.table(raw.get("allocation", {}), "allocation"), M, simulation, n)
@@ -568,9 +568,10 @@ def _interaction(r: dict) -> InteractionSettings:
     return InteractionSettings(family, tuple(values), cutoff, skin, cap)
 
 
-def _draw(spec, key: str, n: int, M: int, rng) -> list[list[float]]:
-    """M points from ``{box = [[lo, hi], ...]}`` (uniform) or ``{disc = {centre, radius}}``
-    (uniform in the n-ball)."""
+def draw_points(spec, key: str, n: int, M: int, rng) -> list[list[float]]:
+    """M points in R^n drawn with ``rng`` from ``{box = [[lo, hi], ...]}`` (uniform) or ``{disc =
+    {centre, radius}}`` (uniform in the n-ball): the ``agents.x0``/``v0`` of a scenario with
+    ``agents.count`` (``key`` names the setting in errors)."""
     if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in ("box", "disc"):
         raise InputError(key, "with agents.count, expected {box = [[lo, hi], ...]} or {disc = {centre = [...], radius = r}}")
     kind, value = next(iter(spec.items()))
@@ -600,8 +601,8 @@ def _generate_agents(r: dict, n: int, M: int) -> dict:
         raise InputError("agents.count", f"at most 100000 agents, got {M}")
     rng = np.random.default_rng(seed)
     out = {k: v for k, v in r.items() if k not in ("count", "seed")}
-    out["x0"] = _draw(r.get("x0"), "agents.x0", n, M, rng)
-    out["v0"] = _draw(r.get("v0"), "agents.v0", n, M, rng) if isinstance(r.get("v0"), dict) else r.get("v0")
+    out["x0"] = draw_points(r.get("x0"), "agents.x0", n, M, rng)
+    out["v0"] = draw_points(r.get("v0"), "agents.v0", n, M, rng) if isinstance(r.get("v0"), dict) else r.get("v0")
     return out
 
 
@@ -788,7 +789,9 @@ def _allocation(r: dict, M: int, sim: SimulationSettings, n: int = 2) -> Allocat
                               lower, upper)
 
 
-def _simulation(r: dict) -> SimulationSettings:
+def simulation_settings(r: dict) -> SimulationSettings:
+    """The ``[simulation]`` table of a scenario of any kind, validated (t_final a whole number of
+    steps dt, the output stride, the integrator, the steady-state fraction, the compile mode)."""
     V.no_unknown_keys(r, {"t_final", "dt", "output_every", "integrator", "steady_state_fraction", "compile"},
                       "simulation")
     if "t_final" not in r:

@@ -29,12 +29,12 @@ import numpy as np
 from workbench import bounds as Bd
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression, parse_expression
-from workbench.config.scenario import SimulationSettings, _draw, _simulation, disturbance_table
+from workbench.config.scenario import SimulationSettings, disturbance_table, draw_points, simulation_settings
 from workbench.config.settings import Compile, Switching
 from workbench.control.formation import formation_input, sliding_surface
 from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
-from workbench.results import _axis_names as _axes, agents_long_frame, format_number, html_table, text_summary
+from workbench.results import agents_long_frame, axis_names, format_number, html_table, text_summary
 from workbench.models import classic as C
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
 from workbench.simulation.separation import closest_pair_sx, separation_function
@@ -196,7 +196,7 @@ def load(raw: dict, name: str) -> ClassicScenario:
         v0 = V.matrix(agents.get("v0", [[0.0] * n] * M), "agents.v0", M, n)
     elif "v0" in agents:
         raise InputError("agents.v0", f"the {kind.value} model (1)/(35) is first order: no velocities")
-    sim = _simulation(V.table(raw["simulation"], "simulation"))
+    sim = simulation_settings(V.table(raw["simulation"], "simulation"))
     interaction = _interaction(V.table(raw["interaction"], "interaction")) if "interaction" in sections else None
     profile = _profile(V.table(raw["profile"], "profile"), n) if "profile" in sections else None
     formation = _formation(V.table(raw["formation"], "formation"), agents, n, M, sim.dt) \
@@ -235,7 +235,7 @@ def _positions(agents: dict, raw: dict):
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise InputError("agents.seed", f"must be a whole number >= 0, got {seed!r}")
         n = _dimension(raw, 2)
-        pts = _draw(agents["x0"], "agents.x0", n, M, np.random.default_rng(seed))
+        pts = draw_points(agents["x0"], "agents.x0", n, M, np.random.default_rng(seed))
         return V.matrix(pts, "agents.x0", M, n), n, {"spec": agents["x0"], "seed": seed}
     x0 = agents["x0"]
     if not isinstance(x0, list) or not x0 or not isinstance(x0[0], list):
@@ -562,7 +562,7 @@ class ClassicResult:
     def swarm_frame(self):
         import pandas as pd
 
-        axes = _axes(self.n)
+        axes = axis_names(self.n)
         data = {"t": self.t}
         for j, a in enumerate(axes):
             data[f"{a}bar"] = self.centre[:, j]
@@ -786,7 +786,7 @@ def initial_conditions(settings: ClassicScenario, count: int, seed: int) -> list
     ``agents.x0`` spec (box/disc; for explicit positions, their bounding box)."""
     rng = np.random.default_rng(seed)
     spec = settings.draw["spec"]
-    return [np.asarray(_draw(spec, "agents.x0", settings.dimension, settings.M, rng)) for _ in range(count)]
+    return [np.asarray(draw_points(spec, "agents.x0", settings.dimension, settings.M, rng)) for _ in range(count)]
 
 
 def profile_values(settings: ClassicScenario, points: np.ndarray) -> np.ndarray:
