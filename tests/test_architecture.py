@@ -65,8 +65,6 @@ KNOWN_VIOLATIONS = {
         "jit() for long experiments; goes when compile.py moves to workbench/codegen/ (issue 22, the lead)",
     ("cycle", "allocation", "simulation"):
         "the engine builds the allocation step; the arrow back is allocation/api.py's, above",
-    ("cycle", "results", "simulation"):
-        "results.py reads RunStatus from simulation/engine.py (issue 22: a module below both)",
     ("cycle", "simulation", "systems"):
         "simulation/closed_loop.py builds systems/energetic.py's System; goes when the Chapter 3 loop "
         "leaves simulation/ (issue 22, the lead's engine split)",

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from workbench.io import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text, check_output_file
+from workbench.status import RunStatus
 
 #: longest ``repr()`` of a result object (characters): a few lines, whatever the run's size
 REPR_LIMIT = 1000
@@ -128,8 +129,6 @@ class SimulationResult:
     @property
     def completed(self) -> bool:
         """The run reached t_final (possibly with best-effort steps)."""
-        from workbench.simulation.engine import RunStatus
-
         return RunStatus(self.status).finished
 
     @property

@@ -12,7 +12,8 @@ import pytest
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import AllocationStrategy, Compile
 from workbench.simulation import ClosedLoop
-from workbench.simulation.engine import BoundSchedule, RunStatus
+from workbench.simulation.engine import BoundSchedule
+from workbench.status import RunStatus
 
 
 def _loop(U=None, solver="dual", t_final=1.0, **over):

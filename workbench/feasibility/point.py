@@ -35,7 +35,8 @@ from workbench.feasibility.bracket import bisect
 from workbench.feasibility.scan import ScanResult, Verdict, scan
 from workbench.feasibility.settings import FeasibilitySettings, Method
 from workbench.feasibility.window import lp_max, probe_feasible, shared_steps
-from workbench.simulation.engine import BoundSchedule, RunStatus, Trajectory
+from workbench.simulation.engine import BoundSchedule, Trajectory
+from workbench.status import RunStatus
 
 class PointStatus(str, Enum):
     """How a grid point ended (the ``status`` column of ``feasibility.csv``)."""

@@ -4,11 +4,9 @@
 (:mod:`workbench.systems`) can import the engine without a cycle.
 """
 
-from workbench.simulation.engine import (BoundSchedule, Engine, EngineOptions, RunStatus, StepLog, System,
-                                         Trajectory)
+from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, StepLog, System, Trajectory
 
-__all__ = ["ClosedLoop", "simulate", "Engine", "EngineOptions", "System", "BoundSchedule", "Trajectory", "StepLog",
-           "RunStatus"]
+__all__ = ["ClosedLoop", "simulate", "Engine", "EngineOptions", "System", "BoundSchedule", "Trajectory", "StepLog"]
 
 
 def __getattr__(name):

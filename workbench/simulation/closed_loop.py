@@ -21,7 +21,8 @@ from workbench.config.scenario import Scenario
 from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController
 from workbench.results import SimulationResult
-from workbench.simulation.engine import Engine, EngineOptions, RunStatus, Trajectory
+from workbench.simulation.engine import Engine, EngineOptions, Trajectory
+from workbench.status import RunStatus
 from workbench.systems.energetic import bound_schedule, energetic_swarm
 
 

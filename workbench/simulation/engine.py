@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
-from enum import Enum
 from typing import Callable
 
 import casadi as ca
@@ -43,6 +42,7 @@ from workbench.simulation.compile import FastCall as _FastCall
 from workbench.simulation.compile import Optimisation, jit
 from workbench.simulation import separation as _separation
 from workbench.simulation.integrators import STRATEGIES
+from workbench.status import RunStatus
 
 #: rows of the per-step log of the allocation, in order
 ALLOCATION_LOG_FIELDS = ("residual", "u_inf", "active", "feasible", "iterations", "nu_norm", "kept")
@@ -53,20 +53,6 @@ LOG_FIELDS = ALLOCATION_LOG_FIELDS + ("min_distance", "min_i", "min_j",
 _NLOG = len(LOG_FIELDS)
 _NALLOC = len(ALLOCATION_LOG_FIELDS)
 assert _NLOG - _NALLOC == _separation.SIZE  # the layout of separation_function
-
-
-class RunStatus(str, Enum):
-    """How a run (or a window) ended."""
-
-    COMPLETED = "completed"
-    COMPLETED_BEST_EFFORT = "completed_best_effort"  # finished, but (146) was infeasible at some steps
-    INFEASIBLE = "infeasible"  # stopped at the first step that did not meet ν (stop_on_infeasible)
-    DIVERGED = "diverged"  # non-finite state
-    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM; what was computed is kept
-
-    @property
-    def finished(self) -> bool:
-        return self in (RunStatus.COMPLETED, RunStatus.COMPLETED_BEST_EFFORT)
 
 
 # ----------------------------------------------------------------------------- inputs

@@ -36,8 +36,9 @@ from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
 from workbench.results import agents_long_frame, axis_names, format_number, html_table, text_summary
 from workbench.models import classic as C
-from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, RunStatus, System
+from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, System
 from workbench.simulation.separation import closest_pair_sx, separation_function
+from workbench.status import RunStatus
 
 __all__ = ["ClassicKind", "ProfileKind", "ClassicInteraction", "ProfileSettings", "FormationSettings",
            "ClassicScenario", "ClassicLoop", "ClassicResult", "load", "simulate", "initial_conditions",
