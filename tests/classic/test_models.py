@@ -84,6 +84,25 @@ def test_plane_profile_centre_moves_at_minus_a_sigma(loops):
     assert b["measured_radius"] <= b["r_bar"] and b["measured_time"] <= b["t_bar"]
 
 
+def test_profile_field_is_the_plane_37_over_the_positions_visited(loops):
+    """``ClassicResult.profile_field`` (the contour plot's data): σ̄ = a_σᵀy + b_σ (37) on a grid
+    spanning every position of the run, widened by the margin; none for a run without a profile."""
+    loop = loops("foraging-plane")
+    r = loop.run()
+    prof = loop.scenario.profile
+    gx, gy, sigma = r.profile_field(resolution=7, margin=0.5)
+    assert gx.shape == gy.shape == sigma.shape == (7, 7)
+    np.testing.assert_allclose(sigma, prof.a_sigma[0] * gx + prof.a_sigma[1] * gy + prof.b_sigma, rtol=1e-12,
+                               atol=1e-12)
+    pts = r.x.reshape(-1, 2)
+    np.testing.assert_allclose([gx.min(), gy.min()], pts.min(axis=0) - 0.5, rtol=0, atol=1e-12)
+    np.testing.assert_allclose([gx.max(), gy.max()], pts.max(axis=0) + 0.5, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="formation"):
+        r.distance_error
+    with pytest.raises(ValueError, match="profile"):
+        loops("formation").run().profile_field()
+
+
 def test_quadratic_profile_centre_converges_to_c_sigma(loops):
     """Text after (39): A_σ > 0 → x̄ → c_σ; in fact ė_σ = -A_σ e_σ exactly (pair terms cancel)."""
     loop = loops("foraging-quadratic")
@@ -167,6 +186,11 @@ def test_formation_distances_within_1pct_after_reaching_and_sliding(loops):
     assert b["measured_time_within_1pct"] <= b["measured_reaching_time"] + b["sliding_phase_s"] + 1e-9
     assert b["distance_error_rel_final"] < 0.01
     assert b["measured_time_within_1pct"] < r.t_final
+    d, M = np.asarray(r.settings.formation.d), r.M
+    by_pairs = [max(abs(np.linalg.norm(x[i] - x[j]) - d[i, j]) / d[i, j] for i in range(M) for j in range(i + 1, M))
+                for x in r.x]  # (34), pair by pair
+    np.testing.assert_allclose(r.distance_error, by_pairs, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(r.s_inf, np.abs(r.extra[:, :M]).max(axis=1))  # ‖s_i‖_∞ rows are ≥ 0
 
 
 @pytest.mark.slow  # closed loops from many random starts

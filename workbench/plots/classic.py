@@ -1,5 +1,7 @@
 """Figures of the classic swarm models (Section 2.1); they read a
-:class:`~workbench.systems.classic.ClassicResult` and compute nothing but what they draw."""
+:class:`~workbench.systems.classic.ClassicResult` (its ``distance_error``, ``s_inf`` and
+``profile_field`` among the rest) and compute nothing but the drawing (the ball's circle, the
+floor of a log axis)."""
 
 from __future__ import annotations
 
@@ -46,13 +48,8 @@ def trajectories(result, *, ax=None):
 
 
 def _profile_contours(ax, result) -> None:
-    from workbench.systems.classic import profile_values
-
-    lo = result.x[..., :2].reshape(-1, 2).min(axis=0) - 1
-    hi = result.x[..., :2].reshape(-1, 2).max(axis=0) + 1
-    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 120), np.linspace(lo[1], hi[1], 120))
-    val = profile_values(result.settings, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
-    cs = ax.contour(gx, gy, val, levels=15, cmap="viridis", linewidths=0.6)
+    gx, gy, sigma = result.profile_field()
+    cs = ax.contour(gx, gy, sigma, levels=15, cmap="viridis", linewidths=0.6)
     ax.clabel(cs, fontsize=6)
 
 
@@ -62,10 +59,8 @@ def size(result, *, ax=None):
     fig, ax = axes_for(ax, (7.4, 3.5))
     b = result.bounds
     if result.settings.formation is not None:
-        from workbench.systems.classic import distance_error
-
-        ax.semilogy(result.t, np.maximum(distance_error(result), 1e-16), label="max |‖x_i − x_j‖ − d_ij| / d_ij")
-        ax.semilogy(result.t, np.maximum(result.extra[:, : result.M].max(axis=1), 1e-16), label="max |s_ij| (27)")
+        ax.semilogy(result.t, np.maximum(result.distance_error, 1e-16), label="max |‖x_i − x_j‖ − d_ij| / d_ij")
+        ax.semilogy(result.t, np.maximum(result.s_inf, 1e-16), label="max |s_ij| (27)")
         ax.axhline(0.01, color="0.5", ls=":", lw=1, label="1 %")
         if b.get("t_reach_bound") is not None and b["t_reach_bound"] <= result.t[-1]:
             ax.axvline(b["t_reach_bound"], color="tab:red", lw=1, label="reaching-time bound (32)")

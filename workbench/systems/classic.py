@@ -42,7 +42,7 @@ from workbench.status import RunStatus
 
 __all__ = ["ClassicKind", "ProfileKind", "ClassicInteraction", "ProfileSettings", "FormationSettings",
            "ClassicScenario", "ClassicLoop", "ClassicResult", "load", "simulate", "initial_conditions",
-           "profile_values", "distance_error", "build", "measure_bounds", "safety_threshold"]
+           "profile_values", "build", "measure_bounds", "safety_threshold"]
 
 
 class ClassicKind(str, Enum):
@@ -544,6 +544,36 @@ class ClassicResult:
         """Pair distances ``‖x_i - x_j‖`` (K, M, M)."""
         return np.linalg.norm(self.x[:, :, None, :] - self.x[:, None, :, :], axis=3)
 
+    @property
+    def distance_error(self) -> np.ndarray:
+        """``max_{i<j} |‖x_i - x_j‖ - d_ij| / d_ij`` per row: the relative error of the desired
+        distances (34) of a formation run."""
+        if self.settings.formation is None:
+            raise ValueError(f"the distance error (34) is a formation's, not a {self.kind.value} run's")
+        d = np.asarray(self.settings.formation.d, float)
+        iu = np.triu_indices(d.shape[0], 1)
+        return np.max(np.abs(self.distances()[:, iu[0], iu[1]] - d[iu]) / d[iu], axis=1)
+
+    @property
+    def s_inf(self) -> np.ndarray:
+        """``max_ij |s_ij|`` per row: the largest component of the sliding variables (27) of a
+        formation run (the first M rows of ``extra``)."""
+        if self.settings.formation is None:
+            raise ValueError(f"the sliding variables (27) are a formation's, not a {self.kind.value} run's")
+        return self.extra[:, : self.M].max(axis=1)
+
+    def profile_field(self, resolution: int = 120, margin: float = 1.0):
+        """σ̄ of a foraging run's profile (35) on a ``resolution`` × ``resolution`` grid of the plane
+        over every position of the run, widened by ``margin`` on each side: ``(gx, gy, sigma)``,
+        the data of the contour plot (the first two coordinates; :func:`profile_values`)."""
+        if self.settings.profile is None:
+            raise ValueError(f"a {self.kind.value} run has no profile σ̄ (35)")
+        lo = self.x[..., :2].reshape(-1, 2).min(axis=0) - margin
+        hi = self.x[..., :2].reshape(-1, 2).max(axis=0) + margin
+        gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], resolution), np.linspace(lo[1], hi[1], resolution))
+        sigma = profile_values(self.settings, np.column_stack([gx.ravel(), gy.ravel()])).reshape(gx.shape)
+        return gx, gy, sigma
+
     def summary(self, provenance: dict | None = None) -> dict:
         """``summary.json``: the run, ``bounds``, ``safety`` (closest approach at every step),
         ``warnings``, and the ``provenance`` given (:func:`workbench.provenance.source_provenance`;
@@ -574,9 +604,9 @@ class ClassicResult:
                 data[f"v{a}bar_36"] = self.extra[:, j]
         if self.kind is ClassicKind.FORMATION:
             M = self.M
-            data["s_inf"] = self.extra[:, :M].max(axis=1)
+            data["s_inf"] = self.s_inf
             data["grad_J_dot_max"] = self.extra[:, M : 2 * M].max(axis=1)
-            data["distance_error_rel_max"] = _distance_error(self.distances(), self.settings.formation.d)
+            data["distance_error_rel_max"] = self.distance_error
         return pd.DataFrame(data)
 
     def agents_frame(self):
@@ -615,13 +645,6 @@ def _clean(d):
     if isinstance(d, np.integer):
         return int(d)
     return d
-
-
-def _distance_error(dist: np.ndarray, d) -> np.ndarray:
-    """``max_{i<j} |‖x_i - x_j‖ - d_ij| / d_ij`` per row."""
-    d = np.asarray(d, float)
-    iu = np.triu_indices(d.shape[0], 1)
-    return np.max(np.abs(dist[:, iu[0], iu[1]] - d[iu]) / d[iu], axis=1)
 
 
 def _settle_time(t: np.ndarray, ok: np.ndarray) -> float | None:
@@ -757,14 +780,14 @@ def _formation_bounds(r: ClassicResult) -> dict:
     time to the boundary layer, the assumptions (25) and J̄, and the distances (34)."""
     f = r.settings.formation
     M = r.M
-    s_inf, grad_dot, fu, s_norm = (r.extra[:, i * M : (i + 1) * M] for i in range(4))
+    grad_dot, fu, s_norm = (r.extra[:, i * M : (i + 1) * M] for i in range(1, 4))
     t_reach = Bd.reaching_time(s_norm[0], f.eta)
     t_32 = Bd.reaching_time_32(s_norm[0], f.eta)
     tol = f.eps if f.switching is Switching.SATURATION else f.k * r.dt / min(f.mass)
-    reached = s_inf.max(axis=1) <= tol * (1 + 1e-9)
+    reached = r.s_inf <= tol * (1 + 1e-9)
     hit = np.flatnonzero(reached)
     t_meas = float(r.t[hit[0]]) if hit.size else None
-    err = _distance_error(r.distances(), f.d)
+    err = r.distance_error
     t_1pct = _settle_time(r.t, err <= 0.01)
     mass = np.asarray(f.mass)
     return {"t_reach_bound": t_reach, "t_reach_32_as_printed": t_32, "measured_reaching_time": t_meas,
@@ -797,8 +820,3 @@ def profile_values(settings: ClassicScenario, points: np.ndarray) -> np.ndarray:
     pp = ca.SX.sym("sigma", len(vals))
     fn = ca.Function("sigma", [y, pp], [prof.value(y, pp)]).map(len(points))
     return np.asarray(fn(np.asarray(points, float).T, np.asarray(vals, float))).ravel()
-
-
-def distance_error(result: ClassicResult) -> np.ndarray:
-    """``max_{i<j} |‖x_i - x_j‖ - d_ij| / d_ij`` per row of a formation run (34)."""
-    return _distance_error(result.distances(), result.settings.formation.d)
