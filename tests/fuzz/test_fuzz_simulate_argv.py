@@ -29,7 +29,7 @@ NUMBERS = st.sampled_from(["5", "30", "-5", "0", "inf", "-inf", "nan", "1e400", 
 SETS = st.sampled_from([
     "u_max=10", "u_max=30", "allocation=pinv", "allocation=saturated", "T_des=max(log(t-30), 1)", "T_des=sqrt(t)+1",
     "J_des=cos(t)", "T_des=" + "1" * 300, "dimension=2.5", "interaction.family=[nan, nan]", "wmr.plant=actuated",
-    "simulation.compile=none", "camera.rate=10", "lowlevel.controller=io", "agents.count=20000", "T_des=6",
+    "simulation.compile=none", "simulation.compile=auto", "camera.rate=10", "lowlevel.controller=io", "agents.count=20000", "T_des=6",
     "allocation.u_max_transient=40", "allocation.t_transient=0.001",
 ])
 
@@ -47,6 +47,7 @@ def _options(servo_file):
         st.tuples(st.just("--set"), SETS),
         st.tuples(st.just("--strict")),
         st.tuples(st.just("--force")),
+        st.tuples(st.just("--no-jit")),  # (--jit is left out: a cold build, see above)
     )
     return st.lists(one, max_size=4).map(lambda opts: [a for o in opts for a in o])
 

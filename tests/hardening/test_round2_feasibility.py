@@ -270,8 +270,8 @@ ARGV_FUZZ = settings(FUZZ, max_examples=10_000 if LONG else 12)
 
 @ARGV_FUZZ
 @given(flags=st.lists(st.sampled_from(sorted(_FLAGS)).flatmap(lambda f: st.tuples(st.just(f), st.sampled_from(
-    _FLAGS[f]))), max_size=5), switches=st.lists(st.sampled_from(["--resume", "--force", "--jit", "--grid"]),
-                                                 max_size=2))
+    _FLAGS[f]))), max_size=5),
+       switches=st.lists(st.sampled_from(["--resume", "--force", "--jit", "--no-jit", "--grid"]), max_size=2))
 @pytest.mark.slow  # about 2 s or more: the full suite runs it, the fast tier does not
 def test_fuzz_feasibility_argv(tmp_path_factory, flags, switches):
     """Generated flag combinations: exit 2 with one line, or the map starts (replaced here by
