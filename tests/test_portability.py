@@ -459,6 +459,22 @@ def test_concurrent_builds_of_one_library_compile_it_once(tmp_path):
     assert len(list(cache.glob("concurrent-*.so"))) == 1
 
 
+def test_a_killed_builds_partial_library_is_removed_by_the_next_build(tmp_path):
+    """A build killed by SIGKILL leaves its ``.NAME-KEY.so.PID.tmp`` (no cleanup runs); the next
+    build of that library, holding its lock, removes it."""
+    if C.compiler() is None:
+        pytest.skip("no C compiler")
+    code = "double thrice(double x) { return 3 * x; }"
+    lib = C.library_path(code, "stale", folder=tmp_path)
+    tmp_path.mkdir(exist_ok=True)
+    stale = tmp_path / f".{lib.name}.999999.tmp"
+    stale.write_bytes(b"half a library")
+    other = tmp_path / ".someone-else.so.1.tmp"  # another library's: not this build's business
+    other.write_bytes(b"")
+    assert C.build_library(code, "stale", folder=tmp_path) == lib and lib.is_file()
+    assert not stale.exists() and other.exists()
+
+
 @_linux
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -359,6 +359,8 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
     with _build_lock(folder / f".{lib.name}.lock"), tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
         if lib.exists():  # another process built it while this one waited for the lock
             return lib
+        for stale in folder.glob(f".{lib.name}.*.tmp"):  # a build killed (SIGKILL) before its cleanup:
+            stale.unlink(missing_ok=True)                # nobody else builds this library while we hold the lock
         src = Path(tmp) / f"{name}.c"
         src.write_text(code)
         partial = folder / f".{lib.name}.{os.getpid()}.tmp"
