@@ -96,7 +96,7 @@ def breakdown() -> int:
     import casadi as ca
     import numpy as np
 
-    from workbench.simulation.compile import FastCall, jit
+    from workbench.codegen.compile import FastCall, jit
 
     print(f"machine: {describe()}")
     sc = load_scenario("thesis-3.4", {"allocation.method": "pinv"})

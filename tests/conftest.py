@@ -91,7 +91,7 @@ def pytest_configure(config):
     # never see their SIGINT.  A handled signal is reset to its default across exec instead.
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    # every JIT library at -O1 (workbench.simulation.compile.OPTIMISATION_VARIABLE): less than half
+    # every JIT library at -O1 (workbench.codegen.compile.OPTIMISATION_VARIABLE): less than half
     # the cold builds (the lane kernels 40 s -> 17 s), the same bits (tests/test_portability.py)
     os.environ.setdefault("WORKBENCH_JIT_OPTIMISATION", "fast-build")
     if not os.environ.get("WORKBENCH_CACHE"):

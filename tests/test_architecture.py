@@ -12,7 +12,8 @@ relative imports resolved; imports by computed name (``importlib.import_module(K
   ``identification`` and ``config`` never import ``simulation``; and the tiers -- the library
   (every room but the ones below), then ``plots``, then ``reports`` (which may draw with plots),
   then the entry points ``cli`` and ``__main__`` -- are imported only downwards: the library never
-  imports plots, reports, cli or the ``studies`` scripts;
+  imports plots, reports, cli or the ``studies`` scripts; ``codegen`` is a leaf, which imports no
+  room but ``errors``;
 - **no two rooms import each other** (a cycle of length 2 between rooms);
 - **no private name from another module**: ``from m import _x``, ``import m._x``, ``m._x`` on an
   imported module; a private *module* (``allocation/_quiet.py``, ``cli/_common.py``,
@@ -49,6 +50,9 @@ FORBIDDEN = {
     "identification": {"simulation"},
     "config": {"simulation"},
 }
+#: leaf rooms and the only rooms each may import: ``codegen`` (the JIT and the lane vectoriser) is
+#: used by every room and uses none of them but ``errors`` (docs/architecture.md)
+ONLY = {"codegen": {"errors"}}
 #: rooms above the library, by tier; every other room is the library (tier 0).  A room imports
 #: only rooms of its own tier or below.
 TIERS = {"plots": 1, "reports": 2, "cli": 3, "__main__": 3}
@@ -59,12 +63,6 @@ OUTSIDE = {"studies": 4}
 #: ``key``: ``("forbidden", importer, imported)`` and ``("private", importer, name)`` by dotted
 #: module name, ``("cycle", room, room)`` in sorted order.
 KNOWN_VIOLATIONS = {
-    ("forbidden", "workbench.allocation.api", "workbench.simulation.compile"):
-        "allocate()'s JIT and FastCall; goes when compile.py moves to workbench/codegen/ (issue 22, the lead)",
-    ("forbidden", "workbench.identification.output_error", "workbench.simulation.compile"):
-        "jit() for long experiments; goes when compile.py moves to workbench/codegen/ (issue 22, the lead)",
-    ("cycle", "allocation", "simulation"):
-        "the engine builds the allocation step; the arrow back is allocation/api.py's, above",
     ("cycle", "simulation", "systems"):
         "simulation/closed_loop.py builds systems/energetic.py's System; goes when the Chapter 3 loop "
         "leaves simulation/ (issue 22, the lead's engine split)",
@@ -227,6 +225,8 @@ def _direction(importer: str, imported: str) -> str | None:
     """Why an import from room ``importer`` of room ``imported`` must not exist, or None."""
     if imported in FORBIDDEN.get(importer, ()):
         return f"{importer}/ must never import {imported}/ (DESIGN.md)"
+    if importer in ONLY and imported not in ONLY[importer]:
+        return f"{importer}/ is a leaf: it imports only {', '.join(sorted(ONLY[importer]))} (docs/architecture.md)"
     tier = {**TIERS, **OUTSIDE}
     if tier.get(imported, 0) > tier.get(importer, 0):
         return f"{importer}/ imports {imported}/, a higher tier ({tier.get(importer, 0)} < {tier[imported]})"
@@ -366,6 +366,17 @@ def test_checker_catches_a_forbidden_import(tmp_path):
     forbidden = ("forbidden", "workbench.models.bad", "workbench.simulation.engine")
     assert set(found) == {forbidden, ("cycle", "models", "simulation")}  # the engine imports models
     assert "workbench.models.bad:5" in found[forbidden]
+
+
+def test_checker_keeps_codegen_a_leaf(tmp_path):
+    """codegen/ may import errors and itself, nothing else of the package -- at module level or in a function."""
+    package = _fake(tmp_path, errors="class InputError(ValueError):\n    pass\n", codegen__compile="import os\n",
+                    codegen__lanes=("from workbench.codegen.compile import os\nfrom workbench.errors import InputError\n"
+                                    "\n\ndef f():\n    from workbench.config import settings\n"),
+                    config__settings="")
+    found = {v.key: v.where for v in check(package)}
+    assert set(found) == {("forbidden", "workbench.codegen.lanes", "workbench.config.settings")}
+    assert "workbench.codegen.lanes:6" in found[("forbidden", "workbench.codegen.lanes", "workbench.config.settings")]
 
 
 def test_checker_catches_the_library_importing_plots_or_cli(tmp_path):

@@ -1,6 +1,6 @@
 """The suite holds on any machine (issue 20) and a JIT build ends with its command (issue 25).
 
-- The JIT cache key (``workbench.simulation.compile.cache_key``) changes with each of its parts:
+- The JIT cache key (``workbench.codegen.compile.cache_key``) changes with each of its parts:
   the code, the flags (the ``WORKBENCH_JIT_MARCH`` target among them), the compiler's path and
   ``--version`` output, CasADi's version and, for ``-march=native``, the CPU -- unit tests with
   monkeypatch, no compilation.
@@ -30,8 +30,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from workbench.codegen import compile as C
 from workbench.errors import InputError
-from workbench.simulation import compile as C
 
 ROOT = Path(__file__).resolve().parents[1]
 #: OpenBLAS's corename query, as the libraries name it (plain, 64-bit-integer and scipy-openblas builds)
@@ -156,7 +156,7 @@ def test_march_setting(monkeypatch, value, want):
 def test_cpu_flags_follow_the_target(monkeypatch):
     """Native code may use this CPU's extensions (the lanes' vector width follows them); generic
     code none beyond the baseline (2 doubles a lane)."""
-    from workbench.simulation import lanes
+    from workbench.codegen import lanes
 
     monkeypatch.setattr(C, "_cpuinfo", lambda: "model name\t: test\nflags\t\t: sse2 avx2 avx512f\n")
     monkeypatch.delenv(C.MARCH_VARIABLE, raising=False)
@@ -398,7 +398,7 @@ _BUILD = """
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from workbench.simulation.compile import build_library
+from workbench.codegen.compile import build_library
 try:
     build_library(Path(sys.argv[1]).read_text(), "interrupted", folder=Path(sys.argv[2]))
 except KeyboardInterrupt:
@@ -429,7 +429,7 @@ def test_sigint_during_a_build_leaves_no_compiler(tmp_path):
 _CONCURRENT = """
 import sys
 from pathlib import Path
-from workbench.simulation.compile import build_library
+from workbench.codegen.compile import build_library
 print(build_library("double twice(double x) { return 2 * x; }", "concurrent", folder=Path(sys.argv[1])))
 """
 

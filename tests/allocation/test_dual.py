@@ -628,7 +628,7 @@ def test_bad_numbers_through_the_kernel_check(backend, monkeypatch):
 def test_jit_kernel_equals_interpreted(tmp_path, monkeypatch):
     """allocate(..., jit=True): the same LOOPED Function compiled (no -ffast-math, no FMA
     contraction: it rounds as the interpreter does), feasible and best effort alike."""
-    from workbench.simulation.compile import compiler
+    from workbench.codegen.compile import compiler
 
     if compiler() is None:
         pytest.skip("no C compiler")

@@ -227,7 +227,7 @@ def test_a_cold_jit_build_is_announced_once(tmp_path, capsys):
     from types import SimpleNamespace
 
     from workbench.cli._common import jit_notices
-    from workbench.simulation.compile import CompilerUnavailable, build_library, build_notices, compiler
+    from workbench.codegen.compile import CompilerUnavailable, build_library, build_notices, compiler
 
     if compiler() is None:
         pytest.skip("no C compiler")

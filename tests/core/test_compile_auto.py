@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from workbench.cli.main import main
+from workbench.codegen import compile as C
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import JIT_PAYS_STEPS, Compile
-from workbench.simulation import ClosedLoop
-from workbench.simulation import compile as C
+from workbench.simulation import ClosedLoop, jit_policy
 
 
 def test_the_default_is_auto():
@@ -33,12 +33,12 @@ def test_resolve_keeps_what_is_forced_and_compiles_auto_where_it_pays():
     if C.compiler() is None:
         pytest.skip("no C compiler")
     for pays in (True, False):
-        assert C.resolve(Compile.NONE, pays=pays) is Compile.NONE
-        assert C.resolve(Compile.JIT, pays=pays) is Compile.JIT
-    assert C.resolve(Compile.AUTO, pays=True) is Compile.JIT
-    assert C.resolve(Compile.AUTO, pays=False) is Compile.AUTO
-    assert C.for_run(Compile.AUTO, JIT_PAYS_STEPS) is Compile.JIT
-    assert C.for_run(Compile.AUTO, JIT_PAYS_STEPS - 1) is Compile.AUTO
+        assert jit_policy.resolve(Compile.NONE, pays=pays) is Compile.NONE
+        assert jit_policy.resolve(Compile.JIT, pays=pays) is Compile.JIT
+    assert jit_policy.resolve(Compile.AUTO, pays=True) is Compile.JIT
+    assert jit_policy.resolve(Compile.AUTO, pays=False) is Compile.AUTO
+    assert jit_policy.for_run(Compile.AUTO, JIT_PAYS_STEPS) is Compile.JIT
+    assert jit_policy.for_run(Compile.AUTO, JIT_PAYS_STEPS - 1) is Compile.AUTO
 
 
 def test_auto_without_a_compiler_is_the_interpreter_with_one_warning_where_it_would_compile(monkeypatch):
@@ -46,12 +46,12 @@ def test_auto_without_a_compiler_is_the_interpreter_with_one_warning_where_it_wo
     monkeypatch.setattr(C, "_warned", False)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert C.resolve(Compile.AUTO, pays=False) is Compile.NONE  # it would not have compiled: silent
+        assert jit_policy.resolve(Compile.AUTO, pays=False) is Compile.NONE  # it would not have compiled: silent
     with pytest.warns(RuntimeWarning, match="no C compiler"):
-        assert C.resolve(Compile.AUTO, pays=True) is Compile.NONE
+        assert jit_policy.resolve(Compile.AUTO, pays=True) is Compile.NONE
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert C.resolve(Compile.AUTO, pays=True) is Compile.NONE  # once per process
+        assert jit_policy.resolve(Compile.AUTO, pays=True) is Compile.NONE  # once per process
 
 
 @pytest.mark.slow  # a cold JIT build of the thesis-3.4 pinv step (-O1, a few seconds)

@@ -136,7 +136,7 @@ def test_jit_equals_interpreted_and_is_cached(tmp_path, monkeypatch):
 
 
 def test_jit_without_a_compiler_warns_and_runs_interpreted(tmp_path, monkeypatch):
-    from workbench.simulation import compile as C
+    from workbench.codegen import compile as C
 
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     monkeypatch.setenv("CC", "/nonexistent/cc")

@@ -1,4 +1,4 @@
-"""The lane-vectorised batch kernels (workbench/simulation/lanes.py) against the scalar step.
+"""The lane-vectorised batch kernels (workbench/codegen/lanes.py) against the scalar step.
 
 Each lane must do the same IEEE operations as the scalar step, so the reference is exact equality
 (``np.array_equal``): the ops one by one on special values (±0, ±inf, NaN, subnormals), and whole
@@ -11,10 +11,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from workbench.codegen import lanes
+from workbench.codegen.compile import build_library, compiler
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
-from workbench.simulation import ClosedLoop, lanes
-from workbench.simulation.compile import build_library, compiler
+from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -89,9 +90,9 @@ def test_the_scalar_jit_is_casadi_bit_for_bit(tmp_path, monkeypatch):
     """The same operations through ``compile.jit`` (CasADi's generated C, with fmin/fmax inline,
     compile.INLINE_MINMAX, and its helpers inlined) equal CasADi's interpreted evaluation, whose
     fmin/fmax are glibc's, bit for bit on all pairs of special values."""
-    from workbench.simulation.compile import jit
+    from workbench.codegen.compile import jit
 
-    from workbench.simulation.compile import INLINE_MINMAX, runtime_patched
+    from workbench.codegen.compile import INLINE_MINMAX, runtime_patched
 
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     fn, exprs = _operations()
@@ -111,7 +112,7 @@ def test_dense_products_compiled_sum_in_casadis_order(shape, tmp_path, monkeypat
     """MX products, whose generated ``casadi_mtimes_dense`` loop order compile.MTIMES_DENSE
     swaps, equal CasADi's interpreted product bit for bit (entries of wide magnitudes, so that a
     different summation order would show), and the swap applies to this CasADi's code."""
-    from workbench.simulation import compile as C
+    from workbench.codegen import compile as C
 
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     m, n, p = shape
@@ -249,7 +250,7 @@ def test_fastcall_rewrites_a_float_input_only_when_its_bits_change():
     """FastCall skips rewriting a float input equal, bit for bit, to the float it last broadcast
     there: a changed value, a sign of zero (1/x tells -0.0 from 0.0), NaN and an array between
     two equal floats are all written."""
-    from workbench.simulation.compile import FastCall
+    from workbench.codegen.compile import FastCall
 
     x, y = ca.MX.sym("x", 3), ca.MX.sym("y")
     f = FastCall(ca.Function("f", [x, y], [1.0 / x + y]))

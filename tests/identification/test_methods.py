@@ -199,11 +199,11 @@ def test_buffer_evaluation_equals_the_dm_round_trip():
 
 def test_long_experiments_use_the_compiled_sensitivities_with_equal_results(files, monkeypatch):
     """Experiments of at least JIT_MIN_POINTS grid points are simulated by the disk-cached compiled
-    sensitivity function (workbench.simulation.compile.jit); outputs and Jacobians equal the
+    sensitivity function (workbench.codegen.compile.jit); outputs and Jacobians equal the
     interpreted ones to rounding."""
     from workbench.identification import output_error
     from workbench.identification.fitting import initial_q, make_problem
-    from workbench.simulation.compile import compiler
+    from workbench.codegen.compile import compiler
 
     if compiler() is None:
         pytest.skip("no C compiler: long experiments run interpreted")

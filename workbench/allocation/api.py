@@ -114,8 +114,8 @@ def _kernel(k: int, N: int, options: DualOptions, jit: bool, unit_weights: bool)
     B enters transposed (N × k, column-major) so that a C-ordered numpy B is passed without a copy;
     ``valid`` checks the numbers inside the call (B and ν finite, no NaN bound, l ≤ ū) so that the
     Python side only re-checks them, for the error message, when it is 0."""
-    from workbench.simulation.compile import FastCall
-    from workbench.simulation.compile import jit as compile_jit
+    from workbench.codegen.compile import FastCall
+    from workbench.codegen.compile import jit as compile_jit
 
     M = ca.MX
     Bt, nu, lo, up = M.sym("Bt", N, k), M.sym("nu", k), M.sym("lower", N), M.sym("upper", N)
@@ -267,7 +267,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     each at convergence.  Below :data:`NUMPY_MIN_VARIABLES` columns it is one LOOPED Function
     (:class:`~workbench.allocation.dual.Loop`), built once per (k, N, options, jit) and cached;
     ``jit=True`` compiles it with the C compiler (disk-cached,
-    :func:`workbench.simulation.compile.jit`).  From there on it runs on numpy (``Loop.NUMPY``;
+    :func:`workbench.codegen.compile.jit`).  From there on it runs on numpy (``Loop.NUMPY``;
     ``jit`` is then ignored).  See ``docs/allocation.md`` for which backend runs when.
     """
     solver = AllocationSolver.DUAL if method == "dual" else _solver(method)  # a str enum: both spellings

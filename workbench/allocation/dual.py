@@ -1383,7 +1383,7 @@ def step_stage_a_unrolled(k: int, N: int, w_inv, tol: float, short: int) -> ca.F
     """Stage A of :func:`step_allocators` UNROLLED: one branch-free SX Function of the same
     signature, equal to the step's LOOPED ``short`` bit for bit (the same SX operations; the
     iterations after convergence frozen instead of skipped, the bisection selected out instead of
-    skipped) -- what the lane kernels of :mod:`workbench.simulation.lanes` vectorise."""
+    skipped) -- what the lane kernels of :mod:`workbench.codegen.lanes` vectorise."""
     w = np.ascontiguousarray(np.asarray(w_inv, float).reshape(-1))
     return _stage_a_unrolled(int(k), int(N), w.tobytes(), float(tol), int(short))
 

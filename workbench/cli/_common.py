@@ -97,9 +97,9 @@ JIT_EPILOG = ("JIT: by default (simulation.compile = auto) a feasibility map, a 
 @contextlib.contextmanager
 def jit_notices(args) -> Iterator[None]:
     """Within the block, one stderr line before each JIT build that is not cached yet
-    (:func:`workbench.simulation.compile.build_notices`); none with ``--quiet``."""
+    (:func:`workbench.codegen.compile.build_notices`); none with ``--quiet``."""
     from workbench.progress import write_line
-    from workbench.simulation.compile import build_notices
+    from workbench.codegen.compile import build_notices
 
     verb = getattr(args, "verb", None) or "workbench"
     quiet = getattr(args, "quiet", False)

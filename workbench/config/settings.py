@@ -51,7 +51,7 @@ class Integrator(str, Enum):
 
 
 #: a run of at least this many steps compiles its step cold under ``Compile.AUTO``
-#: (:func:`workbench.simulation.compile.resolve`): the build then costs less than the interpreted
+#: (:func:`workbench.simulation.jit_policy.resolve`): the build then costs less than the interpreted
 #: run would.  Measured
 #: 2026-12-24 on thesis-3.4 (2-core AMD EPYC): the pinv step interpreted 15 µs a step against a
 #: 2 s cold build (even at 130 000 steps), the saturated dual step 55 µs against 8.5 s (even at
@@ -68,7 +68,7 @@ class Compile(str, Enum):
     the compiled step when the cache holds it already, and compiles it cold only when the run is
     long enough that the build pays for itself (:data:`JIT_PAYS_STEPS`
     steps); without a C compiler, the interpreter (with one warning where it would have
-    compiled).  :func:`workbench.simulation.compile.resolve` decides."""
+    compiled).  :func:`workbench.simulation.jit_policy.resolve` decides."""
 
     NONE = "none"  # CasADi's virtual machine (interpreted)
     JIT = "jit"  # C code compiled once with the machine's compiler, cached on disk

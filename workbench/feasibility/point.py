@@ -143,7 +143,7 @@ _LOOPS: dict = {}
 
 def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
     from workbench.simulation.closed_loop import ClosedLoop
-    from workbench.simulation.compile import resolve
+    from workbench.simulation.jit_policy import resolve
 
     key = (settings.scenario_json, settings.compile)
     loop = _LOOPS.get(key)
@@ -202,11 +202,11 @@ def compute_point(settings: FeasibilitySettings, T_des: float, J_des: float,
 
     ``progress(done, planned, note)``, if given, is called as probes are planned and done (the
     closed-loop runs of the scan or the bisection, :class:`ProbeCount`) and, with a ``note``, before
-    a JIT build that is not cached yet (:func:`workbench.simulation.compile.build_notices`)."""
+    a JIT build that is not cached yet (:func:`workbench.codegen.compile.build_notices`)."""
     count = ProbeCount(progress)
     with contextlib.ExitStack() as stack:
         if progress is not None:
-            from workbench.simulation.compile import build_notices
+            from workbench.codegen.compile import build_notices
 
             stack.enter_context(build_notices(lambda notice: count.tell(notice.line())))
         if settings.method is Method.SCAN:

@@ -117,7 +117,7 @@ class FeasibilitySettings:
     compile : Compile
         ``AUTO`` (default) and ``JIT`` compile each worker's step Function (cached on disk, shared
         by every point; ``AUTO`` runs interpreted without a C compiler, with one warning:
-        :func:`workbench.simulation.compile.resolve`); ``NONE`` interprets (``--no-jit``).
+        :func:`workbench.simulation.jit_policy.resolve`); ``NONE`` interprets (``--no-jit``).
     method : Method
         ``SCAN`` (default) or ``BISECTION``.
     resolution : float

@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from workbench.codegen.compile import jit
 from workbench.identification.grid import SimulationGrid, sample_grid
 from workbench.identification.simulate import (SPECS, evaluate, jacobian_rows, nuisance_names, segment_function,
                                                sensitivity_function)
-from workbench.simulation.compile import jit
 
 SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
 #: experiments simulated on at least this many grid points get their sensitivity function compiled
-#: (:func:`workbench.simulation.compile.jit`, disk-cached): measured 8x faster evaluation against a
+#: (:func:`workbench.codegen.compile.jit`, disk-cached): measured 8x faster evaluation against a
 #: cold compile of about 4 s, which pays off from about 1e4 points; shorter files stay interpreted
 JIT_MIN_POINTS = 20_000
 

@@ -21,8 +21,8 @@ from workbench.config.scenario import Scenario
 from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController
 from workbench.results import SimulationResult
-from workbench.simulation.compile import for_run
 from workbench.simulation.engine import Engine, EngineOptions, Trajectory
+from workbench.simulation.jit_policy import for_run
 from workbench.status import RunStatus
 from workbench.systems.energetic import bound_schedule, energetic_swarm
 
@@ -66,7 +66,7 @@ class ClosedLoop:
                  compile: Compile | None = None):
         self.scenario = scenario
         requested = scenario.simulation.compile if compile is None else compile
-        #: how the step runs: the request resolved for one run of this length (compile.resolve)
+        #: how the step runs: the request resolved for one run of this length (jit_policy.resolve)
         self.compile = for_run(requested, scenario.simulation.n_steps)
         self.swarm = energetic_swarm(scenario, controller, self.compile)
         self.controller = self.swarm.controller

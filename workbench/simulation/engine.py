@@ -37,9 +37,9 @@ import casadi as ca
 import numpy as np
 
 from workbench.allocation import SaturatedAllocator, pseudo_inverse_symbolic
+from workbench.codegen.compile import FastCall as _FastCall
+from workbench.codegen.compile import Optimisation, cached_jit, jit
 from workbench.config.settings import AllocationStrategy, Compile, Integrator, QPSolver
-from workbench.simulation.compile import FastCall as _FastCall
-from workbench.simulation.compile import Optimisation, cached_jit, jit
 from workbench.simulation import separation as _separation
 from workbench.simulation.integrators import STRATEGIES
 from workbench.status import RunStatus
@@ -195,7 +195,7 @@ class EngineOptions:
     compile : Compile
         ``NONE`` (interpreted), ``JIT`` (C compiler, cached on disk) or ``AUTO`` (each Function
         compiled if the cache holds it, else interpreted: what
-        :func:`~workbench.simulation.compile.resolve` leaves for a job where a cold build does not pay).
+        :func:`~workbench.simulation.jit_policy.resolve` leaves for a job where a cold build does not pay).
     output_every : int
         A trajectory row (state and input) every this many steps.
     chunk_steps : int
@@ -530,7 +530,7 @@ class Engine:
         return ca.Function("step", [state, t, p, bounds], outs, ["state", "t", "p", "bounds"], names)
 
     def _lane_kernel(self):
-        """The lane-vectorised batch chunk (:mod:`workbench.simulation.lanes`), or None where it
+        """The lane-vectorised batch chunk (:mod:`workbench.codegen.lanes`), or None where it
         does not apply: interpreted runs, matrix (MX) systems, auxiliaries, the reference path, and
         N above ``dual.SX_BODY_MAX`` (there the step's dual iteration is MX, and the UNROLLED stage A
         the kernel vectorises would not be the step's bit for bit)."""
@@ -541,7 +541,7 @@ class Engine:
 
         if self.options.compile is Compile.JIT and self._sym is ca.SX and self.system.auxiliary is None \
                 and self.allocator is None and not self._unrolled and self.N <= SX_BODY_MAX:
-            from workbench.simulation import lanes
+            from workbench.codegen import lanes
 
             layout = lanes.LaneLayout(ns=self.state_size, nz=self.nz, N=self.N, k=self.k_virtual, n_p=self.p.size,
                                       n_b=4 * self.N + 1, n_log=_NLOG, E=self.options.output_every)
@@ -591,12 +591,12 @@ class Engine:
     def _compiled(self, fn: ca.Function) -> ca.Function:
         """``fn`` compiled when the options ask for JIT -- except for large unrolled systems, whose
         builders compile their own kernels (see :attr:`_unrolled`).  The dual step's row and chunk
-        libraries are built with :attr:`~workbench.simulation.compile.Optimisation.FAST_BUILD`
+        libraries are built with :attr:`~workbench.codegen.compile.Optimisation.FAST_BUILD`
         (-O1: less than half the cold build, 3-8 % slower a step), the rest with ``FAST_CODE``."""
         if self.options.compile is Compile.NONE or self._unrolled:
             return fn
         level = Optimisation.FAST_BUILD if self.strategy is AllocationStrategy.DUAL else Optimisation.FAST_CODE
-        if self.options.compile is Compile.AUTO:  # compiled where the cache holds it (compile.resolve)
+        if self.options.compile is Compile.AUTO:  # compiled where the cache holds it (jit_policy.resolve)
             return cached_jit(fn, optimisation=level) or fn
         return jit(fn, optimisation=level)
 

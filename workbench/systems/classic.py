@@ -36,8 +36,8 @@ from workbench.errors import InputError
 from workbench.io import atomic_write_csv, atomic_write_json
 from workbench.results import agents_long_frame, axis_names, format_number, html_table, text_summary
 from workbench.models import classic as C
-from workbench.simulation.compile import for_run
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, System
+from workbench.simulation.jit_policy import for_run
 from workbench.simulation.separation import closest_pair_sx, separation_function
 from workbench.status import RunStatus
 
@@ -666,7 +666,7 @@ class ClassicLoop:
         sim = scenario.simulation
         self.engine = Engine(self.built.system, EngineOptions(
             dt=sim.dt, integrator=sim.integrator, compile=for_run(sim.compile if compile is None else compile,
-                                                                  sim.n_steps),  # AUTO: compile.resolve
+                                                                  sim.n_steps),  # AUTO: jit_policy.resolve
             output_every=sim.output_every))
         self.engine.prepare()
         self.p = self.engine.p

@@ -266,7 +266,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     part) is compiled: the scalar controller graph grows with M and compiling it would take the C
     compiler minutes."""
     from workbench.models.interaction import internal_inputs_neighbours
-    from workbench.simulation.compile import cached_jit, jit
+    from workbench.codegen.compile import cached_jit, jit
 
     inter = scenario.interaction
     n, M = scenario.dimension, scenario.M
@@ -301,7 +301,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     kernel = ca.Function("interaction", [xk, pk, nk], [kernel_expr])
     if compile is Compile.JIT:
         kernel = jit(kernel)
-    elif compile is Compile.AUTO:  # compiled where the cache holds it (compile.resolve)
+    elif compile is Compile.AUTO:  # compiled where the cache holds it (jit_policy.resolve)
         kernel = cached_jit(kernel) or kernel
     u_in = kernel(x_m, p[k_int : k_int + n_int], p[p_model.size :] if aux else ca.MX(0, 1))
     p_ctrl = p[: p_model.size]

@@ -1058,12 +1058,12 @@ class WmrSwarmLoop:
 
     def __init__(self, sc: WmrSwarmScenario, compile: Compile | None = None):
         from workbench.simulation.closed_loop import engine_options
-        from workbench.simulation.compile import for_run
+        from workbench.simulation.jit_policy import for_run
         from workbench.simulation.engine import Engine
 
         self.scenario = sc
         sim = sc.swarm.simulation
-        compile = for_run(sim.compile if compile is None else compile, sim.n_steps)  # AUTO: compile.resolve
+        compile = for_run(sim.compile if compile is None else compile, sim.n_steps)  # AUTO: jit_policy.resolve
         self.built = build(sc, compile)
         self.engine = Engine(self.built.system, engine_options(sc.swarm, compile))
         self.engine.prepare()

@@ -65,7 +65,6 @@ from typing import Callable, Iterator
 import casadi as ca
 import numpy as np
 
-from workbench.config.settings import JIT_PAYS_STEPS, Compile  # noqa: F401 - Compile re-exported
 from workbench.errors import InputError
 
 #: flags of every compilation besides the target (:func:`flags`): no -ffast-math (NaN and Inf must
@@ -220,7 +219,10 @@ def _cpu_tag() -> str:
 _warned = False
 
 
-def _warn_once(message: str) -> None:
+def warn_unavailable(message: str) -> None:
+    """Warn that the code runs interpreted (a :class:`RuntimeWarning` naming why) -- once per
+    process, whichever caller asks first: :func:`jit` without a working compiler, or
+    :func:`workbench.simulation.jit_policy.resolve` where ``AUTO`` would have compiled."""
     global _warned
     if not _warned:
         _warned = True
@@ -262,7 +264,7 @@ def jit(fn: ca.Function, folder: Path | None = None, *,
     try:
         return _compiled(fn, folder or cache_dir(), optimisation.value)
     except CompilerUnavailable as exc:
-        _warn_once(f"JIT unavailable ({exc}); running interpreted")
+        warn_unavailable(f"JIT unavailable ({exc}); running interpreted")
         return fn
 
 
@@ -277,29 +279,6 @@ def cached_jit(fn: ca.Function, folder: Path | None = None, *,
     except CompilerUnavailable:
         return None
     return ca.external(fn.name(), str(lib)) if lib.exists() else None
-
-
-
-
-def resolve(requested: Compile, *, pays: bool) -> Compile:
-    """What ``requested`` means for a job: ``NONE`` and ``JIT`` as they are; ``AUTO`` is ``JIT``
-    when compiling ``pays`` (a map, a study's sweep, a batch of runs, a run of at least
-    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps), else ``AUTO`` (for the engine: the compiled step where the cache
-    holds it, else interpreted).  Without a C compiler ``AUTO`` is ``NONE``, with one warning
-    (:func:`warnings.warn`, once per process) where it would have compiled."""
-    if requested is not Compile.AUTO:
-        return requested
-    if compiler() is None:
-        if pays:
-            _warn_once("no C compiler found (set CC or install gcc): running interpreted, which is slower")
-        return Compile.NONE
-    return Compile.JIT if pays else Compile.AUTO
-
-
-def for_run(requested: Compile, n_steps: int) -> Compile:
-    """:func:`resolve` for one run of ``n_steps`` steps: a cold build pays from
-    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps on."""
-    return resolve(requested, pays=n_steps >= JIT_PAYS_STEPS)
 
 
 def _source(fn: ca.Function) -> str:

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.simulation.compile import CompilerUnavailable, build_library, cpu_flags
+from workbench.codegen.compile import CompilerUnavailable, build_library, cpu_flags
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
 LANE_FLAGS = ("-fno-math-errno",)
