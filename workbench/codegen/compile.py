@@ -59,6 +59,7 @@ import warnings
 from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -81,16 +82,18 @@ _MARCH_VALUE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*\Z")
 #: seconds allowed for ``$CC --version``
 _VERSION_TIMEOUT = 30.0
 
+def template(name: str) -> str:
+    """The C text of ``templates/NAME`` (package data of :mod:`workbench.codegen`), exactly as
+    written: each template is spliced into generated code as it is, so its first and last newlines
+    are part of it (a template starts with an empty line where it must begin a line of its own)."""
+    return resources.files(__package__).joinpath("templates", name).read_text(encoding="ascii")
+
+
 #: fmax/fmin inline, with glibc's results (C99: the other operand when one is NaN; x when x >= y,
 #: resp. x <= y, so fmax(+0, -0) = +0 and fmax(-0, +0) = -0, as glibc gives).  Without it every
 #: CasADi clip is two calls into libm (tests/core/test_lanes.py checks the results bit for bit
 #: against CasADi's interpreted evaluation on special values)
-INLINE_MINMAX = r"""
-static inline double wb_fmax1(double x, double y) { return (x >= y || y != y) ? x : y; }
-static inline double wb_fmin1(double x, double y) { return (x <= y || y != y) ? x : y; }
-#define fmax wb_fmax1
-#define fmin wb_fmin1
-"""
+INLINE_MINMAX = template("inline_minmax.c")
 _MATH_H = "#include <math.h>\n"
 
 #: CasADi's dense product ``casadi_mtimes_dense`` (z += x·y) sums each entry of z over k in its

@@ -10,7 +10,9 @@ rounded in vector form as in scalar form, no FMA contraction, libm functions (si
 are called per lane, and fmin/fmax follow glibc's C99 semantics -- so a member's trajectory is
 the scalar step's, bit for bit (tested in ``tests/engine``).
 
-What is vectorised is generated from the SX Functions' own algorithm (``instruction_id``,
+The fixed C -- the lane types and operations, the drivers that loop over a chunk's groups, rows
+and steps -- is in ``templates/*.c`` (:func:`~workbench.codegen.compile.template`); what is
+vectorised is generated from the SX Functions' own algorithm (``instruction_id``,
 ``instruction_input``, ...), not from text:
 
 * a step that is one SX Function (``pinv`` (145), no allocation): the whole step;
@@ -34,7 +36,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from workbench.codegen.compile import CompilerUnavailable, build_library, cpu_flags
+from workbench.codegen.compile import CompilerUnavailable, build_library, cpu_flags, template
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
 LANE_FLAGS = ("-fno-math-errno",)
@@ -63,24 +65,9 @@ _TEMPLATES = {
     **{op: "WB_LANE2(" + f + ", {0}, {1})" for op, f in _LIBM2.items()},
 }
 
-_PRELUDE = r"""
-#include <math.h>
-#include <string.h>
-typedef double wb_v __attribute__((vector_size(8 * WB_W)));
-typedef long long wb_m __attribute__((vector_size(8 * WB_W)));
-static inline wb_v wb_splat(double x) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = x; return r; }
-static inline wb_v wb_b(wb_m m) { return __builtin_convertvector(-m, wb_v); }  /* -1/0 -> 1.0/0.0 */
-static inline wb_v wb_sel(wb_m m, wb_v a, wb_v b) { return (wb_v)((m & (wb_m)a) | (~m & (wb_m)b)); }
-static inline wb_v wb_sqrt(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_sqrt(a[i]); return r; }
-static inline wb_v wb_fabs(wb_v a) { wb_v r; for (int i = 0; i < WB_W; ++i) r[i] = __builtin_fabs(a[i]); return r; }
-/* glibc's fmax/fmin: x when x >= y (x <= y) or y is NaN, else y (the scalar code's are
-   compile.INLINE_MINMAX, the same rule) */
-static inline wb_v wb_fmax(wb_v a, wb_v b) { return wb_sel((a >= b) | (b != b), a, b); }
-static inline wb_v wb_fmin(wb_v a, wb_v b) { return wb_sel((a <= b) | (b != b), a, b); }
-static inline double wb_sign1(double x) { return x < 0 ? -1 : x > 0 ? 1 : x; }
-#define WB_LANE1(f, a) ({ wb_v r_; for (int i_ = 0; i_ < WB_W; ++i_) r_[i_] = f((a)[i_]); r_; })
-#define WB_LANE2(f, a, b) ({ wb_v r_; for (int i_ = 0; i_ < WB_W; ++i_) r_[i_] = f((a)[i_], (b)[i_]); r_; })
-"""
+#: the lane types and operations every kernel starts with (``wb_v``: W doubles; ``wb_b``, ``wb_sel``,
+#: glibc's fmin/fmax per lane, libm per lane), after the kernel's sizes (``#define WB_W`` ...)
+_PRELUDE = template("prelude.c")
 
 
 class Unsupported(ValueError):
@@ -152,119 +139,16 @@ class LaneLayout:
     E: int  # steps per row
 
 
-_DRIVER_COMMON = r"""
-/* member l of group g (padding lanes repeat the last member) */
-static inline void wb_gather(wb_v* dst, const double* src, int n, int b, int g) {
-  for (int i = 0; i < n; ++i) for (int l = 0; l < WB_W; ++l) dst[i][l] = src[(g + l < b ? g + l : b - 1) * n + i];
-}
-/* one step's outputs: the log of every step, u at a row's first step */
-static inline void wb_put_step(const wb_v* lv, const wb_v* uv, int r, int e, int b, int g, double* logs, double* u_rows) {
-  for (int l = 0; l < WB_W && g + l < b; ++l) {
-    double* lg = logs + (((size_t)r * b + g + l) * E + e) * NLOG;
-    for (int i = 0; i < NLOG; ++i) lg[i] = lv[i][l];
-    if (e == 0) for (int i = 0; i < NN; ++i) u_rows[((size_t)r * b + g + l) * NN + i] = uv[i][l];
-  }
-}
-static inline void wb_put_row(const wb_v* st, int r, int b, int g, double* S_rows) {
-  for (int l = 0; l < WB_W && g + l < b; ++l)
-    for (int i = 0; i < NS; ++i) S_rows[((size_t)r * b + g + l) * NS + i] = st[i][l];
-}
-"""
+#: gathering a group of W members into lanes, and writing a step's log and a row's state back
+_DRIVER_COMMON = template("driver_common.c")
 
 
-_DRIVER_SX = r"""
-/* the whole step is one vectorised Function: (state, t, p, bounds) -> (state+, u, log) */
-int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
-             double* S_rows, double* u_rows, double* logs) {
-  for (int g = 0; g < b; g += WB_W) {
-    wb_v st[NS], st1[NS], tv, pv[NP > 0 ? NP : 1], bv[NB], uv[NN], lv[NLOG];
-    wb_gather(st, S0, NS, b, g);
-    wb_gather(bv, bnd, NB, b, g);
-    for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
-    const wb_v* arg[4] = {st, &tv, pv, bv};
-    wb_v* res[3] = {st1, uv, lv};
-    for (int r = 0; r < R; ++r) {
-      for (int e = 0; e < E; ++e) {
-        tv = wb_splat(ts[r * E + e]);
-        wb_step(arg, res);
-        memcpy(st, st1, sizeof st);
-        wb_put_step(lv, uv, r, e, b, g, logs, u_rows);
-      }
-      wb_put_row(st, r, b, g, S_rows);
-    }
-  }
-  return 0;
-}
-"""
+#: ``wb_chunk`` of a step that is one vectorised SX Function (``wb_step``)
+_DRIVER_SX = template("driver_sx.c")
 
-_DRIVER_DUAL = r"""
-/* pre (vectorised; it also gives the closest approach at the step's starting state, which post
-   appends to the log) -> stage A of the dual, UNROLLED (vectorised) when a lane's (145) is not kept
-   -> the full solver per lane where stage A did not meet (146) -> post (vectorised).  A lane
-   takes branch 0 of the step's Function.conditional exactly where the step does: where
-   (long long) c == 0, the conversion of CasADi's generated Switch (casadi_to_int). */
-int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, const double* bnd,
-             double* S_rows, double* u_rows, double* logs) {
-  /* the full solver's work space on this call's stack: concurrent calls (threads) share nothing */
-  casadi_real wb_w[FULL_W > 0 ? FULL_W : 1];
-  casadi_int wb_iw[FULL_IW > 0 ? FULL_IW : 1];
-  const casadi_real* wb_arg[FULL_ARG > 0 ? FULL_ARG : 1];
-  casadi_real* wb_res[FULL_RES > 0 ? FULL_RES : 1];
-  double sB[NK * NN], snu[NK], su1[NN], slo[NN], shi[NN], sw1[NWARM], su[NN], sit, swn[NWARM], sok;
-  for (int g = 0; g < b; g += WB_W) {
-    wb_v st[NS], tv, pv[NP > 0 ? NP : 1], bv[NB];
-    wb_v zr[NZ], Bv[NK * NN], nuv[NK], upv[NN], lov[NN], hiv[NN], ins;
-    wb_v uA[NN], wA[NWARM], itA, okA;
-    wb_v uv[NN], itv, zn[NZ], lv[NLOG], sepv[NSEP];
-    wb_gather(st, S0, NS, b, g);
-    wb_gather(bv, bnd, NB, b, g);
-    for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
-    const wb_v* pre_arg[4] = {st, &tv, pv, bv};
-    wb_v* pre_res[8] = {zr, Bv, nuv, upv, lov, hiv, &ins, sepv};  /* sepv: the closest approach at st */
-    const wb_v* a_arg[6] = {Bv, nuv, upv, lov, hiv, st + NZ};
-    wb_v* a_res[4] = {uA, wA, &itA, &okA};
-    const wb_v* post_arg[11] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins, sepv};
-    wb_v* post_res[2] = {zn, lv};
-    for (int r = 0; r < R; ++r) {
-      for (int e = 0; e < E; ++e) {
-        tv = wb_splat(ts[r * E + e]);
-        wb_pre(pre_arg, pre_res);
-        memcpy(uv, upv, sizeof uv);
-        itv = wb_splat(0.0);
-        int any = 0;
-        for (int l = 0; l < WB_W; ++l) any |= (long long) ins[l] == 0;
-        if (any) {
-          wb_short(a_arg, a_res);
-          for (int l = 0; l < WB_W; ++l) {
-            if ((long long) ins[l] != 0) continue;  /* (145) kept: u, the warm start, 0 iterations */
-            if ((long long) okA[l] != 0) {  /* stage A met (146) */
-              for (int i = 0; i < NN; ++i) uv[i][l] = uA[i][l];
-              for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = wA[i][l];
-              itv[l] = itA[l];
-              continue;
-            }
-            for (int i = 0; i < NK * NN; ++i) sB[i] = Bv[i][l];
-            for (int i = 0; i < NK; ++i) snu[i] = nuv[i][l];
-            for (int i = 0; i < NN; ++i) { su1[i] = uA[i][l]; slo[i] = lov[i][l]; shi[i] = hiv[i][l]; }
-            for (int i = 0; i < NWARM; ++i) sw1[i] = wA[i][l];
-            wb_arg[0] = sB; wb_arg[1] = snu; wb_arg[2] = su1; wb_arg[3] = slo; wb_arg[4] = shi; wb_arg[5] = sw1;
-            wb_res[0] = su; wb_res[1] = swn; wb_res[2] = &sit; wb_res[3] = &sok;
-            FULL(wb_arg, wb_res, wb_iw, wb_w, 0);
-            for (int i = 0; i < NN; ++i) uv[i][l] = su[i];
-            for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = swn[i];
-            itv[l] = itA[l] + sit;
-          }
-        }
-        wb_post(post_arg, post_res);
-        for (int i = 0; i < NZ; ++i) st[i] = zn[i];
-        wb_put_step(lv, uv, r, e, b, g, logs, u_rows);
-      }
-      wb_put_row(st, r, b, g, S_rows);
-    }
-  }
-  return 0;
-}
-"""
+#: ``wb_chunk`` of the dual strategy: ``wb_pre``, stage A ``wb_short`` and ``wb_post`` vectorised,
+#: the full solver ``FULL`` (CasADi's generated C) per lane where stage A did not meet (146)
+_DRIVER_DUAL = template("driver_dual.c")
 
 
 def _dense(fn: ca.Function) -> ca.Function:
