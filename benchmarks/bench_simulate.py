@@ -27,7 +27,7 @@ from reference_loop import ReferenceLoop  # noqa: E402
 
 from workbench.config.scenario import load_scenario  # noqa: E402
 from workbench.config.settings import Compile  # noqa: E402
-from workbench.simulation import ClosedLoop  # noqa: E402
+from workbench.systems.closed_loop import ClosedLoop  # noqa: E402
 
 SAT = {"allocation.method": "saturated", "allocation.solver": "dual"}
 CASES = [

@@ -46,8 +46,8 @@ from workbench.models.interaction import FAMILIES
 from workbench.models.swarm import SwarmModel
 from workbench.plots import headless_backend, new_figure, save_figure
 from workbench.plots import swarm as figs
-from workbench.simulation import ClosedLoop
 from workbench.simulation.integrators import STRATEGIES
+from workbench.systems.closed_loop import ClosedLoop
 
 CASES = [("base", 5.0, 5.0, "Figs. 1-5"),
          ("T10", 10.0, 5.0, "Fig. 6"), ("T20", 20.0, 5.0, "Fig. 7"), ("T40", 40.0, 5.0, "Fig. 8"),

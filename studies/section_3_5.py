@@ -50,8 +50,8 @@ from workbench.io import atomic_write_json, atomic_write_text, study_folder
 from workbench.plots import headless_backend, save_figure
 from workbench.progress import Progress
 from workbench.plots import feasibility as figs
-from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
+from workbench.systems.closed_loop import ClosedLoop
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -61,12 +61,9 @@ OUTSIDE = {"studies": 4}
 
 #: violations that exist today, each with the plan that removes it.  Keys as :class:`Violation`
 #: ``key``: ``("forbidden", importer, imported)`` and ``("private", importer, name)`` by dotted
-#: module name, ``("cycle", room, room)`` in sorted order.
-KNOWN_VIOLATIONS = {
-    ("cycle", "simulation", "systems"):
-        "simulation/closed_loop.py builds systems/energetic.py's System; goes when the Chapter 3 loop "
-        "leaves simulation/ (issue 22, the lead's engine split)",
-}
+#: module name, ``("cycle", room, room)`` in sorted order.  None is left (issue 22 moved compile.py and
+#: lanes.py to codegen/ and the Chapter 3 loop to systems/): a new violation is fixed, not listed.
+KNOWN_VIOLATIONS: dict[tuple, str] = {}
 
 #: library functions over MAX_FUNCTION_LINES (``module:qualname``), each with why and the plan
 LONG_FUNCTIONS = {

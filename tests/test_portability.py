@@ -106,8 +106,8 @@ def test_the_dual_step_is_built_fast_and_the_lanes_and_pinv_fast_code(monkeypatc
     step (no compilation here: jit is replaced by a recorder)."""
     from workbench.config.scenario import load_scenario
     from workbench.config.settings import Compile
-    from workbench.simulation import ClosedLoop
     from workbench.simulation import engine as E
+    from workbench.systems.closed_loop import ClosedLoop
 
     asked = {}
     monkeypatch.setattr(E, "jit", lambda fn, **kw: asked.setdefault(fn.name(), kw["optimisation"]) and fn)

@@ -43,7 +43,7 @@ def test_bad_boxes_name_the_key(ov, key, text):
 
 def test_simulate_runs_the_box():
     """The closed loop keeps every input inside its own [u_min_i, u_max_i], and the box binds."""
-    from workbench.simulation import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     upper = [8.0, 40.0, 40.0, 40.0, 40.0, 40.0]  # agent 1 tighter, per agent
     sc = load_scenario("thesis-3.4", {**SAT, "simulation.t_final": 0.2, "allocation.u_max": upper,

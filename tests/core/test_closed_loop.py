@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from workbench.config.scenario import load_scenario
-from workbench.simulation import ClosedLoop
+from workbench.systems.closed_loop import ClosedLoop
 
 
 def _short(**over):

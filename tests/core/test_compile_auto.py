@@ -19,7 +19,8 @@ from workbench.cli.main import main
 from workbench.codegen import compile as C
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import JIT_PAYS_STEPS, Compile
-from workbench.simulation import ClosedLoop, jit_policy
+from workbench.simulation import jit_policy
+from workbench.systems.closed_loop import ClosedLoop
 
 
 def test_the_default_is_auto():
@@ -99,7 +100,7 @@ def test_a_map_compiles_by_default():
         def set_targets(self, T, J):
             return True
 
-    with mock.patch("workbench.simulation.closed_loop.ClosedLoop", Loop), mock.patch.dict(P._LOOPS, clear=True):
+    with mock.patch("workbench.systems.closed_loop.ClosedLoop", Loop), mock.patch.dict(P._LOOPS, clear=True):
         P._loop_for(settings, 5.0, 5.0)
     assert seen == [Compile.JIT]
 

@@ -41,7 +41,7 @@ def test_base_run_near_collision_is_reported():
     shortly after, against a balance distance B/A = 1 (threshold 0.5).  The rows' measurement of
     the same run is kept as an upper bound."""
     from workbench.config.scenario import load_scenario
-    from workbench.simulation import simulate
+    from workbench.systems.closed_loop import simulate
 
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 2.0})
     r = simulate(sc)

@@ -11,8 +11,8 @@ import pytest
 
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import AllocationStrategy, Compile
-from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
+from workbench.systems.closed_loop import ClosedLoop
 from workbench.status import RunStatus
 
 

@@ -15,8 +15,8 @@ from workbench.codegen import lanes
 from workbench.codegen.compile import build_library, compiler
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
-from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
+from workbench.systems.closed_loop import ClosedLoop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 

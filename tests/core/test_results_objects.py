@@ -16,7 +16,7 @@ from workbench.results import REPR_LIMIT, html_table, text_summary
 @pytest.fixture(scope="module")
 def run():
     from workbench.config.scenario import load_scenario
-    from workbench.simulation import simulate
+    from workbench.systems.closed_loop import simulate
 
     scenario = load_scenario("thesis-3.4")
     assert scenario.simulation.t_final == 20.0

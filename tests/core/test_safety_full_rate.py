@@ -16,9 +16,8 @@ import pytest
 from workbench.cli.main import main
 from workbench.config.scenario import load_scenario
 from workbench.diagnostics import full_rate_safety, pairwise_distances
-from workbench.simulation import ClosedLoop, simulate
-from workbench.simulation.closed_loop import engine_options
 from workbench.simulation.engine import Engine
+from workbench.systems.closed_loop import ClosedLoop, engine_options, simulate
 from workbench.systems.energetic import bound_schedule, energetic_swarm
 
 TOL = 1e-12

@@ -5,7 +5,7 @@ import pytest
 
 from workbench.config.scenario import builtin_names, load_scenario, parse_set_options
 from workbench.errors import InputError
-from workbench.simulation import ClosedLoop
+from workbench.systems.closed_loop import ClosedLoop
 
 THESIS = load_scenario("thesis-3.4")
 

@@ -89,8 +89,8 @@ def test_plain_closed_loop_confirms_the_scan(grid, T, J):
     ``ClosedLoop.run`` runs; bounds ±200 before t_ss and ±U after, i.e. ``workbench simulate --u-max U
     --set allocation.u_max_transient=200 --set allocation.t_transient=4``): same classification."""
     from workbench.config.settings import Compile
-    from workbench.simulation.closed_loop import ClosedLoop
     from workbench.simulation.engine import BoundSchedule
+    from workbench.systems.closed_loop import ClosedLoop
 
     out = grid[0]
     rows = [x for x in read_point_scan(out / "points" / point_filename(T, J))["steady"] if x["source"] != "witness"]

@@ -66,7 +66,7 @@ def test_intervals_of_and_scan_values():
 @pytest.fixture(scope="module")
 def loop():
     from workbench.config.scenario import load_scenario
-    from workbench.simulation.closed_loop import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": "saturated"})
     return ClosedLoop(sc)

@@ -9,8 +9,8 @@ import pytest
 from workbench.config.scenario import load_scenario
 from workbench.feasibility import probe_feasible
 from workbench.feasibility.window import lp_max, lp_upper_bounds
-from workbench.simulation.closed_loop import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
+from workbench.systems.closed_loop import ClosedLoop
 
 
 @pytest.fixture(scope="module")

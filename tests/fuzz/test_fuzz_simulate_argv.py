@@ -111,13 +111,13 @@ def test_simulate_argv_validation(tmp_path_factory, monkeypatch):
     ``simulate`` replaced by :class:`_Started`: each example exits 2 with one line and writes
     nothing, or reaches the build; never another exception.  The checks made while building (the
     neighbour lists' capacity, say) and the runs themselves are fuzzed by :func:`test_simulate_argv`."""
-    import workbench.simulation as simulation
+    import workbench.systems.closed_loop as closed_loop
     from workbench.systems import KINDS, kind_module
 
     def started(*_a, **_k):
         raise _Started
 
-    monkeypatch.setattr(simulation, "ClosedLoop", started)  # the energetic swarm (Ch. 3)
+    monkeypatch.setattr(closed_loop, "ClosedLoop", started)  # the energetic swarm (Ch. 3)
     for kind in KINDS:  # Chapter 2's kinds and the WMR swarm
         monkeypatch.setattr(kind_module(kind), "simulate", started)
     servo = _servo_file(tmp_path_factory.mktemp("servo"))

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _swarm_columns():
     from workbench.config.scenario import load_scenario
-    from workbench.simulation import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     r = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 0.02, "simulation.output_every": 1})).run()
     return list(r.swarm_frame().columns)

@@ -69,7 +69,7 @@ def test_default_names_are_unique_and_sanitised(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("make_out", ["proc", "dangling", "under_file", "is_file"])
 def test_unwritable_out_is_found_before_computing(tmp_path, capsys, make_out, monkeypatch):
     """An unwritable --out was found only after the whole computation; a .partial was left."""
-    import workbench.simulation
+    import workbench.systems.closed_loop
 
     if make_out == "proc":
         out = "/proc/x"
@@ -86,7 +86,7 @@ def test_unwritable_out_is_found_before_computing(tmp_path, capsys, make_out, mo
     def never(*a, **k):
         raise AssertionError("computed before checking --out")
 
-    monkeypatch.setattr(workbench.simulation, "ClosedLoop", never)
+    monkeypatch.setattr(workbench.systems.closed_loop, "ClosedLoop", never)
     line = one_line(main(["simulate", "--out", str(out), "--quiet"]), capsys)
     assert "--out" in line
     assert not leftovers(tmp_path)
@@ -94,13 +94,13 @@ def test_unwritable_out_is_found_before_computing(tmp_path, capsys, make_out, mo
 
 def test_failed_run_leaves_nothing(tmp_path, monkeypatch):
     """Whatever stops a run after the folder is reserved, the reservation and the staging go."""
-    import workbench.simulation
+    import workbench.systems.closed_loop
 
     class Boom:
         def __init__(self, *a, **k):
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(workbench.simulation, "ClosedLoop", Boom)
+    monkeypatch.setattr(workbench.systems.closed_loop, "ClosedLoop", Boom)
     out = tmp_path / "a" / "b" / "run"
     assert main(["simulate", "--out", str(out), "--quiet"]) == 130
     assert list(tmp_path.iterdir()) == []

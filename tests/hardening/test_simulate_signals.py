@@ -17,7 +17,7 @@ from unittest import mock
 import pytest
 
 from workbench.cli.main import main
-from workbench.simulation import ClosedLoop
+from workbench.systems.closed_loop import ClosedLoop
 
 #: a short run: the tests below stop it from inside
 TINY = ["--no-plots", "--json", "--set", "t_final=0.2"]

@@ -51,7 +51,7 @@ def unlabelled(fig) -> list[str]:
 def swarm_result():
     """thesis-3.4 for 0.3 s with the saturated allocation (146) at ±15 (the bound line drawn)."""
     from workbench.config.scenario import load_scenario
-    from workbench.simulation import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.3, "allocation.method": "saturated",
                                       "allocation.u_max": 15.0})

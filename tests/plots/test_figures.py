@@ -156,7 +156,7 @@ def test_section_3_5_run_figures(tmp_path):
     residual ‖Bu − ν‖) and the feasible sets of two scanned points, as the study saves them."""
     from workbench.config.scenario import load_scenario
     from workbench.plots.feasibility import feasible_sets, residual, saturated_inputs
-    from workbench.simulation import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": "saturated",
                                       "allocation.u_max": 15.0})

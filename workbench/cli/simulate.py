@@ -271,7 +271,7 @@ def _status(result) -> str:
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
     from workbench.errors import InputError
-    from workbench.simulation import ClosedLoop
+    from workbench.systems.closed_loop import ClosedLoop
 
     from workbench.config.scenario import DEFAULT_KIND, read_scenario, scenario_kind
 

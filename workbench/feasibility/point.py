@@ -142,8 +142,8 @@ _LOOPS: dict = {}
 
 
 def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
-    from workbench.simulation.closed_loop import ClosedLoop
     from workbench.simulation.jit_policy import resolve
+    from workbench.systems.closed_loop import ClosedLoop
 
     key = (settings.scenario_json, settings.compile)
     loop = _LOOPS.get(key)

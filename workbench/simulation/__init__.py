@@ -1,17 +1,11 @@
-"""The closed-loop engine (:mod:`.engine`) and the Chapter 3 closed loop built on it (:mod:`.closed_loop`).
+"""The closed-loop engine (:mod:`.engine`): one step Function per system, run over windows and
+batches; the integrators (:mod:`.integrators`), the closest approach (:mod:`.separation`) and when
+the step is compiled (:mod:`.jit_policy`).
 
-``ClosedLoop`` and ``simulate`` are imported lazily, so that system builders
-(:mod:`workbench.systems`) can import the engine without a cycle.
+The loops built on it are per system kind, in :mod:`workbench.systems` (the Chapter 3 swarm's:
+:mod:`workbench.systems.closed_loop`); nothing here imports them.
 """
 
 from workbench.simulation.engine import BoundSchedule, Engine, EngineOptions, StepLog, System, Trajectory
 
-__all__ = ["ClosedLoop", "simulate", "Engine", "EngineOptions", "System", "BoundSchedule", "Trajectory", "StepLog"]
-
-
-def __getattr__(name):
-    if name in ("ClosedLoop", "simulate"):
-        from workbench.simulation import closed_loop
-
-        return getattr(closed_loop, name)
-    raise AttributeError(name)
+__all__ = ["Engine", "EngineOptions", "System", "BoundSchedule", "Trajectory", "StepLog"]

@@ -1,7 +1,8 @@
 """System builders: each model kind a scenario can name, turned into an engine System.
 
 A scenario file names its model kind with ``kind = "..."`` (default ``"energetic-swarm"``, the
-swarm of Chapter 3, built by :mod:`workbench.systems.energetic`).  Every other kind is a module
+swarm of Chapter 3, built by :mod:`workbench.systems.energetic` and run by
+:mod:`workbench.systems.closed_loop`).  Every other kind is a module
 registered in :data:`KINDS` that exposes
 
 - ``load(raw: dict, name: str) -> settings`` -- validated, frozen settings (errors are

@@ -1057,9 +1057,9 @@ class WmrSwarmLoop:
     """Setup (once) of a scenario's two-layer loop; :meth:`run` is one ``run_window``."""
 
     def __init__(self, sc: WmrSwarmScenario, compile: Compile | None = None):
-        from workbench.simulation.closed_loop import engine_options
-        from workbench.simulation.jit_policy import for_run
         from workbench.simulation.engine import Engine
+        from workbench.simulation.jit_policy import for_run
+        from workbench.systems.closed_loop import engine_options
 
         self.scenario = sc
         sim = sc.swarm.simulation
