@@ -11,8 +11,8 @@ import pytest
 
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import AllocationStrategy, Compile
-from workbench.simulation import ClosedLoop
 from workbench.simulation.engine import BoundSchedule
+from workbench.systems.closed_loop import ClosedLoop
 from workbench.status import RunStatus
 
 
@@ -136,7 +136,7 @@ def test_jit_equals_interpreted_and_is_cached(tmp_path, monkeypatch):
 
 
 def test_jit_without_a_compiler_warns_and_runs_interpreted(tmp_path, monkeypatch):
-    from workbench.simulation import compile as C
+    from workbench.codegen import compile as C
 
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     monkeypatch.setenv("CC", "/nonexistent/cc")

@@ -59,13 +59,13 @@ import warnings
 from dataclasses import dataclass
 from enum import Enum
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterator
 
 import casadi as ca
 import numpy as np
 
-from workbench.config.settings import JIT_PAYS_STEPS, Compile  # noqa: F401 - Compile re-exported
 from workbench.errors import InputError
 
 #: flags of every compilation besides the target (:func:`flags`): no -ffast-math (NaN and Inf must
@@ -82,16 +82,18 @@ _MARCH_VALUE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*\Z")
 #: seconds allowed for ``$CC --version``
 _VERSION_TIMEOUT = 30.0
 
+def template(name: str) -> str:
+    """The C text of ``templates/NAME`` (package data of :mod:`workbench.codegen`), exactly as
+    written: each template is spliced into generated code as it is, so its first and last newlines
+    are part of it (a template starts with an empty line where it must begin a line of its own)."""
+    return resources.files(__package__).joinpath("templates", name).read_text(encoding="ascii")
+
+
 #: fmax/fmin inline, with glibc's results (C99: the other operand when one is NaN; x when x >= y,
 #: resp. x <= y, so fmax(+0, -0) = +0 and fmax(-0, +0) = -0, as glibc gives).  Without it every
 #: CasADi clip is two calls into libm (tests/core/test_lanes.py checks the results bit for bit
 #: against CasADi's interpreted evaluation on special values)
-INLINE_MINMAX = r"""
-static inline double wb_fmax1(double x, double y) { return (x >= y || y != y) ? x : y; }
-static inline double wb_fmin1(double x, double y) { return (x <= y || y != y) ? x : y; }
-#define fmax wb_fmax1
-#define fmin wb_fmin1
-"""
+INLINE_MINMAX = template("inline_minmax.c")
 _MATH_H = "#include <math.h>\n"
 
 #: CasADi's dense product ``casadi_mtimes_dense`` (z += x·y) sums each entry of z over k in its
@@ -220,7 +222,10 @@ def _cpu_tag() -> str:
 _warned = False
 
 
-def _warn_once(message: str) -> None:
+def warn_unavailable(message: str) -> None:
+    """Warn that the code runs interpreted (a :class:`RuntimeWarning` naming why) -- once per
+    process, whichever caller asks first: :func:`jit` without a working compiler, or
+    :func:`workbench.simulation.jit_policy.resolve` where ``AUTO`` would have compiled."""
     global _warned
     if not _warned:
         _warned = True
@@ -262,7 +267,7 @@ def jit(fn: ca.Function, folder: Path | None = None, *,
     try:
         return _compiled(fn, folder or cache_dir(), optimisation.value)
     except CompilerUnavailable as exc:
-        _warn_once(f"JIT unavailable ({exc}); running interpreted")
+        warn_unavailable(f"JIT unavailable ({exc}); running interpreted")
         return fn
 
 
@@ -277,29 +282,6 @@ def cached_jit(fn: ca.Function, folder: Path | None = None, *,
     except CompilerUnavailable:
         return None
     return ca.external(fn.name(), str(lib)) if lib.exists() else None
-
-
-
-
-def resolve(requested: Compile, *, pays: bool) -> Compile:
-    """What ``requested`` means for a job: ``NONE`` and ``JIT`` as they are; ``AUTO`` is ``JIT``
-    when compiling ``pays`` (a map, a study's sweep, a batch of runs, a run of at least
-    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps), else ``AUTO`` (for the engine: the compiled step where the cache
-    holds it, else interpreted).  Without a C compiler ``AUTO`` is ``NONE``, with one warning
-    (:func:`warnings.warn`, once per process) where it would have compiled."""
-    if requested is not Compile.AUTO:
-        return requested
-    if compiler() is None:
-        if pays:
-            _warn_once("no C compiler found (set CC or install gcc): running interpreted, which is slower")
-        return Compile.NONE
-    return Compile.JIT if pays else Compile.AUTO
-
-
-def for_run(requested: Compile, n_steps: int) -> Compile:
-    """:func:`resolve` for one run of ``n_steps`` steps: a cold build pays from
-    :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps on."""
-    return resolve(requested, pays=n_steps >= JIT_PAYS_STEPS)
 
 
 def _source(fn: ca.Function) -> str:
