@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from workbench.config.scenario import load_scenario
+from workbench.config.settings import Compile
 from workbench.feasibility import FeasibilitySettings, compute_point
 from workbench.feasibility.point import OK
 from workbench.feasibility.settings import Method
@@ -25,7 +26,8 @@ def points():
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.4})
     out = {}
     for method in (Method.SCAN, Method.BISECTION):
-        settings = FeasibilitySettings.from_scenario(sc, method=method, resolution=RESOLUTION, tolerance=TOLERANCE)
+        settings = FeasibilitySettings.from_scenario(sc, method=method, resolution=RESOLUTION, tolerance=TOLERANCE,
+                                                     compile=Compile.NONE)  # fast tier: no JIT build
         out[method] = compute_point(settings, 5.0, 5.0)
     return out
 
@@ -89,7 +91,8 @@ def test_probe_batches_are_bounded_and_change_no_reading(monkeypatch, points):
     monkeypatch.setattr(Engine, "run_batch", spy)
     monkeypatch.setattr(P, "PROBE_BATCH", 3)
     sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.4})
-    settings = FeasibilitySettings.from_scenario(sc, method=Method.SCAN, resolution=RESOLUTION, tolerance=TOLERANCE)
+    settings = FeasibilitySettings.from_scenario(sc, method=Method.SCAN, resolution=RESOLUTION, tolerance=TOLERANCE,
+                                                 compile=Compile.NONE)
     sliced = compute_point(settings, 5.0, 5.0)
     assert sizes and max(sizes) <= 3 and any(n == 3 for n in sizes)
     ref = points[Method.SCAN]

@@ -10,6 +10,7 @@ import io
 import pytest
 
 from workbench.config.scenario import load_scenario
+from workbench.config.settings import Compile
 from workbench.feasibility import FeasibilitySettings, compute_point
 from workbench.feasibility.settings import Method
 from workbench.progress import Progress
@@ -21,7 +22,8 @@ def reports():
     out = {}
     for method in (Method.SCAN, Method.BISECTION):
         calls = []
-        settings = FeasibilitySettings.from_scenario(sc, method=method, resolution=5.0, tolerance=1.0)
+        settings = FeasibilitySettings.from_scenario(sc, method=method, resolution=5.0, tolerance=1.0,
+                                                     compile=Compile.NONE)  # fast tier: no JIT build
         result = compute_point(settings, 5.0, 5.0, progress=lambda d, p, note: calls.append((d, p, note)))
         out[method] = (result, calls)
     return out
