@@ -429,16 +429,17 @@ def test_sigint_during_a_build_leaves_no_compiler(tmp_path):
 _CONCURRENT = """
 import sys
 from pathlib import Path
-from workbench.codegen.compile import build_library
-print(build_library("double twice(double x) { return 2 * x; }", "concurrent", folder=Path(sys.argv[1])))
+from workbench.codegen.compile import build_library, build_notices
+with build_notices(lambda notice: print("notice", notice.name, file=sys.stderr)):
+    print(build_library("double twice(double x) { return 2 * x; }", "concurrent", folder=Path(sys.argv[1])))
 """
 
 
 @_linux
 def test_concurrent_builds_of_one_library_compile_it_once(tmp_path):
     """Three processes that need the same library at the same moment (a map's workers, two test
-    workers): the compiler runs once (the lock beside the library); the others wait and load
-    the same file.  The compiler is a wrapper that logs each compile and takes 1 s, so the three
+    workers): the compiler runs once (the lock beside the library) and only that process
+    announces the build; the others wait and load the same file.  The compiler is a wrapper that logs each compile and takes 1 s, so the three
     overlap."""
     cc = C.compiler()
     if cc is None:
@@ -456,6 +457,7 @@ def test_concurrent_builds_of_one_library_compile_it_once(tmp_path):
     assert all(p.returncode == 0 for p in procs), outs
     assert len({out.strip() for out, _ in outs}) == 1  # one library, the same path for all
     assert log.read_text().split() == ["compile"]
+    assert sum(err.count("notice concurrent") for _, err in outs) == 1  # the one that compiles says so
     assert len(list(cache.glob("concurrent-*.so"))) == 1
 
 

@@ -334,13 +334,13 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
     code = runtime_patched(code)
     cc = compiler()
     folder = lib.parent
-    listener = _BUILD_LISTENER.get()
-    if listener is not None:
-        listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))
     folder.mkdir(parents=True, exist_ok=True)
     with _build_lock(folder / f".{lib.name}.lock"), tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
         if lib.exists():  # another process built it while this one waited for the lock
             return lib
+        listener = _BUILD_LISTENER.get()  # told by the one process that compiles (a map's two workers: one line)
+        if listener is not None:
+            listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))
         for stale in folder.glob(f".{lib.name}.*.tmp"):  # a build killed (SIGKILL) before its cleanup:
             stale.unlink(missing_ok=True)                # nobody else builds this library while we hold the lock
         src = Path(tmp) / f"{name}.c"
