@@ -8,7 +8,7 @@ members (GCC/Clang vector extensions: W = 8 doubles with AVX-512, 4 with AVX2, 2
 Each lane does *the same IEEE operations* as the scalar step -- +, −, ×, ÷ and √ are correctly
 rounded in vector form as in scalar form, no FMA contraction, libm functions (sin, exp, pow, ...)
 are called per lane, and fmin/fmax follow glibc's C99 semantics -- so a member's trajectory is
-the scalar step's, bit for bit (tested in ``tests/engine``).
+the scalar step's, bit for bit (tested in ``tests/core/test_lanes.py``).
 
 The fixed C -- the lane types and operations, the drivers that loop over a chunk's groups, rows
 and steps -- is in ``templates/*.c`` (:func:`~workbench.codegen.compile.template`); what is
