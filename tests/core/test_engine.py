@@ -233,3 +233,55 @@ def test_parameters_per_window():
     loop.set_targets(9.0, float(e.p[loop.swarm.target_slots["J_des"]]))
     b = e.run_window(e.initial_state(loop.initial_state()), 0, 200, loop.bounds)
     np.testing.assert_allclose(a.z_end, b.z_end, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("mode", ["window", "batch"])
+def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
+    """CasADi raises a SystemError (from the KeyboardInterrupt) when Ctrl-C or SIGTERM comes
+    inside one of its calls: run_window and run_batch both end INTERRUPTED and keep what they ran
+    (run_batch caught only KeyboardInterrupt before: issue 22); a SystemError of CasADi's own is
+    not taken for an interrupt."""
+    from workbench.simulation import engine as E
+
+    loop = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 4.0, "allocation.method": "saturated"}),
+                      compile=Compile.NONE)
+    e = loop.engine
+    s0 = e.initial_state(loop.initial_state())
+    bounds = [E.BoundSchedule.symmetric(U, e.N) for U in (200.0, 25.0)]
+
+    def interrupt(*_a, **_k):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("error return without exception set") from exc
+
+    def run():
+        if mode == "window":  # chunks of the engine's 2000 steps
+            return [e.run_window(s0, 0, 4000, bounds[0])]
+        return e.run_batch(s0, 0, 300, bounds, chunk_steps=100)
+
+    calls = {"n": 0}
+    real = e._chunk if mode == "window" else e._batch_chunk
+
+    def second_call_interrupts(*a, **k):
+        fn = real(*a, **k)
+
+        def call(*args):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                interrupt()
+            return fn(*args)
+        return call
+
+    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", second_call_interrupts)
+    for tr in run():
+        first_chunk = 2000 if mode == "window" else 100
+        assert tr.status is E.RunStatus.INTERRUPTED and tr.k_end == first_chunk, (tr.status, tr.k_end)
+        assert len(tr.t) > 0  # the first chunk is kept
+
+    def own_error(*a, **k):
+        raise SystemError("CasADi's own")
+
+    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", lambda *a, **k: own_error)
+    with pytest.raises(SystemError, match="CasADi's own"):
+        run()

@@ -782,8 +782,8 @@ class Engine:
                 k += n
                 if progress is not None:
                     progress(k, k1)
-        except (KeyboardInterrupt, SystemError) as exc:  # SIGTERM arrives as KeyboardInterrupt, or inside a
-            if isinstance(exc, SystemError) and not _interrupted(exc):  # CasADi call as a SystemError from it
+        except (KeyboardInterrupt, SystemError) as exc:
+            if not _interrupted(exc):  # a SystemError of CasADi's own, not an interrupt
                 raise
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         return parts.trajectory(self, k0, k, state, status, message, violation)
@@ -929,7 +929,9 @@ class Engine:
                 S = new_S[:, keep].copy()
                 active = active[keep]
                 k += steps
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, SystemError) as exc:
+            if not _interrupted(exc):  # a SystemError of CasADi's own, not an interrupt
+                raise
             for m in active:
                 status[m], message[m] = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
                 k_end[m] = k
@@ -1024,8 +1026,8 @@ class Engine:
                     break
                 if progress is not None and (k - k0) % self.options.chunk_steps == 0:
                     progress(k, k1)
-        except (KeyboardInterrupt, SystemError) as exc:  # SIGTERM arrives as KeyboardInterrupt, or inside a
-            if isinstance(exc, SystemError) and not _interrupted(exc):  # CasADi call as a SystemError from it
+        except (KeyboardInterrupt, SystemError) as exc:
+            if not _interrupted(exc):  # a SystemError of CasADi's own, not an interrupt
                 raise
             status, message = RunStatus.INTERRUPTED, f"interrupted at t = {k * dt:.6g}"
         n = len(cols)
@@ -1061,7 +1063,11 @@ class _RowLoop:
 
 
 def _interrupted(exc: BaseException) -> bool:
-    """Whether an exception was caused by a KeyboardInterrupt (raised inside a C call)."""
+    """Whether an exception is a stop: a KeyboardInterrupt (Ctrl-C; SIGTERM, which the CLI turns
+    into one, :mod:`workbench.interrupts`), or an error caused by one -- the ``SystemError``
+    CasADi raises when the interrupt comes inside one of its calls.  The one test the three run
+    modes (:meth:`Engine.run_window`, :meth:`Engine.run_batch`, the reference path) apply
+    (run_batch caught only KeyboardInterrupt before: issue 22)."""
     seen = exc
     while seen is not None:
         if isinstance(seen, KeyboardInterrupt):
