@@ -70,6 +70,18 @@ def test_scenarios_show_is_toml_with_every_key(name, capsys):
     assert _load(name, shown) == _load(name, raw)
 
 
+def test_a_wmr_swarm_shows_every_table_of_its_swarm_part(capsys):
+    """The WMR swarm hands its swarm part to the energetic loader: the tables that loader falls
+    back on (``[safety]``, left out of thesis-5.2's file) are shown too, as for thesis-3.4 (they
+    were lost: the part was a plain copy, whose reads defaults_read did not see)."""
+    def tables(name):
+        assert main(["scenarios", "show", name]) == 0
+        return {ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[")}
+
+    swarm, wmr = tables("thesis-3.4"), tables("thesis-5.2")
+    assert "[safety]" in swarm and swarm <= wmr, swarm - wmr
+
+
 def test_scenarios_show_defaults_are_live_keys(capsys):
     """A key marked ``# default`` is a real key: changing it in the printed TOML changes what loads
     (so the round trip above is not vacuous)."""

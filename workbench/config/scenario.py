@@ -324,6 +324,19 @@ class _ReadRecorder(dict):
         return default
 
 
+def table_without(table: dict, keys) -> dict:
+    """``table`` without ``keys``, as a copy of its kind: a loader that hands part of a scenario to
+    another loader (the WMR swarm's swarm part to :func:`from_dict`) keeps what that one reads
+    recorded for :func:`defaults_read` (a plain dict copy lost the tables it falls back on, such
+    as ``[safety]``)."""
+    kept = {k: v for k, v in table.items() if k not in keys}
+    if isinstance(table, _ReadRecorder):
+        out = _ReadRecorder({}, table._prefix, table._log)
+        dict.update(out, kept)  # the nested tables are recorders already
+        return out
+    return kept
+
+
 def defaults_read(raw: dict, load: Callable[[dict], Any]) -> dict[str, Any]:
     """The keys a scenario leaves out and its loader falls back on: dotted key -> the default
     ``load(raw)`` used (``None``: an optional key without a value, e.g. ``allocation.u_min``; an

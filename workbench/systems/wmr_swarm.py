@@ -58,7 +58,7 @@ import numpy as np
 
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression
-from workbench.config.scenario import DEFAULT_KIND, Scenario, from_dict
+from workbench.config.scenario import DEFAULT_KIND, Scenario, from_dict, table_without
 from workbench.config.settings import Compile
 from workbench.control.gains import GainDesign, GainMethod, PDGains, design_gains
 from workbench.control.lowlevel import XI_MIN, LowLevel, anti_windup, dfl_law, point_ahead_law, reachable_speed, \
@@ -325,7 +325,7 @@ def _multiple_of(value: float, dt: float, key: str) -> int:
 
 def load(raw: dict, name: str) -> WmrSwarmScenario:
     """Validate a ``kind = "wmr-swarm"`` scenario (errors name the key)."""
-    swarm_raw = {k: v for k, v in raw.items() if k not in SECTIONS and k != "kind"}
+    swarm_raw = table_without(raw, {*SECTIONS, "kind"})
     swarm_raw["kind"] = DEFAULT_KIND
     swarm = from_dict(swarm_raw, name=name)
     if swarm.dimension != 2:
