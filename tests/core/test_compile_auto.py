@@ -133,3 +133,24 @@ def test_no_jit_runs_interpreted(tmp_path):
         assert main(["simulate", "--no-jit", "--no-plots", "--quiet", "--set", "t_final=0.05",
                      "--out", str(tmp_path / "run")]) in (0, 3)
     assert seen == [Compile.NONE]
+
+
+def test_a_map_without_a_compiler_warns_once_in_one_line(tmp_path, monkeypatch, capsys):
+    """No C compiler: the map decides how its step runs once, in the parent (not in each worker),
+    and the CLI prints the library's warning as one line; the map runs interpreted."""
+    from workbench.feasibility import grid as G
+
+    monkeypatch.setattr(C, "compiler", lambda: None)
+    monkeypatch.setattr(C, "_warned", False)
+    seen = []
+
+    def fake_run(settings, *a, **k):
+        seen.append(settings.compile)
+        raise KeyboardInterrupt  # stop here: nothing computed (exit 130)
+
+    monkeypatch.setattr(G, "_run", fake_run)
+    code = main(["feasibility", "--T", "5", "--J", "5", "--no-plots", "--out", str(tmp_path / "map")])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert code == 130 and seen == [Compile.NONE]
+    assert err == ["workbench feasibility: warning: no C compiler found (set CC or install gcc): running "
+                   "interpreted, which is slower"], err

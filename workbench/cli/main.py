@@ -10,6 +10,7 @@ statistics for ``identify``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 
@@ -126,7 +127,8 @@ def _main(argv: list[str] | None, stop) -> int:
         print(f"workbench: error: '{args.verb}' is not implemented yet", file=sys.stderr)
         return 2
     try:
-        return int(args._module.run(args) or 0)
+        with _one_line_warnings(args.verb):
+            return int(args._module.run(args) or 0)
     except InputError as exc:
         print(f"workbench {args.verb}: error: {one_line(exc)}", file=sys.stderr)
         return 2
@@ -142,6 +144,19 @@ def _main(argv: list[str] | None, stop) -> int:
         if stop.requested:  # the interrupt, come out of a CasADi call as another error (workbench.interrupts)
             return _interrupted(args.verb)
         raise
+
+
+@contextlib.contextmanager
+def _one_line_warnings(verb: str):
+    """While a verb runs, a Python warning (``warnings.warn``: the library's "no C compiler", a
+    numerical warning) is one line on stderr, ``workbench VERB: warning: message``, not Python's
+    two lines with a source line; the caller's warning settings are put back afterwards."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.showwarning = lambda message, *_a, **_k: print(
+            f"workbench {verb}: warning: {one_line(str(message))}", file=sys.stderr)
+        yield
 
 
 def _interrupted(verb: str) -> int:

@@ -28,6 +28,7 @@ non-empty DIR is never written unless ``resume=True`` continues it or ``force=Tr
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 from concurrent.futures import FIRST_COMPLETED, CancelledError, wait
@@ -44,6 +45,7 @@ from workbench.feasibility.store import FILENAME, POINTS_DIR, ResultLog, point_k
 from workbench.io import OutputFolder, atomic_write_json, atomic_write_text
 from workbench.progress import Progress
 from workbench.run_warnings import RunWarning, WarningCode
+from workbench.simulation.jit_policy import resolve
 
 SETTINGS_FILE = "settings.json"
 #: the resolved scenario of the map (T_des, J_des and the bound are set per point)
@@ -285,6 +287,9 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
     check_grid_size(T_values, J_values, settings)
     if resume and force:
         raise InputError("--resume", "give either --resume or --force, not both")
+    # how the step runs is decided once, here, for every worker (a map pays for a build; without a
+    # compiler: one warning from this process, not one from each worker)
+    settings = dataclasses.replace(settings, compile=resolve(settings.compile, pays=True))
     with contextlib.ExitStack() as stack:
         folder = out if isinstance(out, OutputFolder) else stack.enter_context(
             OutputFolder(out, force=force, keep=resume, hint=RESUME_HINT))
