@@ -117,7 +117,7 @@ class SimulationResult:
     step_residual: np.ndarray
     step_u_inf: np.ndarray
     step_active_bounds: np.ndarray
-    status: str
+    status: RunStatus
     message: str
     wall_time_s: float
     best_effort_steps: int = 0
@@ -129,7 +129,7 @@ class SimulationResult:
     @property
     def completed(self) -> bool:
         """The run reached t_final (possibly with best-effort steps)."""
-        return RunStatus(self.status).finished
+        return self.status.finished
 
     @property
     def n_steps(self) -> int:
@@ -205,7 +205,7 @@ class SimulationResult:
         from scipy.io import savemat
 
         target = check_output_file(path, force=True, key="path")
-        doc = {"scenario": self.scenario, "status": str(getattr(self.status, "value", self.status)),
+        doc = {"scenario": self.scenario, "status": self.status.value,
                "message": self.message, "n": self.n, "M": self.M, "dt": self.dt, "t_final": self.t_final,
                "steady_state_start": self.steady_state_start, "wall_time_s": self.wall_time_s,
                "best_effort_steps": self.best_effort_steps, "output_labels": np.array(self.output_labels, dtype=object)}
@@ -230,7 +230,7 @@ class SimulationResult:
         if d is not None and np.isfinite(d).any():
             k = int(np.nanargmin(d))
             closest = (float(d[k]), float(self.step_t[k]))
-        return {"status": str(getattr(self.status, "value", self.status)), "steady": ss, "closest": closest}
+        return {"status": self.status.value, "steady": ss, "closest": closest}
 
     def __repr__(self) -> str:
         h = self._headline()
@@ -294,7 +294,7 @@ class SimulationResult:
         from workbench.run_warnings import RunWarning, WarningCode
 
         out = []
-        status = str(getattr(self.status, "value", self.status))
+        status = self.status.value
         if not self.completed:
             out.append(RunWarning(WarningCode.INCOMPLETE, f"run {status}: {self.message}"))
         if self.best_effort_steps:
@@ -344,7 +344,7 @@ class SimulationResult:
             "M": self.M,
             "dt": self.dt,
             "t_final": self.t_final,
-            "status": str(getattr(self.status, "value", self.status)),
+            "status": self.status.value,
             "message": self.message,
             "steady_state": _clean(ss),
             "best_effort_steps": self.best_effort_steps,

@@ -16,10 +16,6 @@ from workbench.cli._common import (JIT_EPILOG, add_animation_arguments, add_figu
                                    add_jit_arguments, add_json_argument, add_quiet_argument, animation_options,
                                    compile_requested, figure_options, finish, jit_notices, output_folder, progress)
 
-#: statuses of a run that reached t_final
-_COMPLETED = ("completed", "completed_best_effort")
-
-
 def add_arguments(p) -> None:
     p.epilog = ("Prints a short summary (status, regulation errors, closest approach, where the files went); "
                 "--json prints summary.json instead. " + JIT_EPILOG)
@@ -264,10 +260,6 @@ def _load_kind(module, args, raw: dict, name: str):
     return settings
 
 
-def _status(result) -> str:
-    return str(getattr(result.status, "value", result.status))
-
-
 def run(args) -> int:
     from workbench.config.scenario import load_scenario
     from workbench.errors import InputError
@@ -405,9 +397,9 @@ def _finish(args, result, summary: dict) -> int:
     regulation or tracking missed, best effort, incomplete) and the exit code: 0, 1 for a run
     that did not finish (130 interrupted), 3 with --strict and a warning (cli._common.finish)."""
     from workbench.run_warnings import RunWarning
+    from workbench.status import RunStatus
 
-    status = _status(result)
-    code = 0 if status in _COMPLETED else 130 if status == "interrupted" else 1
+    code = 0 if result.status.finished else 130 if result.status is RunStatus.INTERRUPTED else 1
     return finish(args, [RunWarning.from_dict(w) for w in summary.get("warnings", [])], code)
 
 

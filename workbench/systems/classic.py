@@ -475,12 +475,12 @@ class ClassicResult:
 
     @property
     def completed(self) -> bool:
-        return RunStatus(self.status).finished
+        return self.status.finished
 
     def _headline(self) -> list[tuple[str, str]]:
         """(name, value) rows for the repr and the HTML table: status, sizes, closest approach and
         each analytic bound's numbers."""
-        rows = [("status", RunStatus(self.status).value + (f" ({self.message[:120]})" if self.message else "")),
+        rows = [("status", self.status.value + (f" ({self.message[:120]})" if self.message else "")),
                 ("agents", f"M = {self.M}, n = {self.n}"),
                 ("run", f"t_final = {format_number(self.t_final)} s, dt = {format_number(self.dt)} s, "
                         f"{len(self.t)} rows, wall {format_number(self.wall_time_s, '.3g')} s")]
@@ -524,7 +524,7 @@ class ClassicResult:
 
         out = []
         if not self.completed:
-            out.append(RunWarning(WarningCode.INCOMPLETE, f"run {RunStatus(self.status).value}: {self.message}"))
+            out.append(RunWarning(WarningCode.INCOMPLETE, f"run {self.status.value}: {self.message}"))
         rep = self.safety()
         w = rep.warning("agents") if rep is not None else None
         if w is not None:
@@ -584,7 +584,7 @@ class ClassicResult:
 
         rep = self.safety()
         out = {"scenario": self.scenario, "kind": self.kind.value, "M": self.M, "n": self.n, "dt": self.dt,
-               "t_final": self.t_final, "status": RunStatus(self.status).value, "message": self.message,
+               "t_final": self.t_final, "status": self.status.value, "message": self.message,
                "bounds": _clean(self.bounds), "centre_final": self.centre[-1].tolist(),
                "wall_time_s": self.wall_time_s, "safety": None if rep is None else _clean(rep.to_dict()),
                "warnings": warnings_document(self.warnings()), "workbench_version": __version__}

@@ -901,7 +901,7 @@ class WmrSwarmResult:
         from workbench.results import format_number
 
         sc = self.scenario
-        rows = [("scenario", sc.name), ("status", str(getattr(self.status, "value", self.status))),
+        rows = [("scenario", sc.name), ("status", self.status.value),
                 ("robots", f"{sc.M} WMR(s), {sc.wmr.plant.value} plant, low level {sc.lowlevel.controller.value}")]
         if self.completed and len(self.wmr.t):
             rms = self.wmr.errors()["rms_error"]
