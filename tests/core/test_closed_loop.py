@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from workbench.config.scenario import load_scenario
+from workbench.status import RunStatus
 from workbench.systems.closed_loop import ClosedLoop
 
 
@@ -43,7 +44,7 @@ def test_divergence_stops_with_message_and_keeps_results():
     # finite over the horizon (an input check), too large for the state to stay finite
     sc = _short(**{"agents.disturbance": ["exp(t*354)", "0"], "simulation.t_final": 2.0})
     r = ClosedLoop(sc).run()
-    assert r.status == "diverged" and "non-finite" in r.message
+    assert r.status is RunStatus.DIVERGED and "non-finite" in r.message
     assert len(r.t) >= 2 and np.all(np.isfinite(r.x))
 
 

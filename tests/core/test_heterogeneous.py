@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from workbench.config.scenario import load_scenario
+from workbench.status import RunStatus
 from workbench.systems.closed_loop import ClosedLoop
 
 
@@ -26,7 +27,7 @@ def test_disturbances_unequal_and_within_beta():
 def test_T_and_J_regulated_within_2_percent():
     r = ClosedLoop(load_scenario("thesis-3.4-heterogeneous")).run()
     ss = r.steady_state()
-    assert r.status == "completed" or str(getattr(r.status, "value", r.status)) == "completed"
+    assert r.status is RunStatus.COMPLETED
     assert ss["T_rms_rel_error"] < 0.02 and ss["J_rms_rel_error"] < 0.02
     # and the disturbance is really there: the errors are well above the base case's sampling error
     assert ss["T_rms_rel_error"] > 1e-3

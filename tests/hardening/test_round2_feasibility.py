@@ -193,8 +193,9 @@ def _point(T, status):
 
 
 def test_grid_warnings_one_per_cause():
-    results = [_point(5.0, "ok"), _point(6.0, "out_of_reach"), _point(7.0, "out_of_reach"),
-               _point(8.0, "transient_out_of_reach"), _point(9.0, "diverged")]
+    S = PointStatus
+    results = [_point(5.0, S.OK), _point(6.0, S.OUT_OF_REACH), _point(7.0, S.OUT_OF_REACH),
+               _point(8.0, S.TRANSIENT_OUT_OF_REACH), _point(9.0, S.DIVERGED)]
     w = grid_warnings(results, [(10.0, 5.0, "RuntimeError: boom")], 200.0)
     assert [x.code for x in w] == [WarningCode.SOLVER_NOT_CONVERGED, WarningCode.SOLVER_NOT_CONVERGED,
                                    WarningCode.INCOMPLETE, WarningCode.INCOMPLETE]

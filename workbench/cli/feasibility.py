@@ -178,6 +178,8 @@ def _print_json(grid) -> None:
     import json
 
     rows = [{k: v for k, v in dataclasses.asdict(r).items() if k not in ("scan", "scan_transient")} for r in grid.results]
+    for row, r in zip(rows, grid.results):  # the enums as their values
+        row["status"], row["method"] = r.status.value, r.method.value
     from workbench.run_warnings import warnings_document
 
     doc = {"out": str(grid.out), "points": rows, "fit": grid.fit,
@@ -197,7 +199,7 @@ def _print_summary(grid) -> None:
     for r in grid.results:
         print(f"{r.T_des:8.3g} {r.J_des:8.3g} {_fmt(r.u_sat_min):>10} {_fmt(r.u_sat_robust):>10} "
               f"{'' if r.n_intervals is None else r.n_intervals:>9} {_fmt(r.u_sat_min_transient):>10} "
-              f"{_fmt(r.u_sat_robust_transient):>10} {_fmt(r.u_lp_steady_max):>10} {_fmt(r.u_pinv_steady_max):>10}  {r.status}")
+              f"{_fmt(r.u_sat_robust_transient):>10} {_fmt(r.u_lp_steady_max):>10} {_fmt(r.u_pinv_steady_max):>10}  {r.status.value}")
     fit = grid.fit
     for name in ("tight", "least_squares", "thesis"):
         c = fit.get(name)

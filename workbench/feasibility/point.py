@@ -50,9 +50,6 @@ class PointStatus(str, Enum):
     #: the reference run diverged: no reading
     DIVERGED = "diverged"
 
-    def __str__(self) -> str:
-        return self.value
-
 
 OK = PointStatus.OK
 OUT_OF_REACH = PointStatus.OUT_OF_REACH
@@ -268,7 +265,7 @@ def compute_point_bisection(settings: FeasibilitySettings, T_des: float, J_des: 
                                  record_virtual=record)
 
     def done(**kw) -> PointResult:
-        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method="bisection",
+        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method=Method.BISECTION,
                            **kw)
 
     base = _steady_base(window, s0, 0, k_ss, n_steps, settings.allowed_transient_bound, rtol)
@@ -431,7 +428,7 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
         return probe
 
     def done(**kw) -> PointResult:
-        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method="scan", **kw)
+        return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method=Method.SCAN, **kw)
 
     s0 = engine.initial_state(loop.initial_state())
     allowed = settings.allowed_transient_bound
