@@ -75,7 +75,7 @@ def open_loop(scenario, disturbance: str = "scenario"):
     ``"none"`` (d = 0) or ``"homogeneous"`` (agent 1's d_1 applied to every member).
     Returns (t, T, J) at the scenario's output rows."""
     n, M = scenario.dimension, scenario.M
-    model = SwarmModel(n, M, FAMILIES[scenario.interaction.family]())
+    model = SwarmModel(n, M, FAMILIES[scenario.interaction.family.value]())
     p = parameter_vector(model, scenario)
     t = ca.SX.sym("t")
     rows = scenario.agents.disturbance
@@ -126,7 +126,7 @@ def _case_row(name, fig, T_des, J_des, sc, r):
             "min_distance_median_ss": float(np.median(pairwise_distances(r.x[w]).min(axis=1))),
             "pairs_below": safety["n_pairs_below"], "safety_threshold": safety["threshold"],
             "warnings": " ".join(x["code"] for x in summary["warnings"]) or "-",
-            "status": str(getattr(r.status, "value", r.status))}
+            "status": r.status.value}
 
 
 def main(argv=None) -> int:

@@ -22,7 +22,8 @@ from workbench.config import validate as V
 from workbench.config.limits import MAX_INPUT_BOUND, check_run_size, check_swarm_memory, run_memory_bytes, \
     swarm_memory_parts
 from workbench.config.expressions import TimeExpression
-from workbench.config.settings import AllocationMethod, AllocationStrategy, Compile, Integrator, QPSolver, Switching
+from workbench.config.settings import (AllocationMethod, AllocationStrategy, Compile, Integrator, InteractionKind, QPSolver,
+                                       Switching)
 from workbench.errors import InputError
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
@@ -44,7 +45,7 @@ ALIASES = {
     "T_swarm": "sync.T_swarm",  # wmr-swarm scenarios (Section 5.3)
 }
 
-INTERACTION_PARAMETERS = {"inverse-power": ("A", "B"), "gaussian": ("a", "b", "c")}
+INTERACTION_PARAMETERS = {InteractionKind.INVERSE_POWER: ("A", "B"), InteractionKind.GAUSSIAN: ("a", "b", "c")}
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class InteractionSettings:
     agent holding at most ``max_neighbours``.
     """
 
-    family: str
+    family: InteractionKind
     values: tuple[tuple[str, float], ...]
     cutoff: float | None = None
     skin: float | None = None
@@ -538,19 +539,17 @@ def _safety(r: dict, interaction: InteractionSettings) -> SafetySettings:
     from workbench.models.interaction import FAMILIES
 
     try:
-        delta = FAMILIES[interaction.family]().balance_distance(interaction.parameters)
+        delta = FAMILIES[interaction.family.value]().balance_distance(interaction.parameters)
     except (ValueError, ZeroDivisionError):
         delta = math.nan
     if not (math.isfinite(delta) and delta > 0):
-        raise InputError("safety.threshold", f"the {interaction.family} interaction has no balance distance "
+        raise InputError("safety.threshold", f"the {interaction.family.value} interaction has no balance distance "
                                              "(g_a = g_r nowhere); set safety.threshold")
     return SafetySettings(0.5 * delta, balance_distance=delta)
 
 
 def _interaction(r: dict) -> InteractionSettings:
-    family = r.get("family", "inverse-power")
-    if not isinstance(family, str) or family not in INTERACTION_PARAMETERS:
-        raise InputError("interaction.family", f"must be one of {', '.join(INTERACTION_PARAMETERS)}, got {family!r}")
+    family = V.choice(r.get("family", InteractionKind.INVERSE_POWER.value), "interaction.family", InteractionKind)
     names = INTERACTION_PARAMETERS[family]
     V.no_unknown_keys(r, {"family", *names, "cutoff", "skin", "max_neighbours"}, "interaction")
     values = []

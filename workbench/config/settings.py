@@ -12,6 +12,14 @@ class Switching(str, Enum):
     SATURATION = "sat"  # boundary layer (112), (122), (131)
 
 
+class InteractionKind(str, Enum):
+    """The g_a, g_r family of (92) (``interaction.family``; the functions are in
+    :data:`workbench.models.interaction.FAMILIES`, keyed by these values)."""
+
+    INVERSE_POWER = "inverse-power"  # parameters A, B (Section 3.4)
+    GAUSSIAN = "gaussian"  # parameters a, b, c
+
+
 class AllocationMethod(str, Enum):
     """How the n+2 virtual inputs are turned into n·M actual inputs."""
 

@@ -20,7 +20,7 @@ from workbench.models.swarm import SwarmModel
 
 def model_for(scenario: Scenario, interaction_input: bool = False) -> SwarmModel:
     """The symbolic swarm model of a scenario (dimension, M and interaction family)."""
-    return SwarmModel(scenario.dimension, scenario.M, FAMILIES[scenario.interaction.family](), interaction_input)
+    return SwarmModel(scenario.dimension, scenario.M, FAMILIES[scenario.interaction.family.value](), interaction_input)
 
 
 def parameter_vector(model: SwarmModel, scenario: Scenario):
