@@ -318,8 +318,14 @@ def library_path(code: str, name: str, extra_flags: tuple[str, ...] = (), folder
     """Where :func:`build_library` keeps the library of ``code`` (it may not exist yet): under
     ``folder`` (default :func:`cache_dir`), named by :func:`cache_key`.  Raises
     :class:`CompilerUnavailable` without a compiler."""
-    key = cache_key(runtime_patched(code), flags(extra_flags))
-    return (folder or cache_dir()) / f"{name}-{key}.so"
+    return _target(code, name, extra_flags, folder)[0]
+
+
+def _target(code: str, name: str, extra_flags: tuple[str, ...], folder: Path | None) -> tuple[Path, str, tuple]:
+    """(the library's path, the patched code, the build flags) of :func:`library_path`, each
+    computed once for :func:`build_library`."""
+    patched, build_flags = runtime_patched(code), flags(extra_flags)
+    return (folder or cache_dir()) / f"{name}-{cache_key(patched, build_flags)}.so", patched, build_flags
 
 
 def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folder: Path | None = None) -> Path:
@@ -327,11 +333,9 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
     :func:`flags` (+ ``extra_flags``) and cached under ``folder`` (default :func:`cache_dir`) by
     :func:`cache_key`.  Raises :class:`CompilerUnavailable` without a working compiler, and an
     InputError naming ``WORKBENCH_JIT_MARCH`` if the compiler refuses that target."""
-    lib = library_path(code, name, extra_flags, folder)
+    lib, code, build_flags = _target(code, name, extra_flags, folder)
     if lib.exists():
         return lib
-    build_flags = flags(extra_flags)
-    code = runtime_patched(code)
     cc = compiler()
     folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True)
