@@ -456,8 +456,8 @@ def test_a_signal_during_ipopt_exits_130_and_writes_nothing(sig, tmp_path):
 
 @pytest.mark.slow  # a CLI subprocess running IPOPT
 def test_sigterm_from_outside_exits_130_and_writes_nothing(tmp_path):
-    """The real CLI, SIGTERM from another process while IPOPT runs: exit 130 within seconds, one
-    line, nothing written.  At the defaults (not SMALL: SMALL finished before its signal on an
+    """The real CLI, SIGTERM from another process while IPOPT runs: exit 130, one line, nothing
+    written (that IPOPT itself ends early is test_a_signal_during_ipopt_exits_130_and_writes_nothing's).  At the defaults (not SMALL: SMALL finished before its signal on an
     AMD EPYC, which then came after the CLI had put SIGTERM's default back: -15); the signal is
     sent when the progress line says the first start began, after the solver's build (a C++ call
     of 10-30 s by machine, which no signal interrupts: see docs/cli.md)."""
@@ -468,14 +468,11 @@ def test_sigterm_from_outside_exits_130_and_writes_nothing(tmp_path):
     first = proc.stderr.readline()
     assert "IPOPT start 1" in first, first
     time.sleep(0.3)
-    sent = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=600)
-    stopped_after = time.monotonic() - sent
     assert proc.returncode == 130, first + stderr
     assert not out.exists() and not out.parent.exists() and stdout == ""
     assert len(stderr.strip().splitlines()) == 1, stderr
-    assert stopped_after < 10, stopped_after  # IPOPT runs Python's handlers between evaluations
 
 
 # --------------------------------------------------------------------------- fuzz
