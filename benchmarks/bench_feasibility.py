@@ -34,7 +34,7 @@ from machine import describe  # noqa: E402
 
 from workbench.config.scenario import load_scenario  # noqa: E402
 from workbench.feasibility import FeasibilitySettings, parse_spec, run_grid  # noqa: E402
-from workbench.feasibility.executors import default_workers  # noqa: E402
+from workbench.executors import default_workers  # noqa: E402
 
 
 def main(argv=None) -> int:

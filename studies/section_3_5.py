@@ -42,7 +42,7 @@ import numpy as np
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
 from workbench.feasibility import FeasibilitySettings, compute_point, parse_spec, run_grid
-from workbench.feasibility.executors import grid_executor
+from workbench.executors import sweep_executor
 from workbench.feasibility.point import point_scenario
 from workbench.feasibility.scan import Verdict, intervals_of
 from workbench.feasibility.store import point_filename, read_point_scan, write_point_scan
@@ -195,7 +195,7 @@ def main(argv=None) -> int:
 
 def _compute(settings, points, workers) -> dict:
     """compute_point at each point, on the same local pool as the grid."""
-    with grid_executor(workers, None) as pool:
+    with sweep_executor(workers, None) as pool:
         futs = {pt: pool.submit(compute_point, settings, *pt) for pt in points}
         return {pt: f.result() for pt, f in futs.items()}
 
@@ -215,7 +215,7 @@ def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, 
     settle = {}
     if todo or extra:
         say(f"scans at δ = {settings.resolution:g} for {len(todo)} of the five points, {len(extra)} with --t-settle")
-        with grid_executor(workers, None) as pool, \
+        with sweep_executor(workers, None) as pool, \
                 Progress(len(todo) + len(extra), "section 3.5: five points", unit=" points", enabled=not quiet) as bar:
             futs = {pt: pool.submit(compute_point, settings, *pt) for pt in todo}
             sfuts = {pt: pool.submit(compute_point, s, *pt) for s, pt in extra}

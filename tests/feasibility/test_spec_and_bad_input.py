@@ -80,7 +80,7 @@ def test_scheduler_connection_gives_up_within_10_s(monkeypatch):
     checked on the mechanism rather than with a wall-clock assert."""
     import distributed
 
-    from workbench.feasibility import executors
+    from workbench import executors
 
     seen = {}
 

@@ -91,7 +91,7 @@ def test_malformed_address_never_reaches_the_client(monkeypatch, address):
     malformed address is refused before any Client exists (checked on the mechanism)."""
     import distributed
 
-    from workbench.feasibility import executors
+    from workbench import executors
 
     def no_client(*a, **k):
         raise AssertionError("Client constructed for a malformed address")

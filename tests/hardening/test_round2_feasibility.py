@@ -168,7 +168,7 @@ def test_resume_continues_only_a_map_a_feasibility_run_wrote(tmp_path, capsys, m
     run.mkdir()
     (run / "run.json").write_text('{"files": ["swarm.csv"]}')
     (run / "swarm.csv").write_text("t\n")
-    with mock.patch("workbench.feasibility.grid.grid_executor", side_effect=AssertionError("a map started")):
+    with mock.patch("workbench.feasibility.grid.sweep_executor", side_effect=AssertionError("a map started")):
         line = one_line(main([*BASE, "--out", "run", "--resume"]), capsys)
     assert "no settings.json" in line or SETTINGS_FILE in line
     assert sorted(p.name for p in run.iterdir()) == ["run.json", "swarm.csv"]
@@ -180,7 +180,7 @@ def test_resume_continues_only_a_map_a_feasibility_run_wrote(tmp_path, capsys, m
 def test_workers_leave_sigterm_and_sigint_to_the_parent():
     """A SIGTERM sent to the whole group (``timeout``, a batch system) killed the workers under
     the parent (a broken pool) instead of stopping the run like Ctrl-C."""
-    code = ("import os, signal, sys; from workbench.feasibility.executors import _worker_init; "
+    code = ("import os, signal, sys; from workbench.executors import _worker_init; "
             "_worker_init(os.getppid()); "
             "sys.stderr.write(repr([signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)]))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

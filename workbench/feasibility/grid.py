@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Callable
 
 from workbench.errors import InputError
-from workbench.feasibility.executors import grid_executor, progress_channel
+from workbench.executors import sweep_executor, progress_channel
 from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointProgress, PointResult, PointStatus, compute_point
 from workbench.feasibility.settings import FeasibilitySettings, comparable
@@ -310,7 +310,7 @@ def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, sch
     computed, failed = [], []
     new: dict = {}
     # connect first: an unreachable scheduler fails before DIR is touched
-    pool = stack.enter_context(grid_executor(workers, scheduler)) if todo else None
+    pool = stack.enter_context(sweep_executor(workers, scheduler)) if todo else None
     folder.open_in_place(files=RUN_FILES + tuple(files))
     atomic_write_json(out / SETTINGS_FILE, settings.identity())
     atomic_write_text(out / SCENARIO_FILE, _scenario_toml(settings))

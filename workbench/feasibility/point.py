@@ -179,7 +179,7 @@ class ProbeCount:
 class PointProgress:
     """A picklable ``progress(done, planned, note)`` for :func:`compute_point` in a worker process:
     puts ``(T_des, J_des, done, planned, note)`` on a queue the grid reads
-    (:func:`workbench.feasibility.executors.progress_channel`).  Best effort: a closed queue (the
+    (:func:`workbench.executors.progress_channel`).  Best effort: a closed queue (the
     run is ending) never fails the point."""
 
     queue: Any

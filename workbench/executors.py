@@ -1,4 +1,5 @@
-"""Where grid points run: a local process pool or a Dask distributed cluster.
+"""Where independent runs go: a local process pool or a Dask distributed cluster (one executor for
+every sweep: the feasibility map, the studies, the design validation).
 
 Both are handed to the grid as a :class:`concurrent.futures.Executor`: the local one is a
 ``ProcessPoolExecutor`` (spawned workers), the Dask one is ``Client.get_executor()``, whose
@@ -172,8 +173,9 @@ def progress_channel() -> Iterator:
             manager.shutdown()
 
 
-def grid_executor(workers: int | None = None, scheduler: str | None = None):
-    """The executor for a grid: Dask if ``scheduler`` is given, else a local pool."""
+def sweep_executor(workers: int | None = None, scheduler: str | None = None):
+    """The executor for a sweep of independent runs (a grid, a study): Dask if ``scheduler`` is given,
+    else a local pool of ``workers`` processes."""
     if scheduler is not None:
         if workers is not None:
             raise InputError("--workers", "give either --workers or --scheduler, not both")
