@@ -46,6 +46,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import hashlib
+import json
 import math
 import os
 import platform
@@ -55,6 +56,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 import warnings
 from dataclasses import dataclass
 from enum import Enum
@@ -343,14 +345,17 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
         if lib.exists():  # another process built it while this one waited for the lock
             return lib
         listener = _BUILD_LISTENER.get()  # told by the one process that compiles (a map's two workers: one line)
+        fast_build = "-O1" in extra_flags
         if listener is not None:
-            listener(BuildNotice(name, len(code.encode()), folder, "-O1" in extra_flags))
+            listener(BuildNotice(name, len(code.encode()), folder, fast_build,
+                                 measured_rate(folder, fast_build)))
         for stale in folder.glob(f".{lib.name}.*.tmp"):  # a build killed (SIGKILL) before its cleanup:
             stale.unlink(missing_ok=True)                # nobody else builds this library while we hold the lock
         src = Path(tmp) / f"{name}.c"
         src.write_text(code)
         partial = folder / f".{lib.name}.{os.getpid()}.tmp"
         try:
+            started = time.perf_counter()
             returncode, stderr = _run_compiler([cc, *build_flags, str(src), "-o", str(partial), "-lm"])
             if returncode != 0:
                 first = (stderr.strip().splitlines() or ["unknown error"])[0]
@@ -358,6 +363,7 @@ def build_library(code: str, name: str, extra_flags: tuple[str, ...] = (), folde
                     raise InputError(MARCH_VARIABLE, f"{Path(cc).name} refuses -march={march()}: {first}")
                 raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
             os.replace(partial, lib)  # atomic: concurrent workers never load a half-written library
+            record_rate(folder, fast_build, (time.perf_counter() - started) / max(1, len(code.encode())))
         finally:
             partial.unlink(missing_ok=True)
     return lib
@@ -383,13 +389,46 @@ def _build_lock(path: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-#: seconds of compilation per byte of generated C, for the estimate of :class:`BuildNotice` only:
-#: gcc -O3 with :data:`BASE_FLAGS` took 39-47 µs a byte on the thesis-3.4 pinv libraries (64-92 kB,
-#: 2.5-4.4 s each) on this project's 2-core machine at load 3; the dual step's libraries are about
-#: 0.5 MB each (about 20-25 s).  Another machine or load differs: it is an order of magnitude
+#: seconds of compilation per byte of generated C, for the estimate of :class:`BuildNotice` until
+#: this machine has built a library (then :func:`measured_rate`): gcc -O3 with :data:`BASE_FLAGS`
+#: took 39-47 µs a byte on the thesis-3.4 pinv libraries (64-92 kB, 2.5-4.4 s each) on the 2-core
+#: Intel VM of the early sessions at load 3, and 3-6 µs a byte on the 2-core AMD EPYC of the later
+#: ones: an order of magnitude, which is why the estimate is measured where it can be
 COMPILE_SECONDS_PER_BYTE = 4.5e-5
 #: the same at -O1 (:attr:`Optimisation.FAST_BUILD`): 12 s against 27 s at -O3 on the 0.53 MB dual step
 COMPILE_SECONDS_PER_BYTE_O1 = 2.0e-5
+#: the file beside the libraries holding the last measured seconds a byte, per optimisation
+RATE_FILE = "build-rate.json"
+
+
+def _rate_key(fast_build: bool) -> str:
+    return "O1" if fast_build else "O3"
+
+
+def measured_rate(folder: Path, fast_build: bool) -> float | None:
+    """Seconds of compilation per byte of C that the last build at this optimisation took in
+    ``folder`` (:data:`RATE_FILE`), or None if none was recorded (or the file is unreadable: the
+    estimate is only a hint, so a damaged file is ignored and rewritten by the next build)."""
+    try:
+        rate = json.loads((folder / RATE_FILE).read_text()).get(_rate_key(fast_build))
+    except (OSError, ValueError, AttributeError):
+        return None
+    return float(rate) if isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0 else None
+
+
+def record_rate(folder: Path, fast_build: bool, seconds_per_byte: float) -> None:
+    """Keep ``seconds_per_byte`` of the build just done as :func:`measured_rate` (atomic
+    replace; best effort: the estimate must never fail a build)."""
+    rates = {}
+    with contextlib.suppress(OSError, ValueError):
+        loaded = json.loads((folder / RATE_FILE).read_text())
+        rates = loaded if isinstance(loaded, dict) else {}
+    rates[_rate_key(fast_build)] = seconds_per_byte
+    partial = folder / f".{RATE_FILE}.{os.getpid()}.tmp"
+    with contextlib.suppress(OSError):
+        partial.write_text(json.dumps(rates))
+        os.replace(partial, folder / RATE_FILE)
+    partial.unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -400,12 +439,17 @@ class BuildNotice:
     code_bytes: int
     folder: Path
     fast_build: bool = False
+    #: seconds a byte measured on this machine's last build at this optimisation (:func:`measured_rate`)
+    seconds_per_byte: float | None = None
 
     @property
     def estimate_s(self) -> float:
-        """Rough wall time of the build (:data:`COMPILE_SECONDS_PER_BYTE`, or
-        :data:`COMPILE_SECONDS_PER_BYTE_O1` for a ``FAST_BUILD``)."""
-        return self.code_bytes * (COMPILE_SECONDS_PER_BYTE_O1 if self.fast_build else COMPILE_SECONDS_PER_BYTE)
+        """Rough wall time of the build: the measured :attr:`seconds_per_byte`, else
+        :data:`COMPILE_SECONDS_PER_BYTE` (or :data:`COMPILE_SECONDS_PER_BYTE_O1` for a ``FAST_BUILD``)."""
+        rate = self.seconds_per_byte
+        if rate is None:
+            rate = COMPILE_SECONDS_PER_BYTE_O1 if self.fast_build else COMPILE_SECONDS_PER_BYTE
+        return self.code_bytes * rate
 
     def line(self) -> str:
         """``compiling NAME once (SIZE of C), about N s; cached in DIR``."""
