@@ -393,10 +393,11 @@ def test_servo_params_devices_and_fifos(tmp_path, fifo, capsys):
 def test_servo_params_of_table_9_are_accepted(tmp_path):
     """Table 9's own values (negative a3, ERRATA 11) stay accepted: see ServoLimits."""
     from tests.wmr.test_system import scenario
+    from workbench.models import wmr as wmr_model
     from workbench.systems import wmr_swarm as W
 
     sc = scenario("thesis-5.4", **{"wmr.servo_params": str(_servo_params(tmp_path)), "wmr.plant": "actuated"})
-    assert sc.wmr.servo == tuple(W.TABLE_9[k] for k in W.wmr_model.PARAMETERS)
+    assert sc.wmr.servo == tuple(W.TABLE_9[k] for k in wmr_model.PARAMETERS)
 
 
 # --- 6. warnings ------------------------------------------------------------------------------------

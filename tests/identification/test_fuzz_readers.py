@@ -120,7 +120,7 @@ def servo_json(draw):
 @FUZZ
 @given(content=servo_json())
 def test_servo_params_reader(tmp_path_factory, content):
-    """The reader itself (``wmr_swarm._servo_file``, what ``wmr.servo_params`` calls): loading the
+    """The reader itself (``wmr_swarm.read_servo_file``, what ``wmr.servo_params`` calls): loading the
     whole scenario around it costs about 1.5 s per example; tests/hardening/test_round2_identify.py
     goes through the scenario and the CLI."""
     from workbench.identification.specs import SERVO_LIMITS
@@ -129,7 +129,7 @@ def test_servo_params_reader(tmp_path_factory, content):
     path = tmp_path_factory.getbasetemp() / "servo.json"
     path.write_bytes(content)
     try:
-        a = W._servo_file(str(path))
+        a = W.read_servo_file(str(path))
     except InputError as exc:
         _check_error(exc)
         assert exc.key == "wmr.servo_params"

@@ -11,6 +11,7 @@ import pytest
 from workbench.config.scenario import read_scenario
 from workbench.control.lowlevel import dfl_law, reachable_speed
 from workbench.errors import InputError
+from workbench.models import wmr as wmr_model
 from workbench.systems import wmr_swarm as W
 
 KP, KD = (4.0, 4.0), (4.0, 4.0)
@@ -67,9 +68,9 @@ def test_reachable_speed_is_where_157_settles():
         k4 = f(w + h * k3)
         w = w + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     speeds = 0.033 * w
-    vmax = reachable_speed([servo[k] for k in W.wmr_model.PARAMETERS], (0.033, 0.033), 2.5)
+    vmax = reachable_speed([servo[k] for k in wmr_model.PARAMETERS], (0.033, 0.033), 2.5)
     assert vmax == pytest.approx(min(speeds), rel=1e-9)
-    assert reachable_speed([servo[k] for k in W.wmr_model.PARAMETERS], (0.033, 0.033), math.inf) == math.inf
+    assert reachable_speed([servo[k] for k in wmr_model.PARAMETERS], (0.033, 0.033), math.inf) == math.inf
     assert scenario(**{"wmr.plant": "actuated"}).wmr.v_max == pytest.approx(vmax)
     assert scenario().wmr.v_max == math.inf  # the unicycle has no limit
 

@@ -9,6 +9,7 @@ import pytest
 
 from workbench.cli.main import main
 from workbench.config.scenario import read_scenario
+from workbench.models import wmr as wmr_model
 from workbench.systems import wmr_swarm as W
 
 
@@ -99,9 +100,9 @@ def test_reported_error_is_of_the_true_pose():
     z = b.z0.copy()
     s = lay.start(0)
     z[s + lay.measured : s + lay.measured + 2] += [0.3, -0.4]  # the camera is off by 0.5 m
-    out = b.wmr_outputs(z, np.zeros(12), 0.0, b.system.parameters)
-    ref = np.asarray(out[3])[:, 0]
-    assert float(np.asarray(out[4])[0, 0]) == pytest.approx(np.linalg.norm(ref - z[s : s + 2]))
+    out = b.wmr_outputs(z=z, u=np.zeros(12), t=0.0, p=b.system.parameters)
+    ref = np.asarray(out["ref"])[:, 0]
+    assert float(np.asarray(out["error"])[0, 0]) == pytest.approx(np.linalg.norm(ref - z[s : s + 2]))
 
 
 def _final_poses(sc, t_final):
@@ -182,7 +183,7 @@ def test_servo_params_from_identify_json(tmp_path):
     f = tmp_path / "wmr.json"
     f.write_text(json.dumps(doc))
     sc = scenario("thesis-5.4", **{"wmr.servo_params": str(f), "wmr.plant": "actuated"})
-    assert sc.wmr.servo == pytest.approx(tuple(1.1 * W.TABLE_9[k] for k in W.wmr_model.PARAMETERS))
+    assert sc.wmr.servo == pytest.approx(tuple(1.1 * W.TABLE_9[k] for k in wmr_model.PARAMETERS))
 
 
 class _nothing:
