@@ -103,7 +103,7 @@ class WmrLayerResult:
     voltage_limit: float = math.inf
     starts_on_reference: tuple[bool, ...] = ()  # per WMR: at its member's position with its velocity at t = 0
 
-    def window(self, name: str) -> tuple:
+    def window(self, name: str) -> tuple[float, float]:
         """``(t_from, t_to)`` of a named window: ``"whole_run"`` [0, t_final] or ``"steady"``
         [t_start, t_final] (the scenario's steady_state_fraction · t_final)."""
         if name not in ("whole_run", "steady"):
@@ -119,7 +119,7 @@ class WmrLayerResult:
             out[name] = {"t_from": t0, "t_to": t1, **self.errors(t0)}
         return out
 
-    def closest_approach(self) -> list:
+    def closest_approach(self) -> list[tuple[float, int, float]]:
         """Each robot's own closest approach to any other robot: ``(distance, other (1-based), t)``,
         the least over the stored rows and the step log's every-step minima of the pairs it is in."""
         K, M = self.pose.shape[0], self.pose.shape[1]
