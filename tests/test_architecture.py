@@ -2,7 +2,7 @@
 and ``docs/architecture.md`` (issue 22), read from the source with :mod:`ast` -- nothing is imported.
 
 Each module belongs to a *room*: the first package under ``workbench/`` (``workbench/allocation/
-dual.py`` is in ``allocation``), or, for a top-level module (``workbench/results.py``), itself.
+dual/ops.py`` is in ``allocation``), or, for a top-level module (``workbench/results.py``), itself.
 Every import counts -- at module level and inside functions, ``import x`` and ``from x import y``,
 relative imports resolved; imports by computed name (``importlib.import_module(KINDS[kind])`` in
 ``systems/__init__.py``, the figure module in ``cli/simulate.py``) are not seen.  The checks:
@@ -67,8 +67,6 @@ KNOWN_VIOLATIONS: dict[tuple, str] = {}
 
 #: library functions over MAX_FUNCTION_LINES (``module:qualname``), each with why and the plan
 LONG_FUNCTIONS = {
-    "workbench.allocation.dual:dual_allocation":
-        "the solver of (146) with five closures; to split: issue 22 (allocation/dual/)",
     "workbench.simulation.engine:Engine.run_batch":
         "three member_* lambdas and a copy of the cut-and-record; to split: issue 22 (the runner)",
     "workbench.systems.wmr_swarm:build":
@@ -80,15 +78,12 @@ LONG_FUNCTIONS = {
     "workbench.identification.multiple_shooting:multiple_shooting":
         "decision layout, constraints and nlpsol set-up in one; to split: issue 22",
     "workbench.identification.api:identify": "options, pooled fit and per-experiment fits in one; to split: issue 22",
-    "workbench.allocation.api:allocate":
-        "validation and dispatch of every method; to split: issue 22 (the strategy objects)",
     "workbench.identification.synthetic:generate":
         "a 25-line numpydoc docstring over a 55-line body (servo and WMR); to split: issue 22",
 }
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan
 LONG_FILES = {
-    "workbench/allocation/dual.py": "to split: issue 22 (allocation/dual/ as a package)",
     "workbench/systems/wmr_swarm.py": "six rooms in one file; to split: issue 22 (settings, build, results)",
     "workbench/simulation/engine.py":
         "Engine does four jobs; to split: issue 22 (step builder, strategies, kernel cache, runner)",

@@ -22,6 +22,7 @@ from workbench.allocation import (AllocationSolver, AllocationStatus, DualOption
 from workbench.allocation import api as _api
 from workbench.allocation import dual as _dual
 from workbench.allocation.dual import dual_function, least_residual_check
+from workbench.allocation.dual.linalg import face_solve_function
 from workbench.errors import InputError
 
 
@@ -198,7 +199,7 @@ def test_best_effort_status_is_verified(M, seed, frac):
 def test_least_energy_on_the_least_residual_face(M, seed, frac):
     """Stage C on the whole box does not converge here (p̂ = B u_B lies on the boundary of the box's
     image, where the dual of (146) has no maximiser: 30 iterations, not converged; shown without
-    the polish, which also moves u_B), so stage C runs again on the least-residual face (``dual._least_residual_face``): it converges, the status is
+    the polish, which also moves u_B), so stage C runs again on the least-residual face (``dual.best_effort.least_residual_face``): it converges, the status is
     ``best_effort``, its multipliers certify the least energy on the face (KKT ≤ 1e-9), and u has no
     more energy than the BVLS + qpOASES lexicographic reference's."""
     B, nu, _, lo = instance(seed, M=M)
@@ -220,13 +221,13 @@ def test_least_energy_on_the_least_residual_face(M, seed, frac):
 
 
 def test_face_solve_is_the_least_squares_step_on_graded_and_rank_deficient_faces():
-    """dual._face_solve: y with G y = P r (P the orthogonal projection onto range G), G = S Gs S the
+    """dual.linalg.face_solve: y with G y = P r (P the orthogonal projection onto range G), G = S Gs S the
     face's Gram matrix on the original rows, by Jacobi rotations -- against numpy's SVD
     least-squares on the face's columns, for rows of norms 1e-3 to 1e3 (as the swarm's: 0.05 to
     195) and faces of 1 to 6 columns (rank 1 to 4, k = 4).  Gs is the unit-row matrix, as the
     solver forms it; the answers agree in Bᵀy to 1e-9 of its size."""
     rng = np.random.default_rng(7)
-    fn = _dual._face_solve_function(4)
+    fn = face_solve_function(4)
     for trial in range(40):
         cols = 1 + trial % 6
         norms = 10.0 ** rng.uniform(-3, 3, size=4)
@@ -436,7 +437,7 @@ def _backend_outputs(args, opts) -> dict:
 @pytest.mark.parametrize("test", list(FullStepTest))
 @pytest.mark.parametrize("case", range(3))
 def test_unrolled_looped_numpy_agree(case, test):
-    """The same iteration (_newton_step) and stages in the three backends, with either evaluation of
+    """The same iteration (dual.newton.newton_step) and stages in the three backends, with either evaluation of
     the full step's test: same u to rounding and the same iteration count (LOOPED and NUMPY
     skip/stop where UNROLLED freezes); the two tests give the same u to rounding."""
     B, nu, U = _cases()[case]
@@ -456,8 +457,8 @@ def test_unrolled_looped_numpy_agree(case, test):
 @pytest.mark.slow  # three instances at N of several hundred, every backend and the polish
 @pytest.mark.parametrize("M, seed, frac", [(6, 507, 0.7), (6, 517, 0.995), (10, 514, 0.995)])
 def test_backends_agree_with_the_polish(M, seed, frac):
-    """With the extra passes and the polish (six steps here; ``_Looped.repeat``, ``_Numeric.repeat``
-    and ``_Unrolled.repeat``) the three backends give the same u to 1e-9, the same iteration count
+    """With the extra passes and the polish (six steps here; ``loops.Looped.repeat``, ``loops.Numeric.repeat``
+    and ``loops.Unrolled.repeat``) the three backends give the same u to 1e-9, the same iteration count
     and the same certificate, on instances where the polish makes steps (1 to 3: the iteration
     count exceeds the one without it)."""
     B, nu, _, lo = instance(seed, M=M)
@@ -544,7 +545,7 @@ def test_allocate_numpy_path_equals_kernel_path(case, monkeypatch):
 @pytest.mark.parametrize("case", range(3))
 def test_numpy_path_weighted_per_component_bounds(case, monkeypatch):
     """Diagonal W ≠ I and per-component bounds on the numpy path (its Gram matrices and products
-    use W⁻¹ and the bound set, dual._NumpyOps): the kernel path's answer, KKT ≤ 1e-9 when feasible.
+    use W⁻¹ and the bound set, dual.ops.NumpyOps): the kernel path's answer, KKT ≤ 1e-9 when feasible.
     u to 1e-8 of max|u| when (146) is met; for the best effort to 1e-5, the rounding of the extra
     proximal passes (ε down to 1e-12·g: ~1e-16‖r‖/ε, docs/allocation.md), which differs between
     the backends."""
@@ -563,7 +564,7 @@ def test_numpy_path_weighted_per_component_bounds(case, monkeypatch):
 
 
 def test_numpy_path_interleaved_calls_are_independent(monkeypatch):
-    """The numpy path reuses the bound set of its last iterate (dual._bound): two instances solved
+    """The numpy path reuses the bound set of its last iterate (dual.options.BoundMemo): two instances solved
     alternately, and from other threads, give exactly the answers of solving each alone."""
     from concurrent.futures import ThreadPoolExecutor
 

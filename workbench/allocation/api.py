@@ -284,53 +284,72 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     w, W = (_ONE, None) if weights is None else _weights(weights, N)
     if solver is AllocationSolver.DUAL and W is None:
         if warm_start is None:
-            warm = 0.0
+            warm = None
         else:
             warm = np.asarray(warm_start, float).reshape(-1)
             if warm.size != warm_size(k):
                 raise InputError("warm_start", f"has {warm.size} entries, expected {warm_size(k)}")
         if N >= NUMPY_MIN_VARIABLES:
-            if not _bounds_fine(lo, up):
-                _check_values(B, nu, lo, up)
-            lo, up = np.atleast_1d(lo), np.atleast_1d(up)
-            with np.errstate(invalid="ignore", over="ignore"):  # bad numbers: the InputError below says which
-                r = dual_allocation(B, nu, lo, up, 1.0 / w, (np.zeros(warm_size(k)) if warm_start is None else warm), options,
-                                    Loop.NUMPY)
-            if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
-                _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)
-            status = _dual_status(B, nu, r.u, lo, up, r.feasible, r.converged, options)
-            return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers,
-                                     r.warm, solver)
-        compiled = bool(jit)
-        key = (k, N, id(options), compiled, weights is None)
-        kernel = _KERNELS.get(key)
-        if kernel is None or kernel[0] is not options:  # (options by identity: hashing it costs µs)
-            if len(_KERNELS) > 64:
-                _KERNELS.clear()
-            kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiled, weights is None))
-        out = kernel[1](B.T, nu, lo, up, 1.0 if weights is None else 1.0 / w, warm)[0].reshape(-1)
-        j = N + 3 * k
-        iterations, converged, feasible, residual, valid = out[j:].tolist()
-        if not valid:
-            _check_values(B, nu, lo, up)
-        status = _dual_status(B, nu, out[:N], lo, up, feasible, converged, options)
-        return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j],
-                                 out[N : N + 2 * k], solver)
+            return _dual_numpy(B, nu, lo, up, w, warm, options)
+        return _dual_kernel(B, nu, lo, up, None if weights is None else w, warm, options, jit)
     _check_values(B, nu, lo, up)
     lo, up = np.broadcast_to(lo, (N,)).astype(float), np.broadcast_to(up, (N,)).astype(float)
     w = np.broadcast_to(w, (N,))
+    return (_pinv if solver is AllocationSolver.PINV else _conic)(solver, B, nu, lo, up, w, W, options)
 
-    if solver is AllocationSolver.PINV:
-        Wm = np.diag(w) if W is None else W
-        u = pseudo_inverse(B, nu, Wm, np.diag(1.0 / w) if W is None else None)
-        res = float(np.linalg.norm(B @ u - nu))
-        ok = res <= options.feasibility_tolerance * max(1.0, float(np.linalg.norm(nu)))
-        return AllocationOutcome(u, res, AllocationStatus.OPTIMAL if ok else AllocationStatus.BEST_EFFORT, 0,
-                                 None, None, solver)
-    # the conic reference path (and the fallback for a general SPD W)
+
+def _dual_numpy(B, nu, lo, up, w, warm, options: DualOptions) -> AllocationOutcome:
+    """The dual solver on numpy (``Loop.NUMPY``, from :data:`NUMPY_MIN_VARIABLES` columns);
+    ``warm`` None is a cold start."""
+    k = B.shape[0]
+    if not _bounds_fine(lo, up):
+        _check_values(B, nu, lo, up)
+    lo, up = np.atleast_1d(lo), np.atleast_1d(up)
+    with np.errstate(invalid="ignore", over="ignore"):  # bad numbers: the InputError below says which
+        r = dual_allocation(B, nu, lo, up, 1.0 / w, (np.zeros(warm_size(k)) if warm is None else warm), options,
+                            Loop.NUMPY)
+    if not math.isfinite(r.residual):  # ‖Bu − ν‖ on the original B is NaN or inf if B or ν is not finite
+        _check_values(B, nu, lo, up)  # (a pass over B saved on good input; the message otherwise)
+    status = _dual_status(B, nu, r.u, lo, up, r.feasible, r.converged, options)
+    return AllocationOutcome(r.u, float(r.residual), status, int(r.iterations), r.multipliers, r.warm,
+                             AllocationSolver.DUAL)
+
+
+def _dual_kernel(B, nu, lo, up, w, warm, options: DualOptions, jit: bool) -> AllocationOutcome:
+    """The dual solver as its cached LOOPED Function (:func:`_kernel`, below
+    :data:`NUMPY_MIN_VARIABLES` columns); ``w`` None is W = I (baked in), ``warm`` None a cold start."""
+    k, N = B.shape
+    compiled = bool(jit)
+    key = (k, N, id(options), compiled, w is None)
+    kernel = _KERNELS.get(key)
+    if kernel is None or kernel[0] is not options:  # (options by identity: hashing it costs µs)
+        if len(_KERNELS) > 64:
+            _KERNELS.clear()
+        kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiled, w is None))
+    out = kernel[1](B.T, nu, lo, up, 1.0 if w is None else 1.0 / w, 0.0 if warm is None else warm)[0].reshape(-1)
+    j = N + 3 * k
+    iterations, converged, feasible, residual, valid = out[j:].tolist()
+    if not valid:
+        _check_values(B, nu, lo, up)
+    status = _dual_status(B, nu, out[:N], lo, up, feasible, converged, options)
+    return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j], out[N : N + 2 * k],
+                             AllocationSolver.DUAL)
+
+
+def _pinv(solver, B, nu, lo, up, w, W, options: DualOptions) -> AllocationOutcome:
+    """The pseudo-inverse (145), bounds ignored (``method="pinv"``)."""
+    Wm = np.diag(w) if W is None else W
+    u = pseudo_inverse(B, nu, Wm, np.diag(1.0 / w) if W is None else None)
+    res = float(np.linalg.norm(B @ u - nu))
+    ok = res <= options.feasibility_tolerance * max(1.0, float(np.linalg.norm(nu)))
+    return AllocationOutcome(u, res, AllocationStatus.OPTIMAL if ok else AllocationStatus.BEST_EFFORT, 0,
+                             None, None, solver)
+
+
+def _conic(solver, B, nu, lo, up, w, W, options: DualOptions) -> AllocationOutcome:
+    """The conic reference path, qpOASES or IPOPT (also the dual's fallback for a general SPD W)."""
     qp = QPSolver.IPOPT if solver is AllocationSolver.IPOPT else QPSolver.QPOASES
     Wm = np.diag(w) if W is None else W
-    r = _saturated(N, k, qp, np.ascontiguousarray(Wm).tobytes()).allocate(B, nu, lo, up)
+    r = _saturated(B.shape[1], B.shape[0], qp, np.ascontiguousarray(Wm).tobytes()).allocate(B, nu, lo, up)
     status = AllocationStatus.OPTIMAL if r.feasible else AllocationStatus.BEST_EFFORT
-    return AllocationOutcome(r.u, r.residual, status, None, None, None,
-                             AllocationSolver(qp.value))
+    return AllocationOutcome(r.u, r.residual, status, None, None, None, AllocationSolver(qp.value))
