@@ -51,13 +51,15 @@ B. The least residual point p* = Bu* (unique, although u* is not), by proximal-p
    (:func:`least_residual_met`) and kept only if it lowers the residual (``allocate``'s and the
    closed-loop step's), for larger N and at the edge of feasibility, where rows of very different norms
    make the default eight passes stop short (``docs/allocation.md``).  ``residual_polish_steps``
-   then finishes u_B by active-set steps (bounded-variable least squares, :func:`~workbench.allocation.dual.best_effort.polish_step`),
-   made while the conditions fail; with them stage B has converged when u_B meets them.
+   then finishes u_B by active-set steps (bounded-variable least squares,
+   :func:`~workbench.allocation.dual.best_effort.polish_step`), made while the conditions fail;
+   with them stage B has converged when u_B meets them.
 C. (146) with ν replaced by p̂ = B u_B (feasible by construction: u_B is in the box), warm-started
    from the previous λ: the least-energy u among those with the least residual.  With the polish,
    C's u is kept only if it keeps u_B's residual (``STAGE_C_RESIDUAL``); otherwise, or if C did
-   not converge, C is solved again on the least-residual face (:func:`~workbench.allocation.dual.best_effort.least_residual_face`:
-   on the whole box p̂ lies on the boundary of its image, where the dual has no maximiser).
+   not converge, C is solved again on the least-residual face
+   (:func:`~workbench.allocation.dual.best_effort.least_residual_face`: on the whole box p̂ lies
+   on the boundary of its image, where the dual has no maximiser).
 
 ``feasible`` is then decided on the original rows: ‖Bu − ν‖ ≤ feasibility_tolerance·max(1, ‖ν‖)
 (as ``SaturatedAllocator``).  A zero row with a nonzero demand gives an unmet row and
@@ -93,8 +95,8 @@ from workbench.allocation.dual.linalg import spd_solve
 from workbench.allocation.dual.loops import Loop
 from workbench.allocation.dual.options import (EXTRA_RESIDUAL_WEIGHTS, FACE_RANK_TOLERANCE, FACE_TOLERANCE,
                                                LEAST_RESIDUAL_TOLERANCE, POLISH_ROUNDING, POLISH_STEPS, ROUNDING,
-                                               ROW_TOLERANCE, STAGE_C_RESIDUAL, SX_BODY_MAX, WARM_BLOCKS, DualAllocation,
-                                               DualOptions, FullStepTest, warm_size)
+                                               ROW_TOLERANCE, STAGE_C_RESIDUAL, SX_BODY_MAX, WARM_BLOCKS,
+                                               DualAllocation, DualOptions, FullStepTest, warm_size)
 from workbench.allocation.dual.solver import OUTPUTS, dual_allocation, dual_function
 from workbench.allocation.dual.step import step_allocators, step_stage_a_unrolled
 

@@ -10,8 +10,8 @@ import math
 import numpy as np
 
 from workbench.allocation.dual.ops import NumpyOps
-from workbench.allocation.dual.options import (FACE_TOLERANCE, LEAST_RESIDUAL_TOLERANCE, POLISH_ROUNDING, STAGE_C_RESIDUAL,
-                                               DualOptions, Problem)
+from workbench.allocation.dual.options import (FACE_TOLERANCE, LEAST_RESIDUAL_TOLERANCE, POLISH_ROUNDING,
+                                               STAGE_C_RESIDUAL, DualOptions, Problem)
 
 
 def polish_step(data: Problem, target, n2, col_norms, u, tolerance: float = LEAST_RESIDUAL_TOLERANCE):

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from workbench.errors import InputError
+
+if TYPE_CHECKING:
+    from workbench.allocation.dual.ops import Ops
 
 #: a row of B whose norm is at most this is zero: its demand is dropped (no u can move it) and the
 #: unit-row scale 1/‖bᵢ‖ never divides by a vanishing norm (as in pseudo_inverse)
@@ -243,7 +246,7 @@ class Problem:
     w_inv: Any
     gscale: Any  # max w⁻¹: scale of the unit-row Gram matrix
     k: int
-    ops: Any  # CasadiOps or NumpyOps (workbench.allocation.dual.ops)
+    ops: Ops  # CasadiOps or NumpyOps (workbench.allocation.dual.ops)
     gram0: Any = None  # numpy: the unit-row B W⁻¹ Bᵀ with every column free (see NumpyOps.gram)
     row_scale: Any = None  # numpy: (k,), the unit-row B is diag(row_scale) B (see NumpyOps)
     bounds: BoundMemo = field(default_factory=BoundMemo, compare=False, repr=False)  # numpy: NumpyOps.gram
