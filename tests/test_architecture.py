@@ -69,8 +69,6 @@ KNOWN_VIOLATIONS: dict[tuple, str] = {}
 LONG_FUNCTIONS = {
     "workbench.allocation.dual:dual_allocation":
         "the solver of (146) with five closures; to split: issue 22 (allocation/dual/)",
-    "workbench.simulation.engine:Engine.run_batch":
-        "three member_* lambdas and a copy of the cut-and-record; to split: issue 22 (the runner)",
     "workbench.systems.wmr_swarm:build":
         "the Ch. 5 System with four closures; to split: issue 22 (wmr_swarm settings/build/results)",
     "workbench.identification.data:load_data":
@@ -90,8 +88,6 @@ LONG_FUNCTIONS = {
 LONG_FILES = {
     "workbench/allocation/dual.py": "to split: issue 22 (allocation/dual/ as a package)",
     "workbench/systems/wmr_swarm.py": "six rooms in one file; to split: issue 22 (settings, build, results)",
-    "workbench/simulation/engine.py":
-        "Engine does four jobs; to split: issue 22 (step builder, strategies, kernel cache, runner)",
     "workbench/config/scenario.py": "settings declared three times; to split: issue 22 (settings declared once)",
     "workbench/systems/classic.py":
         "settings, loading, build, results and bounds; to split: issue 22 (settings, build, results)",

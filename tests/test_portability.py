@@ -106,11 +106,11 @@ def test_the_dual_step_is_built_fast_and_the_lanes_and_pinv_fast_code(monkeypatc
     step (no compilation here: jit is replaced by a recorder)."""
     from workbench.config.scenario import load_scenario
     from workbench.config.settings import Compile
-    from workbench.simulation import engine as E
+    from workbench.simulation import kernels as K
     from workbench.systems.closed_loop import ClosedLoop
 
     asked = {}
-    monkeypatch.setattr(E, "jit", lambda fn, **kw: asked.setdefault(fn.name(), kw["optimisation"]) and fn)
+    monkeypatch.setattr(K, "jit", lambda fn, **kw: asked.setdefault(fn.name(), kw["optimisation"]) and fn)
     for method, want in (("saturated", C.Optimisation.FAST_BUILD), ("pinv", C.Optimisation.FAST_CODE)):
         asked.clear()
         sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.01, "allocation.method": method})

@@ -116,9 +116,9 @@ def test_interrupt_keeps_what_was_computed():
 
 
 def test_strategy_from_the_scenario():
-    assert _loop(None).engine.strategy is AllocationStrategy.PINV
-    assert _loop(10.0).engine.strategy is AllocationStrategy.DUAL
-    assert _loop(10.0, "qpoases").engine.strategy is AllocationStrategy.QPOASES
+    assert _loop(None).engine.strategy.kind is AllocationStrategy.PINV
+    assert _loop(10.0).engine.strategy.kind is AllocationStrategy.DUAL
+    assert _loop(10.0, "qpoases").engine.strategy.kind is AllocationStrategy.QPOASES
 
 
 @pytest.mark.slow  # a cold JIT build of the thesis-3.4 engine
@@ -235,19 +235,25 @@ def test_parameters_per_window():
     np.testing.assert_allclose(a.z_end, b.z_end, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("mode", ["window", "batch"])
+@pytest.mark.parametrize("mode", ["window", "batch", "reference"])
 def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
     """CasADi raises a SystemError (from the KeyboardInterrupt) when Ctrl-C or SIGTERM comes
-    inside one of its calls: run_window and run_batch both end INTERRUPTED and keep what they ran
-    (run_batch caught only KeyboardInterrupt before: issue 22); a SystemError of CasADi's own is
-    not taken for an interrupt."""
-    from workbench.simulation import engine as E
+    inside one of its calls: run_window, run_batch and the reference path all end INTERRUPTED
+    through the runner's one stop and keep the chunks they completed (run_batch caught only
+    KeyboardInterrupt before: issue 22); a SystemError of CasADi's own is not taken for an
+    interrupt."""
+    from dataclasses import replace
 
-    loop = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 4.0, "allocation.method": "saturated"}),
-                      compile=Compile.NONE)
+    from workbench.simulation.engine import Engine
+
+    solver = {"allocation.solver": "qpoases"} if mode == "reference" else {}
+    loop = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 4.0, "allocation.method": "saturated",
+                                                   **solver}), compile=Compile.NONE)
     e = loop.engine
+    if mode == "reference":  # chunks of 100 steps, 185 µs a step
+        e = Engine(loop.swarm.system, replace(e.options, chunk_steps=100))
     s0 = e.initial_state(loop.initial_state())
-    bounds = [E.BoundSchedule.symmetric(U, e.N) for U in (200.0, 25.0)]
+    bounds = [BoundSchedule.symmetric(U, e.N) for U in (200.0, 25.0)]
 
     def interrupt(*_a, **_k):
         try:
@@ -258,30 +264,40 @@ def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
     def run():
         if mode == "window":  # chunks of the engine's 2000 steps
             return [e.run_window(s0, 0, 4000, bounds[0])]
+        if mode == "reference":
+            return [e.run_window(s0, 0, 300, bounds[0])]
         return e.run_batch(s0, 0, 300, bounds, chunk_steps=100)
 
     calls = {"n": 0}
-    real = e._chunk if mode == "window" else e._batch_chunk
+    owner, name = {"window": (e.kernels, "chunk"), "batch": (e.kernels, "batch_chunk"),
+                   "reference": (e.strategy, "allocate_numeric")}[mode]
+    real = getattr(owner, name)
+    interrupted_call = 150 if mode == "reference" else 2  # a step of the second chunk, or the second chunk
 
-    def second_call_interrupts(*a, **k):
+    def interrupting(*a, **k):
+        if mode == "reference":
+            calls["n"] += 1
+            if calls["n"] == interrupted_call:
+                interrupt()
+            return real(*a, **k)
         fn = real(*a, **k)
 
         def call(*args):
             calls["n"] += 1
-            if calls["n"] == 2:
+            if calls["n"] == interrupted_call:
                 interrupt()
             return fn(*args)
         return call
 
-    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", second_call_interrupts)
+    monkeypatch.setattr(owner, name, interrupting)
     for tr in run():
         first_chunk = 2000 if mode == "window" else 100
-        assert tr.status is E.RunStatus.INTERRUPTED and tr.k_end == first_chunk, (tr.status, tr.k_end)
-        assert len(tr.t) > 0  # the first chunk is kept
+        assert tr.status is RunStatus.INTERRUPTED and tr.k_end == first_chunk, (tr.status, tr.k_end)
+        assert len(tr.t) > 0 and len(tr.log.t) == first_chunk  # the first chunk is kept
 
     def own_error(*a, **k):
         raise SystemError("CasADi's own")
 
-    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", lambda *a, **k: own_error)
+    monkeypatch.setattr(owner, name, own_error if mode == "reference" else lambda *a, **k: own_error)
     with pytest.raises(SystemError, match="CasADi's own"):
         run()

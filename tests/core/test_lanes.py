@@ -16,6 +16,7 @@ from workbench.codegen.compile import build_library, compiler
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
 from workbench.simulation.engine import BoundSchedule
+from workbench.simulation.kernels import LanesKey
 from workbench.systems.closed_loop import ClosedLoop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -170,7 +171,7 @@ def engines():
     for method in ("saturated", "pinv"):
         sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": method})
         loop = ClosedLoop(sc, compile=Compile.JIT)
-        assert loop.engine._lane_kernel() is not None
+        assert loop.engine.kernels.lanes() is not None
         loop.engine.prepare()
         out[method] = (loop.engine, loop.engine.initial_state(loop.initial_state()))
     yield out
@@ -235,12 +236,13 @@ def test_a_narrower_machine_gets_the_same_runs(engines, monkeypatch):
     sched = _schedules(e.N)
     wide = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
     monkeypatch.setattr(lanes, "lane_width", lambda: 4)
-    saved = e._chunks.pop("lanes")
+    saved = e.kernels.lanes()
+    e.kernels.forget(LanesKey())
     try:
-        assert e._lane_kernel() is not None
+        assert e.kernels.lanes() is not None and e.kernels.lanes() is not saved
         narrow = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
     finally:
-        e._chunks["lanes"] = saved
+        e.kernels.forget(LanesKey())  # the next use builds the machine's width again (from the cache)
     for a, b, sc in zip(wide, narrow, sched):
         _same(a, b)
         _same(b, e.run_window(s0, 0, 300, sc, stop_on_infeasible=True))

@@ -75,7 +75,7 @@ def test_reference_path_logs_the_same_reduction():
     step starts from, as the compiled step does."""
     sc, loop = _loop({"simulation.t_final": 0.3, "allocation.method": "saturated", "allocation.u_max": 15.0,
                       "allocation.solver": "qpoases"})
-    assert loop.engine.allocator is not None
+    assert loop.engine.strategy.reference
     traj = loop.engine.run_window(loop.engine.initial_state(loop.initial_state()), 0, 300, loop.bounds)
     check_log(traj, 2, 6)
 

@@ -1,0 +1,132 @@
+"""One closed loop over a window: the compiled chunks (:func:`run_compiled`) or the reference path
+(:func:`run_reference`, (146) solved in Python at every step), both through the one
+cut-and-record of :mod:`workbench.simulation.runner`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from workbench.simulation.runner import ChunkOutput, Member, take_one, until_stopped
+from workbench.simulation.steplog import N_LOG, LogRow, met
+
+if TYPE_CHECKING:
+    from workbench.simulation.engine import BoundSchedule, Engine
+
+
+def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedule", stop: bool, rtol: float,
+                 record: bool, progress, p: np.ndarray) -> None:
+    """Steps ``member.k .. k1-1`` in compiled chunks of :attr:`Kernels.rows_per_chunk` rows (the
+    auxiliary values refreshed between chunks, and a chunk redone shorter where they went stale)."""
+    E = engine.options.output_every
+    bvec = bounds.vector()
+    aux, kernels = engine.system.auxiliary, engine.kernels
+    p = p.copy()
+
+    def loop():
+        limit = None
+        while member.k < k1:
+            k, state = member.k, member.state
+            if aux is not None and limit is None:
+                values, valid_steps = aux.refresh(state[: engine.nz])
+                p[p.size - aux.size :] = values
+                limit = max(1, valid_steps // E)
+            rows = min(kernels.rows_per_chunk, (k1 - k) // E, limit or kernels.rows_per_chunk)
+            if rows < 1:  # the remainder of fewer than output_every steps, one step a call
+                out = _steps(engine, state, k, k1 - k, p, bvec, record)
+            else:
+                raw = kernels.chunk(rows, record)(state, (engine.dt * (k + np.arange(rows * E))).reshape(1, -1), p, bvec)
+                if aux is not None:
+                    rows_z = np.column_stack([state, raw[0]])[: engine.nz].T
+                    if not aux.valid(state[: engine.nz], rows_z, E) and rows > 1:
+                        limit = max(1, rows // 2)  # the lists went stale: redo a shorter chunk
+                        continue
+                    limit = None
+                out = _rows(engine, state, k, rows * E, raw)
+            if not take_one(member, out, rtol if stop else None):
+                return
+            if progress is not None:
+                progress(member.k, k1)
+
+    until_stopped(loop, lambda: [member])
+
+
+def _rows(engine: "Engine", state, k: int, n: int, raw) -> ChunkOutput:
+    """A chunk's outputs (state after each row, u at each row start, logs(, B, ν)) as a ChunkOutput."""
+    ends = raw[0]
+    starts = np.column_stack([state, ends[:, :-1]])
+    return ChunkOutput(starts[: engine.nz].T, raw[1].T, engine.dt * (k + np.arange(n)),
+                       np.asarray(raw[2], float).reshape(N_LOG, -1), list(raw[3:]), ends[:, -1])
+
+
+def _steps(engine: "Engine", state, k: int, n: int, p, bvec, record: bool) -> ChunkOutput:
+    """n < output_every steps, one (interpreted) step Function call each."""
+    fn = engine.kernels.symbolic_step(record)
+    cols, extra_cols, s = [], [], state
+    z_rows = u_rows = None
+    for j in range(n):
+        o = fn(s, engine.dt * (k + j), p, bvec)
+        if j == 0:
+            z_rows, u_rows = np.asarray([s[: engine.nz]]), np.asarray([np.asarray(o[1]).ravel()])
+        cols.append(np.asarray(o[2]).ravel())
+        extra_cols.append([np.asarray(x).ravel() for x in o[3:]])
+        s = np.asarray(o[0]).ravel()
+    extra = [np.column_stack([c[i] for c in extra_cols]) for i in range(len(extra_cols[0]))] if record else []
+    return ChunkOutput(z_rows, u_rows, engine.dt * (k + np.arange(n)), np.column_stack(cols), extra, s)
+
+
+def run_reference(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedule", stop: bool, rtol: float,
+                  record: bool, progress, p: np.ndarray) -> None:
+    """The reference path: (146) solved in Python at every step (qpOASES or IPOPT), in chunks of
+    :attr:`Kernels.rows_per_chunk` rows; a chunk ends early at a step that did not meet ν (with
+    ``stop``) or a non-finite state."""
+    n_chunk = engine.kernels.rows_per_chunk * engine.options.output_every
+    warm = [None]  # the allocator's warm start: the previous step's u
+
+    def loop():
+        while member.k < k1:
+            out = _reference_chunk(engine, member.state, member.k, min(n_chunk, k1 - member.k), bounds,
+                                   rtol if stop else None, record, p, warm)
+            if not take_one(member, out, rtol if stop else None):
+                return
+            if progress is not None:
+                progress(member.k, k1)
+
+    until_stopped(loop, lambda: [member])
+
+
+def _reference_chunk(engine: "Engine", state, k0: int, n: int, bounds, rtol, record, p, warm) -> ChunkOutput:
+    E, dt, nz = engine.options.output_every, engine.dt, engine.nz
+    reset = engine.system.reset if engine.system.sync_every > 0 else None
+    z = state[:nz].copy()
+    zs, us, cols, Bs, nus = [], [], [], [], []
+    for k in range(k0, k0 + n):
+        t = k * dt
+        row = (k - k0) % E == 0
+        if row:  # the row holds the state before this step's reset, as the compiled path does
+            zs.append(z.copy())
+        sep = engine.builder.separation_at(z, p)  # at the step's starting state, before its reset
+        if reset is not None and k % engine.system.sync_every == 0:
+            z = np.asarray(reset(z, t, p)).ravel()
+        u, log, (B, nu) = engine.strategy.allocate_numeric(engine.builder, z, t, p, bounds, warm[0])
+        log = np.concatenate([log, sep])
+        warm[0] = u
+        if row:
+            us.append(u)
+        cols.append(log)
+        if record:
+            Bs.append(B.ravel(order="F"))
+            nus.append(nu)
+        if rtol is not None and not met(log[LogRow.RESIDUAL], log[LogRow.NU_NORM], rtol):
+            break  # the chunk ends at the step that did not meet ν (the check cuts it there)
+        z = engine.integrate(z, u, t, p).full().ravel()
+        if not np.isfinite(z).all():
+            break
+    extra = [np.stack(Bs, axis=1), np.stack(nus, axis=1)] if record else []
+    state_end = np.concatenate([z, np.zeros(engine.state_size - nz)])
+    return ChunkOutput(np.asarray(zs).reshape(-1, nz), np.asarray(us).reshape(-1, engine.N),
+                       dt * (k0 + np.arange(len(cols))), np.column_stack(cols), extra, state_end)
+
+
+__all__ = ["run_compiled", "run_reference"]
