@@ -1,8 +1,8 @@
 """Lane-vectorised batch kernels: many independent closed loops of one step, W per instruction.
 
-:meth:`Engine.run_batch <workbench.simulation.engine.Engine.run_batch>` runs members that differ
-only in their numbers (the feasibility scan's bounds U).  With JIT, this module compiles the
-batch's chunk as one C kernel in which every scalar operation of the step acts on a vector of W
+:meth:`Engine.run_batch <workbench.simulation.engine.Engine.run_batch>` (:mod:`workbench.simulation.batch`)
+runs members that differ only in their numbers (the feasibility scan's bounds U).  With JIT, this
+module compiles the batch's chunk as one C kernel in which every scalar operation of the step acts on a vector of W
 members (GCC/Clang vector extensions: W = 8 doubles with AVX-512, 4 with AVX2, 2 otherwise).
 
 Each lane does *the same IEEE operations* as the scalar step -- +, −, ×, ÷ and √ are correctly
@@ -23,20 +23,24 @@ vectorised is generated from the SX Functions' own algorithm (``instruction_id``
   lane, only where stage A did not meet (146) -- the branches the step's ``Function.conditional``
   takes, lane by lane.
 
-Without a C compiler (or for a step with an operation not listed here) ``Engine._lane_kernel``
-returns None and the batch runs as a ``map`` of the compiled row.
+Without a C compiler (or for a step with an operation not listed here)
+:meth:`Kernels.lanes <workbench.simulation.kernels.Kernels.lanes>` gives None and the batch runs as a
+``map`` of the compiled row.
 """
 
 from __future__ import annotations
 
 import ctypes
 import os
+import string
+import tempfile
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from workbench.codegen.compile import CompilerUnavailable, build_library, cpu_flags, template
+from workbench.codegen.signatures import ALLOCATOR, POST, PRE, STEP, Signature
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
 LANE_FLAGS = ("-fno-math-errno",)
@@ -142,13 +146,61 @@ class LaneLayout:
 #: gathering a group of W members into lanes, and writing a step's log and a row's state back
 _DRIVER_COMMON = template("driver_common.c")
 
-
-#: ``wb_chunk`` of a step that is one vectorised SX Function (``wb_step``)
+#: ``wb_chunk`` of a step that is one vectorised SX Function (``wb_step``); its ``$step_arg`` and
+#: ``$step_res`` arrays are written by :func:`_driver` from :data:`~.signatures.STEP`
 _DRIVER_SX = template("driver_sx.c")
 
 #: ``wb_chunk`` of the dual strategy: ``wb_pre``, stage A ``wb_short`` and ``wb_post`` vectorised,
-#: the full solver ``FULL`` (CasADi's generated C) per lane where stage A did not meet (146)
+#: the full solver ``FULL`` (CasADi's generated C) per lane where stage A did not meet (146); its
+#: ``$pre_arg`` ... ``$full_res`` are written from :data:`~.signatures.PRE`, ``ALLOCATOR`` and ``POST``
 _DRIVER_DUAL = template("driver_dual.c")
+
+#: the driver's C variable of each argument and result of the step's Functions, by the names of
+#: :mod:`.signatures` (``wb_v`` lanes: a vector ``x``, or ``&x`` for a scalar; the full solver's
+#: per-lane doubles ``s...``).  The arrays are written in the table's order, so the driver never
+#: repeats a position.
+_LANE_VARIABLES = {
+    "step_arg": (STEP.args, {"state": "st", "t": "&tv", "p": "pv", "bounds": "bv"}),
+    "step_res": (STEP.results, {"state_next": "st1", "u": "uv", "log": "lv"}),
+    "pre_arg": (PRE.args, {"z": "st", "t": "&tv", "p": "pv", "bounds": "bv"}),
+    "pre_res": (PRE.results, {"z_reset": "zr", "B": "Bv", "nu": "nuv", "u_pinv": "upv", "lower": "lov",
+                              "upper": "hiv", "kept": "&ins", "separation": "sepv"}),
+    "a_arg": (ALLOCATOR.args, {"B": "Bv", "nu": "nuv", "u": "upv", "lower": "lov", "upper": "hiv", "warm": "st + NZ"}),
+    "a_res": (ALLOCATOR.results, {"u": "uA", "warm": "wA", "iterations": "&itA", "converged": "&okA"}),
+    "post_arg": (POST.args, {"z": "zr", "u": "uv", "t": "&tv", "p": "pv", "B": "Bv", "nu": "nuv", "lower": "lov",
+                             "upper": "hiv", "iterations": "&itv", "kept": "&ins", "separation": "sepv"}),
+    "post_res": (POST.results, {"z_next": "zn", "log": "lv"}),
+    "full_arg": (ALLOCATOR.args, {"B": "sB", "nu": "snu", "u": "su1", "lower": "slo", "upper": "shi", "warm": "sw1"}),
+    "full_res": (ALLOCATOR.results, {"u": "su", "warm": "swn", "iterations": "&sit", "converged": "&sok"}),
+}
+#: the full solver's arrays are filled in place (CasADi's ``casadi_real*`` work arrays)
+_FULL_ARRAYS = {"full_arg": "wb_arg", "full_res": "wb_res"}
+
+
+#: the C names of the other arrays (the slot's own name where not listed)
+_C_ARRAYS = {"step_arg": "arg", "step_res": "res"}
+
+
+def _c_array(slot: str) -> str:
+    """The C of one argument or result array of the driver, from :data:`_LANE_VARIABLES`."""
+    names, variables = _LANE_VARIABLES[slot]
+    values = [variables[n] for n in names]
+    if slot in _FULL_ARRAYS:
+        return " ".join(f"{_FULL_ARRAYS[slot]}[{i}] = {v};" for i, v in enumerate(values))
+    ctype = "const wb_v*" if slot.endswith("_arg") else "wb_v*"
+    return f"{ctype} {_C_ARRAYS.get(slot, slot)}[{len(values)}] = {{{', '.join(values)}}};"
+
+
+def _driver(text: str) -> str:
+    """A driver template with its argument and result arrays written in."""
+    return string.Template(text).substitute({slot: _c_array(slot) for slot in _LANE_VARIABLES})
+
+
+def _check(fn: ca.Function, sig: Signature) -> None:
+    """``fn`` has the arguments and results of ``sig`` (in number: the driver passes them by position)."""
+    if (fn.n_in(), fn.n_out()) != (len(sig.args), len(sig.results)):
+        raise Unsupported(f"{fn.name()} has {fn.n_in()} inputs and {fn.n_out()} outputs, {sig.name} of "
+                          f"workbench.codegen.signatures {len(sig.args)} and {len(sig.results)}")
 
 
 def _dense(fn: ca.Function) -> ca.Function:
@@ -196,8 +248,9 @@ def _defines(layout: LaneLayout, width: int, extra: dict | None = None) -> str:
 
 def sx_step_kernel(step: ca.Function, layout: LaneLayout) -> LaneKernel:
     """The batch kernel of a step that is one SX Function."""
+    _check(step, STEP)
     width = lane_width()
-    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_COMMON + _DRIVER_SX
+    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_COMMON + _driver(_DRIVER_SX)
     return LaneKernel(str(build_library(code, "lanes_step", LANE_FLAGS)), layout)
 
 
@@ -206,8 +259,8 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
     """The batch kernel of the dual strategy: ``pre``, stage A (``short``, an SX Function) and
     ``post`` vectorised; the full solver ``full`` (``(B, ν, u, lo, hi, warm) -> (u, warm,
     iterations, converged)``) per lane, in CasADi's generated C."""
-    import tempfile
-
+    for fn, sig in ((pre, PRE), (short, ALLOCATOR), (full, ALLOCATOR), (post, POST)):
+        _check(fn, sig)
     width = lane_width()
     cg = ca.CodeGenerator("wb_full.c", {"with_header": False})
     cg.add(full)
@@ -216,9 +269,9 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
         with open(os.path.join(tmp, "wb_full.c")) as fh:
             full_code = fh.read()
     extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
-             "FULL_RES": full.sz_res(), "NSEP": pre.numel_out(pre.n_out() - 1)}
+             "FULL_RES": full.sz_res(), "NSEP": pre.numel_out(PRE.result("separation"))}
     code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
-            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _DRIVER_DUAL)
+            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _driver(_DRIVER_DUAL))
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
 
 

@@ -59,14 +59,16 @@ def _ordered(sig: Signature, what: str, names: tuple[str, ...], values: dict) ->
     return [values[n] for n in names]
 
 
+#: the results ``record_virtual`` adds to a step, a row and a chunk: B (vec) and ν
+RECORDED = ("B", "nu")
 #: one step of the closed loop
 STEP = Signature("step", ("state", "t", "p", "bounds"), ("state_next", "u", "log"))
 #: one step that also gives B (vec) and ν (``record_virtual``)
-STEP_RECORDED = Signature("step", STEP.args, STEP.results + ("B", "nu"))
+STEP_RECORDED = Signature("step", STEP.args, STEP.results + RECORDED)
 #: ``output_every`` steps: the state after them, u of the first, the log of each (ts: their times)
 ROW = Signature("row", ("state", "ts", "p", "bounds"), ("state_end", "u_first", "logs"))
 #: a row that also gives B and ν of each step
-ROW_RECORDED = Signature("row", ROW.args, ROW.results + ("B", "nu"))
+ROW_RECORDED = Signature("row", ROW.args, ROW.results + RECORDED)
 #: the dual step before the allocation: at plant state z, the reset state, B, ν, (145), the box at
 #: t, whether (145) is kept, and the closest approach at z
 PRE = Signature("pre", ("z", "t", "p", "bounds"),
@@ -79,9 +81,16 @@ POST = Signature("post", ("z", "u", "t", "p", "B", "nu", "lower", "upper", "iter
                  ("z_next", "log"))
 
 
-def recorded(record_virtual: bool) -> Signature:
+def step_signature(record_virtual: bool) -> Signature:
     """:data:`STEP_RECORDED` or :data:`STEP`."""
     return STEP_RECORDED if record_virtual else STEP
 
 
-__all__ = ["ALLOCATOR", "POST", "PRE", "ROW", "ROW_RECORDED", "STEP", "STEP_RECORDED", "Signature", "recorded"]
+def row_signature(record_virtual: bool) -> Signature:
+    """:data:`ROW_RECORDED` or :data:`ROW` (a chunk of rows, mapped or not, gives the same results,
+    each row's side by side)."""
+    return ROW_RECORDED if record_virtual else ROW
+
+
+__all__ = ["ALLOCATOR", "POST", "PRE", "RECORDED", "ROW", "ROW_RECORDED", "STEP", "STEP_RECORDED", "Signature", "row_signature",
+           "step_signature"]

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from workbench.codegen.signatures import RECORDED, row_signature, step_signature
 from workbench.simulation.runner import ChunkOutput, Member, checks, until_stopped
 from workbench.simulation.steplog import N_LOG
 
@@ -97,26 +98,29 @@ class Batch:
         else:
             out = e.kernels.batch_chunk(rows, b, self.record)(self.S, np.repeat(ts, b, axis=1).reshape(1, -1), e.p,
                                                               bounds)
-        ends = out[0].reshape(-1, rows, b)  # member j after row r in column r·b + j
+        out = row_signature(self.record).named(out)
+        ends = out["state_end"].reshape(-1, rows, b)  # member j after row r in column r·b + j
         starts = np.concatenate([self.S[:, None, :], ends[:, :-1, :]], axis=1)  # (ns, rows, b)
-        L = out[2].reshape(N_LOG, rows, b, E).transpose(2, 0, 1, 3).reshape(b, N_LOG, steps)
-        X = [x.reshape(x.shape[0], rows, b, E).transpose(0, 2, 1, 3).reshape(x.shape[0], b, steps) for x in out[3:]]
-        return BatchOutput(ends[:, -1, :], starts[: e.nz], out[1].reshape(e.N, rows, b), L, X,
+        L = out["logs"].reshape(N_LOG, rows, b, E).transpose(2, 0, 1, 3).reshape(b, N_LOG, steps)
+        X = [x.reshape(x.shape[0], rows, b, E).transpose(0, 2, 1, 3).reshape(x.shape[0], b, steps)
+             for x in (out[name] for name in RECORDED if name in out)]
+        return BatchOutput(ends[:, -1, :], starts[: e.nz], out["u_first"].reshape(e.N, rows, b), L, X,
                            e.dt * (self.k + np.arange(steps)))
 
     def _steps(self, steps: int) -> BatchOutput:
         """Fewer than ``output_every`` steps left: one mapped step at a time."""
         e = self.engine
-        fn = e.kernels.batch_step(self.active.size, self.record)
+        fn, sig = e.kernels.batch_step(self.active.size, self.record), step_signature(self.record)
+        recorded = [name for name in RECORDED if name in sig.results]
         cols, xcols, s, u0 = [], [], self.S, None
         for j in range(steps):
-            o = fn(s, e.dt * (self.k + j), e.p, self.bvecs[:, self.active])
-            u0 = o[1] if j == 0 else u0
-            cols.append(o[2])
-            xcols.append(o[3:])
-            s = o[0]
+            o = sig.named(fn(s, e.dt * (self.k + j), e.p, self.bvecs[:, self.active]))
+            u0 = o["u"] if j == 0 else u0
+            cols.append(o["log"])
+            xcols.append([o[name] for name in recorded])
+            s = o["state_next"]
         L = np.stack(cols, axis=2).transpose(1, 0, 2)  # (b, N_LOG, steps)
-        X = [np.stack([x[i] for x in xcols], axis=2) for i in range(len(xcols[0]))] if self.record else []
+        X = [np.stack([x[i] for x in xcols], axis=2) for i in range(len(recorded))]
         return BatchOutput(s, self.S[: e.nz, None, :], u0[:, None, :], L, X, e.dt * (self.k + np.arange(steps)))
 
 

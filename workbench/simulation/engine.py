@@ -37,6 +37,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from workbench.codegen.signatures import STEP
 from workbench.config.settings import AllocationStrategy, Compile, Integrator
 from workbench.simulation.batch import run_batch
 from workbench.simulation.kernels import Kernels
@@ -280,8 +281,8 @@ class Engine:
             z = np.asarray(state, float)[: self.nz]
             u, log, _ = self.strategy.allocate_numeric(self.builder, z, t, self.p, bounds, None)
             return u, np.concatenate([log, self.separation_at(z)])
-        out = self.step_function()(state, t, self.p, bounds.vector())
-        return np.asarray(out[1]).ravel(), np.asarray(out[2]).ravel()
+        out = STEP.call(self.step_function(), state=state, t=t, p=self.p, bounds=bounds.vector())
+        return np.asarray(out["u"]).ravel(), np.asarray(out["log"]).ravel()
 
     def _check_bounds(self, bounds: BoundSchedule) -> None:
         if bounds.size != self.N:

@@ -26,6 +26,7 @@ import numpy as np
 from workbench.allocation.dual import SX_BODY_MAX
 from workbench.codegen import lanes
 from workbench.codegen.compile import FastCall, cached_jit, jit
+from workbench.codegen.signatures import RECORDED, row_signature, step_signature
 from workbench.config.settings import Compile
 from workbench.simulation.step import StepBuilder
 from workbench.simulation.steplog import N_LOG
@@ -145,21 +146,24 @@ class Kernels:
     def _row_graph(self, record_virtual: bool) -> ca.Function:
         E = self.options.output_every
         base = self.symbolic_step(record_virtual)
+        step, row = step_signature(record_virtual), row_signature(record_virtual)
         state, p, bounds = self._symbols()
         ts = ca.MX.sym("ts", 1, E)
         if self.unrolled:
             s, cols = state, []
             for j in range(E):
-                o = base(s, ts[0, j], p, bounds)
+                o = step.named(base(s, ts[0, j], p, bounds))
                 cols.append(o)
-                s = o[0]
-            res = [s, cols[0][1], ca.horzcat(*[c[2] for c in cols])] + \
-                  [ca.horzcat(*[c[i] for c in cols]) for i in range(3, len(cols[0]))]
+                s = o["state_next"]
+            o = {name: ca.horzcat(*[c[name] for c in cols]) for name in step.results if name not in ("state_next", "u")}
+            o.update(state_next=s, u=cols[0]["u"])
         else:
             acc = base.mapaccum("steps", E, [0], [0])
-            outs = acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E))
-            res = [outs[0][:, -1], outs[1][:, 0], outs[2]] + list(outs[3:])
-        return ca.Function("row", [state, ts, p, bounds], res)
+            o = step.named(acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E)))
+            o.update(state_next=o["state_next"][:, -1], u=o["u"][:, 0])
+        res = {"state_end": o["state_next"], "u_first": o["u"], "logs": o["log"],
+               **{name: o[name] for name in RECORDED if record_virtual}}
+        return ca.Function("row", [state, ts, p, bounds], row.outputs(res))
 
     def row(self, record_virtual: bool) -> ca.Function:
         """``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[N_LOG×E](, B, ν))``."""

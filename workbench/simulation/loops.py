@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from workbench.codegen.signatures import RECORDED, row_signature, step_signature
 from workbench.simulation.runner import ChunkOutput, Member, take_one, until_stopped
 from workbench.simulation.steplog import N_LOG, LogRow, met
 
@@ -36,9 +37,10 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
             if rows < 1:  # the remainder of fewer than output_every steps, one step a call
                 out = _steps(engine, state, k, k1 - k, p, bvec, record)
             else:
-                raw = kernels.chunk(rows, record)(state, (engine.dt * (k + np.arange(rows * E))).reshape(1, -1), p, bvec)
+                ts = (engine.dt * (k + np.arange(rows * E))).reshape(1, -1)
+                raw = row_signature(record).named(kernels.chunk(rows, record)(state, ts, p, bvec))
                 if aux is not None:
-                    rows_z = np.column_stack([state, raw[0]])[: engine.nz].T
+                    rows_z = np.column_stack([state, raw["state_end"]])[: engine.nz].T
                     if not aux.valid(state[: engine.nz], rows_z, E) and rows > 1:
                         limit = max(1, rows // 2)  # the lists went stale: redo a shorter chunk
                         continue
@@ -52,27 +54,30 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
     until_stopped(loop, lambda: [member])
 
 
-def _rows(engine: "Engine", state, k: int, n: int, raw) -> ChunkOutput:
-    """A chunk's outputs (state after each row, u at each row start, logs(, B, ν)) as a ChunkOutput."""
-    ends = raw[0]
+def _rows(engine: "Engine", state, k: int, n: int, raw: dict) -> ChunkOutput:
+    """A chunk's results by name (:func:`~workbench.codegen.signatures.row_signature`: the state
+    after each row, u at each row start, logs(, B, ν)) as a ChunkOutput."""
+    ends = raw["state_end"]
     starts = np.column_stack([state, ends[:, :-1]])
-    return ChunkOutput(starts[: engine.nz].T, raw[1].T, engine.dt * (k + np.arange(n)),
-                       np.asarray(raw[2], float).reshape(N_LOG, -1), list(raw[3:]), ends[:, -1])
+    extra = [raw[name] for name in RECORDED if name in raw]
+    return ChunkOutput(starts[: engine.nz].T, raw["u_first"].T, engine.dt * (k + np.arange(n)),
+                       np.asarray(raw["logs"], float).reshape(N_LOG, -1), extra, ends[:, -1])
 
 
 def _steps(engine: "Engine", state, k: int, n: int, p, bvec, record: bool) -> ChunkOutput:
     """n < output_every steps, one (interpreted) step Function call each."""
-    fn = engine.kernels.symbolic_step(record)
+    fn, sig = engine.kernels.symbolic_step(record), step_signature(record)
+    recorded = [name for name in RECORDED if name in sig.results]
     cols, extra_cols, s = [], [], state
     z_rows = u_rows = None
     for j in range(n):
-        o = fn(s, engine.dt * (k + j), p, bvec)
+        o = sig.named(fn(s, engine.dt * (k + j), p, bvec))
         if j == 0:
-            z_rows, u_rows = np.asarray([s[: engine.nz]]), np.asarray([np.asarray(o[1]).ravel()])
-        cols.append(np.asarray(o[2]).ravel())
-        extra_cols.append([np.asarray(x).ravel() for x in o[3:]])
-        s = np.asarray(o[0]).ravel()
-    extra = [np.column_stack([c[i] for c in extra_cols]) for i in range(len(extra_cols[0]))] if record else []
+            z_rows, u_rows = np.asarray([s[: engine.nz]]), np.asarray([np.asarray(o["u"]).ravel()])
+        cols.append(np.asarray(o["log"]).ravel())
+        extra_cols.append([np.asarray(o[name]).ravel() for name in recorded])
+        s = np.asarray(o["state_next"]).ravel()
+    extra = [np.column_stack([c[i] for c in extra_cols]) for i in range(len(recorded))]
     return ChunkOutput(z_rows, u_rows, engine.dt * (k + np.arange(n)), np.column_stack(cols), extra, s)
 
 

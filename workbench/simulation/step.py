@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from workbench.allocation import pseudo_inverse_symbolic
-from workbench.codegen.signatures import POST, PRE, recorded
+from workbench.codegen.signatures import POST, PRE, step_signature
 from workbench.simulation import separation
 from workbench.simulation.integrators import STRATEGIES
 from workbench.simulation.steplog import LogRow, N_ALLOCATION_LOG, allocation_column
@@ -175,7 +175,7 @@ class StepBuilder:
         outs = [state_next, a.u, log] + ([ca.vec(a.B), a.nu] if record else [])
         if M is ca.SX:
             outs = ca.cse(outs)
-        sig = recorded(record)
+        sig = step_signature(record)
         return ca.Function(sig.name, [state, t, p, bounds], outs, list(sig.args), list(sig.results))
 
     @cached_property
@@ -210,7 +210,7 @@ class StepBuilder:
         u, iterations, warm_next = strategy.solve(a["B"], a["nu"], a["u_pinv"], a["lower"], a["upper"], state[nz:], a["kept"])
         b = POST.call(post, z=a["z_reset"], u=u, t=t, p=p, B=a["B"], nu=a["nu"], lower=a["lower"], upper=a["upper"],
                       iterations=iterations, kept=a["kept"], separation=a["separation"])
-        sig = recorded(record_virtual)
+        sig = step_signature(record_virtual)
         outs = [ca.vertcat(b["z_next"], warm_next), u, b["log"]] + ([ca.vec(a["B"]), a["nu"]] if record_virtual else [])
         return ca.Function(sig.name, [state, t, p, bounds], outs, list(sig.args), list(sig.results))
 

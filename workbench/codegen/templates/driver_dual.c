@@ -20,12 +20,12 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
     wb_gather(st, S0, NS, b, g);
     wb_gather(bv, bnd, NB, b, g);
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
-    const wb_v* pre_arg[4] = {st, &tv, pv, bv};
-    wb_v* pre_res[8] = {zr, Bv, nuv, upv, lov, hiv, &ins, sepv};  /* sepv: the closest approach at st */
-    const wb_v* a_arg[6] = {Bv, nuv, upv, lov, hiv, st + NZ};
-    wb_v* a_res[4] = {uA, wA, &itA, &okA};
-    const wb_v* post_arg[11] = {zr, uv, &tv, pv, Bv, nuv, lov, hiv, &itv, &ins, sepv};
-    wb_v* post_res[2] = {zn, lv};
+    $pre_arg
+    $pre_res  /* sepv: the closest approach at st */
+    $a_arg
+    $a_res
+    $post_arg
+    $post_res
     for (int r = 0; r < R; ++r) {
       for (int e = 0; e < E; ++e) {
         tv = wb_splat(ts[r * E + e]);
@@ -48,8 +48,8 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
             for (int i = 0; i < NK; ++i) snu[i] = nuv[i][l];
             for (int i = 0; i < NN; ++i) { su1[i] = uA[i][l]; slo[i] = lov[i][l]; shi[i] = hiv[i][l]; }
             for (int i = 0; i < NWARM; ++i) sw1[i] = wA[i][l];
-            wb_arg[0] = sB; wb_arg[1] = snu; wb_arg[2] = su1; wb_arg[3] = slo; wb_arg[4] = shi; wb_arg[5] = sw1;
-            wb_res[0] = su; wb_res[1] = swn; wb_res[2] = &sit; wb_res[3] = &sok;
+            $full_arg
+            $full_res
             FULL(wb_arg, wb_res, wb_iw, wb_w, 0);
             for (int i = 0; i < NN; ++i) uv[i][l] = su[i];
             for (int i = 0; i < NWARM; ++i) st[NZ + i][l] = swn[i];

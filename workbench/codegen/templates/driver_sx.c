@@ -7,8 +7,8 @@ int wb_chunk(int b, int R, const double* S0, const double* ts, const double* p, 
     wb_gather(st, S0, NS, b, g);
     wb_gather(bv, bnd, NB, b, g);
     for (int i = 0; i < NP; ++i) pv[i] = wb_splat(p[i]);
-    const wb_v* arg[4] = {st, &tv, pv, bv};
-    wb_v* res[3] = {st1, uv, lv};
+    $step_arg
+    $step_res
     for (int r = 0; r < R; ++r) {
       for (int e = 0; e < E; ++e) {
         tv = wb_splat(ts[r * E + e]);
