@@ -271,7 +271,8 @@ def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, po
     extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
              "FULL_RES": full.sz_res(), "NSEP": pre.numel_out(PRE.result("separation"))}
     code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
-            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON + _driver(_DRIVER_DUAL))
+            + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON
+            + _driver(_DRIVER_DUAL))
     return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
 
 

@@ -92,5 +92,5 @@ def row_signature(record_virtual: bool) -> Signature:
     return ROW_RECORDED if record_virtual else ROW
 
 
-__all__ = ["ALLOCATOR", "POST", "PRE", "RECORDED", "ROW", "ROW_RECORDED", "STEP", "STEP_RECORDED", "Signature", "row_signature",
-           "step_signature"]
+__all__ = ["ALLOCATOR", "POST", "PRE", "RECORDED", "ROW", "ROW_RECORDED", "STEP", "STEP_RECORDED", "Signature",
+           "row_signature", "step_signature"]

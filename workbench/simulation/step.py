@@ -207,7 +207,8 @@ class StepBuilder:
         nz = self.nz
         state, t, p, bounds = self._symbols(ca.MX, strategy.n_warm)
         a = PRE.call(pre, z=state[:nz], t=t, p=p, bounds=bounds)
-        u, iterations, warm_next = strategy.solve(a["B"], a["nu"], a["u_pinv"], a["lower"], a["upper"], state[nz:], a["kept"])
+        u, iterations, warm_next = strategy.solve(a["B"], a["nu"], a["u_pinv"], a["lower"], a["upper"], state[nz:],
+                                                  a["kept"])
         b = POST.call(post, z=a["z_reset"], u=u, t=t, p=p, B=a["B"], nu=a["nu"], lower=a["lower"], upper=a["upper"],
                       iterations=iterations, kept=a["kept"], separation=a["separation"])
         sig = step_signature(record_virtual)

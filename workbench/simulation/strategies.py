@@ -173,7 +173,8 @@ class Reference(Strategy):
         B, nu, u_p = B.full(), nu.full().ravel(), u_p.full().ravel()
         lo, hi = bounds.at(t)
         r = self.allocator.allocate(B, nu, lo, hi, warm, u_free=u_p)
-        span = max(1.0, float(np.abs(hi[np.isfinite(hi)]).max(initial=0)), float(np.abs(lo[np.isfinite(lo)]).max(initial=0)))
+        span = max(1.0, float(np.abs(hi[np.isfinite(hi)]).max(initial=0)),
+                   float(np.abs(lo[np.isfinite(lo)]).max(initial=0)))
         active = int(np.count_nonzero((r.u <= lo + 1e-9 * span) | (r.u >= hi - 1e-9 * span)))
         log = np.array(allocation_column(residual=r.residual, u_inf=r.u_inf, active=active, feasible=float(r.feasible),
                                          iterations=0.0, nu_norm=float(np.linalg.norm(nu)),
