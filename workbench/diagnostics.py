@@ -10,7 +10,7 @@ balance distance δ of the interaction family, g_a(δ) = g_r(δ)).
 **Measured at every step.**  The minimum is the engine's own: every step Function reduces the
 pair distances at the state it starts from to ``[d_min, i, j]`` and logs it
 (:mod:`workbench.simulation.separation`, the ``min_*`` rows of
-:data:`~workbench.simulation.engine.LOG_FIELDS`); with the run's end state (its last row) this
+:data:`~workbench.simulation.steplog.LOG_FIELDS`); with the run's end state (its last row) this
 covers every ``t_k = k·dt`` of the run, so the value does not depend on ``output_every``
 (:func:`full_rate_safety`).  Which pairs came below the threshold is assembled from the same log
 (every step names its closest pair) and from the stored rows (each pair's minimum over them): a
