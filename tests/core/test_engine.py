@@ -301,3 +301,32 @@ def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
     monkeypatch.setattr(owner, name, own_error if mode == "reference" else lambda *a, **k: own_error)
     with pytest.raises(SystemError, match="CasADi's own"):
         run()
+
+
+def test_the_step_log_is_one_record_by_name():
+    """LOG_FIELDS, LogRow and StepLog name the same rows; a column is built from names."""
+    from workbench.simulation.steplog import LOG_FIELDS, N_LOG, LogRow, StepLog, allocation_column
+
+    assert [r.name.lower() for r in LogRow] == list(LOG_FIELDS) and len(LogRow) == N_LOG
+    m = np.arange(N_LOG * 2, dtype=float).reshape(N_LOG, 2)
+    log = StepLog.from_matrix(np.zeros(2), m)
+    assert np.array_equal(log.nu_norm, m[LogRow.NU_NORM]) and np.array_equal(log.robot_min_distance,
+                                                                              m[LogRow.ROBOT_MIN_DISTANCE])
+    assert np.array_equal(log.min_pair, m[[LogRow.MIN_I, LogRow.MIN_J]].T)
+    values = dict(residual=1, u_inf=2, active=3, feasible=4, iterations=5, nu_norm=6, kept=7)
+    assert allocation_column(**values) == [1, 2, 3, 4, 5, 6, 7]
+    with pytest.raises(TypeError, match="missing"):
+        allocation_column(residual=1)
+
+
+def test_the_kernel_cache_builds_each_function_once():
+    """Kernels are kept by typed keys: asking twice gives the same object; a batch of another
+    size or with record_virtual is another kernel."""
+    from workbench.simulation.kernels import BatchKey, ChunkKey
+
+    e = _loop(None, t_final=0.2).engine
+    k = e.kernels
+    assert k.chunk(3, False) is k.chunk(3, False) and k.chunk(3, True) is not k.chunk(3, False)
+    assert k.batch_chunk(2, 4, False) is k.batch_chunk(2, 4, False) is not k.batch_chunk(2, 5, False)
+    assert k.step() is e.step_function() and k.symbolic_step() is e.step
+    assert ChunkKey(3, False) in k._built and BatchKey(2, 4, False) in k._built

@@ -261,3 +261,19 @@ def test_fastcall_rewrites_a_float_input_only_when_its_bits_change():
         with np.errstate(divide="ignore", invalid="ignore"):
             expected = 1.0 / np.broadcast_to(np.asarray(xv, float), (3,)) + yv
         np.testing.assert_array_equal(f(xv, yv)[0].ravel(), expected)
+
+
+def test_the_drivers_arrays_come_from_the_signature_table():
+    """The lane drivers' argument and result arrays are written from codegen/signatures.py, in the
+    table's order (every argument and result has its C variable; nothing is left unwritten)."""
+    from workbench.codegen import signatures as S
+
+    for slot, (names, variables) in lanes._LANE_VARIABLES.items():
+        assert set(names) == set(variables), slot
+    dual, sx = lanes._driver(lanes._DRIVER_DUAL), lanes._driver(lanes._DRIVER_SX)
+    assert "$" not in dual and "$" not in sx
+    assert f"wb_v* pre_res[{len(S.PRE.results)}] = {{zr, Bv, nuv, upv, lov, hiv, &ins, sepv}};" in dual
+    assert f"const wb_v* post_arg[{len(S.POST.args)}] = " in dual and f"wb_v* res[{len(S.STEP.results)}] = " in sx
+    with pytest.raises(lanes.Unsupported, match="signatures"):
+        x = ca.SX.sym("x")
+        lanes._check(ca.Function("f", [x], [2 * x]), S.STEP)

@@ -57,8 +57,9 @@ class Strategy:
         """The symbolic branch: u and the log's allocation rows at the reset state z."""
         raise NotImplementedError
 
-    def step(self, builder: StepBuilder, record_virtual: bool) -> ca.Function:
-        """The step Function (:data:`~workbench.codegen.signatures.STEP`)."""
+    def step(self, builder: StepBuilder, record_virtual: bool) -> ca.Function | None:
+        """The step Function (:data:`~workbench.codegen.signatures.STEP`); None where the
+        allocation is solved in Python (the reference path)."""
         return builder.fused(self, record_virtual, builder.sym)
 
     def lane_kernel(self, builder: StepBuilder, step: ca.Function, layout: lanes.LaneLayout) -> lanes.LaneKernel:
