@@ -21,8 +21,9 @@ from workbench.config.scenario import Scenario
 from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController
 from workbench.results import SimulationResult
-from workbench.simulation.engine import Engine, EngineOptions, Trajectory
+from workbench.simulation.engine import Engine, EngineOptions
 from workbench.simulation.jit_policy import for_run
+from workbench.simulation.trajectory import Trajectory
 from workbench.status import RunStatus
 from workbench.systems.energetic import bound_schedule, energetic_swarm
 
