@@ -67,8 +67,6 @@ KNOWN_VIOLATIONS: dict[tuple, str] = {}
 
 #: library functions over MAX_FUNCTION_LINES (``module:qualname``), each with why and the plan
 LONG_FUNCTIONS = {
-    "workbench.simulation.engine:Engine.run_batch":
-        "three member_* lambdas and a copy of the cut-and-record; to split: issue 22 (the runner)",
     "workbench.identification.data:load_data":
         "column detection and every validation of the CSV in one; to split: issue 22",
     "workbench.feasibility.point:compute_point_scan":
@@ -82,8 +80,6 @@ LONG_FUNCTIONS = {
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan
 LONG_FILES = {
-    "workbench/simulation/engine.py":
-        "Engine does four jobs; to split: issue 22 (step builder, strategies, kernel cache, runner)",
     "workbench/config/scenario.py": "settings declared three times; to split: issue 22 (settings declared once)",
     "workbench/systems/classic.py":
         "settings, loading, build, results and bounds; to split: issue 22 (settings, build, results)",

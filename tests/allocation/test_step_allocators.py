@@ -10,7 +10,7 @@ against what their numbers must satisfy:
   six boxes from 0.2 to 0.95 of the pseudo-inverse's max|u|, the smaller ones infeasible; cold
   and random warm starts), stage A alone (``short``, 4 iterations) and the full solver (``full``,
   best effort included), and the engine's chain (``full`` from ``short``'s warm start when stage A
-  did not converge, ``engine._dual_branch``):
+  did not converge, ``Dual.solve`` in simulation/strategies.py):
 
   * u is in the box and is the dual's primal point u(λ) = clip(W⁻¹Bₛᵀλ, l, ū) at the returned
     (scaled) multipliers λ = warm[:k] (module docstring of :mod:`workbench.allocation.dual`);

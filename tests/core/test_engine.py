@@ -116,9 +116,9 @@ def test_interrupt_keeps_what_was_computed():
 
 
 def test_strategy_from_the_scenario():
-    assert _loop(None).engine.strategy is AllocationStrategy.PINV
-    assert _loop(10.0).engine.strategy is AllocationStrategy.DUAL
-    assert _loop(10.0, "qpoases").engine.strategy is AllocationStrategy.QPOASES
+    assert _loop(None).engine.strategy.kind is AllocationStrategy.PINV
+    assert _loop(10.0).engine.strategy.kind is AllocationStrategy.DUAL
+    assert _loop(10.0, "qpoases").engine.strategy.kind is AllocationStrategy.QPOASES
 
 
 @pytest.mark.slow  # a cold JIT build of the thesis-3.4 engine
@@ -235,19 +235,25 @@ def test_parameters_per_window():
     np.testing.assert_allclose(a.z_end, b.z_end, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("mode", ["window", "batch"])
+@pytest.mark.parametrize("mode", ["window", "batch", "reference"])
 def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
     """CasADi raises a SystemError (from the KeyboardInterrupt) when Ctrl-C or SIGTERM comes
-    inside one of its calls: run_window and run_batch both end INTERRUPTED and keep what they ran
-    (run_batch caught only KeyboardInterrupt before: issue 22); a SystemError of CasADi's own is
-    not taken for an interrupt."""
-    from workbench.simulation import engine as E
+    inside one of its calls: run_window, run_batch and the reference path all end INTERRUPTED
+    through the runner's one stop and keep the chunks they completed (run_batch caught only
+    KeyboardInterrupt before: issue 22); a SystemError of CasADi's own is not taken for an
+    interrupt."""
+    from dataclasses import replace
 
-    loop = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 4.0, "allocation.method": "saturated"}),
-                      compile=Compile.NONE)
+    from workbench.simulation.engine import Engine
+
+    solver = {"allocation.solver": "qpoases"} if mode == "reference" else {}
+    loop = ClosedLoop(load_scenario("thesis-3.4", {"simulation.t_final": 4.0, "allocation.method": "saturated",
+                                                   **solver}), compile=Compile.NONE)
     e = loop.engine
+    if mode == "reference":  # chunks of 100 steps, 185 µs a step
+        e = Engine(loop.swarm.system, replace(e.options, chunk_steps=100))
     s0 = e.initial_state(loop.initial_state())
-    bounds = [E.BoundSchedule.symmetric(U, e.N) for U in (200.0, 25.0)]
+    bounds = [BoundSchedule.symmetric(U, e.N) for U in (200.0, 25.0)]
 
     def interrupt(*_a, **_k):
         try:
@@ -258,30 +264,69 @@ def test_an_interrupt_inside_a_casadi_call_stops_every_mode(mode, monkeypatch):
     def run():
         if mode == "window":  # chunks of the engine's 2000 steps
             return [e.run_window(s0, 0, 4000, bounds[0])]
+        if mode == "reference":
+            return [e.run_window(s0, 0, 300, bounds[0])]
         return e.run_batch(s0, 0, 300, bounds, chunk_steps=100)
 
     calls = {"n": 0}
-    real = e._chunk if mode == "window" else e._batch_chunk
+    owner, name = {"window": (e.kernels, "chunk"), "batch": (e.kernels, "batch_chunk"),
+                   "reference": (e.strategy, "allocate_numeric")}[mode]
+    real = getattr(owner, name)
+    interrupted_call = 150 if mode == "reference" else 2  # a step of the second chunk, or the second chunk
 
-    def second_call_interrupts(*a, **k):
+    def interrupting(*a, **k):
+        if mode == "reference":
+            calls["n"] += 1
+            if calls["n"] == interrupted_call:
+                interrupt()
+            return real(*a, **k)
         fn = real(*a, **k)
 
         def call(*args):
             calls["n"] += 1
-            if calls["n"] == 2:
+            if calls["n"] == interrupted_call:
                 interrupt()
             return fn(*args)
         return call
 
-    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", second_call_interrupts)
+    monkeypatch.setattr(owner, name, interrupting)
     for tr in run():
         first_chunk = 2000 if mode == "window" else 100
-        assert tr.status is E.RunStatus.INTERRUPTED and tr.k_end == first_chunk, (tr.status, tr.k_end)
-        assert len(tr.t) > 0  # the first chunk is kept
+        assert tr.status is RunStatus.INTERRUPTED and tr.k_end == first_chunk, (tr.status, tr.k_end)
+        assert len(tr.t) > 0 and len(tr.log.t) == first_chunk  # the first chunk is kept
 
     def own_error(*a, **k):
         raise SystemError("CasADi's own")
 
-    monkeypatch.setattr(e, "_chunk" if mode == "window" else "_batch_chunk", lambda *a, **k: own_error)
+    monkeypatch.setattr(owner, name, own_error if mode == "reference" else lambda *a, **k: own_error)
     with pytest.raises(SystemError, match="CasADi's own"):
         run()
+
+
+def test_the_step_log_is_one_record_by_name():
+    """LOG_FIELDS, LogRow and StepLog name the same rows; a column is built from names."""
+    from workbench.simulation.steplog import LOG_FIELDS, N_LOG, LogRow, StepLog, allocation_column
+
+    assert [r.name.lower() for r in LogRow] == list(LOG_FIELDS) and len(LogRow) == N_LOG
+    m = np.arange(N_LOG * 2, dtype=float).reshape(N_LOG, 2)
+    log = StepLog.from_matrix(np.zeros(2), m)
+    assert np.array_equal(log.nu_norm, m[LogRow.NU_NORM]) and np.array_equal(log.robot_min_distance,
+                                                                              m[LogRow.ROBOT_MIN_DISTANCE])
+    assert np.array_equal(log.min_pair, m[[LogRow.MIN_I, LogRow.MIN_J]].T)
+    values = dict(residual=1, u_inf=2, active=3, feasible=4, iterations=5, nu_norm=6, kept=7)
+    assert allocation_column(**values) == [1, 2, 3, 4, 5, 6, 7]
+    with pytest.raises(TypeError, match="missing"):
+        allocation_column(residual=1)
+
+
+def test_the_kernel_cache_builds_each_function_once():
+    """Kernels are kept by typed keys: asking twice gives the same object; a batch of another
+    size or with record_virtual is another kernel."""
+    from workbench.simulation.kernels import BatchKey, ChunkKey
+
+    e = _loop(None, t_final=0.2).engine
+    k = e.kernels
+    assert k.chunk(3, False) is k.chunk(3, False) and k.chunk(3, True) is not k.chunk(3, False)
+    assert k.batch_chunk(2, 4, False) is k.batch_chunk(2, 4, False) is not k.batch_chunk(2, 5, False)
+    assert k.step() is e.step_function() and k.symbolic_step() is e.step
+    assert ChunkKey(3, False) in k._built and BatchKey(2, 4, False) in k._built

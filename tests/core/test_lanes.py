@@ -16,6 +16,7 @@ from workbench.codegen.compile import build_library, compiler
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
 from workbench.simulation.engine import BoundSchedule
+from workbench.simulation.kernels import LanesKey
 from workbench.systems.closed_loop import ClosedLoop
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
@@ -170,7 +171,7 @@ def engines():
     for method in ("saturated", "pinv"):
         sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.5, "allocation.method": method})
         loop = ClosedLoop(sc, compile=Compile.JIT)
-        assert loop.engine._lane_kernel() is not None
+        assert loop.engine.kernels.lanes() is not None
         loop.engine.prepare()
         out[method] = (loop.engine, loop.engine.initial_state(loop.initial_state()))
     yield out
@@ -235,12 +236,13 @@ def test_a_narrower_machine_gets_the_same_runs(engines, monkeypatch):
     sched = _schedules(e.N)
     wide = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
     monkeypatch.setattr(lanes, "lane_width", lambda: 4)
-    saved = e._chunks.pop("lanes")
+    saved = e.kernels.lanes()
+    e.kernels.forget(LanesKey())
     try:
-        assert e._lane_kernel() is not None
+        assert e.kernels.lanes() is not None and e.kernels.lanes() is not saved
         narrow = e.run_batch(s0, 0, 300, sched, stop_on_infeasible=True, chunk_steps=100)
     finally:
-        e._chunks["lanes"] = saved
+        e.kernels.forget(LanesKey())  # the next use builds the machine's width again (from the cache)
     for a, b, sc in zip(wide, narrow, sched):
         _same(a, b)
         _same(b, e.run_window(s0, 0, 300, sc, stop_on_infeasible=True))
@@ -259,3 +261,19 @@ def test_fastcall_rewrites_a_float_input_only_when_its_bits_change():
         with np.errstate(divide="ignore", invalid="ignore"):
             expected = 1.0 / np.broadcast_to(np.asarray(xv, float), (3,)) + yv
         np.testing.assert_array_equal(f(xv, yv)[0].ravel(), expected)
+
+
+def test_the_drivers_arrays_come_from_the_signature_table():
+    """The lane drivers' argument and result arrays are written from codegen/signatures.py, in the
+    table's order (every argument and result has its C variable; nothing is left unwritten)."""
+    from workbench.codegen import signatures as S
+
+    for slot, (names, variables) in lanes._LANE_VARIABLES.items():
+        assert set(names) == set(variables), slot
+    dual, sx = lanes._driver(lanes._DRIVER_DUAL), lanes._driver(lanes._DRIVER_SX)
+    assert "$" not in dual and "$" not in sx
+    assert f"wb_v* pre_res[{len(S.PRE.results)}] = {{zr, Bv, nuv, upv, lov, hiv, &ins, sepv}};" in dual
+    assert f"const wb_v* post_arg[{len(S.POST.args)}] = " in dual and f"wb_v* res[{len(S.STEP.results)}] = " in sx
+    with pytest.raises(lanes.Unsupported, match="signatures"):
+        x = ca.SX.sym("x")
+        lanes._check(ca.Function("f", [x], [2 * x]), S.STEP)
