@@ -29,7 +29,7 @@ import numpy as np
 from workbench import bounds as Bd
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression, parse_expression
-from workbench.config.scenario import SimulationSettings, disturbance_table, draw_points, simulation_settings
+from workbench.config.sections import SimulationSettings, disturbance_table, draw_points, simulation_settings
 from workbench.config.settings import Compile, Switching
 from workbench.control.formation import formation_input, sliding_surface
 from workbench.errors import InputError
