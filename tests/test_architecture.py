@@ -92,9 +92,6 @@ LONG_FILES = {
     "workbench/systems/wmr_swarm.py": "six rooms in one file; to split: issue 22 (settings, build, results)",
     "workbench/simulation/engine.py":
         "Engine does four jobs; to split: issue 22 (step builder, strategies, kernel cache, runner)",
-    "workbench/config/scenario.py": "settings declared three times; to split: issue 22 (settings declared once)",
-    "workbench/systems/classic.py":
-        "settings, loading, build, results and bounds; to split: issue 22 (settings, build, results)",
     "workbench/identification/design.py":
         "the design model, the Fisher information and the IPOPT loop; to split: issue 22",
 }

@@ -190,7 +190,7 @@ def test_formation_distances_within_1pct_after_reaching_and_sliding(loops):
     by_pairs = [max(abs(np.linalg.norm(x[i] - x[j]) - d[i, j]) / d[i, j] for i in range(M) for j in range(i + 1, M))
                 for x in r.x]  # (34), pair by pair
     np.testing.assert_allclose(r.distance_error, by_pairs, rtol=1e-12, atol=0)
-    np.testing.assert_array_equal(r.s_inf, np.abs(r.extra[:, :M]).max(axis=1))  # ‖s_i‖_∞ rows are ≥ 0
+    np.testing.assert_array_equal(r.s_inf, np.abs(r.sliding.s_max).max(axis=1))  # ‖s_i‖_∞ rows are ≥ 0
 
 
 @pytest.mark.slow  # closed loops from many random starts

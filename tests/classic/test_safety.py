@@ -10,6 +10,7 @@ import pytest
 from workbench.cli.main import main
 from workbench.config.scenario import read_scenario
 from workbench.diagnostics import pairwise_distances
+from workbench.simulation.engine import BoundSchedule
 from workbench.systems import classic as C
 
 
@@ -25,7 +26,7 @@ def test_step_log_is_the_brute_force_minimum(name):
     sc = _scenario(name, **{"simulation.t_final": 0.5, "simulation.output_every": 1})
     loop = C.ClassicLoop(sc)
     traj = loop.engine.run_window(loop.engine.initial_state(loop.built.z0), 0, 500,
-                                  C.BoundSchedule.unbounded(0))
+                                  BoundSchedule.unbounded(0))
     n, M = sc.dimension, sc.M
     d = pairwise_distances(traj.z[:, : n * M].reshape(-1, M, n))
     np.testing.assert_allclose(traj.log.min_distance, d[:-1].min(axis=1), rtol=0, atol=1e-12)
