@@ -262,3 +262,30 @@ def test_expression_profile_and_unknown_variable(tmp_path, capsys):
     assert err.startswith("workbench simulate: error: profile.sigma: unknown name 'q'") and "\n" not in err
     assert "y1, y2" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_settings_are_declared_once_with_kinds_as_enums():
+    """The classic settings come from their declarations (``systems/classic/settings.py``): the kinds
+    and families are enums spelled as in the files, the defaults are the declared ones (the
+    formation's gain k derived from (31)), and the measurements are read by name."""
+    from workbench.config.scenario import defaults_read, read_scenario
+    from workbench.systems.classic import settings as KS
+
+    agg = scenario("aggregation")
+    assert agg.kind is K.ClassicKind.AGGREGATION and agg.interaction.family is K.ClassicFamily.GAUSSIAN
+    assert scenario("aggregation-unbounded").interaction.family is K.ClassicFamily.LINEAR_UNBOUNDED
+    raw, name = read_scenario("formation")
+    defaults = defaults_read(raw, lambda tables: K.load(tables, name))
+    form = K.load(raw, name)
+    mass = form.formation.mass
+    k_31 = Bd.sliding_gain_31(min(mass), max(mass), form.formation.f_bar, form.formation.J_bar, form.formation.eta)
+    assert defaults["formation.k"] == form.formation.k == pytest.approx(1.05 * max(
+        k_31, Bd.sliding_gain(max(mass), form.formation.f_bar, form.formation.J_bar, form.formation.eta)))
+    assert defaults["simulation.steady_state_fraction"] == KS.SIMULATION["steady_state_fraction"].default
+    assert KS.FORMATION["eps"].default == K.FormationSettings.__dataclass_fields__["eps"].default
+    from workbench.errors import InputError
+
+    with pytest.raises(InputError) as e:
+        K.load({**raw, "formation": {**raw["formation"], "nonsense": 1}}, name)
+    assert "formation.nonsense" in str(e.value) and "shape" in str(e.value)  # the declared keys
+    assert K.build(form).outputs.name_out() == ["centre", "e", "s_max", "grad_J_dot", "f_u", "s_norm"]

@@ -4,8 +4,9 @@ them as TOML with every key its kind reads and the default of each key the file 
 The listing comes from :func:`workbench.config.scenario.builtin_scenarios` (name, kind and the
 file's leading comment).  ``show`` prints the file's keys and, marked ``# default``, the keys the
 kind's loader falls back on (:func:`workbench.config.scenario.defaults_read`: the energetic swarm's
-:func:`~workbench.config.scenario.from_dict`, or ``workbench.systems.<kind>.load``); an optional
-key without a value is a comment line.  The printed TOML loads to the same scenario.
+:func:`~workbench.config.scenario.from_dict`, or ``workbench.systems.<kind>.load``), which are the
+defaults its settings declare (:mod:`workbench.config.schema`); an optional key without a value is
+a comment line.  The printed TOML loads to the same scenario.
 """
 
 from __future__ import annotations

@@ -10,7 +10,6 @@ its keys per :class:`ProfileKind`: :data:`PROFILE_SETTINGS`) and ``[formation]``
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import Enum
