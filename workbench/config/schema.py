@@ -185,13 +185,18 @@ class Table:
 
     def value(self, raw: dict, key: str, got: Mapping[str, Any] | None = None) -> Any:
         """The validated value of ``key`` (``None`` for an optional key without a value)."""
+        s = self[key]
         value = self.raw(raw, key, got)
-        check = self[key].check
-        return value if value is None or check is None else check(value, self.dotted(key), got or {})
+        if s.check is None or (value is None and s.default is None):
+            return value
+        return s.check(value, self.dotted(key), got or {})
 
     def read(self, raw: dict, **context) -> dict[str, Any]:
         """Every setting of the table, validated, by key: unknown keys first, then missing ones,
         then each value in declaration order (each check sees ``context`` and the values before it)."""
+        clash = set(context) & {s.key for s in self.settings}
+        if clash:
+            raise TypeError(f"context names {sorted(clash)} are settings of [{self.name}]")  # a loader's mistake
         self.check_keys(raw)
         self.require(raw)
         got = dict(context)
