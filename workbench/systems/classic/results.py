@@ -194,17 +194,15 @@ class ClassicResult:
         return out
 
     def swarm_frame(self):
+        """``swarm.csv``: t, the centre, radius, e_rms, and the centre velocity (36) (foraging) or
+        s_inf, grad_J_dot_max, distance_error_rel_max (formation)."""
         import pandas as pd
 
         axes = axis_names(self.n)
-        data = {"t": self.t}
-        for j, a in enumerate(axes):
-            data[f"{a}bar"] = self.centre[:, j]
-        data["radius"] = self.radius
-        data["e_rms"] = self.e_rms
+        data = {"t": self.t, **{f"{a}bar": self.centre[:, j] for j, a in enumerate(axes)},
+                "radius": self.radius, "e_rms": self.e_rms}
         if self.kind is ClassicKind.FORAGING:
-            for j, a in enumerate(axes):
-                data[f"v{a}bar_36"] = self.centre_velocity[:, j]
+            data.update({f"v{a}bar_36": self.centre_velocity[:, j] for j, a in enumerate(axes)})
         if self.kind is ClassicKind.FORMATION:
             data["s_inf"] = self.s_inf
             data["grad_J_dot_max"] = self.sliding.grad_J_dot.max(axis=1)
