@@ -80,9 +80,6 @@ LONG_FUNCTIONS = {
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan
 LONG_FILES = {
-    "workbench/config/scenario.py": "settings declared three times; to split: issue 22 (settings declared once)",
-    "workbench/systems/classic.py":
-        "settings, loading, build, results and bounds; to split: issue 22 (settings, build, results)",
     "workbench/identification/design.py":
         "the design model, the Fisher information and the IPOPT loop; to split: issue 22",
 }
