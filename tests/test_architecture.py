@@ -73,17 +73,10 @@ LONG_FUNCTIONS = {
         "three member_* lambdas and a copy of the cut-and-record; to split: issue 22 (the runner)",
     "workbench.systems.wmr_swarm:build":
         "the Ch. 5 System with four closures; to split: issue 22 (wmr_swarm settings/build/results)",
-    "workbench.identification.data:load_data":
-        "column detection and every validation of the CSV in one; to split: issue 22",
     "workbench.feasibility.point:compute_point_scan":
         "both windows' probes inline (steady, transient); to split: issue 22",
-    "workbench.identification.multiple_shooting:multiple_shooting":
-        "decision layout, constraints and nlpsol set-up in one; to split: issue 22",
-    "workbench.identification.api:identify": "options, pooled fit and per-experiment fits in one; to split: issue 22",
     "workbench.allocation.api:allocate":
         "validation and dispatch of every method; to split: issue 22 (the strategy objects)",
-    "workbench.identification.synthetic:generate":
-        "a 25-line numpydoc docstring over a 55-line body (servo and WMR); to split: issue 22",
 }
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan
@@ -95,8 +88,6 @@ LONG_FILES = {
     "workbench/config/scenario.py": "settings declared three times; to split: issue 22 (settings declared once)",
     "workbench/systems/classic.py":
         "settings, loading, build, results and bounds; to split: issue 22 (settings, build, results)",
-    "workbench/identification/design.py":
-        "the design model, the Fisher information and the IPOPT loop; to split: issue 22",
 }
 
 

@@ -365,7 +365,7 @@ def test_force_replaces_an_existing_file_and_only_with_force(small_run, tmp_path
 
 _DRIVER = textwrap.dedent("""
     import os, signal, sys, threading
-    import workbench.identification.design as d
+    import workbench.identification.design.solver as d
     SIG = getattr(signal, sys.argv[1])
     orig = d.design_solver
     nlpsol = d.ca.nlpsol

@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from workbench.cli.identify import add_geometry_arguments, geometry_from
+from workbench.cli.identify import add_geometry_arguments, flags_for_fields, geometry_from
 
 #: DesignOptions field -> the flag that sets it (errors from the library name the field)
 FLAGS = {"duration": "--duration", "rate": "--rate", "u_max": "--u-max", "noise": "--noise",
@@ -19,10 +19,11 @@ WMR_ONLY = ("--wheel-radius", "--wheel-radius-right", "--wheel-radius-left", "--
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from workbench.identification import Model
     from workbench.identification.design import DesignOptions
 
     d = DesignOptions()
-    parser.add_argument("model", choices=("servo", "wmr"))
+    parser.add_argument("model", choices=[m.value for m in Model])
     parser.add_argument("--duration", type=float, metavar="S", help=f"experiment length (default {d.duration:g} s)")
     parser.add_argument("--rate", type=float, metavar="HZ", help=f"camera rate (default {d.rate:g} Hz)")
     parser.add_argument("--u-max", type=float, metavar="U", help=f"amplitude limit |U| (default {d.u_max:g} V)")
@@ -53,24 +54,22 @@ def options_from(args):
     """The :class:`~workbench.identification.design.DesignOptions` of the command line (flags not
     given keep the library's defaults); errors name the flag."""
     from workbench.errors import InputError
+    from workbench.identification import Model
     from workbench.identification.design import DesignOptions, parse_prior
 
-    if args.model == "servo":
+    model = Model(args.model)
+    if model is Model.SERVO:
         for flag in WMR_ONLY:
             if getattr(args, flag.lstrip("-").replace("-", "_")) is not None:
                 raise InputError(flag, "applies to a WMR only, not to a servo")
     kw = {f: getattr(args, f) for f in FLAGS if f != "prior" and getattr(args, f) is not None}
     geometry = geometry_from(args)
-    if args.model == "wmr" and geometry is None:
+    if model is Model.WMR and geometry is None:
         raise InputError("--wheel-radius", "a WMR design needs --wheel-radius (or --wheel-radius-right and "
                                            "--wheel-radius-left) and --axle-length, or --geometry FILE")
-    try:
-        prior = parse_prior(args.prior, args.model)
-        return DesignOptions(args.model, prior=prior, geometry=geometry, **kw)
-    except InputError as exc:
-        if exc.key in FLAGS:
-            raise InputError(FLAGS[exc.key], exc.message) from None
-        raise
+    with flags_for_fields(FLAGS):
+        prior = parse_prior(args.prior, model)
+        return DesignOptions(model, prior=prior, geometry=geometry, **kw)
 
 
 def _missing_parents(path: str) -> list:
@@ -104,7 +103,7 @@ def _cell(x, spec: str, width: int) -> str:
 
 def format_table(result) -> str:
     p, b = result.predicted, result.baseline
-    lines = [f"D-optimal {result.options.model} schedule: {len(result.schedule.levels)} levels over "
+    lines = [f"D-optimal {result.options.model.value} schedule: {len(result.schedule.levels)} levels over "
              f"{result.options.duration:g} s at {result.options.rate:g} Hz, |U| <= {result.options.u_max:g}, noise "
              f"{result.options.noise:g}",
              f"solver: {result.status.value} (IPOPT {result.solver_status} after "

@@ -14,7 +14,9 @@ SERVO_ONLY = ("--motor", "--output")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", choices=("servo", "wmr"))
+    from workbench.identification import Model
+
+    parser.add_argument("model", choices=[m.value for m in Model])
     parser.add_argument("--experiment", nargs="+", metavar="NAME",
                         help="IC1 IC2 IC3 (servo), IC4 IC5 IC6 (wmr), presets servo-multi / wmr-multi, "
                              "step:A[,A_L], sine:A[,A_L]")
@@ -40,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from workbench.identification import generate
+    from workbench.identification import Model, generate
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments
     from workbench.identification.synthetic import check_seed, plan_work, true_parameters
@@ -49,44 +51,45 @@ def run(args) -> int:
     from workbench.errors import InputError
     from workbench.identification.experiments import load_schedule
 
+    model = Model(args.model)
     if args.schedule is None and not args.experiment:
         raise InputError("--experiment", "give --experiment NAME [NAME ...] or --schedule FILE")
     if args.schedule is not None and args.experiment:
         raise InputError("--schedule", "replays its own inputs; it contradicts --experiment")
     if args.schedule is not None and args.duration is not None:
         raise InputError("--duration", "a schedule has its own length (its last row); drop --duration")
-    not_here = SERVO_ONLY if args.model == "wmr" else WMR_ONLY
+    not_here = SERVO_ONLY if model is Model.WMR else WMR_ONLY
     for flag in not_here:
         if getattr(args, flag.lstrip("-").replace("-", "_")) is not None:
-            other = "servo" if args.model == "wmr" else "WMR"
-            raise InputError(flag, f"applies to a {other} only, not to a {args.model}")
+            other = Model.SERVO.value if model is Model.WMR else "WMR"
+            raise InputError(flag, f"applies to a {other} only, not to a {model.value}")
     motor = args.motor or "right"
     output = args.output or "angle"
     check_seed(args.seed)
-    overrides = parse_assignments("--set", args.set, SPECS[args.model].param_names)
-    true_parameters(args.model, overrides, motor)  # the physical limits of (157), before anything else
+    overrides = parse_assignments("--set", args.set, SPECS[model].param_names)
+    true_parameters(model, overrides, motor)  # the physical limits of (157), before anything else
     geometry = geometry_from(args)
     check_output_file(args.out, force=args.force)
-    exps = [load_schedule(args.schedule, args.model)] if args.schedule else args.experiment
+    exps = [load_schedule(args.schedule, model)] if args.schedule else args.experiment
     duration = 15.0 if args.duration is None else args.duration
     from workbench.identification.experiments import expand
     from workbench.progress import Progress
 
-    expanded = list(expand(exps, args.model))
+    expanded = list(expand(exps, model))
     n_exps = len(expanded)
     plan_work(expanded, args.rate, duration)  # the work estimated before anything is allocated
     with Progress(total=n_exps, label="generate-data", unit=" experiments", enabled=not args.quiet) as bar:
-        frame = generate(args.model, exps, overrides, args.noise, args.seed, args.rate, duration,
+        frame = generate(model, exps, overrides, args.noise, args.seed, args.rate, duration,
                          geometry, output, args.noise_theta, args.wrap, motor,
                          progress=lambda done, total, note: bar.update_to(done, note=note))
         bar.update_to(n_exps)
     atomic_write_csv(args.out, frame)
-    truth = true_parameters(args.model, overrides, motor)
+    truth = true_parameters(model, overrides, motor)
     exps = list(dict.fromkeys(frame["experiment"]))
     if args.json:
         import json
 
-        print(json.dumps({"out": str(args.out), "model": args.model, "rows": len(frame), "experiments": exps,
+        print(json.dumps({"out": str(args.out), "model": model.value, "rows": len(frame), "experiments": exps,
                           "truth": truth, "noise": args.noise, "seed": args.seed, "rate": args.rate}, indent=2))
     else:
         print(f"wrote {args.out}: {len(frame)} rows, experiments {', '.join(exps)}; truth "

@@ -3,11 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 
 import numpy as np
 
 from workbench.cli._common import add_figure_arguments, add_force_argument, figure_options, finish, output_folder
+
+#: IdentifyOptions field -> the flag that sets it (errors from the library name the field)
+FLAGS = {"method": "--method", "shooting": "--shooting", "interval": "--interval", "substeps": "--substeps",
+         "loss": "--loss", "eps": "--epsilon", "fix": "--fix", "bounds": "--bounds", "initial": "--initial"}
+
+
+@contextlib.contextmanager
+def flags_for_fields(flags: dict):
+    """An :class:`~workbench.errors.InputError` raised in the block naming an options field
+    (``u_max``, or ``fix a1``: a field and a parameter) re-raised naming its flag (``--u-max``,
+    ``--fix a1``); the message is kept."""
+    from workbench.errors import InputError
+
+    try:
+        yield
+    except InputError as exc:
+        field, sep, rest = str(exc.key).partition(" ")
+        if field not in flags:
+            raise
+        raise InputError(flags[field] + sep + rest, exc.message) from None
 
 
 def add_geometry_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,11 +52,12 @@ def geometry_from(args):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from workbench.cli._common import JIT_EPILOG
+    from workbench.identification import Model
 
     parser.epilog = ("Prints the parameter table, the fit and the identifiability; --json prints the result "
                      "document. Output error compiles its sensitivity functions on long records. " + JIT_EPILOG)
     parser.add_argument("data", metavar="DATA.csv", help="servo (t,U,angle|omega) or WMR (t,U_R,U_L,x,y,theta) CSV")
-    parser.add_argument("--model", choices=("servo", "wmr"), help="default: detected from the columns")
+    parser.add_argument("--model", choices=[m.value for m in Model], help="default: detected from the columns")
     parser.add_argument("--output", choices=("angle", "omega"), help="servo measurement to fit (default: angle if present)")
     parser.add_argument("--method", default="output-error", choices=("output-error", "equation-error", "thesis"),
                         help="output-error (default); thesis: the literal (159)-(161); equation-error: its "
@@ -124,39 +146,41 @@ def format_table(res: dict) -> str:
 
 
 def run(args) -> int:
-    from workbench.identification import IdentifyOptions, Loss, identify, load_data, validate
+    from workbench.identification import IdentifyOptions, Loss, Model, identify, load_data, validate
     from workbench.identification.api import check_interval, check_size
     from workbench.identification.simulate import SPECS
     from workbench.identification.specs import parse_assignments, parse_bounds
 
     figures = figure_options(args, off=None if args.report is not None or args.compare is not None
                              else "without --report or --compare")
-    options = IdentifyOptions(method=args.method, shooting=args.shooting, interval=args.interval,
-                              loss=Loss.parse(args.loss), eps=args.epsilon, substeps=args.substeps,
-                              fix=parse_assignments("--fix", args.fix), bounds=parse_bounds(args.bounds),
-                              initial=parse_assignments("--initial", args.initial),
-                              per_experiment=not args.no_per_experiment)
+    with flags_for_fields(FLAGS):
+        options = IdentifyOptions(method=args.method, shooting=args.shooting, interval=args.interval,
+                                  loss=Loss.parse(args.loss), eps=args.epsilon, substeps=args.substeps,
+                                  fix=parse_assignments("--fix", args.fix), bounds=parse_bounds(args.bounds),
+                                  initial=parse_assignments("--initial", args.initial),
+                                  per_experiment=not args.no_per_experiment)
     geometry = geometry_from(args)
-    data = load_data(args.data, args.model, args.output)
+    data = load_data(args.data, None if args.model is None else Model(args.model), args.output)
     names = SPECS[data.model].param_names
     from workbench.errors import InputError
 
-    if data.model == "wmr" and geometry is None:
+    if data.model is Model.WMR and geometry is None:
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left)"
                          " and --axle-length, or --geometry FILE.toml")
-    if data.model == "servo" and geometry is not None:
+    if data.model is Model.SERVO and geometry is not None:
         flag = next(f for f in ("--wheel-radius", "--wheel-radius-right", "--wheel-radius-left", "--axle-length",
                                 "--geometry") if getattr(args, f[2:].replace("-", "_")) is not None)
         raise InputError(flag, f"describes a WMR; {args.data} holds servo data")
-    if data.model == "wmr" and args.output is not None:
+    if data.model is Model.WMR and args.output is not None:
         raise InputError("--output", f"chooses a servo measurement; {args.data} holds WMR data (x, y, theta)")
     held_out = load_data(args.validate, data.model) if args.validate else None
     from dataclasses import replace
 
     options = replace(options, geometry=geometry)
-    options.parameter_setup(names)
     check_size(data)
-    check_interval(data, options, float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments]))))
+    with flags_for_fields(FLAGS):
+        options.parameter_setup(names)
+        check_interval(data, options, float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments]))))
     report = output_folder(args, args.report, key="--report") if args.report is not None else None  # checked before fitting
     compare_paths = compare_targets(args) if args.compare is not None else None
     from workbench.progress import Progress

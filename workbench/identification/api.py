@@ -34,10 +34,10 @@ from workbench.errors import InputError
 from workbench.identification import statistics as st
 from workbench.identification.data import Dataset
 from workbench.identification.equation_error import fit_equation_error
-from workbench.identification.fitting import (accurate_grids, cost, fit_huber, fit_lm, initial_q, make_problem,
-                                             noise_estimate, smoothed, solve, summaries)
+from workbench.identification.fitting import (accurate_grids, channel_weights, cost, fit_huber, fit_lm, initial_q,
+                                             make_problem, smoothed, solve, summaries)
 from workbench.identification.options import (DEFAULT_HUBER_DELTA, MAX_EXPERIMENTS, MAX_JACOBIAN_BYTES,
-                                              IdentifyOptions, Method, Shooting)
+                                              IdentifyOptions, Method, Model, Shooting)
 from workbench.identification.output_error import substeps_for
 from workbench.identification.results import Identifiability, IdentificationResult, ParameterEstimate
 from workbench.identification.simulate import SPECS, nuisance_names
@@ -105,12 +105,11 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
         ``identify(data, method="thesis")``).
     """
     opts = _options(options, overrides)
-    if data.model == "wmr" and opts.geometry is None:
+    if data.model is Model.WMR and opts.geometry is None:
         raise InputError("geometry", "a WMR file needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left) "
                          "and --axle-length, or --geometry FILE.toml")
     check_size(data)
     setup = opts.parameter_setup(SPECS[data.model].param_names)
-    names = setup.names
     dt = float(np.median(np.concatenate([np.diff(e.t) for e in data.experiments])))
     check_interval(data, opts, dt)
     try:
@@ -123,10 +122,32 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
     n_fits = 1 + (len(data.experiments) if opts.per_experiment and len(data.experiments) > 1 else 0)
     if progress is not None:
         progress(1, n_fits, "pooled fit")
-    p = core.p
+    params, at_bounds = _estimates(core, setup)
+    fnames = [setup.names[i] for i in core.free_idx]
+    corr = st.correlation(core.cov) if core.cov.size else np.zeros((0, 0))
+    warns, coded = _fit_warnings(core, fnames, corr, dt, opts, at_bounds)
+    per, averaged = {}, {}
+    if opts.per_experiment and len(data.experiments) > 1:
+        per, averaged = _per_experiment(data, opts, setup, core.p, progress, n_fits)
+        for w in _average_warnings(params, averaged):
+            warns.append(w)
+            coded.append(RunWarning(WarningCode.UNIDENTIFIABLE, w))
+    ident = Identifiability(tuple(fnames), tuple(tuple(float(c) for c in row) for row in corr), float(core.cond),
+                            tuple(warns))
+    settings = {**opts.to_dict(), **core.settings,
+                "fixed": setup.fix, "bounds": {k: list(v) for k, v in setup.bounds.items()},
+                "initial": setup.initial,
+                "geometry": opts.geometry.to_dict() if opts.geometry is not None and data.model is Model.WMR else None}
+    info, quality = _data_summary(data, dt, core.robust)
+    return IdentificationResult(data.model, opts.method.value, params, core.fit, ident, per, averaged, None, info,
+                                settings, core.start, core.robust, tuple(quality + coded))
+
+
+def _estimates(core: _Core, setup) -> tuple:
+    """``({name: ParameterEstimate}, names of free parameters at a bound)``."""
+    names, p = setup.names, core.p
     se_all = np.zeros(len(names))
-    se_free = np.sqrt(np.abs(np.diag(core.cov)))
-    se_all[core.free_idx] = se_free
+    se_all[core.free_idx] = np.sqrt(np.abs(np.diag(core.cov)))
     params, at_bounds = {}, []
     for i, n in enumerate(names):
         if n in setup.fix:
@@ -136,9 +157,14 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
         lo, hi = setup.lo[i], setup.hi[i]
         if np.isfinite(lo) and np.isclose(p[i], lo) or np.isfinite(hi) and np.isclose(p[i], hi):
             at_bounds.append(n)
-    fnames = [names[i] for i in core.free_idx]
-    corr = st.correlation(core.cov) if core.cov.size else np.zeros((0, 0))
-    warns = st.warnings_for(fnames, p[core.free_idx], se_free, corr, dt, opts.method.value, at_bounds)
+    return params, at_bounds
+
+
+def _fit_warnings(core: _Core, fnames, corr, dt: float, opts: IdentifyOptions, at_bounds) -> tuple:
+    """The pooled fit's warnings: ``(texts, coded)`` -- identifiability (:func:`.statistics.warnings_for`),
+    no convergence, outliers the Huber loss down-weighted."""
+    se_free = np.sqrt(np.abs(np.diag(core.cov)))
+    warns = st.warnings_for(fnames, core.p[core.free_idx], se_free, corr, dt, opts.method.value, at_bounds)
     coded = [RunWarning(WarningCode.UNIDENTIFIABLE, w) for w in warns]
     if not core.converged:
         warns.append("the output-error iteration did not converge within the iteration limit")
@@ -147,33 +173,45 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
         warns.append(f"{len(core.robust['outliers'])} frame residual(s) beyond {core.robust['outlier_threshold_sigma']:g} "
                      f"robust standard deviations (likely mis-detections) were down-weighted by the Huber loss")
         coded.append(RunWarning(WarningCode.DATA_QUALITY, warns[-1]))
+    return warns, coded
+
+
+def _per_experiment(data: Dataset, opts: IdentifyOptions, setup, p, progress, n_fits: int) -> tuple:
+    """Each experiment fitted alone, started from the pooled estimate ``p``, and the average of
+    those fits (the thesis's Tables 2-4, 8-9): ``({name: IdentificationResult}, {parameter:
+    {value, min, max, std}})``."""
+    names = setup.names
+    start = {n: float(v) for n, v in zip(names, p) if n not in setup.fix}
+    sub = replace(opts, initial=start if opts.method == Method.OUTPUT_ERROR else {},
+                  shooting=Shooting.SINGLE, interval=None, per_experiment=False, eps_start=opts.eps,
+                  max_iter=min(opts.max_iter, PER_EXPERIMENT_MAX_ITER))
     per, averaged = {}, {}
-    if opts.per_experiment and len(data.experiments) > 1:
-        start = {n: float(v) for n, v in zip(names, p) if n not in setup.fix}
-        sub = replace(opts, initial=start if opts.method == Method.OUTPUT_ERROR else {},
-                      shooting=Shooting.SINGLE, interval=None, per_experiment=False, eps_start=opts.eps,
-                      max_iter=min(opts.max_iter, PER_EXPERIMENT_MAX_ITER))
-        for j, e in enumerate(data.experiments):
-            per[e.name] = identify(data.subset([e.name]), sub)
-            if progress is not None:
-                progress(2 + j, n_fits, f"experiment {e.name}")
-        for n in names:
-            v = np.array([r.estimates[n].value for r in per.values()])
-            averaged[n] = {"value": float(v.mean()), "min": float(v.min()), "max": float(v.max()),
-                           "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
-            est = params[n]
-            half = (est.ci95[1] - est.ci95[0]) / 2
-            if not est.fixed and np.isfinite(half) and abs(averaged[n]["value"] - est.value) > half:
-                warns.append(f"{n}: the per-experiment average {averaged[n]['value']:.6g} (the thesis's way) differs "
-                             f"from the pooled fit {est.value:.6g} by more than its 95 % interval (+/-{half:.3g}); "
-                             f"the experiments disagree or are individually unidentifiable: use the pooled estimate")
-                coded.append(RunWarning(WarningCode.UNIDENTIFIABLE, warns[-1]))
-    ident = Identifiability(tuple(fnames), tuple(tuple(float(c) for c in row) for row in corr), float(core.cond),
-                            tuple(warns))
-    settings = {**opts.to_dict(), **core.settings,
-                "fixed": setup.fix, "bounds": {k: list(v) for k, v in setup.bounds.items()},
-                "initial": setup.initial,
-                "geometry": opts.geometry.to_dict() if opts.geometry is not None and data.model == "wmr" else None}
+    for j, e in enumerate(data.experiments):
+        per[e.name] = identify(data.subset([e.name]), sub)
+        if progress is not None:
+            progress(2 + j, n_fits, f"experiment {e.name}")
+    for n in names:
+        v = np.array([r.estimates[n].value for r in per.values()])
+        averaged[n] = {"value": float(v.mean()), "min": float(v.min()), "max": float(v.max()),
+                       "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
+    return per, averaged
+
+
+def _average_warnings(params: dict, averaged: dict) -> list:
+    """A warning for each free parameter whose per-experiment average leaves the pooled 95 % interval."""
+    out = []
+    for n, est in params.items():
+        half = (est.ci95[1] - est.ci95[0]) / 2
+        if not est.fixed and np.isfinite(half) and abs(averaged[n]["value"] - est.value) > half:
+            out.append(f"{n}: the per-experiment average {averaged[n]['value']:.6g} (the thesis's way) differs "
+                       f"from the pooled fit {est.value:.6g} by more than its 95 % interval (+/-{half:.3g}); "
+                       f"the experiments disagree or are individually unidentifiable: use the pooled estimate")
+    return out
+
+
+def _data_summary(data: Dataset, dt: float, robust: dict | None) -> tuple:
+    """The result's ``data`` document and its data-quality warnings (the file's, dropped frames,
+    the frames the Huber loss down-weighted)."""
     gaps = data_gaps(data, dt)
     info = {"source": data.source, "output": data.output, "experiments": [e.name for e in data.experiments],
             "samples": data.n_samples, "sample_time_median": dt, "warnings": list(data.warnings),
@@ -182,12 +220,10 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
     quality += [RunWarning(WarningCode.DATA_QUALITY, f"dropped frames in {name}: {g['missing_frames']} in {g['count']} "
                                                      f"gap(s), longest {g['longest']:.4g} s")
                 for name, g in gaps.items()]
-    if core.robust and core.robust.get("downweighted_frames"):
-        r = core.robust
-        quality.append(RunWarning(WarningCode.DATA_QUALITY, f"Huber loss down-weighted {r['downweighted_frames']} of "
-                                                            f"{r['frames']} frames"))
-    return IdentificationResult(data.model, opts.method.value, params, core.fit, ident, per, averaged, None, info,
-                                settings, core.start, core.robust, tuple(quality + coded))
+    if robust and robust.get("downweighted_frames"):
+        quality.append(RunWarning(WarningCode.DATA_QUALITY, f"Huber loss down-weighted {robust['downweighted_frames']} "
+                                                            f"of {robust['frames']} frames"))
+    return info, quality
 
 
 def check_interval(data: Dataset, opts: IdentifyOptions, dt: float) -> None:
@@ -197,7 +233,7 @@ def check_interval(data: Dataset, opts: IdentifyOptions, dt: float) -> None:
         return
     longest = max(float(e.t[-1] - e.t[0]) for e in data.experiments)
     if not dt <= opts.interval <= longest:
-        raise InputError("--interval", f"{opts.interval:g} s: the multiple-shooting node spacing must lie between the "
+        raise InputError("interval", f"{opts.interval:g} s: the multiple-shooting node spacing must lie between the "
                          f"sample period ({dt:.4g} s) and the longest experiment's length ({longest:.4g} s)")
 
 
@@ -219,7 +255,7 @@ def _equation_error(data, opts, setup) -> _Core:
     p, cov, free_idx, blocks = fit_equation_error(data, opts.geometry, fix, setup.lo, setup.hi, names,
                                                   literal=opts.method == Method.THESIS, delta=delta)
     n_sub = opts.substeps or substeps_for([e.dt for e in data.experiments], p, data.model, opts.eps_start)
-    w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
+    w = channel_weights(data)
     prob = make_problem(data, opts.geometry, opts.eps, n_sub, np.zeros(len(names), bool), setup.lo, setup.hi, w)
     prob = make_problem(data, opts.geometry, opts.eps, n_sub, np.zeros(len(names), bool), setup.lo, setup.hi, w,
                         accurate_grids(prob, p))
@@ -274,19 +310,19 @@ def _stage(prob, p, Q, opts, setup, refit_weights: bool, final: bool = True):
 
 def _output_error(data, opts, setup) -> _Core:
     names, free = setup.names, setup.free
-    w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
+    w = channel_weights(data)
     p0, ee = _start(data, opts, setup, w)
     Q0 = initial_q(data)
     n_sub = opts.substeps or substeps_for([e.dt for e in data.experiments], p0, data.model, opts.eps_start)
     its, stages = 0, []
     if opts.eps_start > opts.eps:
         prob1 = make_problem(data, opts.geometry, opts.eps_start, n_sub, free, setup.lo, setup.hi, w)
-        fit, _ = _stage(prob1, p0, Q0, opts, setup, data.model == "wmr", final=False)
+        fit, _ = _stage(prob1, p0, Q0, opts, setup, data.model is Model.WMR, final=False)
         p0, Q0, w, its = fit.p, fit.Q, prob1.weights, fit.iterations
         stages.append(opts.eps_start)
     base = make_problem(data, opts.geometry, opts.eps, n_sub, free, setup.lo, setup.hi, w)
     prob = make_problem(data, opts.geometry, opts.eps, n_sub, free, setup.lo, setup.hi, w, accurate_grids(base, p0))
-    fit, info = _stage(prob, p0, Q0, opts, setup, data.model == "wmr" and not stages)
+    fit, info = _stage(prob, p0, Q0, opts, setup, data.model is Model.WMR and not stages)
     stages.append(opts.eps)
     k = int(free.sum())
     if info is not None:

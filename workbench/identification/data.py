@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.errors import InputError
+from workbench.identification.options import Model
 
 SERVO_INPUTS = ("U",)
 WMR_INPUTS = ("U_R", "U_L")
@@ -80,16 +81,19 @@ class Experiment:
 
 @dataclass(frozen=True)
 class Dataset:
-    """A validated data file: ``model`` is ``servo`` or ``wmr``; ``output`` is ``angle``,
+    """A validated data file: ``model`` is :class:`~.options.Model`; ``output`` is ``angle``,
     ``omega`` or ``pose``."""
 
-    model: str
+    model: Model
     output: str
     input_names: tuple
     output_names: tuple
     experiments: tuple
     warnings: tuple = ()
     source: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "model", Model.parse(self.model))
 
     @property
     def n_samples(self) -> int:
@@ -252,7 +256,7 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
     ----------
     path : str or path-like
         The CSV file.
-    model : {"servo", "wmr", None}
+    model : Model, "servo", "wmr" or None
         ``None`` detects the model from the columns (WMR if any of ``U_R, U_L, x, y, theta``).
     output : {"angle", "omega", None}
         Servo measurement to fit; ``None`` uses ``angle`` when present, else ``omega``.
@@ -276,28 +280,57 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
     path = Path(path)
     text = read_text(path, str(path), what="data file")
     frame = read_csv_text(text, str(path))
-    frame.columns = [str(c).strip() for c in frame.columns]
+    cols = _unique_columns(text, frame)
+    model, output, inputs, outputs = _layout(model, output, cols)
+    if frame.empty:
+        raise InputError(str(path), "no data rows")
+    labelled = "experiment" in cols
+    values, labels, keep, warnings = _complete_rows(frame, ("t",) + inputs + outputs, labelled)
+    rownum = frame.index.to_numpy() + 2
+    experiments = []
+    for name, rows in _experiment_rows(labels, keep, str(path)):
+        label = f"experiment {name!r}" if labelled else "the file"
+        t = values["t"][rows]
+        _check_times(t, rownum[rows], label, labelled)
+        u = np.vstack([values[c][rows] for c in inputs])
+        y = np.vstack([values[c][rows] for c in outputs])
+        _check_magnitudes(u, y, inputs, outputs, rownum[rows], label)
+        for i, c in enumerate(outputs):
+            # unwrap only what a camera wrapped: values within [-pi, pi] (continuous data are left
+            # alone, so a mis-detected frame cannot shift every later sample by 2 pi)
+            if c in ("angle", "theta") and np.all(np.abs(y[i]) <= np.pi + 1e-9):
+                y[i] = np.unwrap(y[i])
+        if model is Model.SERVO and not np.any(u[0]):
+            raise InputError("U", f"input is zero throughout {label}: it carries no information about a1, a2, a3")
+        if model is Model.WMR and not np.any(u):
+            raise InputError("U_R", f"U_R and U_L are zero throughout {label}: it carries no information")
+        experiments.append(Experiment(str(name), t, u, y))
+    _check_information(experiments, inputs, outputs)
+    return Dataset(model, output, inputs, outputs, tuple(experiments), tuple(warnings), str(path))
+
+
+def _unique_columns(text: str, frame: pd.DataFrame) -> list:
+    """The frame's column names, each unique as the header writes it (before pandas renames a
+    duplicate) and after stripping whitespace."""
     cols = list(frame.columns)
-    seen = set()
     cols_raw = _header(text)
-    if cols_raw is not None and len(cols_raw) == len(cols):
-        cols_check = cols_raw
-    else:
-        cols_check = cols
-    for c in cols_check:
-        if c in seen:
-            raise InputError(c, "duplicate column (after stripping whitespace); every column name must be unique")
-        seen.add(c)
-    seen = set()
-    for c in cols:
-        if c in seen:
-            raise InputError(c, "duplicate column (after stripping whitespace); every column name must be unique")
-        seen.add(c)
+    for names in (cols_raw if cols_raw is not None and len(cols_raw) == len(cols) else cols, cols):
+        seen = set()
+        for c in names:
+            if c in seen:
+                raise InputError(c, "duplicate column (after stripping whitespace); every column name must be unique")
+            seen.add(c)
+    return cols
+
+
+def _layout(model, output, cols) -> tuple:
+    """``(model, output, input columns, output columns)``: the model detected from ``cols`` when
+    ``None`` (WMR if any WMR column), the servo output (``angle`` when present, else ``omega``),
+    every needed column checked present."""
     if model is None:
-        model = "wmr" if any(c in cols for c in WMR_INPUTS + WMR_OUTPUTS) else "servo"
-    if model not in ("servo", "wmr"):
-        raise InputError("model", f"unknown model {model!r}; expected 'servo' or 'wmr'")
-    if model == "servo":
+        model = Model.WMR if any(c in cols for c in WMR_INPUTS + WMR_OUTPUTS) else Model.SERVO
+    model = Model.parse(model)
+    if model is Model.SERVO:
         if output is None:
             output = "angle" if "angle" in cols else "omega"
         if output not in ("angle", "omega"):
@@ -312,82 +345,84 @@ def load_data(path, model: str | None = None, output: str | None = None) -> Data
         if c not in cols:
             raise InputError(c, f"missing column; {need_text} (found: {', '.join(cols) or 'none'})"
                              f"{_suggest(c, cols)}")
-    if frame.empty:
-        raise InputError(str(path), "no data rows")
-    used = ("t",) + inputs + outputs
+    return model, output, inputs, outputs
+
+
+def _complete_rows(frame: pd.DataFrame, used: tuple, labelled: bool) -> tuple:
+    """``(values, labels, keep, warnings)``: the ``used`` columns as numbers, the experiment label
+    of each row (``"1"`` without an ``experiment`` column), the rows without a missing value, and
+    the warning that counts the dropped ones."""
     values = {c: _numeric(frame, c) for c in used}
-    labels = (frame["experiment"].str.strip().to_numpy() if "experiment" in cols
+    labels = (frame["experiment"].str.strip().to_numpy() if labelled
               else np.full(len(frame), "1", dtype=object))
     nan_rows = np.zeros(len(frame), bool)
     for c in used:
         nan_rows |= np.isnan(values[c])
-    if "experiment" in cols:
+    if labelled:
         nan_rows |= np.array([lab == "" for lab in labels])
     warnings = []
     if nan_rows.any():
         rows = (frame.index[nan_rows] + 2).tolist()
         shown = ", ".join(map(str, rows[:5])) + (", ..." if len(rows) > 5 else "")
         warnings.append(f"dropped {int(nan_rows.sum())} row(s) with missing values (rows {shown})")
-    keep = ~nan_rows
-    rownum = frame.index.to_numpy() + 2
-    experiments = []
-    codes, order = pd.factorize(pd.Series(labels[keep], dtype=object), sort=False)
-    if not len(order):
-        raise InputError(str(path), "no complete data rows")
+    return values, labels, ~nan_rows, warnings
+
+
+def _experiment_rows(labels, keep, key: str):
+    """``(label, row indices)`` of every experiment in file order (the kept rows only), at most
+    :data:`~.options.MAX_EXPERIMENTS`."""
     from workbench.identification.options import MAX_EXPERIMENTS
 
+    codes, order = pd.factorize(pd.Series(labels[keep], dtype=object), sort=False)
+    if not len(order):
+        raise InputError(key, "no complete data rows")
     if len(order) > MAX_EXPERIMENTS:
         raise InputError("experiment", f"{len(order)} experiment labels; at most {MAX_EXPERIMENTS} are supported "
                          f"(each brings its own nuisance parameters and fit)")
     kept = np.flatnonzero(keep)
     groups = np.split(kept[np.argsort(codes, kind="stable")], np.cumsum(np.bincount(codes))[:-1])
-    for name, rows in zip(order, groups):
-        sel = rows
-        t = values["t"][sel]
-        label = f"experiment {name!r}" if "experiment" in cols else "the file"
-        if t.size < MIN_SAMPLES:
-            raise InputError("experiment" if "experiment" in cols else "t",
-                             f"{label} has {t.size} sample(s); at least {MIN_SAMPLES} are needed")
-        d = np.diff(t)
-        if (d <= 0).any():
-            k = int(np.flatnonzero(d <= 0)[0])
-            r = rownum[sel]
-            hint = "" if "experiment" in cols else "; label experiments with an 'experiment' column"
-            raise InputError("t", f"time is not strictly increasing in {label}: t={t[k + 1]:g} in row "
-                             f"{r[k + 1]} follows t={t[k]:g} in row {r[k]}{hint}")
-        r = rownum[sel]
-        if t[0] < 0:
-            raise InputError("t", f"negative time t={t[0]:g} in row {r[0]} ({label}): times are seconds from the "
-                             f"experiment's start, t >= 0")
-        if t[-1] > MAX_TIME:
-            raise InputError("t", f"t={t[-1]:g} s in row {r[-1]} ({label}) is beyond the longest supported "
-                             f"experiment, {MAX_TIME:g} s")
-        if d.min() < MIN_SAMPLE_INTERVAL:
-            k = int(np.argmin(d))
-            raise InputError("t", f"samples {d[k]:.3g} s apart in rows {r[k]}-{r[k + 1]} ({label}): below the "
-                             f"shortest supported sample interval, {MIN_SAMPLE_INTERVAL:g} s")
-        u = np.vstack([values[c][sel] for c in inputs])
-        y = np.vstack([values[c][sel] for c in outputs])
-        for c, row in [*zip(inputs, u), *zip(outputs, y)]:
-            cap = MAX_INPUT if c in inputs else MAX_OUTPUT
-            if np.abs(row).max() > cap:
-                k = int(np.argmax(np.abs(row)))
-                raise InputError(c, f"{row[k]:g} in row {r[k]} ({label}) is beyond the supported magnitude {cap:g} "
-                                 f"({'V' if c in inputs else 'rad, rad/s or m'})")
-        for i, c in enumerate(outputs):
-            # unwrap only what a camera wrapped: values within [-pi, pi] (continuous data are left
-            # alone, so a mis-detected frame cannot shift every later sample by 2 pi)
-            if c in ("angle", "theta") and np.all(np.abs(y[i]) <= np.pi + 1e-9):
-                y[i] = np.unwrap(y[i])
-        if model == "servo" and not np.any(u[0]):
-            raise InputError("U", f"input is zero throughout {label}: it carries no information about a1, a2, a3")
-        if model == "wmr" and not np.any(u):
-            raise InputError("U_R", f"U_R and U_L are zero throughout {label}: it carries no information")
-        experiments.append(Experiment(str(name), t, u, y))
+    return zip(order, groups)
+
+
+def _check_times(t: np.ndarray, r: np.ndarray, label: str, labelled: bool) -> None:
+    """An experiment's times ``t`` (file rows ``r``): enough samples, strictly increasing, within
+    0 ... :data:`MAX_TIME`, at least :data:`MIN_SAMPLE_INTERVAL` apart."""
+    if t.size < MIN_SAMPLES:
+        raise InputError("experiment" if labelled else "t",
+                         f"{label} has {t.size} sample(s); at least {MIN_SAMPLES} are needed")
+    d = np.diff(t)
+    if (d <= 0).any():
+        k = int(np.flatnonzero(d <= 0)[0])
+        hint = "" if labelled else "; label experiments with an 'experiment' column"
+        raise InputError("t", f"time is not strictly increasing in {label}: t={t[k + 1]:g} in row "
+                         f"{r[k + 1]} follows t={t[k]:g} in row {r[k]}{hint}")
+    if t[0] < 0:
+        raise InputError("t", f"negative time t={t[0]:g} in row {r[0]} ({label}): times are seconds from the "
+                         f"experiment's start, t >= 0")
+    if t[-1] > MAX_TIME:
+        raise InputError("t", f"t={t[-1]:g} s in row {r[-1]} ({label}) is beyond the longest supported "
+                         f"experiment, {MAX_TIME:g} s")
+    if d.min() < MIN_SAMPLE_INTERVAL:
+        k = int(np.argmin(d))
+        raise InputError("t", f"samples {d[k]:.3g} s apart in rows {r[k]}-{r[k + 1]} ({label}): below the "
+                         f"shortest supported sample interval, {MIN_SAMPLE_INTERVAL:g} s")
+
+
+def _check_magnitudes(u, y, inputs, outputs, r, label: str) -> None:
+    """Every input within :data:`MAX_INPUT` and every measurement within :data:`MAX_OUTPUT`."""
+    for c, row in [*zip(inputs, u), *zip(outputs, y)]:
+        cap = MAX_INPUT if c in inputs else MAX_OUTPUT
+        if np.abs(row).max() > cap:
+            k = int(np.argmax(np.abs(row)))
+            raise InputError(c, f"{row[k]:g} in row {r[k]} ({label}) is beyond the supported magnitude {cap:g} "
+                             f"({'V' if c in inputs else 'rad, rad/s or m'})")
+
+
+def _check_information(experiments, inputs, outputs) -> None:
+    """The file as a whole: every input acts somewhere and some measurement changes."""
     for i, c in enumerate(inputs):
         if not any(np.any(e.u[i]) for e in experiments):
             raise InputError(c, "input is zero throughout the file: its wheel's parameters cannot be identified")
     if all(np.ptp(e.y, axis=1).max() == 0 for e in experiments):
         raise InputError(outputs[0], f"{', '.join(outputs)} never change{'s' if len(outputs) == 1 else ''} in the "
                          f"file: the measurements carry no information about the parameters")
-    return Dataset(model, output, inputs, outputs, tuple(experiments), tuple(warnings), str(path))

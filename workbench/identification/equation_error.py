@@ -28,6 +28,7 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from workbench.identification.data import Dataset, Experiment, Geometry
+from workbench.identification.options import Model
 
 
 def d1(t: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -175,7 +176,7 @@ def fit_equation_error(data: Dataset, geometry: Geometry | None, fixed: dict, lo
     A_blocks : list of ndarray
         Free regressor columns per motor (for the condition number).
     """
-    if data.model == "servo":
+    if data.model is Model.SERVO:
         rows = [servo_regression(e, data.output, literal) for e in data.experiments]
         blocks = [(np.vstack([r[0] for r in rows]), np.concatenate([r[1] for r in rows]), list(range(3)))]
     else:

@@ -22,12 +22,13 @@ import numpy as np
 
 from workbench.errors import InputError
 from workbench.identification.data import MAX_INPUT, MAX_TIME
+from workbench.identification.options import Model
 
 #: Table 4 (servo, right and left motors) and Table 9 (motors on the WMR)
 DEFAULT_PARAMETERS = {
-    "servo": {"right": {"a1": 329.2818, "a2": 12.0678, "a3": -1.6637},
+    Model.SERVO: {"right": {"a1": 329.2818, "a2": 12.0678, "a3": -1.6637},
               "left": {"a1": 239.6265, "a2": 8.0310, "a3": -4.51115}},
-    "wmr": {"a1_R": 23.15147, "a2_R": 0.72736, "a3_R": -0.1642,
+    Model.WMR: {"a1_R": 23.15147, "a2_R": 0.72736, "a3_R": -0.1642,
             "a1_L": 30.4327, "a2_L": 0.9131, "a3_L": -0.79022},
 }
 
@@ -39,11 +40,14 @@ class ExperimentDef:
     """An input schedule: ``kind`` step or sine, amplitudes per input, initial pose (WMR)."""
 
     name: str
-    model: str
+    model: Model
     kind: str
     amplitudes: tuple
     pose0: tuple = (0.0, 0.0, 0.0)
     source: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "model", Model.parse(self.model))
 
     def inputs(self, t: np.ndarray) -> np.ndarray:
         """Input samples (nu, N) at times ``t``; zero for ``t <= 5``."""
@@ -53,12 +57,12 @@ class ExperimentDef:
 
 
 EXPERIMENTS = {
-    "IC1": ExperimentDef("IC1", "servo", "step", (0.5,), source="Table 1"),
-    "IC2": ExperimentDef("IC2", "servo", "step", (-0.5,), source="Table 1"),
-    "IC3": ExperimentDef("IC3", "servo", "sine", (0.5,), source="Table 5"),
-    "IC4": ExperimentDef("IC4", "wmr", "step", (0.5, 0.5), (0.511, 0.3747, 0.7184), "Table 6"),
-    "IC5": ExperimentDef("IC5", "wmr", "step", (0.5, -0.5), (1.3545, 0.7871, -0.4444), "Table 7"),
-    "IC6": ExperimentDef("IC6", "wmr", "step", (0.3, 0.5), (0.0, 0.0, 0.0), "Table 10 (pose not given)"),
+    "IC1": ExperimentDef("IC1", Model.SERVO, "step", (0.5,), source="Table 1"),
+    "IC2": ExperimentDef("IC2", Model.SERVO, "step", (-0.5,), source="Table 1"),
+    "IC3": ExperimentDef("IC3", Model.SERVO, "sine", (0.5,), source="Table 5"),
+    "IC4": ExperimentDef("IC4", Model.WMR, "step", (0.5, 0.5), (0.511, 0.3747, 0.7184), "Table 6"),
+    "IC5": ExperimentDef("IC5", Model.WMR, "step", (0.5, -0.5), (1.3545, 0.7871, -0.4444), "Table 7"),
+    "IC6": ExperimentDef("IC6", Model.WMR, "step", (0.3, 0.5), (0.0, 0.0, 0.0), "Table 10 (pose not given)"),
 }
 
 #: named experiment sets; ``*-multi`` give three or more input amplitudes per motor
@@ -68,14 +72,15 @@ PRESETS = {
 }
 
 
-def parse_experiment(spec: str, model: str) -> ExperimentDef:
+def parse_experiment(spec: str, model: Model) -> ExperimentDef:
     """Turn ``IC1`` / ``step:0.3`` / ``step:0.3,0.5`` / ``sine:0.5`` into an :class:`ExperimentDef`."""
-    nu = 1 if model == "servo" else 2
+    model = Model.parse(model)
+    nu = 1 if model == Model.SERVO else 2
     key = spec.strip()
     if key.upper().replace("#", "") in EXPERIMENTS:
         e = EXPERIMENTS[key.upper().replace("#", "")]
         if e.model != model:
-            raise InputError("--experiment", f"{e.name} is a {e.model} experiment ({e.source}), not {model}")
+            raise InputError("--experiment", f"{e.name} is a {e.model.value} experiment ({e.source}), not {model.value}")
         return e
     kind, _, amps = key.partition(":")
     if kind not in ("step", "sine") or not amps:
@@ -90,7 +95,7 @@ def parse_experiment(spec: str, model: str) -> ExperimentDef:
     if max(map(abs, values)) > MAX_INPUT:
         raise InputError("--experiment", f"amplitudes in {spec!r} must lie within +/-{MAX_INPUT:g} V")
     if len(values) != nu:
-        raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model}")
+        raise InputError("--experiment", f"{spec!r} needs {nu} amplitude(s) for a {model.value}")
     if not any(values):
         raise InputError("--experiment", f"{spec!r} has zero input throughout")
     return ExperimentDef(f"{kind}:{'/'.join(f'{v:g}' for v in values)}", model, kind, values)
@@ -103,11 +108,14 @@ class Schedule:
     ends the schedule.  Experiments from a schedule start from rest at the origin."""
 
     name: str
-    model: str
+    model: Model
     times: tuple
     levels: tuple
     pose0: tuple = (0.0, 0.0, 0.0)
     source: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "model", Model.parse(self.model))
 
     @property
     def duration(self) -> float:
@@ -125,11 +133,12 @@ class Schedule:
             [[self.duration] + [0.0] * nu]
 
 
-SCHEDULE_COLUMNS = {"servo": ("U",), "wmr": ("U_R", "U_L")}
+SCHEDULE_COLUMNS = {Model.SERVO: ("U",), Model.WMR: ("U_R", "U_L")}
 
 
-def load_schedule(path, model: str) -> Schedule:
+def load_schedule(path, model: Model) -> Schedule:
     """Read a schedule CSV (``t,U`` or ``t,U_R,U_L``; the last row ends it)."""
+    model = Model.parse(model)
     from pathlib import Path
 
     import pandas as pd
@@ -143,7 +152,7 @@ def load_schedule(path, model: str) -> Schedule:
     need = ("t",) + SCHEDULE_COLUMNS[model]
     for c in need:
         if c not in frame.columns:
-            raise InputError(c, f"missing column in {key}; a {model} schedule has columns {', '.join(need)}")
+            raise InputError(c, f"missing column in {key}; a {model.value} schedule has columns {', '.join(need)}")
     if len(set(frame.columns)) != len(frame.columns):
         raise InputError(key, "duplicate column names")
     vals = {}
@@ -175,7 +184,7 @@ def load_schedule(path, model: str) -> Schedule:
                     source=key)
 
 
-def expand(specs, model: str) -> list:
+def expand(specs, model: Model) -> list:
     """Expand presets and parse every experiment spec (a :class:`Schedule` passes through)."""
     out = []
     for s in specs:

@@ -19,7 +19,7 @@ from workbench.identification.data import Dataset
 from workbench.identification.equation_error import huber_weights, robust_sigma
 from workbench.identification.grid import change_flags, piece_for, refined_grid, speed_switch_flags
 from workbench.identification.multiple_shooting import multiple_shooting
-from workbench.identification.options import DEFAULT_EPS, Shooting  # noqa: F401 (DEFAULT_EPS re-exported)
+from workbench.identification.options import DEFAULT_EPS, Model, Shooting  # noqa: F401 (DEFAULT_EPS re-exported)
 from workbench.identification.output_error import Problem, levenberg_marquardt
 from workbench.identification.results import ExperimentFit, FitSummary
 from workbench.identification.simulate import nuisance_names
@@ -35,6 +35,12 @@ def noise_estimate(data: Dataset) -> np.ndarray:
         span = max(float(np.ptp(np.concatenate([e.y[c] for e in data.experiments]))), 1e-12)
         out[c] = max(s, 1e-9 * span)
     return out
+
+
+def channel_weights(data: Dataset) -> np.ndarray:
+    """The channel weights ``1/sigma_c`` a fit starts from: the WMR's from :func:`noise_estimate`
+    (x, y in metres, theta in radians), the servo's one channel 1."""
+    return 1.0 / noise_estimate(data) if data.model is Model.WMR else np.ones(1)
 
 
 def summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=True) -> FitSummary:
@@ -57,7 +63,7 @@ def summaries(problem: Problem, p, Q, data: Dataset, iterations=0, converged=Tru
 
 
 def make_problem(data, geometry, eps, n_sub, free, lo, hi, weights, grids=None):
-    g = geometry.as_list() if geometry is not None and data.model == "wmr" else []
+    g = geometry.as_list() if geometry is not None and data.model is Model.WMR else []
     return Problem(data.model, data.output, data.experiments, g, eps, n_sub, free, lo, hi,
                    np.asarray(weights, float), grids)
 
@@ -194,7 +200,7 @@ def robust_summary(problem: Problem, raw, sigma, delta, outer) -> RobustInfo:
 
 
 def _channel_names(problem: Problem):
-    return ("x", "y", "theta") if problem.model == "wmr" else (problem.output,)
+    return ("x", "y", "theta") if problem.model == Model.WMR else (problem.output,)
 
 
 def accurate_grids(problem, p) -> tuple:

@@ -1,8 +1,9 @@
 """Settings of an identification: enums and the :class:`IdentifyOptions` dataclass.
 
 Every value a user can type goes through here; contradictions and out-of-range values raise
-:class:`~workbench.errors.InputError` naming the option (the CLI turns that into one line and
-exit code 2).  Checks that need the model's parameter names are in
+:class:`~workbench.errors.InputError` naming the option's field (``loss``, ``eps``, ``fix a1`` ...;
+the CLI names its flag instead, ``--loss``, ``--epsilon``, ``--fix a1``, and turns the error into
+one line and exit code 2).  Checks that need the model's parameter names are in
 :meth:`IdentifyOptions.parameter_setup`.
 """
 
@@ -22,6 +23,15 @@ class Model(str, Enum):
 
     SERVO = "servo"
     WMR = "wmr"
+
+    @classmethod
+    def parse(cls, value, key: str = "model") -> "Model":
+        """``value`` (a member or its text, ``"servo"``/``"wmr"``) as a member; else an
+        :class:`~workbench.errors.InputError` naming ``key``."""
+        try:
+            return cls(value)
+        except (ValueError, TypeError):
+            raise InputError(key, f"unknown model {value!r}; expected servo or wmr") from None
 
 
 class Method(str, Enum):
@@ -78,22 +88,22 @@ class Loss:
         name = name.strip().lower()
         if name in ("least-squares", "ls", "l2"):
             if value:
-                raise InputError("--loss", f"least-squares takes no parameter, got {text!r}")
+                raise InputError("loss", f"least-squares takes no parameter, got {text!r}")
             return cls()
         if name != "huber":
-            raise InputError("--loss", f"unknown loss {text!r}; expected least-squares, huber or huber:DELTA")
+            raise InputError("loss", f"unknown loss {text!r}; expected least-squares, huber or huber:DELTA")
         if not value:
             return cls(LossKind.HUBER)
         try:
             delta = float(value)
         except ValueError:
-            raise InputError("--loss", f"malformed {text!r}: {value!r} is not a number") from None
+            raise InputError("loss", f"malformed {text!r}: {value!r} is not a number") from None
         return cls(LossKind.HUBER, delta)
 
     def __post_init__(self):
-        object.__setattr__(self, "kind", _enum(LossKind, self.kind, "--loss"))
+        object.__setattr__(self, "kind", _enum(LossKind, self.kind, "loss"))
         if not (isinstance(self.delta, (int, float)) and math.isfinite(self.delta) and self.delta > 0):
-            raise InputError("--loss", f"the Huber threshold must be a positive number, got {self.delta!r}")
+            raise InputError("loss", f"the Huber threshold must be a positive number, got {self.delta!r}")
 
     @property
     def robust(self) -> bool:
@@ -170,11 +180,11 @@ class IdentifyOptions:
     max_iter: int = 100
 
     def __post_init__(self):
-        object.__setattr__(self, "method", _enum(Method, self.method, "--method"))
-        object.__setattr__(self, "shooting", _enum(Shooting, self.shooting, "--shooting"))
+        object.__setattr__(self, "method", _enum(Method, self.method, "method"))
+        object.__setattr__(self, "shooting", _enum(Shooting, self.shooting, "shooting"))
         if isinstance(self.loss, str):
             object.__setattr__(self, "loss", Loss.parse(self.loss))
-        for key, v in (("--epsilon", self.eps), ("--epsilon-start", self.eps_start)):
+        for key, v in (("eps", self.eps), ("eps_start", self.eps_start)):
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(key, f"must be a positive number, got {v!r}")
             if not MIN_EPS <= v <= MAX_EPS:
@@ -185,22 +195,22 @@ class IdentifyOptions:
             object.__setattr__(self, "eps_start", float(self.eps))
         if self.interval is not None:
             if not (isinstance(self.interval, (int, float)) and math.isfinite(self.interval) and self.interval > 0):
-                raise InputError("--interval", f"must be a positive time in seconds, got {self.interval!r}")
+                raise InputError("interval", f"must be a positive time in seconds, got {self.interval!r}")
             if self.shooting != Shooting.MULTIPLE:
-                raise InputError("--interval", "sets the node spacing of --shooting multiple; it contradicts "
+                raise InputError("interval", "sets the node spacing of --shooting multiple; it contradicts "
                                  "single shooting")
         if self.substeps is not None:
             if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) \
                     or not 1 <= self.substeps <= 1000:
-                raise InputError("--substeps", f"must be an integer from 1 to 1000, got {self.substeps!r}")
+                raise InputError("substeps", f"must be an integer from 1 to 1000, got {self.substeps!r}")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
             raise InputError("max_iter", f"must be a positive integer, got {self.max_iter!r}")
         if self.method != Method.OUTPUT_ERROR:
             if self.shooting == Shooting.MULTIPLE:
-                raise InputError("--shooting", f"multiple shooting is an output-error transcription; it "
+                raise InputError("shooting", f"multiple shooting is an output-error transcription; it "
                                  f"contradicts --method {self.method.value}")
             if self.initial:
-                raise InputError("--initial", f"initial values are for the output-error iteration; "
+                raise InputError("initial", f"initial values are for the output-error iteration; "
                                  f"--method {self.method.value} is a linear regression and takes none")
 
     @property
@@ -218,7 +228,7 @@ class IdentifyOptions:
         initial = {k: float(v) for k, v in self.initial.items()}
         from workbench.identification.specs import check_servo_parameter
 
-        for kind, given in (("--fix", fix), ("--initial", initial)):
+        for kind, given in (("fix", fix), ("initial", initial)):
             for k, v in given.items():  # the physical limits of (157): a1 > 0, a2 >= 0, caps
                 check_servo_parameter(k, v, f"{kind} {k}")
         both = [k for k in names if k in fix and k in initial]
@@ -237,7 +247,7 @@ class IdentifyOptions:
                 if not lo[i] <= v <= hi[i]:
                     raise InputError(n, f"{kind} value {v:g} lies outside its bounds {tuple(self.bounds[n])}")
         if len(fix) == len(names):
-            raise InputError("--fix", "every parameter is fixed: nothing to identify")
+            raise InputError("fix", "every parameter is fixed: nothing to identify")
         return ParameterSetup(names, fix, dict(self.bounds), initial, lo, hi)
 
     def to_dict(self) -> dict:

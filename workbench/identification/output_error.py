@@ -25,10 +25,11 @@ import numpy as np
 
 from workbench.codegen.compile import jit
 from workbench.identification.grid import SimulationGrid, sample_grid
+from workbench.identification.options import Model
 from workbench.identification.simulate import (SPECS, evaluate, jacobian_rows, nuisance_names, segment_function,
                                                sensitivity_function)
 
-SPEED_STATES = {"servo": (1,), "wmr": (3, 4)}
+SPEED_STATES = {Model.SERVO: (1,), Model.WMR: (3, 4)}
 #: experiments simulated on at least this many grid points get their sensitivity function compiled
 #: (:func:`workbench.codegen.compile.jit`, disk-cached): measured 8x faster evaluation against a
 #: cold compile of about 4 s, which pays off from about 1e4 points; shorter files stay interpreted
@@ -39,7 +40,7 @@ JIT_MIN_POINTS = 20_000
 class Problem:
     """A configured output-error problem (functions built once, here)."""
 
-    model: str
+    model: Model
     output: str
     experiments: tuple
     geometry: list

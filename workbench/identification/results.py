@@ -31,6 +31,7 @@ from html import escape as html_escape
 
 import numpy as np
 
+from workbench.identification.options import Model
 from workbench.results import format_number, html_table, text_summary
 from workbench.run_warnings import warnings_document
 
@@ -213,7 +214,7 @@ class IdentificationResult:
     :class:`ParameterEstimate`; :attr:`parameters` is the same as a DataFrame with units.
     """
 
-    model: str
+    model: Model
     method: str
     estimates: dict
     fit: FitSummary
@@ -226,6 +227,9 @@ class IdentificationResult:
     equation_error: dict | None = None
     robust: dict | None = None
     warnings: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "model", Model.parse(self.model))
 
     def values(self) -> dict:
         """Parameter values by name."""
@@ -280,7 +284,7 @@ class IdentificationResult:
         lines.append(f"condition number {format_number(self.identifiability.condition_number)}; "
                      f"{len(self.warnings)} warning(s){' (' + ', '.join(codes) + ')' if codes else ''}; "
                      f"{len(self.per_experiment_fits)} per-experiment fit(s); .parameters, .to_tf(), to_dict()")
-        head = (f"IdentificationResult {self.model} ({self.method}): {len(d.get('experiments', ()))} experiment(s), "
+        head = (f"IdentificationResult {self.model.value} ({self.method}): {len(d.get('experiments', ()))} experiment(s), "
                 f"{d.get('samples', '?')} samples of {d.get('output', '?')}")
         return text_summary(head, lines)
 
@@ -290,7 +294,7 @@ class IdentificationResult:
                  "" if e.fixed else f"{format_number(e.ci95[0], '.6g')} to {format_number(e.ci95[1], '.6g')}", e.unit)
                 for n, e in self.estimates.items()]
         out = html_table(rows, header=["parameter", "value", "std error", "95 % interval", "unit"],
-                         caption=f"{self.model} identification ({self.method}): {len(d.get('experiments', ()))} "
+                         caption=f"{self.model.value} identification ({self.method}): {len(d.get('experiments', ()))} "
                                  f"experiment(s), {d.get('samples', '?')} samples")
         fits = [(e.name, e.n, ", ".join(f"{k} {format_number(v, '.2f')} %" for k, v in e.fit_percent.items()),
                  format_number(e.residual_rms)) for e in self.fit.per_experiment.values()]
@@ -301,7 +305,7 @@ class IdentificationResult:
 
     def to_dict(self) -> dict:
         return _clean({
-            "model": self.model,
+            "model": self.model.value,
             "method": self.method,
             "parameters": {k: v.to_dict() for k, v in self.estimates.items()},
             "fit": self.fit.to_dict(),

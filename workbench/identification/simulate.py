@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from workbench.identification.options import Model
 from workbench.models import servo as servo_model
 from workbench.models import wmr as wmr_model
 
@@ -29,7 +30,7 @@ from workbench.models import wmr as wmr_model
 class ModelSpec:
     """Sizes and names of one model."""
 
-    name: str
+    name: Model
     param_names: tuple
     state_names: tuple
     input_names: tuple
@@ -49,25 +50,27 @@ class ModelSpec:
 
 
 SPECS = {
-    "servo": ModelSpec("servo", servo_model.PARAMETERS, ("phi", "omega"), servo_model.INPUTS, 0),
-    "wmr": ModelSpec("wmr", wmr_model.PARAMETERS, ("X", "Y", "Theta", "omega_R", "omega_L"), wmr_model.INPUTS, 3),
+    Model.SERVO: ModelSpec(Model.SERVO, servo_model.PARAMETERS, ("phi", "omega"), servo_model.INPUTS, 0),
+    Model.WMR: ModelSpec(Model.WMR, wmr_model.PARAMETERS, ("X", "Y", "Theta", "omega_R", "omega_L"), wmr_model.INPUTS,
+                         3),
 }
 
-NUISANCE = {("servo", "angle"): ("angle0",), ("servo", "omega"): (), ("wmr", "pose"): ("x0", "y0", "theta0")}
+NUISANCE = {(Model.SERVO, "angle"): ("angle0",), (Model.SERVO, "omega"): (),
+            (Model.WMR, "pose"): ("x0", "y0", "theta0")}
 
 
-def nuisance_names(model: str, output: str) -> tuple:
+def nuisance_names(model: Model, output: str) -> tuple:
     return NUISANCE[(model, output)]
 
 
-def _ode(model: str, smooth: bool = True):
+def _ode(model: Model, smooth: bool = True):
     spec = SPECS[model]
     x = ca.SX.sym("x", spec.nx)
     u = ca.SX.sym("u", spec.nu)
     p = ca.SX.sym("p", spec.np)
     g = ca.SX.sym("g", spec.n_geometry)
     eps = ca.SX.sym("eps")
-    if model == "servo":
+    if model == Model.SERVO:
         xdot = servo_model.servo_ode(smooth)(x, u, p, eps)
     else:
         xdot = wmr_model.wmr_ode(smooth)(x, u, p, g, eps)
@@ -75,7 +78,7 @@ def _ode(model: str, smooth: bool = True):
 
 
 @functools.lru_cache(maxsize=64)
-def step_function(model: str, n_sub: int, smooth: bool = True) -> ca.Function:
+def step_function(model: Model, n_sub: int, smooth: bool = True) -> ca.Function:
     """One hold interval: ``step(x, u, dt, p, g, eps) -> x_next`` by ``n_sub`` RK4 substeps."""
     x, u, p, g, eps, xdot = _ode(model, smooth)
     f = ca.Function("f", [x, u, p, g, eps], [xdot])
@@ -91,27 +94,27 @@ def step_function(model: str, n_sub: int, smooth: bool = True) -> ca.Function:
     return ca.Function("step", [x, u, dt, p, g, eps], [xx], ["x", "u", "dt", "p", "g", "eps"], ["x_next"])
 
 
-def output_map(model: str, output: str, X, q):
+def output_map(model: Model, output: str, X, q):
     """Measured outputs (ny, N) from relative states ``X`` (nx, N) and nuisances ``q``."""
-    if model == "servo":
+    if model == Model.SERVO:
         return X[0, :] + q[0] if output == "angle" else X[1, :]
     c, s = ca.cos(q[2]), ca.sin(q[2])
     return ca.vertcat(q[0] + c * X[0, :] - s * X[1, :], q[1] + s * X[0, :] + c * X[1, :], q[2] + X[2, :])
 
 
-def relative_states(model: str, output: str, Y, q):
+def relative_states(model: Model, output: str, Y, q):
     """Inverse of :func:`output_map` for the measured states (numpy), used to initialise nodes."""
     import numpy as np
 
     Y = np.asarray(Y, float)
-    if model == "servo":
+    if model == Model.SERVO:
         return {0: Y[0] - q[0]} if output == "angle" else {1: Y[0]}
     c, s = np.cos(q[2]), np.sin(q[2])
     dx, dy = Y[0] - q[0], Y[1] - q[1]
     return {0: c * dx + s * dy, 1: -s * dx + c * dy, 2: Y[2] - q[2]}
 
 
-def _symbols(model: str, output: str, n: int):
+def _symbols(model: Model, output: str, n: int):
     spec = SPECS[model]
     p = ca.MX.sym("p", spec.np)
     q = ca.MX.sym("q", len(nuisance_names(model, output)))
@@ -123,7 +126,7 @@ def _symbols(model: str, output: str, n: int):
 
 
 @functools.lru_cache(maxsize=256)
-def trajectory_function(model: str, output: str, n: int, n_sub: int, jacobian: bool = True,
+def trajectory_function(model: Model, output: str, n: int, n_sub: int, jacobian: bool = True,
                         smooth: bool = True) -> ca.Function:
     """Single-shooting simulation of one experiment of ``n`` samples from rest.
 
@@ -142,7 +145,7 @@ def trajectory_function(model: str, output: str, n: int, n_sub: int, jacobian: b
 
 
 @functools.lru_cache(maxsize=256)
-def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
+def segment_function(model: Model, n: int, n_sub: int) -> ca.Function:
     """Multiple-shooting segment of ``n`` samples: ``S(x0, p, g, eps, U, dt) -> (X[nx, n], x_end)``.
 
     ``X`` holds the states at the segment's samples (the first is ``x0``); ``x_end`` is the state
@@ -150,7 +153,7 @@ def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
     """
     spec = SPECS[model]
     x0 = ca.MX.sym("x0", spec.nx)
-    _, p, _, g, eps, U, dt = _symbols(model, "pose" if model == "wmr" else "angle", n)
+    _, p, _, g, eps, U, dt = _symbols(model, "pose" if model == Model.WMR else "angle", n)
     acc = step_function(model, n_sub).mapaccum("acc", n)
     Xn = acc(x0, U, dt, p, g, eps)
     X = ca.horzcat(x0, Xn[:, : n - 1])
@@ -158,7 +161,7 @@ def segment_function(model: str, n: int, n_sub: int) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=64)
-def _sensitivity_step(model: str, n_sub: int, with_x0: bool) -> ca.Function:
+def _sensitivity_step(model: Model, n_sub: int, with_x0: bool) -> ca.Function:
     """One RK4 hold interval of the state and its sensitivities, in one SX function:
     ``xs = [x; vec(S)]`` with ``S = dx/d[x0; p]`` (``with_x0``) or ``dx/dp``, and
     ``S+ = A S + [0, B]`` (or ``A S + B``), ``A, B`` the exact Jacobians of the step."""
@@ -180,7 +183,7 @@ def _sensitivity_step(model: str, n_sub: int, with_x0: bool) -> ca.Function:
     return ca.Function("sens", [xs, u, dt, p, g, eps], [ca.vertcat(xn, ca.vec(Sn))])
 
 
-def _sensitivity_output(model: str, output: str, nd: int, n: int, transposed: bool) -> ca.Function:
+def _sensitivity_output(model: Model, output: str, nd: int, n: int, transposed: bool) -> ca.Function:
     """Outputs and their Jacobians w.r.t. ``[d; q]`` (``d`` the ``nd`` sensitivity directions)
     from ``[x; vec(S)]``, mapped over ``n`` samples: ``(ny, n)`` and ``(ny, n*(nd+nq))`` blocks
     (``transposed``: ``(nd+nq, n*ny)``, i.e. one column per row of ``vec(Y)``)."""
@@ -196,7 +199,7 @@ def _sensitivity_output(model: str, output: str, nd: int, n: int, transposed: bo
 
 
 @functools.lru_cache(maxsize=256)
-def sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
+def sensitivity_function(model: Model, output: str, n: int, n_sub: int) -> ca.Function:
     """Like :func:`trajectory_function` with ``jacobian=True``, but the sensitivities are
     propagated with the state inside one SX step (:func:`_sensitivity_step`) instead of by forward
     AD of the MX graph -- several times faster.
@@ -219,7 +222,7 @@ def sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Func
 
 
 @functools.lru_cache(maxsize=256)
-def segment_sensitivity_function(model: str, output: str, n: int, n_sub: int) -> ca.Function:
+def segment_sensitivity_function(model: Model, output: str, n: int, n_sub: int) -> ca.Function:
     """A multiple-shooting segment of ``n`` samples with exact Jacobians, by the sensitivity
     step of :func:`sensitivity_function` started from ``S = [I, 0]``.
 

@@ -26,22 +26,24 @@ import pandas as pd
 from workbench.errors import InputError
 from workbench.identification.data import Geometry
 from workbench.identification.experiments import DEFAULT_PARAMETERS, Schedule, expand
+from workbench.identification.options import Model
 from workbench.identification.simulate import SPECS
 from workbench.identification.specs import check_servo_parameter
 
 
-def true_parameters(model: str, overrides: dict | None = None, motor: str = "right") -> dict:
+def true_parameters(model: Model, overrides: dict | None = None, motor: str = "right") -> dict:
     """Default parameters (Table 4 motor ``motor`` or Table 9) with ``overrides`` applied, each
     override within the physical limits of :class:`~.specs.ServoLimits` (key ``--set NAME``)."""
-    base = dict(DEFAULT_PARAMETERS["servo"][motor] if model == "servo" else DEFAULT_PARAMETERS["wmr"])
+    model = Model.parse(model)
+    base = dict(DEFAULT_PARAMETERS[Model.SERVO][motor] if model is Model.SERVO else DEFAULT_PARAMETERS[Model.WMR])
     for k, v in (overrides or {}).items():
         if k not in base:
-            raise InputError(k, f"unknown {model} parameter; expected one of {', '.join(base)}")
+            raise InputError(k, f"unknown {model.value} parameter; expected one of {', '.join(base)}")
         base[k] = check_servo_parameter(k, v, f"--set {k}")
     return base
 
 
-def generate(model: str, experiments, parameters: dict | None = None, noise: float = 0.01,
+def generate(model: Model, experiments, parameters: dict | None = None, noise: float = 0.01,
              seed: int = 0, rate: float = 25.0, duration: float = 15.0, geometry: Geometry | None = None,
              output: str = "angle", noise_theta: float | None = None, wrap: bool = False,
              motor: str = "right", h: float = 5e-4, eps: float = 1e-3, progress=None) -> pd.DataFrame:
@@ -49,7 +51,7 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
 
     Parameters
     ----------
-    model : {"servo", "wmr"}
+    model : Model, "servo" or "wmr"
     experiments : list of str or Schedule
         Experiment names, presets or specs (see :mod:`.experiments`), or input schedules (each
         of its own duration).
@@ -70,9 +72,43 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
     progress : callable, optional
         ``progress(done, total, note)`` after each experiment (the CLI's progress bar).
     """
-    if model not in SPECS:
-        raise InputError("model", f"unknown model {model!r}; expected servo or wmr")
-    if model == "wmr" and geometry is None:
+    model = Model.parse(model)
+    _check_settings(model, geometry, noise, noise_theta, rate, duration)
+    check_seed(seed)
+    truth = true_parameters(model, parameters, motor)
+    expanded = list(expand(experiments, model))
+    plan = plan_work(expanded, rate, duration, h)
+    p = [truth[k] for k in SPECS[model].param_names]
+    g = geometry.as_list() if geometry is not None else []
+    rng = np.random.default_rng(seed)
+    out_kind = output if model is Model.SERVO else "pose"
+    names = (output,) if model is Model.SERVO else ("x", "y", "theta")
+    sig = [noise] if model is Model.SERVO else [noise, noise, noise if noise_theta is None else noise_theta]
+    frames = []
+    for j, (e, n) in enumerate(zip(expanded, plan.samples)):
+        if progress is not None and j:
+            progress(j, len(expanded), f"experiment {j}")
+        t = np.arange(n) / rate
+        u = e.inputs(t)
+        if model is Model.SERVO:
+            q = [rng.uniform(-np.pi, np.pi)] if output == "angle" else []
+        else:
+            q = list(e.pose0)
+        Y = _simulate(model, out_kind, p, q, g, eps, u, 1.0 / rate, plan.substeps)
+        if not np.all(np.isfinite(Y)):
+            raise InputError("--set", f"the simulated {e.name} diverged (a non-finite output) with the truth "
+                             f"{', '.join(f'{k}={v:g}' for k, v in truth.items())}: the parameters are outside what "
+                             f"RK4 steps of {1.0 / rate / plan.substeps:.3g} s can integrate")
+        Y = Y + np.vstack([s * rng.standard_normal(n) for s in sig])
+        frames.append(_frame(model, e.name, t, u, names, Y, wrap))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _check_settings(model: Model, geometry, noise, noise_theta, rate, duration) -> None:
+    """The settings of :func:`generate` that need no experiment: the WMR's geometry, the noise
+    levels (non-negative, within :data:`MAX_NOISE`; ``noise_theta`` for a WMR only), rate and
+    duration positive."""
+    if model is Model.WMR and geometry is None:
         raise InputError("geometry", "a WMR needs --wheel-radius (or --wheel-radius-right/--wheel-radius-left) "
                          "and --axle-length")
     checks = [("--noise", noise), ("--rate", rate), ("--duration", duration)]
@@ -86,45 +122,22 @@ def generate(model: str, experiments, parameters: dict | None = None, noise: flo
         if nonneg and v > MAX_NOISE:
             raise InputError(name, f"{v:g} is beyond the noise cap {MAX_NOISE:g} (rad, rad/s or m: a camera that "
                              f"noisy measures nothing)")
-    if noise_theta is not None and model != "wmr":
+    if noise_theta is not None and model is not Model.WMR:
         raise InputError("--noise-theta", "is the WMR heading noise; a servo has no theta")
-    check_seed(seed)
-    truth = true_parameters(model, parameters, motor)
-    expanded = list(expand(experiments, model))
-    plan = plan_work(expanded, rate, duration, h)
-    p = [truth[k] for k in SPECS[model].param_names]
-    g = geometry.as_list() if geometry is not None else []
-    rng = np.random.default_rng(seed)
-    out_kind = output if model == "servo" else "pose"
-    frames = []
-    sig_th = noise if noise_theta is None else noise_theta
-    for j, (e, n) in enumerate(zip(expanded, plan.samples)):
-        if progress is not None and j:
-            progress(j, len(expanded), f"experiment {j}")
-        t = np.arange(n) / rate
-        u = e.inputs(t)
-        if model == "servo":
-            q = [rng.uniform(-np.pi, np.pi)] if output == "angle" else []
-        else:
-            q = list(e.pose0)
-        Y = _simulate(model, out_kind, p, q, g, eps, u, 1.0 / rate, plan.substeps)
-        if not np.all(np.isfinite(Y)):
-            raise InputError("--set", f"the simulated {e.name} diverged (a non-finite output) with the truth "
-                             f"{', '.join(f'{k}={v:g}' for k, v in truth.items())}: the parameters are outside what "
-                             f"RK4 steps of {1.0 / rate / plan.substeps:.3g} s can integrate")
-        sig = [noise] if model == "servo" else [noise, noise, sig_th]
-        Y = Y + np.vstack([s * rng.standard_normal(n) for s in sig])
-        cols = {"t": t}
-        cols.update({name: u[i] for i, name in enumerate(SPECS[model].input_names)})
-        names = (output,) if model == "servo" else ("x", "y", "theta")
-        for i, name in enumerate(names):
-            y = Y[i]
-            if wrap and name in ("angle", "theta"):
-                y = np.angle(np.exp(1j * y))
-            cols[name] = y
-        cols["experiment"] = e.name
-        frames.append(pd.DataFrame(cols))
-    return pd.concat(frames, ignore_index=True)
+
+
+def _frame(model: Model, name: str, t, u, output_names, Y, wrap: bool) -> pd.DataFrame:
+    """One experiment in the CSV format: ``t``, the inputs, the outputs (angles wrapped to
+    (-pi, pi] with ``wrap``), the experiment's name."""
+    cols = {"t": t}
+    cols.update({c: u[i] for i, c in enumerate(SPECS[model].input_names)})
+    for i, c in enumerate(output_names):
+        y = Y[i]
+        if wrap and c in ("angle", "theta"):
+            y = np.angle(np.exp(1j * y))
+        cols[c] = y
+    cols["experiment"] = name
+    return pd.DataFrame(cols)
 
 
 #: cap of the camera noise standard deviations (rad, rad/s or m)

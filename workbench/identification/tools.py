@@ -28,6 +28,7 @@ import numpy as np
 from workbench.errors import InputError
 from workbench.identification import statistics as st
 from workbench.identification.data import Dataset, Experiment, Geometry, load_data
+from workbench.identification.options import Model
 from workbench.identification.results import LISTED, IdentificationResult, fit_percent_of
 from workbench.identification.simulate import SPECS, nuisance_names
 from workbench.identification.validation import simulated
@@ -90,12 +91,13 @@ def _dataset(fit: IdentificationResult, data, key: str = "data") -> Dataset:
     else:
         raise InputError(key, f"expected a Dataset (load_data) or a CSV path, got {type(data).__name__}")
     if ds.model != fit.model:
-        raise InputError(key, f"{ds.source or 'the data'} holds {ds.model} data but the fit is of a {fit.model}")
+        raise InputError(key, f"{ds.source or 'the data'} holds {ds.model.value} data but the fit is of a "
+                              f"{fit.model.value}")
     return ds
 
 
 def _geometry(fit: IdentificationResult, geometry: Geometry | None) -> Geometry | None:
-    if fit.model != "wmr":
+    if fit.model is not Model.WMR:
         return None
     if geometry is not None:
         return geometry
@@ -181,7 +183,7 @@ class Comparison(_PerExperiment):
     ``comparison["IC1"]``); ``initial_estimated`` says whether the initial angle/pose of each
     experiment was estimated (other data) or the fitted one (the fitted data)."""
 
-    model: str
+    model: Model
     method: str
     source: str
     output_names: tuple
@@ -215,7 +217,7 @@ class Comparison(_PerExperiment):
 
     def __repr__(self) -> str:
         how = "estimated" if self.initial_estimated else "fitted"
-        return text_summary(f"Comparison {self.model} ({self.method}) on {self.source or 'data'}: "
+        return text_summary(f"Comparison {self.model.value} ({self.method}) on {self.source or 'data'}: "
                             f"{len(self.experiments)} experiment(s), initial angle/pose {how}; fit % = "
                             f"100 (1 − ‖y − ŷ‖/‖y − ȳ‖)", self._lines())
 
@@ -331,7 +333,7 @@ def _check_lag(max_lag, n: int) -> int:
 class ResidualAnalysis(_PerExperiment):
     """Result of :func:`resid`: one :class:`ExperimentResiduals` per experiment (by name too)."""
 
-    model: str
+    model: Model
     method: str
     source: str
     max_lag: int
@@ -342,7 +344,7 @@ class ResidualAnalysis(_PerExperiment):
         lines = [repr(e).removeprefix("ExperimentResiduals ") for e in self.experiments[:LISTED]]
         if len(self.experiments) > LISTED:
             lines.append(f"... and {len(self.experiments) - LISTED} more experiment(s)")
-        return text_summary(f"ResidualAnalysis {self.model} ({self.method}) on {self.source or 'data'}: "
+        return text_summary(f"ResidualAnalysis {self.model.value} ({self.method}) on {self.source or 'data'}: "
                             f"{len(self.experiments)} experiment(s), lags up to {self.max_lag}, 99 % bounds "
                             f"±2.58/√N of white residuals", lines)
 
@@ -408,12 +410,12 @@ def predict(fit: IdentificationResult, inputs, t, *, initial: dict | None = None
     if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise InputError("t", f"needs at least 2 finite, strictly increasing times; got {t.size} value(s)")
     if u.ndim != 2 or u.shape != (spec.nu, t.size):
-        raise InputError("inputs", f"shape {np.shape(inputs)}: a {fit.model} needs {spec.nu} input row(s) "
+        raise InputError("inputs", f"shape {np.shape(inputs)}: a {fit.model.value} needs {spec.nu} input row(s) "
                                    f"({', '.join(spec.input_names)}) of {t.size} samples, one per time")
     if not np.all(np.isfinite(u)):
         raise InputError("inputs", "holds a value that is not a finite number")
-    out = output or (fit.data or {}).get("output") or ("pose" if fit.model == "wmr" else "angle")
-    if fit.model == "wmr":
+    out = output or (fit.data or {}).get("output") or ("pose" if fit.model is Model.WMR else "angle")
+    if fit.model is Model.WMR:
         out = "pose"
     elif out not in ("angle", "omega"):
         raise InputError("output", f"{out!r}: a servo's output is angle or omega")
@@ -422,7 +424,7 @@ def predict(fit: IdentificationResult, inputs, t, *, initial: dict | None = None
     unknown = sorted(set(initial) - set(qn))
     if unknown:
         raise InputError("initial", f"unknown entry {unknown[0]!r}; expected {', '.join(qn) or 'none (omega)'}")
-    names = ("x", "y", "theta") if fit.model == "wmr" else (out,)
+    names = ("x", "y", "theta") if fit.model is Model.WMR else (out,)
     exp = Experiment("predict", t, u, np.zeros((len(names), t.size)))
     ds = Dataset(fit.model, out, tuple(spec.input_names), names, (exp,), (), "predict")
     q = {k: float(initial.get(k, 0.0)) for k in qn}
@@ -452,15 +454,16 @@ def transfer_function(fit: IdentificationResult, output: str = "omega"):
     import control
 
     v = fit.values()
-    if fit.model == "servo":
-        return servo_transfer_function(v["a1"], v["a2"], output, name="servo")
+    if fit.model is Model.SERVO:
+        return servo_transfer_function(v["a1"], v["a2"], output, name=Model.SERVO.value)
     if output not in ("omega", "angle"):
         raise InputError("output", f"{output!r}: the transfer function's output is omega or angle")
     wheels = ("R", "L")
     tail = [0.0] if output == "angle" else []
     num = [[[v[f"a1_{w}"]] if i == j else [0.0] for j in range(2)] for i, w in enumerate(wheels)]
     den = [[[1.0, v[f"a2_{w}"], *tail] if i == j else [1.0] for j in range(2)] for i, w in enumerate(wheels)]
-    return control.tf(num, den, inputs=["U_R", "U_L"], outputs=[f"{output}_{w}" for w in wheels], name="wmr")
+    return control.tf(num, den, inputs=["U_R", "U_L"], outputs=[f"{output}_{w}" for w in wheels],
+                      name=Model.WMR.value)
 
 
 __all__ = ["Comparison", "ExperimentComparison", "ExperimentResiduals", "ResidualAnalysis", "autocorrelation",

@@ -6,8 +6,8 @@ import numpy as np
 
 from workbench.errors import InputError
 from workbench.identification.data import Dataset, Geometry
-from workbench.identification.fitting import accurate_grids, fit_lm, initial_q, make_problem, noise_estimate, summaries
-from workbench.identification.options import DEFAULT_EPS, EPS_START
+from workbench.identification.fitting import accurate_grids, channel_weights, fit_lm, initial_q, make_problem, summaries
+from workbench.identification.options import DEFAULT_EPS, EPS_START, Model
 from workbench.identification.output_error import substeps_for
 from workbench.identification.results import IdentificationResult
 from workbench.identification.simulate import SPECS, nuisance_names
@@ -33,11 +33,11 @@ def validate(result: IdentificationResult, data: Dataset, geometry: Geometry | N
     "per_experiment": {...}}``.
     """
     if data.model != result.model:
-        raise InputError("--validate", f"{data.source} holds {data.model} data but the fit is of a {result.model}")
-    if data.model == "wmr" and geometry is None:
+        raise InputError("--validate", f"{data.source} holds {data.model.value} data but the fit is of a "
+                                        f"{result.model.value}")
+    if data.model is Model.WMR and geometry is None:
         raise InputError("geometry", "validating a WMR needs its geometry")
-    w = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
-    p, prob = _problem(result, data, geometry, w)
+    p, prob = _problem(result, data, geometry, channel_weights(data))
     Q = initial_q(data)
     if prob.nq:
         Q = fit_lm(prob, p, Q, 100).Q
@@ -72,7 +72,7 @@ def simulated(result: IdentificationResult, data: Dataset, geometry: Geometry | 
     elif not fit_nuisance and all(e.name in per for e in data.experiments):
         Q = [np.array([per[e.name].initial[k] for k in qn]) for e in data.experiments]
     else:
-        prob.weights = 1.0 / noise_estimate(data) if data.model == "wmr" else np.ones(1)
+        prob.weights = channel_weights(data)
         Q = initial_q(data)
         if prob.nq:
             Q = fit_lm(prob, p, Q, 100).Q

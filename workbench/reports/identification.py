@@ -53,6 +53,7 @@ def write_report(result, data, out_dir, geometry=None, validation_data=None, *, 
     ``formats``, ``dpi``: of the figures (:func:`workbench.plots.save_figure`; default PNG at its
     default resolution); report.md shows the PNG (else the SVG, else links the PDF).
     """
+    from workbench.identification.options import Model
     from workbench.identification.validation import predictions
     from workbench.plots import identification as plots
     from workbench.plots import DEFAULT_DPI, check_formats, save_figure
@@ -73,7 +74,7 @@ def write_report(result, data, out_dir, geometry=None, validation_data=None, *, 
         for e in data.experiments:
             name = f"fit_{_safe(e.name)}.png"
             save_figure(plots.fit_figure(e, yh[e.name], data.output_names,
-                                         f"{result.model} {result.method}: experiment {e.name}"), stage / name,
+                                         f"{result.model.value} {result.method}: experiment {e.name}"), stage / name,
                         **save_options)
             figs.append(name)
         save_figure(plots.residual_figure(data.experiments, yh, data.output_names), stage / "residuals.png",
@@ -81,7 +82,7 @@ def write_report(result, data, out_dir, geometry=None, validation_data=None, *, 
         save_figure(plots.autocorrelation_figure(data.experiments, yh, data.output_names),
                     stage / "autocorrelation.png", **save_options)
         v = result.values()
-        motors = ({"servo": (v["a1"], v["a2"])} if result.model == "servo"
+        motors = ({"servo": (v["a1"], v["a2"])} if result.model is Model.SERVO
                   else {"right": (v["a1_R"], v["a2_R"]), "left": (v["a1_L"], v["a2_L"])})
         save_figure(plots.transfer_function_figure(motors), stage / "transfer_function.png", **save_options)
         val_figs = []
