@@ -1,6 +1,7 @@
 """Servo and WMR parameter identification, thesis Chapter 4.
 
-Public entry points:
+The model is named by :class:`Model` (``Model.SERVO``, ``Model.WMR``; a ``str`` enum valued
+``"servo"``/``"wmr"``, what the CSV, the JSON and the CLI carry).  Public entry points:
 
 * :func:`load_data` -- read and validate a servo or WMR CSV (:mod:`.data`);
 * :func:`identify` -- the thesis's equation error (159)-(161), its improved variant, or the

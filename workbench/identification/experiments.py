@@ -80,7 +80,8 @@ def parse_experiment(spec: str, model: Model) -> ExperimentDef:
     if key.upper().replace("#", "") in EXPERIMENTS:
         e = EXPERIMENTS[key.upper().replace("#", "")]
         if e.model != model:
-            raise InputError("--experiment", f"{e.name} is a {e.model.value} experiment ({e.source}), not {model.value}")
+            raise InputError("--experiment", f"{e.name} is a {e.model.value} experiment ({e.source}), not "
+                                             f"{model.value}")
         return e
     kind, _, amps = key.partition(":")
     if kind not in ("step", "sine") or not amps:

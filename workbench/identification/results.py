@@ -284,7 +284,8 @@ class IdentificationResult:
         lines.append(f"condition number {format_number(self.identifiability.condition_number)}; "
                      f"{len(self.warnings)} warning(s){' (' + ', '.join(codes) + ')' if codes else ''}; "
                      f"{len(self.per_experiment_fits)} per-experiment fit(s); .parameters, .to_tf(), to_dict()")
-        head = (f"IdentificationResult {self.model.value} ({self.method}): {len(d.get('experiments', ()))} experiment(s), "
+        head = (f"IdentificationResult {self.model.value} ({self.method}): {len(d.get('experiments', ()))} "
+                f"experiment(s), "
                 f"{d.get('samples', '?')} samples of {d.get('output', '?')}")
         return text_summary(head, lines)
 

@@ -108,7 +108,8 @@ class DesignOptions:
             names = SPECS[self.model].param_names
             for k, v in self.prior.items():
                 if k not in names:
-                    raise InputError("prior", f"unknown {self.model.value} parameter {k!r}; expected {', '.join(names)}")
+                    raise InputError("prior", f"unknown {self.model.value} parameter {k!r}; expected "
+                                              f"{', '.join(names)}")
                 check_servo_parameter(k, v, "prior")
         if self.model is Model.WMR and self.geometry is None:
             raise InputError("geometry", "a WMR design needs the wheel radii and the axle length")
