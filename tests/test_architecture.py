@@ -67,21 +67,12 @@ KNOWN_VIOLATIONS: dict[tuple, str] = {}
 
 #: library functions over MAX_FUNCTION_LINES (``module:qualname``), each with why and the plan
 LONG_FUNCTIONS = {
-    "workbench.identification.data:load_data":
-        "column detection and every validation of the CSV in one; to split: issue 22",
     "workbench.feasibility.point:compute_point_scan":
         "both windows' probes inline (steady, transient); to split: issue 22",
-    "workbench.identification.multiple_shooting:multiple_shooting":
-        "decision layout, constraints and nlpsol set-up in one; to split: issue 22",
-    "workbench.identification.api:identify": "options, pooled fit and per-experiment fits in one; to split: issue 22",
-    "workbench.identification.synthetic:generate":
-        "a 25-line numpydoc docstring over a 55-line body (servo and WMR); to split: issue 22",
 }
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan
 LONG_FILES = {
-    "workbench/identification/design.py":
-        "the design model, the Fisher information and the IPOPT loop; to split: issue 22",
 }
 
 
