@@ -19,25 +19,30 @@ interval coverage; a D-optimal experiment; the Huber loss on mis-detected frames
 
 Usage::
 
-    python studies/chapter_4.py                                   # full study (about 25 min on 2 shared cores)
+    python studies/chapter_4.py                                   # full study (about 8 min on 2 cores)
     python studies/chapter_4.py --out reports/chapter_4 --force   # regenerates the committed report
     python studies/chapter_4.py --short                           # a few seeds of each part (used by the tests)
+    python studies/chapter_4.py --scheduler tcp://host:8786       # every fit on a Dask cluster
+    python studies/chapter_4.py --out DIR --resume                # continue a run that stopped
 
-Writes ``report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``, ``coverage.csv``,
-``design_schedule.csv``, ``design_fits.csv``, ``huber.csv`` and ``errors.png`` into ``--out``: by
-default a new ``runs/study-chapter_4-<timestamp>/``; an existing non-empty ``--out`` is replaced
-only with ``--force`` (checked before anything is computed; replaced atomically at the end, a
-folder of files only: :func:`workbench.io.study_output`).
+Every design, fit and ideal estimator is a job on the sweep executor (``--workers N`` local
+processes, default all cores, or ``--scheduler ADDRESS``: :mod:`workbench.executors`), recorded in
+``jobs.jsonl`` as it finishes: an interrupted run keeps what it computed and ``--resume`` continues
+it.  Writes ``report.md``, ``estimates.csv``, ``summary.csv``, ``design.json``, ``coverage.csv``,
+``design_schedule.csv``, ``design_fits.csv``, ``huber.csv``, ``errors.png`` and ``jobs.jsonl`` into
+``--out``, in place: by default a new ``runs/study-chapter_4-<timestamp>/``; an existing non-empty
+``--out`` is continued only with ``--resume`` and replaced only with ``--force`` (a folder of files
+a study wrote; both checked before anything is computed).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +58,9 @@ from workbench.identification.options import DEFAULT_EPS, EPS_START
 from workbench.identification.output_error import substeps_for
 from workbench.identification.simulate import SPECS
 from workbench.identification.synthetic import true_parameters
-from workbench.io import atomic_write_csv, atomic_write_text, study_output
+from workbench.errors import InputError
+from workbench.executors import Job, JobLog, add_sweep_arguments, parse_workers, run_jobs, sweep_executor
+from workbench.io import OutputFolder, atomic_write_csv, atomic_write_text
 from workbench.progress import Progress, write_line
 from workbench.plots import headless_backend, new_figure, save_figure
 
@@ -80,60 +87,141 @@ def fit_rows(data, opts, truth, extra):
     return rows, res
 
 
-_IDEAL = {}
+# ----------------------------------------------------------------------------- the jobs
+# Each job is a top-level function run in a worker (local or Dask): its inputs travel in memory,
+# the files identification reads are written in the worker's own temporary folder, and it
+# returns JSON-ready data (what the study's JobLog records for --resume).
+
+def _dataset(frame: pd.DataFrame | str):
+    """``load_data`` of a generated frame (or a CSV text) written in the worker's temporary folder:
+    the round trip through the CSV that every fit reads."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "data.csv"
+        if isinstance(frame, str):
+            atomic_write_text(path, frame)
+        else:
+            atomic_write_csv(path, frame)
+        return load_data(path)
 
 
-def ideal_estimator(model, noise, clean, geometry):
+def _generated(model, noise, seed, geometry, experiments=None):
+    kw = {"geometry": geometry, "noise_theta": WMR_NOISE_THETA_RATIO * noise} if model == "wmr" else {}
+    return _dataset(generate(model, experiments or [f"{model}-multi"], noise=noise, seed=seed, **kw))
+
+
+def thesis_job(csv_text: str, method: str) -> float:
+    """a1 of the committed servo data by one method (the report's first section)."""
+    return float(identify(_dataset(csv_text), method=method, per_experiment=False).estimates["a1"].value)
+
+
+def ideal_job(model, level, noise):
     """The ideal against which output error's intervals are judged: the linearised (Gauss-Newton)
     estimator at the truth with the true noise levels, ``p_lin - p_true = A (w * e)`` for the
     camera noise ``e`` and channel weights ``w = 1/sigma``, and its exact standard errors ``se``
-    (for Gaussian noise ``(p_lin - p_true) / se`` is exactly N(0, 1)).  Cached per model and level:
-    the Jacobian at the truth does not depend on the seed (the servo's initial angle enters
-    additively)."""
-    key = (model, noise)
-    if key not in _IDEAL:
-        names = SPECS[model].param_names
-        p = np.array([TRUTH[n] for n in names])
-        sig = np.array([noise] if model == "servo" else [noise, noise, WMR_NOISE_THETA_RATIO * noise])
-        free, lo, hi = np.ones(len(names), bool), np.full(len(names), -np.inf), np.full(len(names), np.inf)
-        geo = geometry if model == "wmr" else None
-        n_sub = substeps_for([e.dt for e in clean.experiments], p, model, EPS_START)
-        base = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig)
-        prob = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig, accurate_grids(base, p))
-        J = jacobian_at(prob, p, initial_q(clean)).J
-        cov = np.linalg.inv(J.T @ J)
-        _IDEAL[key] = (-(cov @ J.T)[: len(names)], np.sqrt(np.diag(cov))[: len(names)], 1 / sig)
-    return _IDEAL[key]
+    (for Gaussian noise ``(p_lin - p_true) / se`` is exactly N(0, 1)).  One per model and level,
+    at the level's first seed: the Jacobian at the truth does not depend on the seed (the servo's
+    initial angle enters additively).  For the WMR (whose noise-free twin is the same for every
+    seed) also the twin's outputs, ``clean_y``."""
+    geometry = make_geometry(**GEOMETRY)
+    clean = clean_data(model, 1000 * level, geometry)
+    names = SPECS[model].param_names
+    p = np.array([TRUTH[n] for n in names])
+    sig = np.array([noise] if model == "servo" else [noise, noise, WMR_NOISE_THETA_RATIO * noise])
+    free, lo, hi = np.ones(len(names), bool), np.full(len(names), -np.inf), np.full(len(names), np.inf)
+    geo = geometry if model == "wmr" else None
+    n_sub = substeps_for([e.dt for e in clean.experiments], p, model, EPS_START)
+    base = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig)
+    prob = make_problem(clean, geo, DEFAULT_EPS, n_sub, free, lo, hi, 1 / sig, accurate_grids(base, p))
+    J = jacobian_at(prob, p, initial_q(clean)).J
+    cov = np.linalg.inv(J.T @ J)
+    return {"A": -(cov @ J.T)[: len(names)], "se": np.sqrt(np.diag(cov))[: len(names)], "w": 1 / sig,
+            "clean_y": [c.y for c in clean.experiments] if model == "wmr" else None}
 
 
-def clean_data(model, noise, seed, tmp: Path, geometry):
-    """The noise-free twin of a generated file: the same seed draws the same servo initial angles."""
+def clean_data(model, seed, geometry):
+    """The noise-free twin of a generated file: the same seed draws the same servo initial angles
+    (the WMR's starts do not depend on the seed: seed 0)."""
     kw = {"geometry": geometry} if model == "wmr" else {}
-    path = tmp / f"{model}_clean_{seed if model == 'servo' else 0}.csv"
-    if not path.exists():
-        atomic_write_csv(path, generate(model, [f"{model}-multi"], noise=0.0, seed=seed, **kw))
-    return load_data(path)
+    return _dataset(generate(model, [f"{model}-multi"], noise=0.0, seed=seed if model == "servo" else 0, **kw))
 
 
-def run_case(model, level, noise, seed, tmp: Path, geometry, methods=METHODS):
-    kw = {"geometry": geometry, "noise_theta": WMR_NOISE_THETA_RATIO * noise} if model == "wmr" else {}
-    path = tmp / f"{model}_{noise:g}_{seed}.csv"
-    atomic_write_csv(path, generate(model, [f"{model}-multi"], noise=noise, seed=seed, **kw))
-    data = load_data(path)
+def run_case(model, noise, seed, methods, ideal):
+    """The fits of one generated file by ``methods``; output error's rows also carry the ideal
+    estimator's reading of the same noise draw (``ideal``: :func:`ideal_job` of the level)."""
+    geometry = make_geometry(**GEOMETRY)
+    data = _generated(model, noise, seed, geometry)
     rows = []
     for method in methods:
         r, _ = fit_rows(data, IdentifyOptions(method=method, geometry=geometry, per_experiment=False), TRUTH,
                         {"model": model, "noise": noise, "seed": seed, "comparison": len(methods) > 1})
         if method == "output-error":
-            clean = clean_data(model, noise, seed, tmp, geometry)
-            A, se, w = ideal_estimator(model, noise, clean, geometry)
-            e = np.concatenate([((d.y - c.y) * w[:, None]).flatten(order="F")
-                                for d, c in zip(data.experiments, clean.experiments)])
+            clean_y = ideal["clean_y"] or [c.y for c in clean_data(model, seed, geometry).experiments]
+            A, se, w = (np.asarray(ideal[k]) for k in ("A", "se", "w"))
+            e = np.concatenate([((d.y - np.asarray(c)) * w[:, None]).flatten(order="F")
+                                for d, c in zip(data.experiments, clean_y)])
             z_lin = (A @ e) / se
             for row, z, s in zip(r, z_lin, se):
                 row.update(z=(row["estimate"] - TRUTH[row["parameter"]]) / row["std_error"], z_ideal=float(z),
                            se_over_ideal=row["std_error"] / s, ideal_covered=bool(abs(z) <= IDEAL_Z))
         rows += r
+    return rows
+
+
+def design_job(duration, segments):
+    """``design-experiment servo`` (Table 4 prior, 25 Hz, |U| <= 1, 0.01 rad): what the report
+    quotes, ``design.json`` and the schedule's CSV."""
+    opts = DesignOptions("servo", duration=duration, rate=25.0, u_max=1.0, noise=0.01, segments=segments)
+    t0 = time.perf_counter()
+    d = design_experiment(opts)
+    seconds = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        write_schedule(d.schedule, Path(tmp) / "design_schedule.csv")
+        schedule = (Path(tmp) / "design_schedule.csv").read_text()
+    pred = {k: {"names": list(p.names), "std_error": dict(p.std_error), "max_abs_correlation": p.max_abs_correlation}
+            for k, p in (("predicted", d.predicted), ("baseline", d.baseline))}
+    return {"seconds": seconds, "solver_status": d.solver_status, "levels": len(d.schedule.levels),
+            "duration": d.options.duration, "segments": d.options.segments,
+            "max_correlation": d.options.max_correlation, **pred, "json": d.to_dict(), "schedule_csv": schedule}
+
+
+def design_fit_job(schedule_csv: str, seed: int):
+    """Data generated from the designed schedule (seed ``seed``) and fitted."""
+    with tempfile.TemporaryDirectory() as tmp:
+        atomic_write_text(Path(tmp) / "schedule.csv", schedule_csv)
+        sched = load_schedule(Path(tmp) / "schedule.csv", "servo")
+    r, _ = fit_rows(_dataset(generate("servo", [sched], noise=0.01, seed=seed)), IdentifyOptions(per_experiment=False),
+                    TRUTH, {"seed": seed})
+    return r
+
+
+def corrupt(frame, cols, mags, frac, seed):
+    rng = np.random.default_rng(seed)
+    bad = rng.random(len(frame)) < frac
+    for c, m in zip(cols, mags):
+        frame.loc[bad, c] = frame.loc[bad, c] + rng.choice([-1, 1], bad.sum()) * rng.uniform(0.5, 1.5, bad.sum()) * m
+    return frame, int(bad.sum())
+
+
+def huber_job(model, seed):
+    """A file with 3 % mis-detected frames fitted by least squares and by the Huber loss."""
+    geometry = make_geometry(**GEOMETRY)
+    if model == "servo":
+        f, nbad = corrupt(generate("servo", ["servo-multi"], noise=0.01, seed=seed), ["angle"], [2.0], 0.03, seed)
+    else:
+        f, nbad = corrupt(generate("wmr", ["wmr-multi"], noise=0.005, noise_theta=0.01, seed=seed,
+                                   geometry=geometry), ["x", "y", "theta"], [0.3, 0.3, 2.0], 0.03, seed)
+    data = _dataset(f)
+    rows = []
+    for loss in ("least-squares", "huber"):
+        try:
+            r, res = fit_rows(data, IdentifyOptions(loss=loss, geometry=geometry, per_experiment=False), TRUTH,
+                              {"model": model, "seed": seed, "corrupted_frames": nbad})
+            for row in r:
+                row["loss"] = loss
+                row["outliers_listed"] = len(res.robust["outliers"]) if res.robust else None
+            rows += r
+        except Exception as exc:  # the study records a failure rather than stopping
+            rows.append({"model": model, "seed": seed, "loss": loss, "error": f"{type(exc).__name__}: {exc}"})
     return rows
 
 
@@ -166,66 +254,6 @@ def summarise(est: pd.DataFrame, keys=("model", "noise", "method", "parameter"))
                 coverage=("covered", "mean"), seeds=("rel_error", "count")).reset_index()
     out["spread_over_se"] = out["spread"] / out["mean_se"]
     return out
-
-
-def design_part(args, tmp: Path):
-    opts = DesignOptions("servo", duration=args.design_duration, rate=25.0, u_max=1.0, noise=0.01,
-                         segments=args.design_segments)
-    t0 = time.perf_counter()
-    d = design_experiment(opts)
-    seconds = time.perf_counter() - t0
-    log(f"design: {seconds:.0f} s, {d.solver_status}, max |corr| {d.predicted.max_abs_correlation:.3f}")
-    sched_path = tmp / "design_schedule.csv"
-    write_schedule(d.schedule, sched_path)
-    sched = load_schedule(sched_path, "servo")
-    rows = []
-    with Progress(args.design_seeds, "chapter 4: fits of the designed experiment", unit=" fits",
-                  enabled=not args.quiet) as bar:
-        for i in range(args.design_seeds):
-            seed = 90_000 + i
-            path = tmp / f"design_{seed}.csv"
-            atomic_write_csv(path, generate("servo", [sched], noise=0.01, seed=seed))
-            r, _ = fit_rows(load_data(path), IdentifyOptions(per_experiment=False), TRUTH, {"seed": seed})
-            rows += r
-            bar.advance(note=f"seed {seed}")
-    return d, seconds, sched_path, pd.DataFrame(rows)
-
-
-def corrupt(frame, cols, mags, frac, seed):
-    rng = np.random.default_rng(seed)
-    bad = rng.random(len(frame)) < frac
-    for c, m in zip(cols, mags):
-        frame.loc[bad, c] = frame.loc[bad, c] + rng.choice([-1, 1], bad.sum()) * rng.uniform(0.5, 1.5, bad.sum()) * m
-    return frame, int(bad.sum())
-
-
-def huber_part(args, tmp: Path, geometry):
-    rows = []
-    cases = [("servo", s) for s in range(args.huber_seeds)] + [("wmr", s) for s in range(args.huber_wmr_seeds)]
-    bar = Progress(len(cases), "chapter 4: Huber loss", unit=" files", enabled=not args.quiet)
-    for model, i in cases:
-        seed = 50_000 + i
-        if model == "servo":
-            f, nbad = corrupt(generate("servo", ["servo-multi"], noise=0.01, seed=seed), ["angle"], [2.0], 0.03, seed)
-        else:
-            f, nbad = corrupt(generate("wmr", ["wmr-multi"], noise=0.005, noise_theta=0.01, seed=seed,
-                                       geometry=geometry), ["x", "y", "theta"], [0.3, 0.3, 2.0], 0.03, seed)
-        path = tmp / f"bad_{model}_{seed}.csv"
-        atomic_write_csv(path, f)
-        data = load_data(path)
-        for loss in ("least-squares", "huber"):
-            try:
-                r, res = fit_rows(data, IdentifyOptions(loss=loss, geometry=geometry, per_experiment=False), TRUTH,
-                                  {"model": model, "seed": seed, "corrupted_frames": nbad})
-                for row in r:
-                    row["loss"] = loss
-                    row["outliers_listed"] = len(res.robust["outliers"]) if res.robust else None
-                rows += r
-            except Exception as exc:  # the study records a failure rather than stopping
-                rows.append({"model": model, "seed": seed, "loss": loss, "error": f"{type(exc).__name__}: {exc}"})
-        bar.advance(note=f"{model} seed {seed}")
-    bar.close()
-    return pd.DataFrame(rows)
 
 
 def figure(est: pd.DataFrame, path: Path):
@@ -362,25 +390,26 @@ def markdown(summary, coverage, thesis_a1, design, huber, args, elapsed) -> str:
                 f"estimator on the same draws: {100 * r['ideal_coverage_first50']:.0f} %)" for _, r in low50.iterrows()) +
                   " -- the noise draws, not the method.", ""]
 
-    d, seconds, dfits = design
-    p, b = d.predicted, d.baseline
+    d, dfits = design
+    p, b = d["predicted"], d["baseline"]
     real = dfits.groupby("parameter", sort=False).agg(mean_se=("std_error", "mean"), spread=("estimate", "std"),
                                                       mean=("estimate", "mean"), coverage=("covered", "mean"))
     L += ["## Experiment design", "",
-          f"`workbench design-experiment servo --duration {d.options.duration:g} --rate 25 --u-max 1 --noise 0.01 "
-          f"--segments {d.options.segments}` (Table 4 prior; {seconds:.0f} s; solver {d.solver_status}): "
-          f"{len(d.schedule.levels)} levels held {d.options.duration / d.options.segments:g} s each "
+          f"`workbench design-experiment servo --duration {d['duration']:g} --rate 25 --u-max 1 --noise 0.01 "
+          f"--segments {d['segments']}` (Table 4 prior; {d['seconds']:.0f} s; solver {d['solver_status']}): "
+          f"{d['levels']} levels held {d['duration'] / d['segments']:g} s each "
           "(`design_schedule.csv`, `design.json`).  D-optimal under the cap |corr| <= "
-          f"{d.options.max_correlation:g}.", "",
+          f"{d['max_correlation']:g}.", "",
           "| parameter | predicted SE (design) | predicted SE (+/-0.5 V step pair, same length) | ratio | "
           f"realised mean SE ({len(dfits) // 3} seeds) | realised spread | realised / predicted SE | coverage |",
           "|---|---|---|---|---|---|---|---|"]
-    for n in p.names:
-        r = real.loc[n]
-        L.append(f"| {n} | {p.std_error[n]:.4g} | {b.std_error[n]:.4g} | {b.std_error[n] / p.std_error[n]:.3g} | "
-                 f"{r['mean_se']:.4g} | {r['spread']:.4g} | {r['mean_se'] / p.std_error[n]:.3f} | "
+    for n in p["names"]:
+        r, ps, bs = real.loc[n], p["std_error"][n], b["std_error"][n]
+        L.append(f"| {n} | {ps:.4g} | {bs:.4g} | {bs / ps:.3g} | "
+                 f"{r['mean_se']:.4g} | {r['spread']:.4g} | {r['mean_se'] / ps:.3f} | "
                  f"{100 * r['coverage']:.0f} % |")
-    L += ["", f"Predicted max |corr|: design {p.max_abs_correlation:.3f}, step pair {b.max_abs_correlation:.6f}.", ""]
+    L += ["", f"Predicted max |corr|: design {p['max_abs_correlation']:.3f}, step pair "
+              f"{b['max_abs_correlation']:.6f}.", ""]
     L += ["## Mis-detected frames: least squares against Huber", "",
           "3 % of the frames corrupted (servo: angle +/-1-3 rad; WMR: x, y +/-15-45 cm, theta +/-1-3 rad).", "",
           "| model | seed | loss | parameter | relative error (%) | relative SE (%) | outliers listed |",
@@ -396,21 +425,12 @@ def markdown(summary, coverage, thesis_a1, design, huber, args, elapsed) -> str:
     return "\n".join(L)
 
 
-class _Serial:
-    """In-process stand-in for an executor (``--workers 1``, and the tests' ``--short``)."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def submit(self, fn, *a):
-        from concurrent.futures import Future
-
-        f = Future()
-        f.set_result(fn(*a))
-        return f
+#: the record of the finished jobs in ``--out`` (``--resume`` continues it)
+JOB_LOG = "jobs.jsonl"
+#: what the study writes in ``--out`` (recorded in run.json: a later ``--force`` replaces only these)
+FILES = ("report.md", "estimates.csv", "summary.csv", "coverage.csv", "design_fits.csv", "huber.csv",
+         "design_schedule.csv", "design.json", "errors.png", JOB_LOG)
+SERVO_DATA = Path(__file__).resolve().parents[1] / "data/identification/servo_multi.csv"
 
 
 def main(argv=None) -> int:
@@ -423,67 +443,99 @@ def main(argv=None) -> int:
                     help="report folder (default a new runs/study-chapter_4-<timestamp>/; the committed report: "
                          "--out reports/chapter_4 --force)")
     ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
-    ap.add_argument("--workers", type=int, default=2, help="processes for the method comparison")
+    ap.add_argument("--resume", action="store_true",
+                    help=f"continue --out, a run of this study that stopped: the jobs in its {JOB_LOG} are not rerun")
+    add_sweep_arguments(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
-    folder = study_output(args.out, "chapter_4", force=args.force)  # checked (and locked) before computing
-    with folder:
-        return _main(args, folder)
+    if args.resume and (args.force or args.out is None):
+        raise InputError("--resume", "continues the --out DIR of an earlier run: give --out, and not --force")
+    with contextlib.ExitStack() as stack:
+        # the executor first: a bad --workers or an unreachable --scheduler fails before --out is touched
+        pool = stack.enter_context(sweep_executor(parse_workers(args.workers), args.scheduler))
+        folder = stack.enter_context(OutputFolder(args.out, force=args.force, keep=args.resume,
+                                                  default=("runs", "study-chapter_4"), require_record=False,
+                                                  hint="pass --resume to continue it or --force to replace it"))
+        return _main(args, folder, pool)
 
 
-def _main(args, folder) -> int:
+def _jobs(args, cases):
+    """The study's two sweeps: first the independent jobs (the literal method on the committed
+    data, the design, the ideal estimator of each level, the Huber files), then those that need
+    their results (the fits of the generated files, those of the designed experiment)."""
+    text = SERVO_DATA.read_text()
+    first = [Job(thesis_job, (text, m), f"thesis a1 {m}", f"servo_multi.csv by {m}") for m in METHODS]
+    first.append(Job(design_job, (args.design_duration, args.design_segments),
+                     f"design servo {args.design_duration!r} s {args.design_segments} segments", "the design"))
+    first += [Job(ideal_job, (m, lv, n), f"ideal {m} {n!r} level {lv}", f"ideal estimator {m} noise={n:g}")
+              for lv, (m, n) in enumerate(cases)]
+    first += [Job(huber_job, (m, 50_000 + i), f"huber {m} {50_000 + i}", f"Huber {m} seed {50_000 + i}")
+              for m, k in (("servo", args.huber_seeds), ("wmr", args.huber_wmr_seeds)) for i in range(k)]
+
+    def second(done):
+        ideal = {lv: done[f"ideal {m} {n!r} level {lv}"] for lv, (m, n) in enumerate(cases)}
+        design = done[first[len(METHODS)].key]
+        jobs = [Job(run_case, (m, n, 1000 * lv + i, ms, ideal[lv]),
+                    f"case {m} {n!r} {1000 * lv + i} {','.join(ms)}", f"{m} noise={n:g} seed={1000 * lv + i}")
+                for lv, (m, n) in enumerate(cases) for i in range(args.coverage_seeds)
+                for ms in [METHODS if i < args.seeds else ("output-error",)]]
+        return jobs + [Job(design_fit_job, (design["schedule_csv"], 90_000 + i),
+                           f"design fit {90_000 + i} of {first[len(METHODS)].key}", f"design seed {90_000 + i}")
+                       for i in range(args.design_seeds)]
+    return first, second
+
+
+def _main(args, folder, pool) -> int:
     headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     if args.short:
         args.seeds, args.coverage_seeds, cases = 2, 3, [("servo", 0.01), ("wmr", 0.005)]
         args.design_duration, args.design_segments, args.design_seeds = 2.0, 10, 1
-        args.huber_seeds, args.huber_wmr_seeds, args.workers = 1, 0, 1
+        args.huber_seeds, args.huber_wmr_seeds = 1, 0
     else:
         cases = [("servo", n) for n in (0.002, 0.01, 0.03)] + [("wmr", n) for n in (0.002, 0.01)]
         args.design_duration, args.design_segments, args.design_seeds = 15.0, 75, 20
         args.huber_seeds, args.huber_wmr_seeds = 5, 2
-    geometry = make_geometry(**GEOMETRY)
-    rows, t0 = [], time.perf_counter()
-    thesis_a1 = {m: identify(load_data("data/identification/servo_multi.csv"), method=m,
-                             per_experiment=False).estimates["a1"].value for m in METHODS}
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        d, dsec, sched_path, dfits = design_part(args, tmp)
-        sched_text = sched_path.read_text()
-        huber = huber_part(args, tmp, geometry)
-        args.coverage_seeds = max(args.coverage_seeds, args.seeds)
-        jobs = [(model, level, noise, 1000 * level + i, METHODS if i < args.seeds else ("output-error",))
-                for level, (model, noise) in enumerate(cases) for i in range(args.coverage_seeds)]
-        pool = ProcessPoolExecutor(max_workers=args.workers) if args.workers > 1 else None
-        with pool or _Serial() as ex, Progress(len(jobs), "chapter 4: methods and coverage", unit=" fits",
-                                               enabled=not args.quiet) as bar:
-            futures = [ex.submit(run_case, m, lv, n, s, tmp, geometry, ms) for m, lv, n, s, ms in jobs]
-            for k, fut in enumerate(futures, 1):
-                rows += fut.result()
-                bar.advance(note=f"{jobs[k - 1][0]} noise={jobs[k - 1][2]:g} seed={jobs[k - 1][3]}")
-    est = pd.DataFrame(rows)
+    args.coverage_seeds = max(args.coverage_seeds, args.seeds)
+    t0 = time.perf_counter()
+    out = folder.open_in_place(files=FILES)
+    first, second = _jobs(args, cases)
+    with JobLog(out / JOB_LOG, {"study": "chapter_4", "jobs": 1}) as jobs:
+        with Progress(len(first), "chapter 4: design, ideal estimators, Huber", unit=" jobs",
+                      enabled=not args.quiet) as bar:
+            done = dict(zip((j.key for j in first), run_jobs(pool, first, bar, jobs)))
+        log(f"design: {done[first[len(METHODS)].key]['seconds']:.0f} s, "
+            f"{done[first[len(METHODS)].key]['solver_status']}")
+        fits = second(done)
+        with Progress(len(fits), "chapter 4: methods, coverage, designed experiment", unit=" fits",
+                      enabled=not args.quiet) as bar:
+            results = run_jobs(pool, fits, bar, jobs)
+    thesis_a1 = {m: done[f"thesis a1 {m}"] for m in METHODS}
+    d = done[first[len(METHODS)].key]
+    huber = pd.DataFrame([row for j in first if j.fn is huber_job for row in done[j.key]])
+    est = pd.DataFrame([row for j, r in zip(fits, results) if j.fn is run_case for row in r])
+    dfits = pd.DataFrame([row for j, r in zip(fits, results) if j.fn is design_fit_job for row in r])
     summary = summarise(est[est["comparison"]])
     coverage = coverage_table(est)
     elapsed = time.perf_counter() - t0
-    with folder.staged() as stage:
-        atomic_write_csv(stage / "estimates.csv", est)
-        atomic_write_csv(stage / "summary.csv", summary)
-        atomic_write_csv(stage / "coverage.csv", coverage)
-        atomic_write_csv(stage / "design_fits.csv", dfits)
-        atomic_write_csv(stage / "huber.csv", huber)
-        atomic_write_text(stage / "design_schedule.csv", sched_text)
-        atomic_write_text(stage / "design.json", json.dumps(d.to_dict(), indent=2))
-        figure(est[est["comparison"]], stage / "errors.png")
-        atomic_write_text(stage / "report.md", markdown(summary, coverage, thesis_a1, (d, dsec, dfits), huber, args,
-                                                                elapsed))
-    print(f"wrote {folder.path / 'report.md'}")
+    atomic_write_csv(out / "estimates.csv", est)
+    atomic_write_csv(out / "summary.csv", summary)
+    atomic_write_csv(out / "coverage.csv", coverage)
+    atomic_write_csv(out / "design_fits.csv", dfits)
+    atomic_write_csv(out / "huber.csv", huber)
+    atomic_write_text(out / "design_schedule.csv", d["schedule_csv"])
+    atomic_write_text(out / "design.json", json.dumps(d["json"], indent=2))
+    figure(est[est["comparison"]], out / "errors.png")
+    atomic_write_text(out / "report.md", markdown(summary, coverage, thesis_a1, (d, dfits), huber, args, elapsed))
+    print(f"wrote {out / 'report.md'}")
     return 0
 
 
 if __name__ == "__main__":
-    from workbench.errors import InputError
-
     try:
         sys.exit(main())
     except InputError as exc:  # e.g. --out exists without --force: one line, exit 2
         print(f"chapter_4.py: error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:  # the finished jobs are in jobs.jsonl
+        print("chapter_4.py: interrupted: rerun with --out DIR --resume to continue", file=sys.stderr)
+        sys.exit(130)

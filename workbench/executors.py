@@ -1,19 +1,33 @@
 """Where independent runs go: a local process pool or a Dask distributed cluster (one executor for
 every sweep: the feasibility map, the studies, the design validation).
 
-Both are handed to the grid as a :class:`concurrent.futures.Executor`: the local one is a
+Both are handed to a sweep as a :class:`concurrent.futures.Executor`: the local one is a
 ``ProcessPoolExecutor`` (spawned workers), the Dask one is ``Client.get_executor()``, whose
-futures are ``concurrent.futures`` futures too.  The grid code (submit, as_completed, append)
+futures are ``concurrent.futures`` futures too.  A sweep's code (submit, as_completed, append)
 is therefore one path for both.
+
+- :func:`sweep_executor` opens one (``--workers N`` or ``--scheduler ADDRESS``, exclusive);
+  :func:`parse_workers` reads ``--workers``.
+- :func:`run_jobs` maps :class:`Job` s (picklable top-level functions and their inputs) over it,
+  with progress, and returns their results in the jobs' order whatever order they finish in.
+- :class:`AppendLog` is a durable record of finished work, one line each, flushed and fsync'ed
+  as it is written (``feasibility.csv`` is one); :class:`JobLog` is such a record of a study's
+  finished jobs (JSON lines), so that an interrupted study keeps what it computed and a rerun
+  continues (``run_jobs(..., log=)``).  The feasibility map keeps its own loop: it also writes
+  each point's scan and shows the progress inside a running point.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import multiprocessing
 import os
-from concurrent.futures import Executor, ProcessPoolExecutor
-from typing import Iterator
+import re
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
 
 from workbench.errors import InputError
 
@@ -181,3 +195,155 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None):
             raise InputError("--workers", "give either --workers or --scheduler, not both")
         return dask_executor(scheduler)
     return local_executor(workers)
+
+
+def parse_workers(text: str | None) -> int | None:
+    """``--workers`` as given on a command line (None: not given); an InputError unless whole
+    digits (the range is :func:`local_executor`'s to check)."""
+    if text is None:
+        return None
+    if not re.fullmatch(r"[0-9]{1,18}", str(text).strip()):
+        raise InputError("--workers", f"{text!r} is not a whole number")
+    return int(str(text).strip())
+
+
+def add_sweep_arguments(parser) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` on a study's parser (checked by
+    :func:`sweep_executor`, so that a bad value or both is one InputError line, exit 2)."""
+    parser.add_argument("--workers", default=None, metavar="N",
+                        help="local worker processes (default: all cores); exclusive with --scheduler")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run on the Dask scheduler at ADDRESS (e.g. tcp://host:8786; needs workbench[dask])")
+
+
+# ----------------------------------------------------------------------------- durable records
+class AppendLog:
+    """An append-only text file of records, one a line, each flushed and fsync'ed as it is written:
+    an interrupted run keeps every line it wrote.  ``header`` is written when the file is new."""
+
+    def __init__(self, path: str | os.PathLike, header: str):
+        self.path = Path(path)
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fh = open(self.path, "a", encoding="utf-8", newline="")
+        if new:
+            self.write(header + "\n")
+
+    def write(self, lines: str) -> None:
+        """Append ``lines`` (each ending in a newline) and make them durable."""
+        self._fh.write(lines)
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _plain(value):
+    """JSON for numpy scalars and arrays (``.tolist()``: exact floats)."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def _clip(text: str, width: int = 40) -> str:
+    return repr(text) if len(text) <= width else repr(text[:width - 4] + " ...")
+
+
+class JobLog(AppendLog):
+    """``NAME.jsonl``: a study's finished jobs, one JSON line ``{"key": ..., "result": ...}`` each,
+    after a first line naming the sweep (``identity``, a JSON object).
+
+    Opening reads the file whole first (:attr:`done`, key to result) and never changes what is in
+    it: another identity on line 1, a last line without its newline (a run stopped while writing
+    it), a line that is not such a record or a key twice is an InputError naming ``file:line``.
+    Results are kept as JSON gives them back (numbers exact, tuples as lists): a job's result is
+    the same whether it was just computed or read from the file."""
+
+    def __init__(self, path: str | os.PathLike, identity: dict):
+        path = Path(path)
+        header = json.dumps(identity, sort_keys=True)
+        self.done: dict[str, object] = _read_job_log(path, header) if path.exists() else {}
+        super().__init__(path, header)
+
+    def append(self, key: str, result):
+        """Record ``result`` of job ``key``; returns it as JSON gives it back."""
+        text = json.dumps({"key": key, "result": result}, default=_plain)
+        self.write(text + "\n")
+        self.done[key] = json.loads(text)["result"]
+        return self.done[key]
+
+
+def _read_job_log(path: Path, header: str) -> dict:
+    from workbench.readers import read_text
+
+    text = read_text(path, str(path), what="job log")
+    if text == "":
+        return {}
+    lines = text.split("\n")
+    if lines[0] != header:
+        raise InputError(f"{path}:1", f"another sweep's record (expected {_clip(header, 200)}, got "
+                                      f"{_clip(lines[0], 200)}): use another --out or --force")
+    if lines[-1] != "":
+        raise InputError(f"{path}:{len(lines)}", f"the last line has no final newline ({_clip(lines[-1])}): a run "
+                                                 "stopped while writing it? Nothing was changed: delete that line "
+                                                 "(its job is computed again) and rerun")
+    done: dict[str, tuple[int, object]] = {}
+    for n, line in enumerate(lines[1:-1], 2):
+        try:
+            rec = json.loads(line)
+            key, result = rec["key"], rec["result"]
+            if not isinstance(key, str) or set(rec) != {"key", "result"}:
+                raise ValueError("expected {\"key\": text, \"result\": ...}")
+        except (ValueError, TypeError, KeyError) as exc:
+            raise InputError(f"{path}:{n}", f"not a job record ({exc})") from None
+        if key in done:
+            raise InputError(f"{path}:{n}", f"duplicate job {_clip(key)}: already on line {done[key][0]}")
+        done[key] = (n, result)
+    return {k: r for k, (_, r) in done.items()}
+
+
+# ----------------------------------------------------------------------------- mapping jobs
+@dataclass(frozen=True)
+class Job:
+    """One independent run of a sweep: ``fn(*args)`` in a worker.  ``fn`` is a top-level function
+    (picklable by reference) and ``args`` travel in memory; ``key`` names the job (unique in its
+    sweep; its key in a :class:`JobLog`), ``note`` is shown when it finishes (default ``key``)."""
+
+    fn: Callable
+    args: tuple
+    key: str
+    note: str = ""
+
+
+def run_jobs(pool: Executor, jobs: Sequence[Job], bar=None, log: JobLog | None = None) -> list:
+    """The results of ``jobs``, in their order, computed on ``pool`` (:func:`sweep_executor`).
+
+    ``bar`` (a :class:`~workbench.progress.Progress`) advances by one per job, with its note.
+    With ``log``, a job already in it is not run again (its recorded result is used) and each
+    job is recorded as it finishes.  A job that raises stops the sweep: the jobs not started are
+    cancelled and the exception is raised (what finished stays in ``log``)."""
+    keys = [j.key for j in jobs]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the jobs' keys are not unique")
+    results = {} if log is None else {k: log.done[k] for k in keys if k in log.done}
+    if results and bar is not None:
+        bar.advance(len(results), note=f"{len(results)} from {log.path.name}")
+    futures = {pool.submit(j.fn, *j.args): j for j in jobs if j.key not in results}
+    try:
+        for fut in as_completed(futures):
+            job = futures[fut]
+            result = fut.result()
+            results[job.key] = result if log is None else log.append(job.key, result)
+            if bar is not None:
+                bar.advance(note=job.note or job.key)
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return [results[k] for k in keys]

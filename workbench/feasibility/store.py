@@ -18,6 +18,7 @@ from enum import Enum
 from pathlib import Path
 
 from workbench.errors import InputError
+from workbench.executors import AppendLog
 from workbench.feasibility.point import PointResult, PointStatus
 from workbench.feasibility.settings import Method
 from workbench.feasibility.spec import DECIMAL
@@ -223,30 +224,12 @@ def read_results(path: str | os.PathLike) -> list[PointResult]:
     return rows
 
 
-class ResultLog:
-    """Append-only writer of ``feasibility.csv`` (header written when the file is new)."""
+class ResultLog(AppendLog):
+    """Append-only writer of ``feasibility.csv`` (header written when the file is new; each row
+    flushed and fsync'ed: :class:`~workbench.executors.AppendLog`)."""
 
     def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._fh = open(self.path, "a", encoding="utf-8", newline="")
-        if new:
-            self._fh.write(",".join(COLUMNS) + "\n")
-            self._sync()
-
-    def _sync(self):
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        super().__init__(path, ",".join(COLUMNS))
 
     def append(self, r: PointResult) -> None:
-        self._fh.write(format_row(r))
-        self._sync()
-
-    def close(self) -> None:
-        self._fh.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+        self.write(format_row(r))
