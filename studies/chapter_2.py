@@ -13,6 +13,11 @@ Usage::
     python studies/chapter_2.py                                   # 20 starts per scenario, seed 20261214
     python studies/chapter_2.py --out reports/chapter_2 --force   # regenerates the committed report
     python studies/chapter_2.py --short                           # 2 starts (used by the tests)
+    python studies/chapter_2.py --scheduler tcp://host:8786       # the runs on a Dask cluster
+
+Every run (the nominal one and each start of each scenario) is a job on the sweep executor:
+``--workers N`` local processes (default all cores) or ``--scheduler ADDRESS``
+(:mod:`workbench.executors`).
 
 Writes ``report.md``, ``bounds.csv`` (every start), ``bounds_summary.csv``,
 ``<scenario>_trajectories.png``, ``<scenario>_size.png`` and ``<scenario>_summary.json`` into
@@ -33,6 +38,7 @@ import pandas as pd
 
 from workbench.config.scenario import read_scenario
 from workbench.control import lie
+from workbench.executors import Job, add_sweep_arguments, parse_workers, run_jobs, sweep_executor
 from workbench.io import atomic_write_csv, atomic_write_json, atomic_write_text, study_output
 from workbench.progress import Progress
 from workbench.plots import headless_backend, save_figure
@@ -63,30 +69,34 @@ def _scenario(name: str) -> K.ClassicScenario:
     return K.load(raw, n)
 
 
-def run(args, stage: Path, bar: Progress | None = None) -> tuple[pd.DataFrame, dict]:
-    """The nominal run and ``args.starts`` random starts of every scenario (one advance of ``bar``
-    per closed-loop run)."""
+def nominal_job(name: str):
+    """The nominal run of a scenario (a job: a top-level function, its result returned whole)."""
+    return K.ClassicLoop(_scenario(name)).run()
+
+
+def start_job(name: str, k: int, starts: int, seed: int) -> list[dict]:
+    """The bound rows of start ``k`` of ``starts`` drawn from ``seed`` (a job)."""
+    loop = K.ClassicLoop(_scenario(name))
+    b = loop.run(K.initial_conditions(loop.scenario, starts, seed)[k]).bounds
+    return [{"scenario": name, "start": k, "equation": eq, "bound_key": bound, "measured_key": measured,
+             "bound": b.get(bound), "measured": b.get(measured)} for sc, bound, measured, eq, what in PAIRS if sc == name]
+
+
+def run(args, stage: Path, pool, bar: Progress | None = None) -> tuple[pd.DataFrame, dict]:
+    """The nominal run and ``args.starts`` random starts of every scenario, each a job on ``pool``
+    (one advance of ``bar`` per closed-loop run); the figures of the nominal runs in ``stage``."""
     from workbench.plots.classic import size, trajectories
 
-    rows, nominal = [], {}
-    for name in SCENARIOS:
-        loop = K.ClassicLoop(_scenario(name))
-        res = loop.run()
-        if bar is not None:
-            bar.advance(note=f"{name}: nominal run")
-        nominal[name] = res
+    jobs = [Job(nominal_job, (name,), f"{name} nominal", f"{name}: nominal run") for name in SCENARIOS]
+    jobs += [Job(start_job, (name, k, args.starts, args.seed), f"{name} start {k}",
+                 f"{name}: start {k + 1} of {args.starts}") for name in SCENARIOS for k in range(args.starts)]
+    results = run_jobs(pool, jobs, bar)
+    nominal = dict(zip(SCENARIOS, results))
+    for name, res in nominal.items():
         save_figure(trajectories(res), stage / f"{name}_trajectories.png")
         save_figure(size(res), stage / f"{name}_size.png")
         atomic_write_json(stage / f"{name}_summary.json", res.summary())
-        for k, x0 in enumerate(K.initial_conditions(loop.scenario, args.starts, args.seed)):
-            b = loop.run(x0).bounds
-            if bar is not None:
-                bar.advance(note=f"{name}: start {k + 1} of {args.starts}")
-            for sc, bound, measured, eq, what in PAIRS:
-                if sc == name:
-                    rows.append({"scenario": name, "start": k, "equation": eq, "bound_key": bound,
-                                 "measured_key": measured, "bound": b.get(bound), "measured": b.get(measured)})
-    return pd.DataFrame(rows), nominal
+    return pd.DataFrame([row for rows in results[len(SCENARIOS):] for row in rows]), nominal
 
 
 def summarise(table: pd.DataFrame) -> pd.DataFrame:
@@ -193,14 +203,17 @@ def main(argv=None) -> int:
                          "--out reports/chapter_2 --force)")
     ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_sweep_arguments(ap)
     args = ap.parse_args(argv)
     headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     if args.short:
         args.starts = 2
     t0 = time.perf_counter()
-    with study_output(args.out, "chapter_2", force=args.force) as folder, folder.staged() as stage, \
+    # the executor first: a bad --workers or an unreachable --scheduler fails before --out is touched
+    with sweep_executor(parse_workers(args.workers), args.scheduler) as pool, \
+            study_output(args.out, "chapter_2", force=args.force) as folder, folder.staged() as stage, \
             Progress(len(SCENARIOS) * (1 + args.starts), "chapter 2", unit=" runs", enabled=not args.quiet) as bar:
-        table, nominal = run(args, stage, bar)
+        table, nominal = run(args, stage, pool, bar)
         summary = summarise(table)
         atomic_write_csv(stage / "bounds.csv", table)
         atomic_write_csv(stage / "bounds_summary.csv", summary)
