@@ -7,6 +7,11 @@ Usage::
     python studies/chapter_5.py --out reports/chapter_5 --force   # regenerates the committed report
     python studies/chapter_5.py --short         # 2 s runs, two T_swarm values (used by the tests)
     python studies/chapter_5.py --solver dual   # the allocation (146) as the scenarios say
+    python studies/chapter_5.py --scheduler tcp://host:8786   # the T_swarm runs on a Dask cluster
+
+The runs of the two T_swarm studies are jobs on the sweep executor: ``--workers N`` local
+processes (default all cores) or ``--scheduler ADDRESS`` (:mod:`workbench.executors`); the
+headline and actuated runs (which write run folders and figures) run in this process.
 
 ``--out`` defaults to a new ``runs/study-chapter_5-<timestamp>/``; the runs go into subfolders of
 it, written in place, so an existing non-empty ``--out`` is written over only with ``--force``
@@ -40,6 +45,7 @@ from pathlib import Path
 import pandas as pd
 
 from workbench.config.scenario import read_scenario
+from workbench.executors import Job, add_sweep_arguments, parse_workers, run_jobs, sweep_executor
 from workbench.io import atomic_write_csv, atomic_write_text, study_folder
 from workbench.progress import Progress
 from workbench.plots import headless_backend, new_figure, save_figure
@@ -239,6 +245,7 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="write over an existing --out (its own files; nothing deleted)")
     ap.add_argument("--report-only", action="store_true", help="rewrite report.md from the CSVs in --out")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_sweep_arguments(ap)
     args = ap.parse_args(argv)
     if args.report_only and args.out is None:
         ap.error("--report-only rewrites the report of an existing --out DIR: give --out")
@@ -253,6 +260,26 @@ def main(argv=None) -> int:
         timing = json.loads((args.out / "timing.json").read_text())
         _report(args.out, *frames[:3], params, args, timing["t_swarm_runs_s"], timing["total_s"], frames[3])
         return 0
+    # the executor first: a bad --workers or an unreachable --scheduler fails before --out is touched
+    with sweep_executor(parse_workers(args.workers), args.scheduler) as pool:
+        return _study(args, pool)
+
+
+def t_swarm_job(label: str, overrides: dict, solver: str, t_final) -> dict:
+    """One run of a T_swarm study (thesis-5.4 with ``overrides``) as its table row (a job)."""
+    r, alloc = _run("thesis-5.4", overrides, solver, t_final)
+    return row(label, r, alloc)
+
+
+def t_swarm_rows(pool, cases, solver, t_final, bar) -> pd.DataFrame:
+    """The rows of ``cases`` ((feedback, overrides, T_swarm)), each run a job on ``pool``, in order."""
+    jobs = [Job(t_swarm_job, (f"T_swarm = {T:g}", {**ov, "sync.T_swarm": T}, solver, t_final),
+                f"{label} T_swarm={T!r}", f"thesis-5.4 {label}, T_swarm={T:g}") for label, ov, T in cases]
+    return pd.DataFrame([{"feedback": label, "T_swarm": T, **r}
+                         for (label, _, T), r in zip(cases, run_jobs(pool, jobs, bar))])
+
+
+def _study(args, pool) -> int:
     from workbench.plots import wmr_swarm as P
 
     out = study_folder(args.out, "chapter_5", force=args.force)
@@ -280,26 +307,18 @@ def main(argv=None) -> int:
     head_df = pd.DataFrame(head)
     atomic_write_csv(out / "headline.csv", head_df)
     # --- T_swarm study
-    t_rows = []
     variants = [("exact feedback", {})] if args.short else \
         [("exact feedback", {}), ("camera 25 Hz, held", CAMERA), ("camera 25 Hz, dead-reckoned", {**CAMERA, "camera.predict": True})]
     study_started = time.perf_counter()
-    for label, ov in variants:
-        for T in values:
-            r, alloc = run("thesis-5.4", {**ov, "sync.T_swarm": T}, args.solver, t_final, bar)
-            t_rows.append({"feedback": label, "T_swarm": T, **row(f"T_swarm = {T:g}", r, alloc)})
+    t_df = t_swarm_rows(pool, [(label, ov, T) for label, ov in variants for T in values], args.solver, t_final, bar)
     study_s = time.perf_counter() - study_started
-    t_df = pd.DataFrame(t_rows)
     atomic_write_csv(out / "t_swarm.csv", t_df)
     _t_swarm_figure(t_df, out / "t_swarm.png")
     # --- the T_swarm study again, each robot with its own disturbance (phase, seeded amplitude)
     _, own = robot_disturbances()
-    r_rows = []
-    for label, ov in [("exact feedback", {}), ("camera 25 Hz, held", CAMERA)][:n_robot_variants]:
-        for T in robot_values:
-            r, alloc = run("thesis-5.4", {**ov, "wmr.disturbance": own, "sync.T_swarm": T}, args.solver, t_final, bar)
-            r_rows.append({"feedback": label, "T_swarm": T, **row(f"T_swarm = {T:g}", r, alloc)})
-    r_df = pd.DataFrame(r_rows)
+    r_df = t_swarm_rows(pool, [(label, {**ov, "wmr.disturbance": own}, T) for label, ov in
+                               [("exact feedback", {}), ("camera 25 Hz, held", CAMERA)][:n_robot_variants]
+                               for T in robot_values], args.solver, t_final, bar)
     atomic_write_csv(out / "t_swarm_robots.csv", r_df)
     _t_swarm_figure(r_df, out / "t_swarm_robots.png", "robot-specific disturbances")
     # --- actuated plant: the quoted commands, with the servos fitted once from the committed data

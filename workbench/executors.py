@@ -324,7 +324,8 @@ class Job:
 def run_jobs(pool: Executor, jobs: Sequence[Job], bar=None, log: JobLog | None = None) -> list:
     """The results of ``jobs``, in their order, computed on ``pool`` (:func:`sweep_executor`).
 
-    ``bar`` (a :class:`~workbench.progress.Progress`) advances by one per job, with its note.
+    ``bar`` (a :class:`~workbench.progress.Progress`) advances by one per job, with its note; a
+    plain callable is called ``bar(done, total)`` instead.
     With ``log``, a job already in it is not run again (its recorded result is used) and each
     job is recorded as it finishes.  A job that raises stops the sweep: the jobs not started are
     cancelled and the exception is raised (what finished stays in ``log``)."""
@@ -332,16 +333,21 @@ def run_jobs(pool: Executor, jobs: Sequence[Job], bar=None, log: JobLog | None =
     if len(set(keys)) != len(keys):
         raise ValueError("the jobs' keys are not unique")
     results = {} if log is None else {k: log.done[k] for k in keys if k in log.done}
-    if results and bar is not None:
-        bar.advance(len(results), note=f"{len(results)} from {log.path.name}")
+    def advance(n: int, note: str) -> None:
+        if hasattr(bar, "advance"):
+            bar.advance(n, note=note)
+        elif bar is not None:
+            bar(len(results), len(keys))
+
+    if results:
+        advance(len(results), f"{len(results)} from {log.path.name}")
     futures = {pool.submit(j.fn, *j.args): j for j in jobs if j.key not in results}
     try:
         for fut in as_completed(futures):
             job = futures[fut]
             result = fut.result()
             results[job.key] = result if log is None else log.append(job.key, result)
-            if bar is not None:
-                bar.advance(note=job.note or job.key)
+            advance(1, job.note or job.key)
     except BaseException:
         for f in futures:
             f.cancel()
