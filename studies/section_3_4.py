@@ -18,11 +18,14 @@ Usage::
     python studies/section_3_4.py                                     # -> runs/study-section_3_4-<timestamp>/
     python studies/section_3_4.py --out reports/section_3_4 --force   # regenerates the committed report
     python studies/section_3_4.py --short                             # 4 s horizon (what the tests run)
+    python studies/section_3_4.py --scheduler tcp://host:8786         # the runs on a Dask cluster
 
 ``--out`` defaults to a new ``runs/study-section_3_4-<timestamp>/``; an existing non-empty ``--out``
 is replaced only with ``--force`` (atomically, and only a folder of files a study writes:
 :func:`workbench.io.study_output`).  ``--short`` shortens the horizon to 4 s (steady window
-t ≥ 2 s) for a quick check.  The simulation is deterministic (no random numbers): the scenario file and the
+t ≥ 2 s) for a quick check.  The eleven closed-loop runs are jobs on the sweep executor
+(``--workers N`` local processes, default all cores, or ``--scheduler ADDRESS``:
+:mod:`workbench.executors`); the figures are drawn here.  The simulation is deterministic (no random numbers): the scenario file and the
 command reproduce every number.
 """
 
@@ -30,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import casadi as ca
@@ -40,6 +42,7 @@ import pandas as pd
 from workbench.config.scenario import load_scenario
 from workbench.control.virtual import parameter_vector
 from workbench.diagnostics import pairwise_distances, safety_report
+from workbench.executors import Job, add_sweep_arguments, parse_workers, run_jobs, sweep_executor
 from workbench.io import atomic_write_csv, atomic_write_text, study_output
 from workbench.progress import Progress
 from workbench.models.interaction import FAMILIES
@@ -137,17 +140,22 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="replace --out if it exists (a folder of files a study wrote)")
     ap.add_argument("--short", action="store_true", help="4 s horizon, for a quick check")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_sweep_arguments(ap)
     args = ap.parse_args(argv)
     headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     t_final = 4.0 if args.short else None
-    rows = []
-    with study_output(args.out, "section_3_4", force=args.force) as folder, folder.staged() as out, \
-            Progress(len(CASES) + len(HETERO), "section 3.4", unit=" runs", enabled=not args.quiet) as bar:
-        for k, (name, T_des, J_des, fig) in enumerate(CASES, 1):
-            start = time.perf_counter()
-            sc = case_scenario(T_des, J_des, t_final)
-            r = ClosedLoop(sc).run()
-            rows.append(_case_row(name, fig, T_des, J_des, sc, r))
+    jobs = [Job(case_job, (name, fig, T_des, J_des, t_final), name, f"{name} (T_des = {T_des:g}, J_des = {J_des:g})")
+            for name, T_des, J_des, fig in CASES]
+    jobs += [Job(case_job, (name, "", 5.0, 5.0, t_final, scenario, dt), f"{name} {scenario}", f"{scenario}, dt = {dt:g}")
+             for name, scenario, dt in HETERO]
+    # the executor first: a bad --workers or an unreachable --scheduler fails before --out is touched
+    with sweep_executor(parse_workers(args.workers), args.scheduler) as pool, \
+            study_output(args.out, "section_3_4", force=args.force) as folder, folder.staged() as out, \
+            Progress(len(jobs), "section 3.4", unit=" runs", enabled=not args.quiet) as bar:
+        runs = run_jobs(pool, jobs, bar)
+        rows = []
+        for (name, T_des, J_des, fig), (row, r) in zip(CASES, runs):
+            rows.append(row)
             atomic_write_csv(out / f"{name}_swarm.csv", r.swarm_frame())
             save_figure(figs.trajectories(r, title=f"T_des = {T_des:g}, J_des = {J_des:g} (cf. {fig})"),
                         out / f"{name}_trajectories.png")
@@ -157,12 +165,9 @@ def main(argv=None) -> int:
                 save_figure(figs.temperature(r), out / "base_temperature.png")
                 save_figure(figs.potential(r), out / "base_potential.png")
                 save_figure(figs.inputs(r), out / "base_inputs.png")
-            bar.advance(note=f"{name}: T err {rows[-1]['T_rms_rel_error']:.2e}, J err "
-                             f"{rows[-1]['J_rms_rel_error']:.2e}, rho_mean {rows[-1]['rho_mean']:.2f}, min distance "
-                             f"{rows[-1]['min_distance']:.3g} ({time.perf_counter() - start:.1f} s)")
         table = pd.DataFrame(rows)
         atomic_write_csv(out / "steady_state.csv", table)
-        hetero, sampling, contrast = _heterogeneous(out, t_final, bar)
+        hetero, sampling, contrast = _heterogeneous(out, t_final, runs[len(CASES):])
         atomic_write_text(out / "report.md", _report(table, hetero, sampling, contrast, args))
     print(f"wrote {folder.path / 'report.md'}")
     return 0
@@ -173,9 +178,16 @@ HETERO = [("base", "thesis-3.4", 1e-3), ("base_dt/2", "thesis-3.4", 5e-4),
           ("heterogeneous", "thesis-3.4-heterogeneous", 1e-3), ("heterogeneous_dt/2", "thesis-3.4-heterogeneous", 5e-4)]
 
 
-def _heterogeneous(out: Path, t_final, bar: Progress | None = None):
-    """Open-loop contrast, closed-loop regulation and dt halving for thesis-3.4-heterogeneous (one
-    advance of ``bar`` per closed-loop run)."""
+def case_job(name, fig, T_des, J_des, t_final, scenario="thesis-3.4", dt=None):
+    """One closed-loop run (a job on the sweep executor): its table row and its result."""
+    sc = case_scenario(T_des, J_des, t_final, scenario, dt)
+    r = ClosedLoop(sc).run()
+    return _case_row(name, fig, T_des, J_des, sc, r), r
+
+
+def _heterogeneous(out: Path, t_final, runs):
+    """Open-loop contrast, closed-loop regulation and dt halving for thesis-3.4-heterogeneous
+    (``runs``: the (row, result) of the :data:`HETERO` runs, in order)."""
     over = {} if t_final is None else {"simulation.t_final": t_final}
     sc = load_scenario("thesis-3.4-heterogeneous", over)
     # (a) controller off
@@ -193,22 +205,14 @@ def _heterogeneous(out: Path, t_final, bar: Progress | None = None):
                                                           "T_heterogeneous": Tx, "J_heterogeneous": Jx}))
     _open_loop_figure(t, (T0, Th, Tx), (J0, Jh, Jx), out / "open_loop.png")
     # (b), (c) controller on, dt and dt/2
-    rows, result = [], None
-    for name, scenario, dt in HETERO:
-        start = time.perf_counter()
-        s2 = case_scenario(5.0, 5.0, t_final, scenario=scenario, dt=dt)
-        r = ClosedLoop(s2).run()
-        row = _case_row(name, "", 5.0, 5.0, s2, r)
+    rows = []
+    for (name, scenario, dt), (row, r) in zip(HETERO, runs):
         row.update(scenario=scenario, dt=dt)
         rows.append(row)
         if name == "heterogeneous":
-            result = r
             atomic_write_csv(out / "heterogeneous_swarm.csv", r.swarm_frame())
             save_figure(figs.temperature(r), out / "heterogeneous_temperature.png")
             save_figure(figs.potential(r), out / "heterogeneous_potential.png")
-        if bar is not None:
-            bar.advance(note=f"{name}: T err {row['T_rms_rel_error']:.2e}, J err {row['J_rms_rel_error']:.2e} "
-                             f"({time.perf_counter() - start:.1f} s)")
     hetero = pd.DataFrame(rows)[["case", "scenario", "dt", "T_rms_rel_error", "J_rms_rel_error", "centre_rms_error",
                                  "u_inf_max", "min_distance", "t_min_distance", "pair", "min_distance_rows",
                                  "pairs_below", "min_distance_median_ss", "warnings", "status"]]

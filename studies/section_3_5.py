@@ -18,6 +18,11 @@ Usage::
     python studies/section_3_5.py --jit                                     # 7×7 grid, t_final 20 s
     python studies/section_3_5.py --jit --out reports/section_3_5 --force   # regenerates the committed report
     python studies/section_3_5.py --short    # 2×2 grid, t_final 8 s (used by tests)
+    python studies/section_3_5.py --scheduler tcp://host:8786   # the map and the runs on a Dask cluster
+
+The map's points, the five points' scans and their confirmation runs (one job per point) go to
+the sweep executor: ``--workers N`` local processes (default all cores) or ``--scheduler
+ADDRESS`` (:mod:`workbench.executors`).
 
 Writes ``report.md`` with its figures into ``--out``: by default a new
 ``runs/study-section_3_5-<timestamp>/``.  The map's own folder (``OUT/map/``: feasibility.csv,
@@ -42,7 +47,7 @@ import numpy as np
 from workbench.config.scenario import load_scenario
 from workbench.config.settings import Compile
 from workbench.feasibility import FeasibilitySettings, compute_point, parse_spec, run_grid
-from workbench.executors import sweep_executor
+from workbench.executors import Job, add_sweep_arguments, parse_workers, run_jobs, sweep_executor
 from workbench.feasibility.point import point_scenario
 from workbench.feasibility.scan import Verdict, intervals_of
 from workbench.feasibility.store import point_filename, read_point_scan, write_point_scan
@@ -87,7 +92,7 @@ def main(argv=None) -> int:
                     help="report folder (default a new runs/study-section_3_5-<timestamp>/; the committed report: "
                          "--out reports/section_3_5 --force); an existing one's map is resumed")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    ap.add_argument("--workers", type=int, default=None, help="local worker processes (default all cores)")
+    add_sweep_arguments(ap)
     ap.add_argument("--force", action="store_true", help="recompute the map instead of resuming it")
     jit = ap.add_mutually_exclusive_group()  # default: simulation.compile = auto (the map compiles)
     jit.add_argument("--jit", action="store_true", help="compile every run's step, the figures' runs too")
@@ -102,6 +107,13 @@ def main(argv=None) -> int:
     ap.add_argument("--map", type=Path, default=None,
                     help="the map's folder (default OUT/map); an existing one with the same settings is resumed")
     args = ap.parse_args(argv)
+    args.workers = parse_workers(args.workers)
+    # the executor first: a bad --workers or an unreachable --scheduler fails before --out is touched
+    with sweep_executor(args.workers, args.scheduler) as pool:
+        return _study(args, pool)
+
+
+def _study(args, pool) -> int:
     headless_backend()  # figures off-screen (unless MPLBACKEND says otherwise)
     # an existing --out is continued (its map resumed, or recomputed with --force): study_folder's force
     out: Path = study_folder(args.out, "section_3_5", force=True)
@@ -128,11 +140,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]  # what else the machine ran shows in the wall time
     grid = run_grid(settings, parse_spec(T_spec), parse_spec(J_spec), map_dir, workers=args.workers,
-                    resume=resume, force=args.force, files=("timing.json",), progress=not args.quiet)
+                    scheduler=args.scheduler, resume=resume, force=args.force, files=("timing.json",), progress=not args.quiet)
     map_wall = time.perf_counter() - t0
     timing = map_dir / "timing.json"  # the wall time of the run that computed the map (a resume keeps it)
     if not grid.skipped:
-        atomic_write_json(timing, {"wall_s": map_wall, "workers": args.workers or "all cores",
+        atomic_write_json(timing, {"wall_s": map_wall, "workers": args.workers or args.scheduler or "all cores",
                                    "points": len(grid.results), "cpu_count": os.cpu_count(),
                                    "load_average_at_start": load0, "load_average_at_end": os.getloadavg()[0]})
     elif timing.exists():
@@ -155,7 +167,7 @@ def main(argv=None) -> int:
         which = list(FIVE) if args.settle_points == "all" else \
             [tuple(float(x) for x in pt.split(",")) for pt in args.settle_points.split(";")]
         extra = [(s_settle, pt) for pt in which if pt in FIVE]
-    five, settle = _five_points(five_settings, grid, map_dir, points, out / "five", args.workers,
+    five, settle = _five_points(five_settings, grid, map_dir, points, out / "five", pool,
                                 reuse=args.resolution == five_settings.resolution and
                                 settings.tolerance == five_settings.tolerance, extra=extra, quiet=args.quiet)
     stored = {(T, J): read_point_scan(folder / "points" / point_filename(T, J)) for (T, J), (_, folder) in five.items()}
@@ -166,8 +178,10 @@ def main(argv=None) -> int:
     intervals = {pt: tuple(_stored_intervals(rows[w], five_settings.u_upper) for w in ("steady", "transient"))
                  for pt, rows in stored.items()}
     say("plain closed-loop runs at 20 probed U per point")
-    with Progress(len(five) * N_CONFIRM, "section 3.5: confirmation runs", unit=" runs", enabled=not args.quiet) as bar:
-        confirm = {pt: confirm_point(five_settings, pt, stored[pt]["steady"], t_ss, bar=bar) for pt in five}
+    with Progress(len(five), "section 3.5: confirmation runs", unit=" points", enabled=not args.quiet) as bar:
+        jobs = [Job(confirm_point, (five_settings, pt, stored[pt]["steady"], t_ss), f"T={pt[0]!r} J={pt[1]!r}",
+                    f"T={pt[0]:g} J={pt[1]:g}: {N_CONFIRM} runs") for pt in five]
+        confirm = dict(zip(five, run_jobs(pool, jobs, bar)))
     atomic_write_json(out / "confirmation.json", {f"{T:g}_{J:g}": rows for (T, J), rows in confirm.items()})
 
 
@@ -193,18 +207,11 @@ def main(argv=None) -> int:
     return 0
 
 
-def _compute(settings, points, workers) -> dict:
-    """compute_point at each point, on the same local pool as the grid."""
-    with sweep_executor(workers, None) as pool:
-        futs = {pt: pool.submit(compute_point, settings, *pt) for pt in points}
-        return {pt: f.result() for pt, f in futs.items()}
-
-
-def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, extra=(),
+def _five_points(settings, grid, map_dir, points, folder, pool, reuse: bool, extra=(),
                  quiet: bool = False) -> tuple[dict, dict]:
     """({(T, J): (PointResult, folder holding points/T_J.csv)}, {(T, J): PointResult of ``extra``}): the
     map's own scans when they are at the same resolution, else computed here; ``extra`` (settings,
-    point) pairs (the --t-settle comparison) run in the same pool."""
+    point) pairs (the --t-settle comparison) run in the same pool (``pool``: the study's sweep executor)."""
     have = {(r.T_des, r.J_des): r for r in grid.results}
     out, todo = {}, []
     for pt in points:
@@ -215,22 +222,20 @@ def _five_points(settings, grid, map_dir, points, folder, workers, reuse: bool, 
     settle = {}
     if todo or extra:
         say(f"scans at δ = {settings.resolution:g} for {len(todo)} of the five points, {len(extra)} with --t-settle")
-        with sweep_executor(workers, None) as pool, \
-                Progress(len(todo) + len(extra), "section 3.5: five points", unit=" points", enabled=not quiet) as bar:
-            futs = {pt: pool.submit(compute_point, settings, *pt) for pt in todo}
-            sfuts = {pt: pool.submit(compute_point, s, *pt) for s, pt in extra}
-            for pt, f in futs.items():
-                r = f.result()
-                write_point_scan(folder, r)
-                out[pt] = (r, folder)
-                bar.advance(note=f"T={pt[0]:g} J={pt[1]:g}")
-            for pt, f in sfuts.items():
-                settle[pt] = f.result()
-                bar.advance(note=f"T={pt[0]:g} J={pt[1]:g} with --t-settle")
+        jobs = [Job(compute_point, (settings, *pt), f"T={pt[0]!r} J={pt[1]!r}", f"T={pt[0]:g} J={pt[1]:g}")
+                for pt in todo]
+        jobs += [Job(compute_point, (s, *pt), f"T={pt[0]!r} J={pt[1]!r} t_settle", f"T={pt[0]:g} J={pt[1]:g} with "
+                     "--t-settle") for s, pt in extra]
+        with Progress(len(jobs), "section 3.5: five points", unit=" points", enabled=not quiet) as bar:
+            results = run_jobs(pool, jobs, bar)
+        for pt, r in zip(todo, results):
+            write_point_scan(folder, r)
+            out[pt] = (r, folder)
+        settle = {pt: r for (_, pt), r in zip(extra, results[len(todo):])}
     return {pt: out[pt] for pt in points}, settle
 
 
-def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM, bar=None) -> list[dict]:
+def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM) -> list[dict]:
     """Re-run 20 probed U (seeded by the point) as plain closed loops: the window ``ClosedLoop.run``
     runs from t = 0, with ``allocation.u_max = U``, ``u_max_transient = --u-upper`` before t_ss
     (``workbench simulate --u-max U --set allocation.u_max_transient=200 --set
@@ -254,8 +259,6 @@ def confirm_point(settings, pt, steady_rows, t_ss: float, n: int = N_CONFIRM, ba
         U = r["U"]
         loop.bounds = BoundSchedule.symmetric(U, e.N, U_transient=settings.u_upper, t_switch=t_ss)
         traj = e.run_window(e.initial_state(loop.initial_state()), 0, sim.n_steps, loop.bounds)
-        if bar is not None:
-            bar.advance(note=f"T={T:g} J={J:g} U={U:.3f}")
         met = traj.log.met(settings.residual_tolerance)
         steady_ok = bool(traj.status.finished and met[k_ss:].all() and len(met) == sim.n_steps)
         first = None if steady_ok else float(traj.log.t[k_ss:][~met[k_ss:]][0]) if (~met[k_ss:]).any() else None
@@ -375,8 +378,9 @@ def report(args, t_final, t_ss, T_spec, J_spec, s5, grid, timing: MapTiming, fiv
     if not coarse and not short:
         L.append(f"This is the default map: δ = 0.05, every scanned U of every point classified by its own closed-loop "
                  f"run (or, above the (145) run's max|u|, by that run). The issue's target is under 3 minutes on 2 "
-                 f"cores; this run took {map_wall / 60:.1f} min of wall time, on {args.workers or os.cpu_count()} worker "
-                 f"processes of a {os.cpu_count()}-core machine"
+                 f"cores; this run took {map_wall / 60:.1f} min of wall time, on "
+                 + (f"the Dask cluster at {args.scheduler}" if args.scheduler else
+                    f"{args.workers or os.cpu_count()} worker processes of a {os.cpu_count()}-core machine") +
                  f"{f' (load average {load0:.1f} when it started: map/timing.json)' if load0 is not None else ''}. "
                  "Where a point's time goes, and what was measured: "
                  "`benchmarks/README.md` (feasibility) and `docs/feasibility.md` (cost of the scan).\n")
