@@ -1,22 +1,22 @@
 """The Chapter 2 study in its short mode writes a complete report whose bounds all hold."""
 
-import importlib.util
-from pathlib import Path
-
 import pandas as pd
 import pytest
 
+from tests.studies.conftest import assert_same_csvs, load_study
+
 pytestmark = pytest.mark.slow  # a study rerun
 
-STUDY = Path(__file__).resolve().parents[2] / "studies" / "chapter_2.py"
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("c2") / "report"
+    assert load_study("chapter_2").main(["--short", "--quiet", "--out", str(out)]) == 0
+    return out
 
 
-def test_short_study_writes_report(tmp_path):
-    spec = importlib.util.spec_from_file_location("chapter_2", STUDY)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    out = tmp_path / "report"
-    assert mod.main(["--short", "--out", str(out)]) == 0
+def test_short_study_writes_report(report):
+    mod, out = load_study("chapter_2"), report
     summary = pd.read_csv(out / "bounds_summary.csv")
     assert summary["holds"].all() and (summary["starts"] == 2).all()
     assert set(summary["scenario"]) == set(mod.SCENARIOS) - {"foraging-gaussian"}  # (41) has no bound
@@ -25,3 +25,10 @@ def test_short_study_writes_report(tmp_path):
     for name in mod.SCENARIOS:
         assert f"{name}_trajectories.png" in text and (out / f"{name}_trajectories.png").stat().st_size > 1000
         assert (out / f"{name}_size.png").exists() and (out / f"{name}_summary.json").exists()
+
+
+def test_on_a_dask_cluster_the_same_numbers(report, dask_scheduler, tmp_path):
+    """The starts as jobs on a Dask cluster: the local pool's bounds.csv and bounds_summary.csv."""
+    out = tmp_path / "dask"
+    assert load_study("chapter_2").main(["--short", "--quiet", "--scheduler", dask_scheduler, "--out", str(out)]) == 0
+    assert assert_same_csvs(report, out) == 2

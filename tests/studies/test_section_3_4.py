@@ -1,22 +1,16 @@
 """The Section 3.4 study in its short mode writes a complete report."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 
-pytestmark = pytest.mark.slow  # a study rerun
+from tests.studies.conftest import assert_same_csvs, load_study
 
-STUDY = Path(__file__).resolve().parents[2] / "studies" / "section_3_4.py"
+pytestmark = pytest.mark.slow  # a study rerun
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("section_3_4", STUDY)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("section_3_4")
 
 
 @pytest.fixture(scope="module")
@@ -62,3 +56,10 @@ def test_sampling_table(report):
     s = pd.read_csv(report / "sampling_error.csv")
     assert set(s["case"]) == {"base", "heterogeneous"} and set(s["quantity"]) == {"T", "J"}
     assert ((s["sampling_share"] >= 0) & (s["sampling_share"] <= 1)).all()
+
+
+def test_on_a_dask_cluster_the_same_numbers(report, dask_scheduler, tmp_path):
+    """The eleven runs as jobs on a Dask cluster: every CSV the local pool's."""
+    out = tmp_path / "dask"
+    assert _study().main(["--short", "--quiet", "--scheduler", dask_scheduler, "--out", str(out)]) == 0
+    assert assert_same_csvs(report, out) >= 10

@@ -1,29 +1,24 @@
 """The Section 3.5 study in its short mode: a resumed run writes the report a fresh run writes."""
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow  # a study rerun (a JIT map, twice)
+from tests.studies.conftest import assert_same_csvs, load_study
 
-STUDY = Path(__file__).resolve().parents[2] / "studies" / "section_3_5.py"
+pytestmark = pytest.mark.slow  # a study rerun (a JIT map, three times)
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("section_3_5", STUDY)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # its dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study("section_3_5")
 
 
 def _five_point_rows(report: Path) -> list[str]:
     return [line for line in report.read_text().splitlines() if line.startswith("| (") and "| (T, J) |" not in line]
 
 
-def test_resumed_study_writes_the_same_five_point_table(tmp_path):
+def test_resumed_study_writes_the_same_five_point_table(tmp_path, request):
     """The five points' feasible intervals come from the stored scans (map/points/T_J.csv), so a
     study that reads its map back from disk (no scan objects in feasibility.csv) lists them as a
     fresh one does, instead of "—"."""
@@ -37,3 +32,12 @@ def test_resumed_study_writes_the_same_five_point_table(tmp_path):
     for row in fresh:
         steady_intervals = row.split("|")[2].strip()
         assert steady_intervals.startswith("[") and "u_upper" in steady_intervals, row
+
+    # the map, the five points and the confirmation runs on a Dask cluster: the local pool's numbers
+    if importlib.util.find_spec("distributed") is None:
+        return  # dask[distributed] is an extra
+    dask = tmp_path / "dask"
+    assert study.main(["--short", "--jit", "--quiet", "--scheduler", request.getfixturevalue("dask_scheduler"),
+                       "--out", str(dask)]) == 0
+    assert assert_same_csvs(out, dask) >= 3
+    assert _five_point_rows(dask / "report.md") == fresh

@@ -43,7 +43,7 @@ def test_help_has_the_whole_first_paragraph_and_the_flags(name, study, capsys):
     first = _words(mod.__doc__.split("\n\n")[0])
     assert first in _words(text)  # not cut mid-sentence (argparse rewraps, never shortens)
     assert first.endswith((".", ")"))
-    for flag in ("--out", "--quiet"):
+    for flag in ("--out", "--quiet", "--workers", "--scheduler"):
         assert flag in text
     assert "runs/study-" in _words(text).replace("- ", "-") and f"--out reports/{name}" in _words(text)
 
