@@ -39,13 +39,18 @@ def dask_scheduler():
         yield cluster.scheduler_address
 
 
-def assert_same_csvs(a: Path, b: Path) -> int:
+def assert_same_csvs(a: Path, b: Path, sort: dict | None = None) -> int:
     """Every CSV under ``a`` has its twin under ``b`` with the same columns and rows, numbers equal
-    to 1e-12 (times left out); returns how many files were compared."""
+    to 1e-12 (times left out); returns how many files were compared.  ``sort``: files whose rows
+    are in the order the runs finished (a feasibility map's ``feasibility.csv``, a durable log), by
+    relative path, with the columns to sort them by first."""
     files = sorted(p.relative_to(a) for p in Path(a).rglob("*.csv"))
     assert files == sorted(p.relative_to(b) for p in Path(b).rglob("*.csv"))
     for f in files:
         x, y = pd.read_csv(a / f), pd.read_csv(b / f)
+        if f.as_posix() in (sort or {}):
+            by = sort[f.as_posix()]
+            x, y = (t.sort_values(by, ignore_index=True) for t in (x, y))
         assert list(x.columns) == list(y.columns) and len(x) == len(y), f
         for c in x.columns:
             if c in TIMES:

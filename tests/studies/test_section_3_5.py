@@ -39,5 +39,5 @@ def test_resumed_study_writes_the_same_five_point_table(tmp_path, request):
     dask = tmp_path / "dask"
     assert study.main(["--short", "--jit", "--quiet", "--scheduler", request.getfixturevalue("dask_scheduler"),
                        "--out", str(dask)]) == 0
-    assert assert_same_csvs(out, dask) >= 3
+    assert assert_same_csvs(out, dask, sort={"map/feasibility.csv": ["T_des", "J_des"]}) >= 3
     assert _five_point_rows(dask / "report.md") == fresh
