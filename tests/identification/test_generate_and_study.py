@@ -89,9 +89,7 @@ def test_wmr_report(files, tmp_path, capsys):
 
 @pytest.mark.slow  # a study rerun (Chapter 4, short mode)
 def test_study_short(tmp_path):
-    spec = importlib.util.spec_from_file_location("chapter_4", ROOT / "studies" / "chapter_4.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module("studies.chapter_4")  # by its name: the pool's workers import its jobs
     assert mod.main(["--short", "--out", str(tmp_path / "ch4")]) == 0
     assert (tmp_path / "ch4" / "report.md").exists() and (tmp_path / "ch4" / "errors.png").exists()
     s = pd.read_csv(tmp_path / "ch4" / "summary.csv")
