@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import re
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
@@ -100,9 +101,30 @@ def stop_pool(pool: ProcessPoolExecutor, grace: float = 2.0) -> None:
                 proc.join(grace)
 
 
+#: what a worker prints when it finds itself starting a sweep while it imports the user's script
+UNGUARDED = ("a worker process started a sweep while it imported the main script: call it under "
+             "`if __name__ == \"__main__\":` (worker processes are spawned, and each imports the main module)")
+
+
+def refuse_unguarded_start() -> None:
+    """Stop a spawned worker that is re-running the user's script.
+
+    A spawned worker imports the main module as ``__mp_main__`` before it takes any task; a script
+    that starts a sweep at its top level (no ``if __name__ == "__main__":`` guard) would then start
+    another sweep inside each worker -- in the grid's case on the same, locked, output folder.
+    Called where a sweep starts: in the parent it does nothing; in such a worker it exits with one
+    line (:data:`UNGUARDED`, no traceback), and the parent reports the workers' failure with the same
+    hint (:func:`local_executor`)."""
+    # the flag multiprocessing's own check (spawn._check_not_importing_main) reads: set while a
+    # spawned process unpickles its preparation data and imports the main module
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise SystemExit(f"workbench: {UNGUARDED}")
+
+
 @contextlib.contextmanager
 def local_executor(workers: int | None = None) -> Iterator[Executor]:
     """A process pool of ``workers`` (default: all cores) spawned processes."""
+    refuse_unguarded_start()
     n = default_workers() if workers is None else workers
     if n < 1:
         raise InputError("--workers", f"must be >= 1, got {n}")
@@ -113,6 +135,10 @@ def local_executor(workers: int | None = None) -> Iterator[Executor]:
                                initializer=_worker_init, initargs=(os.getpid(),))
     try:
         yield pool
+    except BrokenProcessPool as exc:  # the workers died: say the likeliest reason
+        stop_pool(pool)
+        raise RuntimeError(f"the worker processes died ({exc}); if they printed 'started a sweep while it "
+                           f"imported the main script', {UNGUARDED.partition(': ')[2]}") from exc
     except BaseException:
         # interrupted (Ctrl-C, SIGTERM) or failed: drop queued points and stop the workers now
         # rather than letting them finish points nobody will record

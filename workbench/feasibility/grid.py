@@ -32,12 +32,13 @@ import dataclasses
 import json
 import math
 from concurrent.futures import FIRST_COMPLETED, CancelledError, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 from workbench.errors import InputError
-from workbench.executors import sweep_executor, progress_channel
+from workbench.executors import progress_channel, refuse_unguarded_start, sweep_executor
 from workbench.feasibility.fit import fit_planes
 from workbench.feasibility.point import PointProgress, PointResult, PointStatus, compute_point
 from workbench.feasibility.settings import FeasibilitySettings, comparable
@@ -285,6 +286,7 @@ def run_grid(settings: FeasibilitySettings, T_values, J_values, out, *, workers:
         if bad:
             raise InputError(name, f"{name[2:]} must be > 0, got {bad[0]:g}")
     check_grid_size(T_values, J_values, settings)
+    refuse_unguarded_start()  # before the output folder: a worker re-running the script must not touch it
     if resume and force:
         raise InputError("--resume", "give either --resume or --force, not both")
     # how the step runs is decided once, here, for every worker (a map pays for a build; without a
@@ -331,6 +333,8 @@ def _run(settings, T_values, J_values, folder: OutputFolder, stack, workers, sch
                     r = fut.result()
                 except CancelledError:
                     continue
+                except BrokenProcessPool:  # the workers are gone: no later point can run (local_executor says why)
+                    raise
                 except Exception as exc:  # a point that raised: report, keep going
                     failed.append((T, J, f"{type(exc).__name__}: {exc}"))
                     bar.advance(note=f"T={T:g} J={J:g} FAILED: {exc}")
