@@ -55,7 +55,7 @@ REGULATION_LIMIT = 0.05
 #: the steady-state RMS error of the centre (and of each robot's tracking) above which a run warns
 #: (TRACKING_MISSED), in the scenario's length unit
 TRACKING_LIMIT = 0.5
-#: above this many pairs the rows are not scanned pair by pair (only the step log is used)
+#: above this many pairs the closest pair of one row comes from a k-d tree, not from every pair's distance
 ROW_SCAN_PAIRS = 1_000_000
 
 
@@ -177,6 +177,43 @@ def _closest_in_row(x: np.ndarray) -> tuple[float, tuple[int, int]]:
     return float(np.linalg.norm(x[a] - x[b])), (min(a, b), max(a, b))
 
 
+def _row_pairs_below(t, x, threshold: float):
+    """Every pair (i < j) that some stored row of ``x`` (K, M, n) has under ``threshold``, with its
+    least distance over the rows and the first row's time of it: ``[(i, j, d, t), ...]``.
+
+    One k-d tree over all rows' points (each row shifted along an extra axis by more than the
+    threshold, so that no two rows mix): O(K·M log(K·M)) work instead of the K·M(M−1)/2 pair
+    distances of :func:`_pair_minima`.  The distances are ``‖x_i − x_j‖`` as
+    :func:`pairwise_distances` computes them, so the values are the same; points with a
+    non-finite coordinate never come under a threshold and are left out."""
+    from scipy.spatial import cKDTree
+
+    K, M, n = x.shape
+    if not threshold > 0:
+        return []
+    flat = x.reshape(K * M, n)
+    ok = np.isfinite(flat).all(axis=1)
+    span = float(np.abs(flat[ok]).max()) if ok.any() else 0.0
+    gap = 2.0 * (threshold + span) + 1.0  # rows this far apart along the extra axis never pair
+    where = np.flatnonzero(ok)
+    pts = np.column_stack([flat[where], (where // M) * gap])
+    # a little beyond the threshold: the tree's own distances may round the other way
+    q = cKDTree(pts).query_pairs(threshold * (1 + 1e-9), output_type="ndarray")
+    if not q.size:
+        return []
+    ga, gb = where[q[:, 0]], where[q[:, 1]]
+    row, ia, ib = ga // M, ga % M, gb % M
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = np.linalg.norm(x[row, ia, :] - x[row, ib, :], axis=-1)
+    i, j = np.minimum(ia, ib), np.maximum(ia, ib)
+    keep = d < threshold
+    i, j, d, row = i[keep], j[keep], d[keep], row[keep]
+    order = np.lexsort((row, d, j, i))  # per pair: least distance first, then the earliest row
+    i, j, d, row = i[order], j[order], d[order], row[order]
+    first = np.r_[True, (np.diff(i) != 0) | (np.diff(j) != 0)] if i.size else np.zeros(0, bool)
+    return [(int(a), int(b), float(dd), float(t[r])) for a, b, dd, r in zip(i[first], j[first], d[first], row[first])]
+
+
 def full_rate_safety(step_t, step_d, step_pair, t, x, threshold: float | None = None,
                      exact_below: float | None = None) -> SafetyReport:
     """The closest approach of a run from its step log, at every step.
@@ -230,18 +267,9 @@ def full_rate_safety(step_t, step_d, step_pair, t, x, threshold: float | None = 
             first = np.r_[True, np.diff(code[order]) != 0]
             for s_ in below[order][first]:
                 offer(step_pair[s_, 0], step_pair[s_, 1], step_d[s_], step_t[s_])
-        if K and M * (M - 1) // 2 <= ROW_SCAN_PAIRS:
-            best, best_t, iu, ju = _pair_minima(t, x)
-            for q in np.flatnonzero(best < threshold):
-                offer(iu[q], ju[q], best[q], best_t[q])
-        elif K:  # too many pairs to scan every row: the end row's pairs under the threshold
-            from scipy.spatial import cKDTree
-
-            xe = x[-1]
-            for a, b in cKDTree(xe).query_pairs(threshold, output_type="ndarray"):
-                dd = float(np.linalg.norm(xe[a] - xe[b]))
-                if dd < threshold:
-                    offer(min(a, b), max(a, b), dd, t[-1])
+        if K:  # each pair's least distance over the stored rows, where it is under the threshold
+            for a, b, dd, tt in _row_pairs_below(t, x, threshold):
+                offer(a, b, dd, tt)
         ranked = sorted(found.items(), key=lambda kv: kv[1][0])
         pairs = tuple(ClosePair(a + 1, b + 1, dd, tt) for (a, b), (dd, tt) in ranked)
     return SafetyReport(d, tm, (i + 1, j + 1), None if threshold is None else float(threshold), pairs,

@@ -321,8 +321,7 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
     w = np.broadcast_to(w, (N,))
 
     if solver is AllocationSolver.PINV:
-        Wm = np.diag(w) if W is None else W
-        u = pseudo_inverse(B, nu, Wm, np.diag(1.0 / w) if W is None else None)
+        u = pseudo_inverse(B, nu, W, 1.0 / w if W is None else None)  # vector weights: W⁻¹ as its diagonal
         res = float(np.linalg.norm(B @ u - nu))
         ok = res <= options.feasibility_tolerance * max(1.0, float(np.linalg.norm(nu)))
         return AllocationOutcome(u, res, AllocationStatus.OPTIMAL if ok else AllocationStatus.BEST_EFFORT, 0,

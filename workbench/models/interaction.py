@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import casadi as ca
 
 
@@ -113,12 +115,14 @@ def internal_inputs(x, family: InteractionFamily, params):
 
 
 def internal_inputs_neighbours(x, family: InteractionFamily, params, neighbours, cutoff):
-    """u^in (91) over neighbour lists, for large swarms (MX; O(M·K) work and graph size O(1)).
+    """u^in (91) over neighbour lists, for large swarms (MX; O(M·K) work and graph size O(K)).
 
     Parameters
     ----------
     x : casadi.MX
         Positions, shape (n, M).
+    params : sequence
+        The family's parameters (MX or numbers).
     neighbours : casadi.MX
         Indices (M·K,), agent-major: entries ``i·K .. i·K+K-1`` are candidate neighbours of agent
         i (0-based); unused slots hold ``i`` itself and contribute nothing.
@@ -126,19 +130,38 @@ def internal_inputs_neighbours(x, family: InteractionFamily, params, neighbours,
         Pairs farther apart than this contribute nothing (the lists may hold more: a Verlet skin).
 
     Each ordered pair (i, j) in the lists contributes ``g(x_i - x_j)`` to agent i; with symmetric
-    lists and the symmetric cut-off, Σ u^in = 0 still holds.
+    lists and the symmetric cut-off, Σ u^in = 0 still holds.  The neighbours' positions are
+    gathered by index (K × M per coordinate) and one agent's sum is a scalar (SX) Function over its
+    K slots, mapped over the agents (:func:`neighbour_sum`): compiled, the loop over an agent's
+    slots runs in registers instead of as K × M temporaries per operation.
     """
     n, M = x.shape
     K = neighbours.numel() // M
-    diffs = []
-    r2 = 0
-    for a in range(n):
-        xa = x[a, :].T  # (M, 1)
-        mine = ca.repmat(xa.T, K, 1)  # (K, M): column i repeats x_i
-        theirs = ca.reshape(xa[neighbours], K, M)  # column i: x of i's neighbours
-        da = mine - theirs
-        diffs.append(da)
-        r2 = r2 + da**2
+    mine = [x[a, :] for a in range(n)]  # (1, M)
+    theirs = [ca.reshape(x[a, :].T[neighbours], K, M) for a in range(n)]  # column i: x of i's neighbours
+    args = [ca.vertcat(*mine), *theirs, ca.vertcat(*params)]
+    return neighbour_sum(family, n, K, len(params), cutoff).map(M, "serial")(*args)
+
+
+def internal_inputs_all_pairs(x, family: InteractionFamily, params):
+    """u^in (91) over all pairs, for large swarms without a cut-off (MX; O(M²) work, graph size
+    O(M)): each agent's sum (:func:`neighbour_sum`) runs over every agent, the positions passed
+    whole (no gather; the agent itself is at distance zero and contributes nothing)."""
+    n, M = x.shape
+    return neighbour_sum(family, n, M, len(params), math.inf).map(M, "serial")(
+        x, *[x[a, :].T for a in range(n)], ca.vertcat(*params))
+
+
+def neighbour_sum(family: InteractionFamily, n: int, K: int, n_params: int, cutoff: float) -> ca.Function:
+    """``(x_i (n), x_nb per coordinate (K each), params) -> u^in_i (n)``: one agent's sum of
+    ``g(x_i - x_j)`` (92) over its K list slots, those closer than ``cutoff`` and not at distance
+    zero (an unused slot holds the agent itself)."""
+    xi = ca.SX.sym("x_i", n)
+    nb = [ca.SX.sym(f"x_nb{a}", K) for a in range(n)]
+    pr = ca.SX.sym("params", n_params)
+    da = [xi[a] - nb[a] for a in range(n)]  # (K,) per coordinate
+    r2 = sum(d**2 for d in da)
     real = (r2 > 0) * (r2 < cutoff**2)
-    factor = family.difference(r2 + (1 - real), params) * real  # safe: r2 + 1 where the pair is unused
-    return ca.vertcat(*[-ca.sum1(da * factor) for da in diffs])
+    factor = family.difference(r2 + (1 - real), [pr[k] for k in range(n_params)]) * real  # r2 + 1 where unused
+    out = ca.vertcat(*[-ca.sum1(d * factor) for d in da])
+    return ca.Function("neighbour_sum", [xi, *nb, pr], [ca.cse(out)])

@@ -14,14 +14,25 @@ import numpy as np
 from workbench.plots._common import (DEFAULT_DPI, J_LABEL, RESIDUAL_LABEL, T_LABEL, TIME_LABEL, U_LABEL, axes_for,
                                      figure_for, legend_outside, save_all)
 
+#: up to this many members the trajectory figure draws (and lists in its legend) one line each
+LEGEND_MEMBERS = 20
+
 __all__ = ["trajectories", "size", "centre_tracking", "temperature", "potential", "inputs", "all_figures"]
 
 
 def trajectories(result, *, ax=None, title: str | None = None):
     """Members' trajectories and the centre x̄ (95) with its target (Fig. 1; Figs. 6-11 for other targets)."""
     fig, ax = axes_for(ax, (6.6, 5.0))
-    for i in range(result.M):
-        ax.plot(result.x[:, i, 0], result.x[:, i, 1], lw=0.6, label=f"member {i + 1}")
+    if result.M <= LEGEND_MEMBERS:
+        for i in range(result.M):
+            ax.plot(result.x[:, i, 0], result.x[:, i, 1], lw=0.6, label=f"member {i + 1}")
+    else:  # one collection and one legend entry: a line and an entry per member cost seconds at M = 1000
+        from matplotlib.collections import LineCollection
+
+        ax.add_collection(LineCollection(np.moveaxis(result.x[:, :, :2], 1, 0), lw=0.4, alpha=0.6,
+                                         colors=[f"C{i % 10}" for i in range(result.M)],
+                                         label=f"members 1-{result.M}"))
+        ax.autoscale_view()
     ax.plot(result.centre[:, 0], result.centre[:, 1], "k-", lw=1.5, label="centre x̄ (95)")
     ax.plot(result.centre_des[:, 0], result.centre_des[:, 1], "k--", lw=1, label="x̄_des")
     ax.set_xlabel("x [m]")

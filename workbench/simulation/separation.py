@@ -13,10 +13,11 @@ Three forms, one per way the step is built:
 
 * :func:`closest_pair_sx` -- a scalar (SX) graph over all M(M−1)/2 pairs (small swarms; the lane
   kernels vectorise it with the rest of the step, bit for bit);
-* :func:`closest_pair_all_mx` -- matrix (MX) expressions over all pairs (large swarms without a
-  cut-off: graph size O(1), work O(M²), as their u^in);
+* :func:`closest_pair_all_mx` -- over all pairs for large swarms without a cut-off (work O(M²),
+  as their u^in): a scalar scan of one agent's M − 1 others, mapped over the agents;
 * :func:`closest_pair_neighbours` -- over the Verlet neighbour lists of a cut-off interaction
-  (:class:`~workbench.systems.energetic.NeighbourLists`; work O(M·K), linear in M).  The lists hold
+  (:class:`~workbench.systems.energetic.NeighbourLists`; work O(M·K), linear in M): the same scan
+  over an agent's K list slots.  The lists hold
   every pair within ``r_c + skin`` and stay valid over a chunk (the engine redoes a chunk over
   which they went stale), so every pair closer than r_c at any step is listed: the minimum over
   the listed pairs **is the exact minimum whenever it is below the cut-off r_c**.  When it is not,
@@ -60,46 +61,50 @@ def closest_pair_sx(X) -> list:
     return [ca.sqrt(best), bi, bj]
 
 
-def _pair_of(masked, rows: int):
-    """First (column-major) position q of the minimum of ``masked`` (rows × cols): (d², q, row, col)."""
-    d2 = ca.mmin(masked)
-    q = ca.find(ca.vec(masked) == d2)
-    col = ca.floor(q / rows)
-    return d2, q, q - col * rows, col
-
-
 def closest_pair_all_mx(X) -> list:
-    """``[d_min, i, j]`` over all pairs of the columns of ``X`` (MX, n × M)."""
+    """``[d_min, i, j]`` over all pairs of the columns of ``X`` (MX, n × M): each agent's scan
+    (:func:`_closest_slot`) runs over every agent, the positions passed whole (no gather)."""
     n, M = X.shape
-    r2 = 0
-    for a in range(n):
-        xa = X[a, :]
-        r2 = r2 + (ca.repmat(xa.T, 1, M) - ca.repmat(xa, M, 1)) ** 2
-    # r2 is symmetric: with the diagonal (an agent and itself) masked, the first minimum in
-    # column-major order lies in the lower triangle (its mirror comes in a later column), so the
-    # pair is the one a lower-triangle mask gives; the mask is a sparse diagonal (M numbers), not
-    # an M x M constant
-    masked = r2 + ca.DM.eye(M) * math.inf
-    d2, _, r, c = _pair_of(masked, M)
-    return [ca.sqrt(d2), c, r]  # r > c
+    me = ca.DM(list(range(M))).T
+    d2, slot = _closest_slot(n, M).map(M, "serial")(X, *[X[a, :].T for a in range(n)], me, me.T)
+    best = ca.mmin(d2)
+    i = ca.find(d2.T == best)
+    j = slot[i]
+    return [ca.sqrt(best), ca.fmin(i, j), ca.fmax(i, j)]
 
 
 def closest_pair_neighbours(X, neighbours) -> list:
     """``[d_min, i, j]`` over the pairs of neighbour lists ``neighbours`` (M·K,, agent-major,
     unused slots holding the agent itself, as :func:`workbench.models.interaction.internal_inputs_neighbours`).
-    Exact below the cut-off (see the module docstring)."""
+    Exact below the cut-off (see the module docstring).
+
+    Each agent's closest listed neighbour is a scalar (SX) scan over its K slots
+    (:func:`_closest_slot`, mapped over the agents), then the least of the M; ties go to the first
+    agent, and within it to the first slot, as in a scan of the K × M slots in column-major order."""
     n, M = X.shape
     K = neighbours.numel() // M
-    theirs_idx = ca.reshape(neighbours, K, M)  # column i: i's neighbours
-    mine_idx = ca.repmat(ca.DM(list(range(M))).T, K, 1)
-    r2 = 0
-    for a in range(n):
-        xa = X[a, :].T
-        r2 = r2 + (ca.repmat(xa.T, K, 1) - ca.reshape(xa[neighbours], K, M)) ** 2
-    masked = ca.if_else(theirs_idx == mine_idx, math.inf, r2)
-    d2, q, _, i = _pair_of(masked, K)
-    j = neighbours[q]
-    return [ca.sqrt(d2), ca.fmin(i, j), ca.fmax(i, j)]
+    theirs = [ca.reshape(X[a, :].T[neighbours], K, M) for a in range(n)]
+    me = ca.DM(list(range(M))).T
+    d2, slot = _closest_slot(n, K).map(M, "serial")(X, *theirs, me, ca.reshape(neighbours, K, M))
+    best = ca.mmin(d2)
+    i = ca.find(d2.T == best)
+    j = neighbours[i * K + slot[i]]
+    return [ca.sqrt(best), ca.fmin(i, j), ca.fmax(i, j)]
+
+
+def _closest_slot(n: int, K: int) -> ca.Function:
+    """``(x_i (n), x_nb per coordinate (K each), i, nb (K)) -> (d², slot)``: agent i's closest
+    listed neighbour (slots holding i itself are skipped; strict ``<``: the first slot on ties)."""
+    xi, me, nb = ca.SX.sym("x_i", n), ca.SX.sym("i"), ca.SX.sym("nb", K)
+    theirs = [ca.SX.sym(f"x_nb{a}", K) for a in range(n)]
+    r2 = sum((xi[a] - theirs[a]) ** 2 for a in range(n))
+    best, slot = ca.SX(math.inf), ca.SX(0.0)
+    for s in range(K):
+        d2 = ca.if_else(nb[s] == me, math.inf, r2[s])
+        closer = d2 < best
+        best = ca.if_else(closer, d2, best)
+        slot = ca.if_else(closer, float(s), slot)
+    return ca.Function("closest_slot", [xi, *theirs, me, nb], ca.cse([best, slot]))
 
 
 def separation_function(sym, nz: int, n_p: int, groups) -> ca.Function:

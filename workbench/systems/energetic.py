@@ -176,14 +176,16 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
     return EnergeticSwarm(system, model, controller, outputs, z0, slots)
 
 
-def _fold_constants(functions, p_value: np.ndarray, slots: dict):
+def _fold_constants(functions, p_value: np.ndarray, slots: dict, cse: bool = True):
     """The scenario's agent and interaction parameters (88)-(94) as constants of the graphs; p keeps
     only the entries that change between runs of one system (the constant targets, ``slots``).
 
     CasADi folds the constants: terms such as ``h_i (u^in + u) / m_i`` with h = m = 1 lose their
     products and divisions, and sums such as Σ ω̄_i are computed once -- about a fifth fewer
     operations per step for thesis-3.4, and a faster compiled step.  A scenario with other
-    parameter values builds (and compiles) its own step.
+    parameter values builds (and compiles) its own step.  ``cse=False`` skips the common
+    subexpressions (large swarms: at M = 1000 the controller has 94 000 operations without them and
+    74 000 with, interpreted equally fast, but the search took 2 s)
     """
     keep = sorted(slots.values())
     p_run = ca.SX.sym("p", len(keep))
@@ -195,7 +197,8 @@ def _fold_constants(functions, p_value: np.ndarray, slots: dict):
         args = fn.sx_in()
         outs = fn(*args[:-1], full)
         outs = outs if isinstance(outs, (list, tuple)) else [outs]
-        folded.append(ca.Function(fn.name(), [*args[:-1], p_run], ca.cse(list(outs)), fn.name_in(), fn.name_out()))
+        outs = ca.cse(list(outs)) if cse else list(outs)
+        folded.append(ca.Function(fn.name(), [*args[:-1], p_run], outs, fn.name_in(), fn.name_out()))
     new_slots = {name: keep.index(i) for name, i in slots.items()}
     return tuple(folded), np.asarray(p_value, float)[keep], new_slots
 
@@ -241,14 +244,17 @@ class NeighbourLists(Auxiliary):
         v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
         tree = cKDTree(x)
         self.check_capacity(x, tree)
-        lists = tree.query_ball_point(x, self.cutoff + self.skin)
-        idx = np.repeat(np.arange(self.M), self.K).reshape(self.M, self.K).astype(float)
-        for i, js in enumerate(lists):
-            js = [j for j in js if j != i]
-            if len(js) > self.K:  # the closest K: every pair within r_c fits (check_capacity)
-                d = np.linalg.norm(x[js] - x[i], axis=1)
-                js = [js[j] for j in np.argsort(d)[: self.K]]
-            idx[i, : len(js)] = js
+        # the K + 1 nearest within r_c + skin, itself among them (one vectorised query: missing
+        # neighbours come back as index M); more than K others in range keep the closest K, and
+        # every pair within r_c fits (check_capacity)
+        _, near = tree.query(x, k=self.K + 1, distance_upper_bound=self.cutoff + self.skin)
+        me = np.arange(self.M)[:, None]
+        near = np.where(near >= self.M, me, near)
+        mine = near == me
+        drop = np.where(mine.any(axis=1), np.argmax(mine, axis=1), self.K)  # itself, or the farthest
+        keep = np.ones_like(near, dtype=bool)
+        keep[np.arange(self.M), drop] = False
+        idx = near[keep].reshape(self.M, self.K).astype(float)
         speed = float(np.linalg.norm(v, axis=1).max()) if self.M else 0.0
         steps = int(0.5 * self.skin / max(speed, 1e-9) / self.dt / 2)  # half the allowance: speeds change
         return idx.ravel(), max(1, steps)
@@ -262,12 +268,12 @@ class NeighbourLists(Auxiliary):
 
 
 def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
-    """The large-swarm form.  With ``compile = JIT`` only the interaction kernel u^in (the O(M·K)
-    part) is compiled: the scalar controller graph grows with M and compiling it would take the C
-    compiler minutes."""
-    from workbench.models.interaction import internal_inputs_neighbours
-    from workbench.codegen.compile import cached_jit, jit
-
+    """The large-swarm form: u^in (91) and the closest pair over neighbour lists (or all pairs) as
+    matrix (MX) expressions around compiled kernels (:func:`_kernels`), the controller (139)-(142)
+    and the acceleration (88) as scalar (SX) graphs with the scenario's constants folded in
+    (:func:`_fold_constants`; p keeps the constant targets, then the neighbour lists).  The scalar
+    controller graph grows with M and stays interpreted: compiling it would take the C compiler
+    minutes."""
     inter = scenario.interaction
     n, M = scenario.dimension, scenario.M
     aux = None
@@ -280,67 +286,84 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     t = ca.SX.sym("t")
     tg = scenario.targets
     controller, p_model, slots, T_des, J_des = _thesis_controller(model, scenario, t)
-    n_p = p_model.size + (aux.size if aux else 0)
     n_int = len(model.interaction.parameter_names)
     k_int = len(parameter_vector(model, scenario)) - n_int  # interaction parameters follow the agents'
-    # scalar (SX) pieces: the controller (u^in an input) and the acceleration (88)
-    acc_fn = ca.Function("acceleration", [model.x, model.v, model.u, model.d, model.u_in, model.parameters],
-                         [model.acceleration()])
+    # scalar (SX) pieces, p last (the controller's parameters: the model's, then the targets)
+    pc = controller.parameters
+    xs, vs, us, ds, uis = model.x, model.v, model.u, model.d, model.u_in
     d_sx = ca.horzcat(*[ca.vertcat(*[e.symbolic(t) for e in row]) for row in scenario.agents.disturbance])
-    d_fn = ca.Function("disturbance", [t], [d_sx])
-    # matrix (MX) assembly
+    acc_sx = ca.substitute(model.acceleration(), ca.vertcat(model.parameters, ca.vec(ds)),
+                           ca.vertcat(pc[: k_int + n_int], ca.vec(d_sx)))
+    acc_fn = ca.Function("acceleration", [xs, vs, us, t, uis, pc], [acc_sx])
+    ctrl_fn = ca.Function("virtual_controller", [xs, vs, t, uis, pc], list(controller.function(xs, vs, t, pc, uis)[:2]))
+    zs = ca.SX.sym("z", 2 * n * M)
+    sub = lambda e: ca.substitute(e, ca.vertcat(ca.vec(model.x), ca.vec(model.v)), zs)  # noqa: E731
+    out_fn = ca.Function(
+        "outputs", [zs, t, pc],
+        [sub(model.centre), ca.vertcat(*[e.symbolic(t) for e in tg.centre]), sub(model.temperature), T_des,
+         sub(model.potential), J_des, sub(model.size)],
+        ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
+    )
+    interaction_values = ca.DM(p_model[k_int : k_int + n_int])
+    (acc_fn, ctrl_fn, out_fn), p_run, slots = _fold_constants((acc_fn, ctrl_fn, out_fn), p_model, slots,
+                                                              cse=False)
+    kernel, closest_fn = _kernels(scenario, model, aux, compile)
+    # matrix (MX) assembly: p = [targets; neighbour lists]
+    n_p = p_run.size + (aux.size if aux else 0)
     z, u, tm, p = ca.MX.sym("z", 2 * n * M), ca.MX.sym("u", n * M), ca.MX.sym("t"), ca.MX.sym("p", n_p)
     x_m, v_m = ca.reshape(z[: n * M], n, M), ca.reshape(z[n * M :], n, M)
+    lists = p[p_run.size :] if aux else ca.MX(0, 1)
+    u_in = kernel(x_m, interaction_values, lists)
+    p_ctrl = p[: p_run.size]
+    acc = acc_fn(x_m, v_m, ca.reshape(u, n, M), tm, u_in, p_ctrl)
+    dynamics = ca.Function("swarm_dynamics", [z, u, tm, p], [ca.vertcat(z[n * M :], ca.vec(acc))],
+                           ["z", "u", "t", "p"], ["zdot"])
+    B, nu = ctrl_fn(x_m, v_m, tm, u_in, p_ctrl)
+    virtual = ca.Function("virtual", [z, tm, p], [B, nu], ["z", "t", "p"], ["B", "nu"])
+    ps = ca.SX.sym("p", n_p)
+    zo = ca.SX.sym("z", 2 * n * M)
+    out_fn = ca.Function("outputs", [zo, t, ps], out_fn(zo, t, ps[: p_run.size]), out_fn.name_in(), out_fn.name_out())
+    p_value = np.concatenate([p_run, np.zeros(aux.size if aux else 0)])
+    separation = separation_function(ca.MX, 2 * n * M, n_p,
+                                     [lambda zz, pp: ca.vertsplit(closest_fn(ca.reshape(zz[: n * M], n, M), pp[p_run.size :]))])
+    system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
+                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation)
+    return EnergeticSwarm(system, model, controller, out_fn, _initial_state(scenario), slots)
+
+
+def _kernels(scenario: Scenario, model: SwarmModel, aux: "NeighbourLists | None", compile: Compile):
+    """The O(M·K) (neighbour lists) or O(M²) (all pairs) parts of a large swarm's step, as two
+    Functions: u^in (91) ``(x, interaction parameters, lists) -> (n, M)`` and the closest pair
+    ``(x, lists) -> [d_min; i; j]`` (:mod:`~workbench.simulation.separation`).  Both are compiled
+    with ``compile = JIT`` (C code of a size independent of M: a few seconds cold, then cached),
+    and with ``AUTO`` when the run is long enough (:func:`~workbench.simulation.jit_policy.for_kernels`:
+    steps × agents), else where the cache holds them."""
+    from workbench.codegen.compile import cached_jit, jit
+    from workbench.models.interaction import internal_inputs_all_pairs, internal_inputs_neighbours
+    from workbench.simulation.jit_policy import for_kernels
+
+    n, M = scenario.dimension, scenario.M
+    n_int = len(model.interaction.parameter_names)
     xk, pk = ca.MX.sym("x", n, M), ca.MX.sym("p_int", n_int)
     nk = ca.MX.sym("neighbours", aux.size if aux else 0)
     params_k = [pk[i] for i in range(n_int)]
     if aux is not None:
-        kernel_expr = internal_inputs_neighbours(xk, model.interaction, params_k, nk, inter.cutoff)
+        kernel_expr = internal_inputs_neighbours(xk, model.interaction, params_k, nk, aux.cutoff)
+        closest = closest_pair_neighbours(xk, nk)  # O(M·K), exact below the cut-off (simulation/separation.py)
     else:
-        kernel_expr = _all_pairs(xk, model.interaction, params_k)
+        kernel_expr = internal_inputs_all_pairs(xk, model.interaction, params_k)
+        closest = closest_pair_all_mx(xk)
     kernel = ca.Function("interaction", [xk, pk, nk], [kernel_expr])
+    closest_fn = ca.Function("closest_pair", [xk, nk], [ca.vertcat(*closest)])
+    compile = for_kernels(compile, scenario.simulation.n_steps, M)
     if compile is Compile.JIT:
-        kernel = jit(kernel)
-    elif compile is Compile.AUTO:  # compiled where the cache holds it (jit_policy.resolve)
-        kernel = cached_jit(kernel) or kernel
-    u_in = kernel(x_m, p[k_int : k_int + n_int], p[p_model.size :] if aux else ca.MX(0, 1))
-    p_ctrl = p[: p_model.size]
-    acc = acc_fn(x_m, v_m, ca.reshape(u, n, M), d_fn(tm), u_in, p[: k_int + n_int])
-    dynamics = ca.Function("swarm_dynamics", [z, u, tm, p], [ca.vertcat(z[n * M :], ca.vec(acc))],
-                           ["z", "u", "t", "p"], ["zdot"])
-    B, nu = controller.function(x_m, v_m, tm, p_ctrl, u_in)[:2]
-    virtual = ca.Function("virtual", [z, tm, p], [B, nu], ["z", "t", "p"], ["B", "nu"])
-    zs, ps = ca.SX.sym("z", 2 * n * M), ca.SX.sym("p", n_p)
-    sub = lambda e: ca.substitute(e, ca.vertcat(ca.vec(model.x), ca.vec(model.v), controller.parameters),  # noqa: E731
-                                  ca.vertcat(zs, ps[: p_model.size]))
-    out_fn = ca.Function(
-        "outputs", [zs, t, ps],
-        [sub(model.centre), ca.vertcat(*[e.symbolic(t) for e in tg.centre]), sub(model.temperature), sub(T_des),
-         sub(model.potential), sub(J_des), sub(model.size)],
-        ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
-    )
-    p_value = np.concatenate([p_model, np.zeros(aux.size if aux else 0)])
-    if aux is not None:  # over the neighbour lists: O(M·K), exact below the cut-off (simulation/separation.py)
-        closest = lambda zz, pp: closest_pair_neighbours(ca.reshape(zz[: n * M], n, M), pp[p_model.size :])  # noqa: E731
-    else:
-        closest = lambda zz, pp: closest_pair_all_mx(ca.reshape(zz[: n * M], n, M))  # noqa: E731
-    separation = separation_function(ca.MX, 2 * n * M, n_p, [closest])
-    system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
-                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation)
-    return EnergeticSwarm(system, model, controller, out_fn, _initial_state(scenario), slots)
+        return jit(kernel), jit(closest_fn)
+    if compile is Compile.AUTO:
+        return cached_jit(kernel) or kernel, cached_jit(closest_fn) or closest_fn
+    return kernel, closest_fn
 
 
 def _initial_state(scenario: Scenario) -> np.ndarray:
     """z0 = [x0; v0] of the swarm (88), agent-major."""
     ag = scenario.agents
     return np.concatenate([np.asarray(ag.x0, float).ravel(), np.asarray(ag.v0, float).ravel()])
-
-
-def _all_pairs(x, family, params):
-    """u^in (91) over all pairs as matrix expressions (graph size O(1), work O(M²))."""
-    n, M = x.shape
-    eye = ca.DM.eye(M)
-    diffs = [ca.repmat(x[a, :].T, 1, M) - ca.repmat(x[a, :], M, 1) for a in range(n)]  # [i, j] = x_i - x_j
-    r2 = sum(d**2 for d in diffs)
-    factor = family.difference(r2 + eye, params) * (1 - eye)
-    return ca.vertcat(*[-ca.sum2(d * factor).T for d in diffs])

@@ -1,0 +1,84 @@
+"""Large swarms at M = 200 (issue 24): the neighbour-list and all-pairs forms agree, (145) through
+the k × k Gram matrix equals the dense pseudo-inverse, and the stored-row pair scan and the
+trajectory figure's large-M form.  The large runs themselves are in benchmarks/bench_large.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from workbench.config.scenario import load_scenario
+from workbench.systems.closed_loop import ClosedLoop
+
+ALL_PAIRS = Path(__file__).resolve().parents[2] / "benchmarks" / "all-pairs-1000.toml"
+M = 200
+
+
+def _all_pairs_scenario(**changes):
+    return load_scenario(ALL_PAIRS, {"agents.count": M, "simulation.t_final": 0.05, "targets.J_des": M * 15.0**2 / 4,
+                                     **changes})
+
+
+def test_neighbour_lists_beyond_every_pair_equal_all_pairs():
+    """A cut-off beyond every pair's distance (the disc has diameter 30; the lists hold every
+    other agent): the neighbour-list run is the all-pairs run to 1e-12, closest approach included."""
+    a = ClosedLoop(_all_pairs_scenario()).run()
+    b = ClosedLoop(_all_pairs_scenario(**{"interaction.cutoff": 1e3, "interaction.max_neighbours": M - 1})).run()
+    assert a.completed and b.completed
+    scale = max(1.0, np.abs(a.x).max())
+    assert np.abs(b.x - a.x).max() < 1e-12 * scale
+    assert np.abs(b.v - a.v).max() < 1e-12 * max(1.0, np.abs(a.v).max())
+    np.testing.assert_allclose(b.step_min_distance, a.step_min_distance, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(b.step_min_pair, a.step_min_pair)
+
+
+def test_large_pinv_equals_the_dense_pseudo_inverse():
+    """(145) of the large-swarm step (B W⁻¹ Bᵀ formed from the diagonal of W⁻¹) and the numeric
+    pseudo_inverse with the diagonal as a vector equal the dense Moore-Penrose solution to 1e-10."""
+    from workbench.allocation.pseudo_inverse import pseudo_inverse
+
+    loop = ClosedLoop(_all_pairs_scenario())
+    z = loop.initial_state()
+    B, nu, u = (np.asarray(a) for a in loop.engine.control_pinv(z, 0.3, loop.p))
+    nu = nu.ravel()
+    dense = np.linalg.pinv(B) @ nu  # W = I
+    scale = np.abs(dense).max()
+    assert np.abs(u.ravel() - dense).max() < 1e-10 * scale
+    assert np.abs(pseudo_inverse(B, nu, W_inv=np.ones(B.shape[1])) - dense).max() < 1e-10 * scale
+    w = np.random.default_rng(2).uniform(0.5, 2.0, B.shape[1])  # a general diagonal W
+    ref = np.diag(1 / w) @ B.T @ np.linalg.solve(B @ np.diag(1 / w) @ B.T, nu)
+    assert np.abs(pseudo_inverse(B, nu, W=w) - ref).max() < 1e-10 * np.abs(ref).max()
+    np.testing.assert_array_equal(pseudo_inverse(B, nu, W=w), pseudo_inverse(B, nu, W_inv=1 / w))
+
+
+def test_row_pair_scan_equals_every_pair():
+    """The k-d tree over the stored rows finds every pair under the threshold with its least
+    distance and first time, as the scan of every pair of every row does."""
+    from workbench.diagnostics import _pair_minima, _row_pairs_below
+
+    rng = np.random.default_rng(0)
+    for K, m, threshold in ((40, 30, 0.3), (10, M, 0.15), (3, 5, 10.0)):
+        x = rng.random((K, m, 2)) * 3
+        x[1, 2, 0] = np.nan
+        t = 0.1 * np.arange(K)
+        best, best_t, iu, ju = _pair_minima(t, x)
+        ref = sorted((int(iu[q]), int(ju[q]), float(best[q]), float(best_t[q])) for q in np.flatnonzero(best < threshold))
+        assert sorted(_row_pairs_below(t, x, threshold)) == ref
+
+
+def test_trajectory_figure_of_a_large_swarm_has_one_legend_entry():
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from workbench.plots.swarm import LEGEND_MEMBERS, trajectories
+
+    m = LEGEND_MEMBERS + 1
+    rng = np.random.default_rng(1)
+    r = types.SimpleNamespace(M=m, x=rng.normal(size=(5, m, 2)), centre=rng.normal(size=(5, 2)),
+                              centre_des=rng.normal(size=(5, 2)))
+    fig = trajectories(r)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == [f"members 1-{m}", "centre x̄ (95)", "x̄_des"]
