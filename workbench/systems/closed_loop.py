@@ -123,8 +123,9 @@ class ClosedLoop:
             U = np.vstack([U, u_end[None, :]])
             residual = np.append(residual, log_end[0])
         K = len(Z)
-        outs = self.swarm.outputs.map(max(K, 1))(Z.T if K else np.zeros((2 * N, 1)), rows_t.reshape(1, -1) if K
-                                                   else np.zeros((1, 1)), self.p)
+        # p is the same for every row: not repeated K times (a large swarm's p holds its neighbour lists)
+        outputs = self.swarm.outputs.map(max(K, 1), [False, False, True], [False] * self.swarm.outputs.n_out())
+        outs = outputs(Z.T if K else np.zeros((2 * N, 1)), rows_t.reshape(1, -1) if K else np.zeros((1, 1)), self.p)
         col = lambda i: np.asarray(outs[i]).T[:K]  # noqa: E731
         n_steps = sim.n_steps
         step_res = np.full(n_steps, np.nan)

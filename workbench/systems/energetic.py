@@ -150,7 +150,7 @@ def energetic_swarm(scenario: Scenario, controller: VirtualController | None = N
     u = ca.SX.sym("u", n * M)
     x_of = ca.reshape(z[: n * M], n, M)
     v_of = ca.reshape(z[n * M :], n, M)
-    d = ca.horzcat(*[ca.vertcat(*[e.symbolic(t) for e in row]) for row in scenario.agents.disturbance])
+    d = _disturbance(scenario, t)
     acc = ca.substitute(model.acceleration(), ca.vertcat(ca.vec(model.x), ca.vec(model.v), ca.vec(model.u),
                                                          ca.vec(model.d)),
                         ca.vertcat(z, u, ca.vec(d)))
@@ -291,7 +291,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     # scalar (SX) pieces, p last (the controller's parameters: the model's, then the targets)
     pc = controller.parameters
     xs, vs, us, ds, uis = model.x, model.v, model.u, model.d, model.u_in
-    d_sx = ca.horzcat(*[ca.vertcat(*[e.symbolic(t) for e in row]) for row in scenario.agents.disturbance])
+    d_sx = _disturbance(scenario, t)
     acc_sx = ca.substitute(model.acceleration(), ca.vertcat(model.parameters, ca.vec(ds)),
                            ca.vertcat(pc[: k_int + n_int], ca.vec(d_sx)))
     acc_fn = ca.Function("acceleration", [xs, vs, us, t, uis, pc], [acc_sx])
@@ -361,6 +361,19 @@ def _kernels(scenario: Scenario, model: SwarmModel, aux: "NeighbourLists | None"
     if compile is Compile.AUTO:
         return cached_jit(kernel) or kernel, cached_jit(closest_fn) or closest_fn
     return kernel, closest_fn
+
+
+def _disturbance(scenario: Scenario, t) -> ca.SX:
+    """d(t) of every agent (n × M) as SX of ``t``: each distinct expression text built once (at
+    M = 10 000 the same ``2.0*sin(t)`` parsed 20 000 times took 10 s)."""
+    built: dict[str, ca.SX] = {}
+
+    def one(e):
+        if e.text not in built:
+            built[e.text] = e.symbolic(t)
+        return built[e.text]
+
+    return ca.horzcat(*[ca.vertcat(*[one(e) for e in row]) for row in scenario.agents.disturbance])
 
 
 def _initial_state(scenario: Scenario) -> np.ndarray:
