@@ -9,8 +9,10 @@ number).  It is an estimate to refuse the impossible, not a budget.
 :func:`check_swarm_memory` adds what is built before the first step, from M, n, the interaction
 (all pairs or neighbour lists) and the allocation (:func:`swarm_memory_parts`), calibrated on
 measured peaks (RSS, this machine, ``t_final = 0.002`` to ``0.01``).  All pairs: M = 1000 / 2000 /
-3000 in 2-D: 0.47 / 1.36 / 2.50 GB, quadratic in M (the kernel (91) and the closest-pair search
-as M × M matrix expressions, about 12n + 8 temporaries).  Neighbour lists (``swarm-1000`` scaled
+3000 in 2-D: 0.47 / 1.36 / 2.50 GB, quadratic in M, when the kernel (91) and the closest-pair search
+were M × M matrix expressions (about 12n + 8 temporaries); since issue 24 they are per-agent scans
+(no M × M temporaries) and the all-pairs estimate over-counts (kept: it refuses only what the O(M²)
+work per step would make impractical anyway).  Neighbour lists (``swarm-1000`` scaled
 at its density, K = 96): M = 5000 / 10 000 / 20 000: 0.50 / 0.85 / 1.55 GB, linear in M (about
 70 kB an agent: the lists, the gathered neighbour states and CasADi's work vectors).  The
 weighting W of (144) is kept as its diagonal (N numbers, :class:`~workbench.simulation.engine.Engine`);
