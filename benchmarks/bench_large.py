@@ -68,7 +68,7 @@ def _timed(fn, *args, repeats: int = 5) -> float:
     return sorted(times)[len(times) // 2]
 
 
-def step_profile(target: str, R: int = 10) -> dict[str, float]:
+def step_profile(target: str, R: int = 40) -> dict[str, float]:
     """ms per evaluation of each part of one step (module docstring)."""
     import casadi as ca
     import numpy as np
