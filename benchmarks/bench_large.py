@@ -12,10 +12,9 @@ time is the steadier figure.  Cases (issue 24's targets on 2 cores):
 * all pairs at M = 1000: ``benchmarks/all-pairs-1000.toml --set t_final=1`` (swarm-1000 without its
   cut-off: Section 3.4's settings with 1000 agents, pinv; target: under 30 s).
 
-Then, unless ``--no-profile``, a per-step profile of each scenario's step (its parts evaluated R
-times inside one CasADi Function, so that no Python call is timed): the interaction kernel u^in,
-the closest pair, the dynamics (one kernel and (88)), RK4 (four), the controller with (145), the
-whole step.  ``--quick``: 2 s of swarm-1000, 0.1 s of the others.
+Then, unless ``--no-profile``, a per-step profile of each scenario's step (each part called
+through ``FastCall``, median of 15): the interaction kernel u^in, the closest pair, the dynamics
+(one kernel and (88)), RK4 (four), the controller with (145), the whole step.  ``--quick``: 2 s of swarm-1000, 0.1 s of the others.
 """
 
 from __future__ import annotations
@@ -68,11 +67,12 @@ def _timed(fn, *args, repeats: int = 5) -> float:
     return sorted(times)[len(times) // 2]
 
 
-def step_profile(target: str, R: int = 40) -> dict[str, float]:
-    """ms per evaluation of each part of one step (module docstring)."""
-    import casadi as ca
+def step_profile(target: str) -> dict[str, float]:
+    """ms per call of each part of one step, every compiled Function called through ``FastCall``
+    (numbers in and out of numpy buffers, a few µs of Python a call)."""
     import numpy as np
 
+    from workbench.codegen.compile import FastCall
     from workbench.config.scenario import load_scenario
     from workbench.config.settings import Compile
     from workbench.control.virtual import model_for
@@ -85,30 +85,16 @@ def step_profile(target: str, R: int = 40) -> dict[str, float]:
     z, p, aux = loop.initial_state(), eng.p.copy(), eng.system.auxiliary
     if aux is not None:
         p[p.size - aux.size :] = aux.refresh(z)[0]
-    Z, T, P = ca.MX.sym("z", eng.nz), ca.MX.sym("t"), ca.MX.sym("p", p.size)
-    lists = P[p.size - aux.size :] if aux is not None else ca.MX(0, 1)
+    lists = p[p.size - aux.size :] if aux is not None else np.zeros(0)
     model = model_for(sc, interaction_input=True)
     kernel, closest = _kernels(sc, model, aux, Compile.JIT)
-    values = ca.DM([sc.interaction.parameters[k] for k in model.interaction.parameter_names])
-    u0 = np.zeros(eng.N)
-    x_of = lambda a: ca.reshape(a[: n * M], n, M)  # noqa: E731
-    parts = {
-        "u^in kernel": lambda a: ca.vertcat(ca.vec(kernel(x_of(a), values, lists)),
-                                            ca.MX.zeros(n * M)),
-        "closest pair": lambda a: ca.sum1(closest(x_of(a), lists)) * ca.DM.ones(eng.nz),
-        "dynamics (88)": lambda a: eng.system.dynamics(a, u0, T, P),
-        "RK4 (4 dynamics)": lambda a: eng.integrate(a, u0, T, P),
-        "controller + (145)": lambda a: ca.vertcat(*[eng.control_pinv(a, T, P)[2]] * 2),
-        "whole step": lambda a: eng.step(ca.vertcat(a, ca.MX.zeros(eng.n_warm)), T, P, loop.bounds.vector())[0][: eng.nz],
-    }
-    base = _timed(ca.Function("base", [Z, T, P], [Z + P[0]]), z, 0.0, p) / R
-    out = {}
-    for name, body in parts.items():
-        acc = Z
-        for _ in range(R):
-            acc = acc + 1e-12 * body(acc)
-        out[name] = 1e3 * (_timed(ca.Function("chain", [Z, T, P], [acc]), z, 0.0, p) / R - base)
-    return out
+    values = [sc.interaction.parameters[k] for k in model.interaction.parameter_names]
+    x, u0 = z[: n * M].reshape(M, n).T, np.zeros(eng.N)
+    parts = {"u^in kernel": (kernel, (x, values, lists)), "closest pair": (closest, (x, lists)),
+             "dynamics (88)": (eng.system.dynamics, (z, u0, 0.0, p)), "RK4": (eng.integrate, (z, u0, 0.0, p)),
+             "controller + (145)": (eng.control_pinv, (z, 0.0, p)),
+             "whole step": (eng.step, (eng.initial_state(z), 0.0, p, loop.bounds.vector()))}
+    return {name: 1e3 * _timed(FastCall(fn), *args, repeats=15) for name, (fn, args) in parts.items()}
 
 
 def main(argv=None) -> int:
@@ -126,7 +112,7 @@ def main(argv=None) -> int:
     if not args.no_profile:
         for label, target, _, _ in CASES:
             prof = step_profile(target)
-            print(f"{label}, ms per evaluation: " + ", ".join(f"{k} {v:.3f}" for k, v in prof.items()), flush=True)
+            print(f"{label}, ms a call: " + ", ".join(f"{k} {v:.3f}" for k, v in prof.items()), flush=True)
     return 0
 
 
