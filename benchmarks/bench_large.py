@@ -39,8 +39,12 @@ CASES = [("swarm-1000", "swarm-1000", 20.0, 2.0), ("swarm-10000", "swarm-10000",
 
 
 def _command(target: str, t_final: float, out: str) -> list[str]:
-    return [sys.executable, "-m", "workbench", "simulate", target, "--set", f"t_final={t_final:g}", "--quiet",
-            "--out", out]
+    """The CLI command in a process that prints its own peak RSS (bytes) last on stderr (a
+    process's children's peak is the largest so far, not this one's)."""
+    argv = ["simulate", target, "--set", f"t_final={t_final:g}", "--quiet", "--out", out]
+    code = ("import resource, sys; from workbench.cli.main import main; c = main(%r); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, file=sys.stderr); sys.exit(c)" % argv)
+    return [sys.executable, "-c", code]
 
 
 def whole_process(target: str, t_final: float) -> dict:
@@ -54,7 +58,7 @@ def whole_process(target: str, t_final: float) -> dict:
     if proc.returncode:
         raise RuntimeError(f"{target} failed ({proc.returncode}): {proc.stderr[-2000:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall_s": wall, "cpu_s": cpu, "rss_gib": after.ru_maxrss / 1024**2}
+    return {"wall_s": wall, "cpu_s": cpu, "rss_gib": int(proc.stderr.strip().splitlines()[-1]) / 1024**3}
 
 
 def _timed(fn, *args, repeats: int = 5) -> float:
