@@ -82,3 +82,17 @@ def test_trajectory_figure_of_a_large_swarm_has_one_legend_entry():
     fig = trajectories(r)
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert labels == [f"members 1-{m}", "centre x̄ (95)", "x̄_des"]
+
+
+def test_kernels_compile_by_work(monkeypatch):
+    """jit_policy.for_kernels: AUTO compiles a large swarm's kernels from KERNEL_PAYS_WORK agent-steps
+    on (with a compiler), and leaves NONE and JIT as they are."""
+    from workbench.codegen import compile as codegen
+    from workbench.config.settings import Compile
+    from workbench.simulation.jit_policy import KERNEL_PAYS_WORK, for_kernels
+
+    monkeypatch.setattr(codegen, "compiler", lambda: "cc")
+    assert for_kernels(Compile.AUTO, KERNEL_PAYS_WORK // 1000, 1000) is Compile.JIT
+    assert for_kernels(Compile.AUTO, KERNEL_PAYS_WORK // 1000 - 1, 1000) is Compile.AUTO
+    assert for_kernels(Compile.NONE, 10**6, 1000) is Compile.NONE
+    assert for_kernels(Compile.JIT, 1, 2) is Compile.JIT
