@@ -338,8 +338,7 @@ def _dual_kernel(B, nu, lo, up, w, warm, options: DualOptions, jit: bool) -> All
 
 def _pinv(solver, B, nu, lo, up, w, W, options: DualOptions) -> AllocationOutcome:
     """The pseudo-inverse (145), bounds ignored (``method="pinv"``)."""
-    Wm = np.diag(w) if W is None else W
-    u = pseudo_inverse(B, nu, Wm, np.diag(1.0 / w) if W is None else None)
+    u = pseudo_inverse(B, nu, W, 1.0 / w if W is None else None)  # vector weights: W⁻¹ as its diagonal
     res = float(np.linalg.norm(B @ u - nu))
     ok = res <= options.feasibility_tolerance * max(1.0, float(np.linalg.norm(nu)))
     return AllocationOutcome(u, res, AllocationStatus.OPTIMAL if ok else AllocationStatus.BEST_EFFORT, 0,
