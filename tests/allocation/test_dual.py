@@ -17,13 +17,20 @@ from scipy.optimize import linprog, lsq_linear
 
 from tests.core import reference as ref
 from workbench.allocation import (AllocationSolver, AllocationStatus, DualOptions, FullStepTest, Loop, SaturatedAllocator,
-                                  allocate,
                                   dual_allocation, pseudo_inverse, warm_size)
 from workbench.allocation import api as _api
 from workbench.allocation import dual as _dual
 from workbench.allocation.dual import dual_function, least_residual_check
 from workbench.allocation.dual.linalg import face_solve_function
 from workbench.errors import InputError
+
+
+def allocate(*args, jit=False, **kwargs):
+    """:func:`workbench.allocation.allocate`, interpreted unless a test asks: its default compiles
+    each new shape (k, N, options, weights) once, and the 19 kernels of this file would add as
+    many builds to the fast tier.  The compiled default is tested against the interpreter, on one
+    shared build, in test_allocate_jit.py (the two round alike)."""
+    return _api.allocate(*args, jit=jit, **kwargs)
 
 
 def swarm_B(rng, M, n=2):
@@ -623,20 +630,3 @@ def test_bad_numbers_through_the_kernel_check(backend, monkeypatch):
         with pytest.raises(InputError) as err:
             allocate(*args)
         assert err.value.key == key
-
-
-@pytest.mark.slow  # a cold JIT build of the dual kernel
-def test_jit_kernel_equals_interpreted(tmp_path, monkeypatch):
-    """allocate(..., jit=True): the same LOOPED Function compiled (no -ffast-math, no FMA
-    contraction: it rounds as the interpreter does), feasible and best effort alike."""
-    from workbench.codegen.compile import compiler
-
-    if compiler() is None:
-        pytest.skip("no C compiler")
-    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
-    B, nu, U, lo = instance(3)
-    for bound in (U, 0.5 * lo):
-        a, b = allocate(B, nu, -bound, bound, jit=True), allocate(B, nu, -bound, bound)
-        np.testing.assert_allclose(a.u, b.u, atol=1e-12)
-        assert a.status == b.status and a.iterations == b.iterations
-    assert any(tmp_path.iterdir())  # compiled into the (temporary) disk cache

@@ -5,8 +5,8 @@
 :class:`AllocationOutcome`.  The solvers behind it are the project's only ones:
 
 - ``dual``: :func:`workbench.allocation.dual.dual_allocation` -- below :data:`NUMPY_MIN_VARIABLES`
-  columns as one LOOPED CasADi Function built once per (k, N, options, jit) and cached (optionally
-  JIT-compiled), from there on on numpy (``Loop.NUMPY``);
+  columns as one LOOPED CasADi Function built once per (k, N, options, jit) and cached, compiled by
+  default where a C compiler exists (:func:`compiles`), from there on on numpy (``Loop.NUMPY``);
 - ``qpoases``, ``ipopt``: :class:`~workbench.allocation.SaturatedAllocator` (CasADi ``conic``);
 - ``pinv``: :func:`~workbench.allocation.pseudo_inverse` (ignores the bounds: (145) is (143)).
 
@@ -100,8 +100,36 @@ NUMPY_MIN_VARIABLES = 2500
 
 
 _ONE = np.ones(1)
+#: a named tuple built from a tuple without its Python-level ``__new__`` (0.3 µs of a 7 µs call)
+_OUTCOME = tuple.__new__
 #: (k, N, id(options), jit, unit_weights) -> (options, kernel): the per-call look-up of allocate
 _KERNELS: dict = {}
+
+
+def compiles(jit: bool | None) -> bool:
+    """Whether :func:`allocate`'s dual kernel (the LOOPED Function, below :data:`NUMPY_MIN_VARIABLES`
+    columns) runs compiled: ``jit`` itself when given (``False`` forces the interpreter); ``None``,
+    the default, compiles where a C compiler exists, else runs interpreted with one
+    :class:`RuntimeWarning` (:func:`~workbench.codegen.compile.warn_unavailable`, once per process).
+
+    The same idea as the engine's ``Compile.AUTO``, where a build pays for itself: a kernel is
+    built once per (k, N, options, W = I or not) -- 1-5 s with gcc on this 2-core machine, at the
+    first call of that shape -- and kept in the disk cache (:func:`workbench.codegen.compile.jit`,
+    ``WORKBENCH_CACHE``), so that every later call, in this process or a later one, loads it (a
+    few milliseconds).  A compiled call takes a third to a half of an interpreted one at M = 6 to
+    600 (``benchmarks/README.md``); a cold build costs about as much as 200 000 interpreted calls
+    at M = 60 (4.5 s against 20 µs saved a call), once per shape and machine, not per process.
+    The library prints nothing; to hear of a cold build, listen with
+    :func:`~workbench.codegen.compile.build_notices` (the CLI's one-line notice)."""
+    from workbench.codegen import compile as codegen
+
+    if jit is not None:
+        return bool(jit)
+    if codegen.compiler() is None:
+        codegen.warn_unavailable("no C compiler found (set CC or install gcc): allocate's dual solver runs "
+                                 "interpreted, which is slower")
+        return False
+    return True
 
 
 @lru_cache(maxsize=32)
@@ -240,7 +268,7 @@ def _weights(weights, N):
 
 
 def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
-             options: DualOptions = NUMERIC_OPTIONS, jit: bool = False) -> AllocationOutcome:
+             options: DualOptions = NUMERIC_OPTIONS, jit: bool | None = None) -> AllocationOutcome:
     """Solve the saturated allocation (146) for one instant.
 
     Parameters
@@ -258,17 +286,22 @@ def allocate(B, v, lower, upper, weights=None, method="dual", warm_start=None,
         ``AllocationOutcome.warm_start`` of a previous call (dual only; ignored otherwise).
     options : DualOptions
         Iteration settings of the dual solver.
-    jit : bool
-        Compile the dual solver's Function with the C compiler (once per size, a few seconds, disk
-        cached; dual only, below :data:`NUMPY_MIN_VARIABLES` columns: the numpy path has nothing
-        to compile).
+    jit : bool or None
+        Whether the dual solver's Function is compiled with the C compiler (:func:`compiles`):
+        None (the default) where a compiler exists -- the first call of a shape builds it, a few
+        seconds, and every later call, in any process, loads it from the disk cache --, else
+        interpreted with one warning; True compiles (interpreted with the warning if there is no
+        compiler); False forces the interpreter.  Dual only, below :data:`NUMPY_MIN_VARIABLES`
+        columns: the numpy path has nothing to compile.
 
     The dual solver runs stage A, then -- only when (146) is not met -- stages B and C, stopping
     each at convergence.  Below :data:`NUMPY_MIN_VARIABLES` columns it is one LOOPED Function
-    (:class:`~workbench.allocation.dual.Loop`), built once per (k, N, options, jit) and cached;
-    ``jit=True`` compiles it with the C compiler (disk-cached,
-    :func:`workbench.codegen.compile.jit`).  From there on it runs on numpy (``Loop.NUMPY``;
-    ``jit`` is then ignored).  See ``docs/allocation.md`` for which backend runs when.
+    (:class:`~workbench.allocation.dual.Loop`), built once per (k, N, options, compiled) and
+    cached; compiled (the default where a C compiler exists, :func:`compiles`) it is built once
+    per shape into the disk cache (:func:`workbench.codegen.compile.jit`, ``WORKBENCH_CACHE``).
+    The compiled and interpreted kernels round alike (no fast-math, no FMA contraction).  From
+    :data:`NUMPY_MIN_VARIABLES` columns on it runs on numpy (``Loop.NUMPY``; ``jit`` is then
+    ignored).  See ``docs/allocation.md`` for which backend runs when.
     """
     solver = AllocationSolver.DUAL if method == "dual" else _solver(method)  # a str enum: both spellings
     B = np.asarray(B, dtype=float)
@@ -315,25 +348,26 @@ def _dual_numpy(B, nu, lo, up, w, warm, options: DualOptions) -> AllocationOutco
                              AllocationSolver.DUAL)
 
 
-def _dual_kernel(B, nu, lo, up, w, warm, options: DualOptions, jit: bool) -> AllocationOutcome:
+def _dual_kernel(B, nu, lo, up, w, warm, options: DualOptions, jit: bool | None) -> AllocationOutcome:
     """The dual solver as its cached LOOPED Function (:func:`_kernel`, below
-    :data:`NUMPY_MIN_VARIABLES` columns); ``w`` None is W = I (baked in), ``warm`` None a cold start."""
+    :data:`NUMPY_MIN_VARIABLES` columns); ``w`` None is W = I (baked in), ``warm`` None a cold start,
+    ``jit`` as :func:`compiles` reads it (decided once per key: the look-up is the per-call cost)."""
     k, N = B.shape
-    compiled = bool(jit)
-    key = (k, N, id(options), compiled, w is None)
+    key = (k, N, id(options), jit, w is None)
     kernel = _KERNELS.get(key)
     if kernel is None or kernel[0] is not options:  # (options by identity: hashing it costs µs)
         if len(_KERNELS) > 64:
             _KERNELS.clear()
-        kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiled, w is None))
+        kernel = _KERNELS[key] = (options, _kernel(k, N, options, compiles(jit), w is None))
     out = kernel[1](B.T, nu, lo, up, 1.0 if w is None else 1.0 / w, 0.0 if warm is None else warm)[0].reshape(-1)
     j = N + 3 * k
     iterations, converged, feasible, residual, valid = out[j:].tolist()
     if not valid:
         _check_values(B, nu, lo, up)
-    status = _dual_status(B, nu, out[:N], lo, up, feasible, converged, options)
-    return AllocationOutcome(out[:N], residual, status, int(iterations), out[N + 2 * k : j], out[N : N + 2 * k],
-                             AllocationSolver.DUAL)
+    u = out[:N]
+    status = AllocationStatus.OPTIMAL if feasible else _dual_status(B, nu, u, lo, up, feasible, converged, options)
+    return _OUTCOME(AllocationOutcome, (u, residual, status, int(iterations), out[N + 2 * k : j], out[N : N + 2 * k],
+                                        AllocationSolver.DUAL))
 
 
 def _pinv(solver, B, nu, lo, up, w, W, options: DualOptions) -> AllocationOutcome:
