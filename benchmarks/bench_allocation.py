@@ -1,18 +1,24 @@
 """Saturated allocation (146) from Python: the dual solver against qpOASES, DAQP and OSQP.
 
-Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--no-jit] [--crossover]
+Usage: python benchmarks/bench_allocation.py [--quick] [--repeats 15] [--no-interpreted] [--crossover]
+
+What is timed is ``allocate(B, v, -U, U)`` as a user calls it, with its defaults (issue 24's
+targets are for them): below api.NUMPY_MIN_VARIABLES columns the dual kernel compiled where a C
+compiler exists (``api.compiles``; built once per shape into the disk cache, ``WORKBENCH_CACHE``),
+the numpy backend from there on.  The first call of each size is made before timing, so the kernel
+cache is warm (it compiles there if the cache is cold, and says so).  "interp." is the same call
+with ``jit=False`` (the interpreter), for reference.
 
 Instances: n = 2, k = 4, B of (139) from the closed forms (134), (136), (138) (tests/core/reference.py)
 at a random state (seeded), ν random, U halfway between the least ‖u‖∞ (u_lp, the LP of
 workbench.allocation.linf) and the pseudo-inverse's ‖u‖∞, so that the box is active and (146)
-feasible.  Each solver is timed per call (median over ``--repeats`` calls, cold: no warm start);
-"max|Δu|" is against CasADi conic qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT
-residual of the dual solver's answer.  The solvers' calls are interleaved (each solver in turn, ``--repeats``
-rounds of 5 timed calls after 2 untimed ones: see ``interleaved``), so that the ratios compare
-them under the same machine state.  "backend" is the dual's (docs/allocation.md): the LOOPED
-CasADi Function, timed interpreted ("dual") and compiled with ``jit=True`` ("JIT", below
-api.NUMPY_MIN_VARIABLES columns; the first call compiles or loads the disk cache), or numpy from
-api.NUMPY_MIN_VARIABLES columns.
+feasible.  Each solver is timed per call (median over ``--repeats`` rounds, cold: no warm start):
+DAQP through its own API (arrays built once, only the solve timed), OSQP through its own
+(setup and solve, eps 1e-9), qpOASES through CasADi ``conic`` (``method="qpoases"``).  "max|Δu|" is
+against qpOASES (M ≤ 600) or DAQP (M = 6000), "KKT" the relative KKT residual of the dual
+solver's answer.  The solvers' calls are interleaved (each solver in turn, ``--repeats`` rounds
+of 5 timed calls after 2 untimed ones: see ``interleaved``), so that the ratios compare them
+under the same machine state.  The last lines print each ratio against issue 24's target.
 """
 
 from __future__ import annotations
@@ -126,49 +132,82 @@ def crossover(sizes=(600, 2000, 6000), repeats=15) -> None:
         api.NUMPY_MIN_VARIABLES = keep
 
 
+#: issue 24's targets for allocate's defaults: (M, reference solver) -> least speed-up
+TARGETS = {(6, "qpoases"): 5.0, (60, "daqp"): 1.0, (600, "daqp"): 5.0, (600, "osqp"): 30.0, (6000, "osqp"): 100.0}
+
+
+def backend(N: int) -> str:
+    """Which kernel allocate's defaults run at N columns."""
+    from workbench.allocation.api import compiles
+
+    if N >= NUMPY_MIN_VARIABLES:
+        return "numpy"
+    return "jit" if compiles(None) else "interp."
+
+
+def warm_call(B, nu, U):
+    """The first default call of a size: compiles (once, into the disk cache) or loads the kernel."""
+    from workbench.codegen.compile import build_notices
+
+    with build_notices(lambda notice: print(f"  ({notice.line()})", flush=True)):
+        return allocate(B, nu, -U, U)
+
+
+def solve_row(M: int, repeats: int, interpreted: bool) -> dict:
+    """Median seconds per call of each solver at M (interleaved), and the checks of the answer."""
+    B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
+    N = B.shape[1]
+    r = warm_call(B, nu, U)
+    d, o = daqp_solve(B, nu, U), osqp_solve(B, nu, U)
+    fns = {"default": lambda: allocate(B, nu, -U, U), "daqp": d, "osqp": o}
+    if interpreted and N < NUMPY_MIN_VARIABLES:  # jit is ignored on the numpy path
+        ri = allocate(B, nu, -U, U, jit=False)
+        assert np.abs(ri.u - r.u).max() <= 1e-12 * U
+        fns["interp"] = lambda: allocate(B, nu, -U, U, jit=False)
+    if M < 600:
+        fns["qpoases"] = lambda: allocate(B, nu, -U, U, method="qpoases")
+    t = interleaved(fns, repeats)
+    if M == 600:  # 1.4 s a call: three calls, apart
+        t["qpoases"] = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), 3)
+    u_ref = allocate(B, nu, -U, U, method="qpoases").u if M <= 600 else np.asarray(d()[0])
+    t["kkt"] = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
+    t["du"], t["its"], t["N"], t["backend"] = float(np.abs(r.u - u_ref).max()), r.iterations, N, backend(N)
+    return t
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="M = 6, 60 only, 5 repeats")
     ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--no-jit", action="store_true", help="skip the JIT column (no C compiler)")
+    ap.add_argument("--no-interpreted", action="store_true", help="skip the jit=False column")
     ap.add_argument("--crossover", action="store_true", help="also time the LOOPED and NUMPY backends at M = 600, 2000, 6000")
     args = ap.parse_args(argv)
     sizes = [6, 60] if args.quick else [6, 60, 600, 6000]
     repeats = 5 if args.quick else args.repeats
     print(f"machine: {describe()}")
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"median time per call over {repeats} calls; U between u_lp and the pseudo-inverse's max|u|; "
-          f"ratios use the best dual column")
-    head = f"{'M':>5s} {'N':>6s} {'backend':>8s} {'dual [us]':>10s} {'JIT [us]':>9s} {'qpOASES [us]':>13s} " \
+    print(f"allocate(B, v, -U, U) with its defaults, kernel cache warm; median time per call over {repeats} "
+          "rounds; U between u_lp and the pseudo-inverse's max|u|; ratios of the default")
+    head = f"{'M':>5s} {'N':>6s} {'backend':>8s} {'default [us]':>12s} {'interp. [us]':>12s} {'qpOASES [us]':>13s} " \
            f"{'DAQP [us]':>10s} {'OSQP [us]':>10s} {'x qpOASES':>9s} {'x DAQP':>7s} {'x OSQP':>7s} " \
            f"{'max|du|':>9s} {'KKT':>8s} {'its':>4s}"
     print(head)
+    nan = float("nan")
+    rows = {}
     for M in sizes:
-        B, nu, U, _ = instance(2026 + M, M=M) if M <= 600 else large_instance(2026 + M, M)
-        N = B.shape[1]
-        numpy_path = N >= NUMPY_MIN_VARIABLES
-        r = allocate(B, nu, -U, U)
-        d, o = daqp_solve(B, nu, U), osqp_solve(B, nu, U)
-        fns = {"dual": lambda: allocate(B, nu, -U, U), "daqp": d, "osqp": o}
-        if not args.no_jit and not numpy_path:  # allocate ignores jit on the numpy path
-            rj = allocate(B, nu, -U, U, jit=True)  # compiles (or loads from the disk cache) once
-            assert np.abs(rj.u - r.u).max() <= 1e-12
-            fns["jit"] = lambda: allocate(B, nu, -U, U, jit=True)
-        if M < 600:
-            fns["qpoases"] = lambda: allocate(B, nu, -U, U, method="qpoases")
-        t = interleaved(fns, repeats)
-        t_dual, t_jit, t_daqp, t_osqp = t["dual"], t.get("jit", float("nan")), t["daqp"], t["osqp"]
-        best = np.nanmin([t_dual, t_jit])
-        t_qp = t.get("qpoases", float("nan"))
-        if M == 600:  # 1.4 s a call: three calls, apart
-            t_qp = median_time(lambda: allocate(B, nu, -U, U, method="qpoases"), 3)
-        u_ref = allocate(B, nu, -U, U, method="qpoases").u if M <= 600 else np.asarray(d()[0])
-        kkt = kkt_residual(B, nu, r.u, r.multipliers, -U * np.ones(N), U * np.ones(N), np.ones(N))
-        du = float(np.abs(r.u - u_ref).max())
-        print(f"{M:5d} {N:6d} {'numpy' if numpy_path else 'looped':>8s} {t_dual * 1e6:10.1f} {t_jit * 1e6:9.1f} "
-              f"{t_qp * 1e6:13.1f} {t_daqp * 1e6:10.1f} {t_osqp * 1e6:10.1f} {t_qp / best:9.1f} "
-              f"{t_daqp / best:7.2f} {t_osqp / best:7.1f} {du:9.1e} {kkt:8.1e} {r.iterations:4d}")
+        t = rows[M] = solve_row(M, repeats, not args.no_interpreted)
+        best = t["default"]
+        print(f"{M:5d} {t['N']:6d} {t['backend']:>8s} {best * 1e6:12.1f} {t.get('interp', nan) * 1e6:12.1f} "
+              f"{t.get('qpoases', nan) * 1e6:13.1f} {t['daqp'] * 1e6:10.1f} {t['osqp'] * 1e6:10.1f} "
+              f"{t.get('qpoases', nan) / best:9.1f} {t['daqp'] / best:7.2f} {t['osqp'] / best:7.1f} "
+              f"{t['du']:9.1e} {t['kkt']:8.1e} {t['its']:4d}")
         sys.stdout.flush()
+    print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("issue 24's targets (allocate's defaults, this run):")
+    for (M, ref), target in TARGETS.items():
+        if M in rows:
+            ratio = rows[M][ref] / rows[M]["default"]
+            print(f"  M = {M:4d}: {ratio:6.2f}x {ref} (target {target:g}x): {'met' if ratio >= target else 'NOT met'}")
     if args.crossover:
         crossover(repeats=repeats)
     return 0
