@@ -533,13 +533,15 @@ class FastCall:
         # the float last broadcast into each input buffer (None: an array was copied): the same
         # float again, bit for bit, is not rewritten (a constant bound or weight: ~0.5 µs each)
         self._floats = [None] * fn.n_in()
+        # the output buffers in their shapes (column-major views, made once: a call copies them)
+        self._results = [o.reshape(s, order="F") for o, s in zip(self.outs, self.shapes)]
 
     def __call__(self, *args) -> list[np.ndarray]:
         floats = self._floats
         for i, (view, src) in enumerate(zip(self._views, args)):
             if type(src) is float:
-                last = floats[i]
-                if last is not None and last == src and math.copysign(1.0, last) == math.copysign(1.0, src):
+                last = floats[i]  # (None == src is False; the sign matters for a zero only)
+                if last == src and (src != 0.0 or math.copysign(1.0, last) == math.copysign(1.0, src)):
                     continue
                 floats[i] = src
             else:
@@ -549,7 +551,7 @@ class FastCall:
             except ValueError:  # another layout of the same numbers (e.g. a column, or flat)
                 np.copyto(self.ins[i], np.ravel(src, order="F"))
         self._eval()
-        return [o.reshape(s, order="F").copy() for o, s in zip(self.outs, self.shapes)]
+        return [r.copy() for r in self._results]
 
 
 def describe() -> str:
