@@ -95,7 +95,9 @@ NUMERIC_OPTIONS = DualOptions(max_iterations=30, residual_iterations=15, full_st
 #: from this many variables on, :func:`allocate` runs the dual solver on numpy (``Loop.NUMPY``):
 #: per-element speed (BLAS products) beats CasADi's generic loops there; below, the LOOPED
 #: Function (interpreted or JIT) wins by its small per-call overhead.  Measured crossover
-#: (benchmarks/bench_allocation.py, this 2-core machine): between N = 1 200 and N = 4 000.
+#: (benchmarks/bench_allocation.py, this 2-core machine): between N = 1 200 and N = 4 000
+#: interpreted; compiled (the default since issue 24) near N = 4 500, but the limit stays: moving
+#: it would change the numbers in between (the backends agree to rounding, not bit for bit).
 NUMPY_MIN_VARIABLES = 2500
 
 
