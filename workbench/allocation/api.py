@@ -102,7 +102,7 @@ NUMPY_MIN_VARIABLES = 2500
 
 
 _ONE = np.ones(1)
-#: a named tuple built from a tuple without its Python-level ``__new__`` (0.3 µs of a 7 µs call)
+#: a named tuple built from a tuple without its Python-level ``__new__`` (0.3-0.6 µs of a 9 µs call at M = 60)
 _OUTCOME = tuple.__new__
 #: (k, N, id(options), jit, unit_weights) -> (options, kernel): the per-call look-up of allocate
 _KERNELS: dict = {}
@@ -115,7 +115,7 @@ def compiles(jit: bool | None) -> bool:
     :class:`RuntimeWarning` (:func:`~workbench.codegen.compile.warn_unavailable`, once per process).
 
     The same idea as the engine's ``Compile.AUTO``, where a build pays for itself: a kernel is
-    built once per (k, N, options, W = I or not) -- 1-5 s with gcc on this 2-core machine, at the
+    built once per (k, N, options, W = I or not) -- 3-7 s with gcc -O3 on this 2-core machine, at the
     first call of that shape -- and kept in the disk cache (:func:`workbench.codegen.compile.jit`,
     ``WORKBENCH_CACHE``), so that every later call, in this process or a later one, loads it (a
     few milliseconds).  A compiled call takes a third to a half of an interpreted one at M = 6 to
