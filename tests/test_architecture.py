@@ -67,8 +67,6 @@ KNOWN_VIOLATIONS: dict[tuple, str] = {}
 
 #: library functions over MAX_FUNCTION_LINES (``module:qualname``), each with why and the plan
 LONG_FUNCTIONS = {
-    "workbench.feasibility.point:compute_point_scan":
-        "both windows' probes inline (steady, transient); to split: issue 22",
 }
 
 #: files over MAX_FILE_LINES (path from the repository root), each with the plan

@@ -355,6 +355,61 @@ SCAN_CHUNK_STEPS = 250
 PROBE_BATCH = 64
 
 
+class _Probes:
+    """The closed-loop runs of one point's scan: a window at a bound (the box of the map's shape
+    scaled by U), and the batched probes of a window (:meth:`prober`)."""
+
+    def __init__(self, settings: FeasibilitySettings, engine, n_axes: int, count: ProbeCount):
+        self.settings, self.engine, self.count = settings, engine, count
+        self.rtol = settings.residual_tolerance
+        self.lo_shape, self.hi_shape = settings.shape.arrays(engine.N, n_axes)
+        self.m_shape = float(min(np.abs(self.lo_shape).min(), self.hi_shape.min()))  # the box at U contains ±m·U
+        self.E = engine.options.output_every
+        self.chunk = max(self.E, SCAN_CHUNK_STEPS // self.E * self.E)
+
+    def bounds(self, U: float) -> BoundSchedule:
+        if math.isinf(U):
+            return BoundSchedule.unbounded(self.engine.N)
+        return BoundSchedule(U * self.lo_shape, U * self.hi_shape)
+
+    def window(self, state, k0, k1, U, stop, record=True) -> Trajectory:
+        return self.engine.run_window(state, k0, k1, self.bounds(U), stop_on_infeasible=stop, rtol=self.rtol,
+                                      record_virtual=record)
+
+    def prober(self, state, k0: int, k1: int, base: Trajectory | None) -> Callable:
+        """Probes of the window [k0, k1) from ``state``; each starts where its run leaves ``base``
+        (a run of this window from ``state``, kept with its rows), from base's state there."""
+        return lambda Us: self._probe(state, k0, k1, base, Us)
+
+    def _probe(self, state, k0: int, k1: int, base: Trajectory | None, Us) -> list[Verdict]:
+        engine, count, rtol, E, symmetric = self.engine, self.count, self.rtol, self.E, self.settings.shape.symmetric
+        count.plan(len(Us))
+        plan = _restarts(base, Us, self.m_shape, rtol, self.chunk, E)
+        out: list[Verdict | None] = [None] * len(Us)
+        run = [i for i, (_, fail) in enumerate(plan) if fail is None]
+        for i, (_, fail) in enumerate(plan):
+            if fail is not None:  # base fails inside the shared prefix: so does the probe, there
+                out[i] = Verdict(float(Us[i]), False, (k0 + fail) * engine.dt,
+                                 float(base.log.u_inf[:fail].max(initial=0.0)) if symmetric else None)
+        count.finish(len(Us) - len(run))
+        # at most PROBE_BATCH members at once, each reduced to its verdict before the next
+        # slice: memory is bounded by the slice, not by the number of probes (members of a
+        # batch run independently, so the slicing changes no number)
+        for lo in range(0, len(run), PROBE_BATCH):
+            part = run[lo : lo + PROBE_BATCH]
+            states = np.stack([state if plan[i][0] == 0 else
+                               np.concatenate([base.z[plan[i][0] // E], state[engine.nz:]]) for i in part])
+            trajs = engine.run_batch(states, k0, k1, [self.bounds(Us[i]) for i in part], stop_on_infeasible=True,
+                                     rtol=rtol, chunk_steps=self.chunk, starts=[k0 + plan[i][0] for i in part])
+            for i, tr in zip(part, trajs):
+                off = plan[i][0]
+                prefix_u = float(base.log.u_inf[:off].max(initial=0.0)) if off else 0.0
+                out[i] = _verdict(Us[i], tr, rtol, symmetric, prefix_u)
+            del trajs
+            count.finish(len(part))
+        return out
+
+
 def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float,
                        count: ProbeCount | None = None) -> PointResult:
     """One point by the scan (:mod:`workbench.feasibility.scan`), both windows; each batch of probes
@@ -370,96 +425,29 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
     that window's base run (the (145) continuation, the run at ``--u-upper``): before that step the
     two runs are the same, bit for bit (:func:`~workbench.feasibility.window.shared_steps`).
     """
-    count = count if count is not None else ProbeCount()
     started = time.perf_counter()
     loop = _loop_for(settings, T_des, J_des)
     sim = loop.scenario.simulation
-    engine = loop.engine
-    N = engine.N
+    probes = _Probes(settings, loop.engine, loop.scenario.dimension, count if count is not None else ProbeCount())
     n_steps = sim.n_steps
     k_ss = min(n_steps, _step_index(sim.steady_state_start, sim.dt))
     k_settle = min(k_ss, _step_index(settings.t_settle, sim.dt))
-    rtol, tol, upper, res = settings.residual_tolerance, settings.tolerance, settings.u_upper, settings.resolution
-    n_axes = loop.scenario.dimension
-    lo_shape, hi_shape = settings.shape.arrays(N, n_axes)
-    c = settings.shape.scale(N, n_axes)
-
-    def bounds(U: float) -> BoundSchedule:
-        if math.isinf(U):
-            return BoundSchedule.unbounded(N)
-        return BoundSchedule(U * lo_shape, U * hi_shape)
-
-    def window(state, k0, k1, U, stop, record=True) -> Trajectory:
-        return engine.run_window(state, k0, k1, bounds(U), stop_on_infeasible=stop, rtol=rtol, record_virtual=record)
-
-    m_shape = float(min(np.abs(lo_shape).min(), hi_shape.min()))  # the box at U contains ±m·U
-    E = engine.options.output_every
-    chunk = max(E, SCAN_CHUNK_STEPS // E * E)
-
-    def prober(state, k0, k1, base: Trajectory | None):
-        """Probes of the window [k0, k1) from ``state``; each starts where its run leaves ``base``
-        (a run of this window from ``state``, kept with its rows), from base's state there."""
-        def probe(Us):
-            count.plan(len(Us))
-            plan = _restarts(base, Us, m_shape, rtol, chunk, E)
-            out: list[Verdict | None] = [None] * len(Us)
-            run = [i for i, (_, fail) in enumerate(plan) if fail is None]
-            for i, (_, fail) in enumerate(plan):
-                if fail is not None:  # base fails inside the shared prefix: so does the probe, there
-                    out[i] = Verdict(float(Us[i]), False, (k0 + fail) * engine.dt,
-                                     float(base.log.u_inf[:fail].max(initial=0.0)) if settings.shape.symmetric else None)
-            count.finish(len(Us) - len(run))
-            # at most PROBE_BATCH members at once, each reduced to its verdict before the next
-            # slice: memory is bounded by the slice, not by the number of probes (members of a
-            # batch run independently, so the slicing changes no number)
-            for lo in range(0, len(run), PROBE_BATCH):
-                part = run[lo : lo + PROBE_BATCH]
-                states = np.stack([state if plan[i][0] == 0 else
-                                   np.concatenate([base.z[plan[i][0] // E], state[engine.nz:]]) for i in part])
-                trajs = engine.run_batch(states, k0, k1, [bounds(Us[i]) for i in part], stop_on_infeasible=True,
-                                         rtol=rtol, chunk_steps=chunk, starts=[k0 + plan[i][0] for i in part])
-                for i, tr in zip(part, trajs):
-                    off = plan[i][0]
-                    out[i] = _verdict(Us[i], tr, rtol, settings.shape.symmetric,
-                                      float(base.log.u_inf[:off].max(initial=0.0)) if off else 0.0)
-                del trajs
-                count.finish(len(part))
-            return out
-        return probe
+    c = settings.shape.scale(loop.engine.N, loop.scenario.dimension)
 
     def done(**kw) -> PointResult:
         return PointResult(float(T_des), float(J_des), wall_s=time.perf_counter() - started, method=Method.SCAN, **kw)
 
-    s0 = engine.initial_state(loop.initial_state())
+    s0 = loop.engine.initial_state(loop.initial_state())
     allowed = settings.allowed_transient_bound
-    settle = window(s0, 0, k_settle, allowed, False, record=False) if k_settle > 0 else None
+    settle = probes.window(s0, 0, k_settle, allowed, False, record=False) if k_settle > 0 else None
     if settle is not None and settle.status is RunStatus.DIVERGED:
         return _diverged(done)
     s_settle = s0 if settle is None else settle.state_end
-    base = _steady_base(window, s_settle, k_settle, k_ss, n_steps, allowed, rtol)
+    base = _steady_base(probes.window, s_settle, k_settle, k_ss, n_steps, allowed, probes.rtol)
     if base is None:
         return _diverged(done)
-    ref, pinv, pinv_ok, u_pinv, s_ss = base.ref, base.pinv, base.ok, base.u_pinv, base.ref.state_end
-
-    # ---- steady window
-    floor = (base.lp or 0.0) / c
-    # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
-    top = u_pinv if (pinv_ok and probe_feasible(pinv, rtol) and settings.shape.symmetric) else None
-    steady = scan(prober(s_ss, k_ss, n_steps, pinv if pinv_ok else None), floor, top, upper, res, tol)
-    u_lp_ss = None
-    if steady.u_sat_min is not None:
-        final = window(s_ss, k_ss, n_steps, steady.u_sat_min, True)
-        u_lp_ss = lp_max(final, rtol)
-
-    # ---- transient window [t_settle, t_ss)
-    tr_scan = None
-    if k_ss > k_settle:
-        tr_upper = ref if allowed == upper else window(s_settle, k_settle, k_ss, upper, False)
-        tr_floor = (lp_max(tr_upper, rtol) or 0.0) / c
-        tr_top = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) and settings.shape.symmetric \
-            else None
-        tr_scan = scan(prober(s_settle, k_settle, k_ss, tr_upper if tr_upper.status.finished else None), tr_floor,
-                       tr_top, upper, res, tol)
+    steady, u_lp_ss = _steady_scan(probes, base, k_ss, n_steps, c)
+    tr_scan = _transient_scan(probes, base.ref, s_settle, k_settle, k_ss, c) if k_ss > k_settle else None
     if steady.u_sat_min is None:
         status = OUT_OF_REACH
     elif tr_scan is not None and tr_scan.u_sat_min is None:
@@ -472,6 +460,34 @@ def compute_point_scan(settings: FeasibilitySettings, T_des: float, J_des: float
                 u_sat_robust_transient=None if tr_scan is None else tr_scan.u_sat_robust,
                 n_intervals_transient=None if tr_scan is None else tr_scan.n_intervals,
                 t_binding_transient=None if tr_scan is None else tr_scan.t_binding,
-                u_lp_steady_max=u_lp_ss, u_pinv_steady_max=u_pinv,
+                u_lp_steady_max=u_lp_ss, u_pinv_steady_max=base.u_pinv,
                 n_runs=steady.n_runs + (0 if tr_scan is None else tr_scan.n_runs), status=status,
                 scan=steady, scan_transient=tr_scan)
+
+
+def _steady_scan(probes: _Probes, base: _SteadyBase, k_ss: int, n_steps: int,
+                 c: float) -> tuple[ScanResult, float | None]:
+    """The scan of the steady window [k_ss, n_steps) from the reference's end (floor: the exact
+    max u_lp of the (145) continuation, scaled by the shape's ``c``), and max u_lp along the run
+    at its u_sat_min."""
+    settings, rtol, s_ss = probes.settings, probes.rtol, base.ref.state_end
+    floor = (base.lp or 0.0) / c
+    # the witness top needs max|u| to be the scale of the box: only for the symmetric shape
+    top = base.u_pinv if (base.ok and probe_feasible(base.pinv, rtol) and settings.shape.symmetric) else None
+    steady = scan(probes.prober(s_ss, k_ss, n_steps, base.pinv if base.ok else None), floor, top, settings.u_upper,
+                  settings.resolution, settings.tolerance)
+    if steady.u_sat_min is None:
+        return steady, None
+    return steady, lp_max(probes.window(s_ss, k_ss, n_steps, steady.u_sat_min, True), rtol)
+
+
+def _transient_scan(probes: _Probes, ref: Trajectory, s_settle, k_settle: int, k_ss: int, c: float) -> ScanResult:
+    """The scan of the transient window [k_settle, k_ss) from ``s_settle`` (floor: the exact max u_lp
+    of the run at ``--u-upper``, which is the reference when the allowed bound is u_upper)."""
+    settings, rtol, upper = probes.settings, probes.rtol, probes.settings.u_upper
+    tr_upper = ref if settings.allowed_transient_bound == upper \
+        else probes.window(s_settle, k_settle, k_ss, upper, False)
+    tr_floor = (lp_max(tr_upper, rtol) or 0.0) / c
+    tr_top = float(tr_upper.log.u_inf.max()) if probe_feasible(tr_upper, rtol) and settings.shape.symmetric else None
+    return scan(probes.prober(s_settle, k_settle, k_ss, tr_upper if tr_upper.status.finished else None), tr_floor,
+                tr_top, upper, settings.resolution, settings.tolerance)
