@@ -38,7 +38,8 @@ def literal_thesis(path):
 def test_thesis_method_is_the_literal_159_161():
     ref = literal_thesis(SERVO_MULTI)
     res = identify(load_data(SERVO_MULTI), method="thesis", per_experiment=False)
-    assert res.method == "thesis"
+    assert res.method is Method.THESIS and res.to_dict()["method"] == "thesis"  # the enum; its value goes out
+    assert "(thesis)" in repr(res) and "Method." not in repr(res)
     assert res.estimates["a1"].value == pytest.approx(227.7, rel=0.01)           # issue 12
     np.testing.assert_allclose([res.estimates[k].value for k in ("a1", "a2", "a3")], ref, rtol=1e-9)
     variant = identify(load_data(SERVO_MULTI), method="equation-error", per_experiment=False)

@@ -139,7 +139,7 @@ def identify(data: Dataset, options: IdentifyOptions | None = None, progress=Non
                 "initial": setup.initial,
                 "geometry": opts.geometry.to_dict() if opts.geometry is not None and data.model is Model.WMR else None}
     info, quality = _data_summary(data, dt, core.robust)
-    return IdentificationResult(data.model, opts.method.value, params, core.fit, ident, per, averaged, None, info,
+    return IdentificationResult(data.model, opts.method, params, core.fit, ident, per, averaged, None, info,
                                 settings, core.start, core.robust, tuple(quality + coded))
 
 

@@ -31,7 +31,7 @@ from html import escape as html_escape
 
 import numpy as np
 
-from workbench.identification.options import Model
+from workbench.identification.options import Method, Model
 from workbench.results import format_number, html_table, text_summary
 from workbench.run_warnings import warnings_document
 
@@ -215,7 +215,7 @@ class IdentificationResult:
     """
 
     model: Model
-    method: str
+    method: Method
     estimates: dict
     fit: FitSummary
     identifiability: Identifiability
@@ -284,7 +284,7 @@ class IdentificationResult:
         lines.append(f"condition number {format_number(self.identifiability.condition_number)}; "
                      f"{len(self.warnings)} warning(s){' (' + ', '.join(codes) + ')' if codes else ''}; "
                      f"{len(self.per_experiment_fits)} per-experiment fit(s); .parameters, .to_tf(), to_dict()")
-        head = (f"IdentificationResult {self.model.value} ({self.method}): {len(d.get('experiments', ()))} "
+        head = (f"IdentificationResult {self.model.value} ({self.method.value}): {len(d.get('experiments', ()))} "
                 f"experiment(s), "
                 f"{d.get('samples', '?')} samples of {d.get('output', '?')}")
         return text_summary(head, lines)
@@ -295,7 +295,7 @@ class IdentificationResult:
                  "" if e.fixed else f"{format_number(e.ci95[0], '.6g')} to {format_number(e.ci95[1], '.6g')}", e.unit)
                 for n, e in self.estimates.items()]
         out = html_table(rows, header=["parameter", "value", "std error", "95 % interval", "unit"],
-                         caption=f"{self.model.value} identification ({self.method}): {len(d.get('experiments', ()))} "
+                         caption=f"{self.model.value} identification ({self.method.value}): {len(d.get('experiments', ()))} "
                                  f"experiment(s), {d.get('samples', '?')} samples")
         fits = [(e.name, e.n, ", ".join(f"{k} {format_number(v, '.2f')} %" for k, v in e.fit_percent.items()),
                  format_number(e.residual_rms)) for e in self.fit.per_experiment.values()]
@@ -307,7 +307,7 @@ class IdentificationResult:
     def to_dict(self) -> dict:
         return _clean({
             "model": self.model.value,
-            "method": self.method,
+            "method": self.method.value,
             "parameters": {k: v.to_dict() for k, v in self.estimates.items()},
             "fit": self.fit.to_dict(),
             "identifiability": self.identifiability.to_dict(),

@@ -28,7 +28,7 @@ import numpy as np
 from workbench.errors import InputError
 from workbench.identification import statistics as st
 from workbench.identification.data import Dataset, Experiment, Geometry, load_data
-from workbench.identification.options import Model
+from workbench.identification.options import Method, Model
 from workbench.identification.results import LISTED, IdentificationResult, fit_percent_of
 from workbench.identification.simulate import SPECS, nuisance_names
 from workbench.identification.validation import simulated
@@ -184,7 +184,7 @@ class Comparison(_PerExperiment):
     experiment was estimated (other data) or the fitted one (the fitted data)."""
 
     model: Model
-    method: str
+    method: Method
     source: str
     output_names: tuple
     experiments: tuple
@@ -217,7 +217,7 @@ class Comparison(_PerExperiment):
 
     def __repr__(self) -> str:
         how = "estimated" if self.initial_estimated else "fitted"
-        return text_summary(f"Comparison {self.model.value} ({self.method}) on {self.source or 'data'}: "
+        return text_summary(f"Comparison {self.model.value} ({self.method.value}) on {self.source or 'data'}: "
                             f"{len(self.experiments)} experiment(s), initial angle/pose {how}; fit % = "
                             f"100 (1 − ‖y − ŷ‖/‖y − ȳ‖)", self._lines())
 
@@ -334,7 +334,7 @@ class ResidualAnalysis(_PerExperiment):
     """Result of :func:`resid`: one :class:`ExperimentResiduals` per experiment (by name too)."""
 
     model: Model
-    method: str
+    method: Method
     source: str
     max_lag: int
     experiments: tuple
@@ -344,7 +344,7 @@ class ResidualAnalysis(_PerExperiment):
         lines = [repr(e).removeprefix("ExperimentResiduals ") for e in self.experiments[:LISTED]]
         if len(self.experiments) > LISTED:
             lines.append(f"... and {len(self.experiments) - LISTED} more experiment(s)")
-        return text_summary(f"ResidualAnalysis {self.model.value} ({self.method}) on {self.source or 'data'}: "
+        return text_summary(f"ResidualAnalysis {self.model.value} ({self.method.value}) on {self.source or 'data'}: "
                             f"{len(self.experiments)} experiment(s), lags up to {self.max_lag}, 99 % bounds "
                             f"±2.58/√N of white residuals", lines)
 

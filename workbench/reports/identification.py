@@ -74,7 +74,7 @@ def write_report(result, data, out_dir, geometry=None, validation_data=None, *, 
         for e in data.experiments:
             name = f"fit_{_safe(e.name)}.png"
             save_figure(plots.fit_figure(e, yh[e.name], data.output_names,
-                                         f"{result.model.value} {result.method}: experiment {e.name}"), stage / name,
+                                         f"{result.model.value} {result.method.value}: experiment {e.name}"), stage / name,
                         **save_options)
             figs.append(name)
         save_figure(plots.residual_figure(data.experiments, yh, data.output_names), stage / "residuals.png",
