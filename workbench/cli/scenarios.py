@@ -44,13 +44,13 @@ def _list(args) -> int:
 
     items = builtin_scenarios()
     if args.json:
-        print(json.dumps([{"name": s.name, "kind": s.kind, "description": s.description, "path": str(s.path)}
+        print(json.dumps([{"name": s.name, "kind": s.kind.value, "description": s.description, "path": str(s.path)}
                           for s in items], indent=2))
         return finish(args)
     name_w = max(len(s.name) for s in items)
-    kind_w = max(len(s.kind) for s in items)
+    kind_w = max(len(s.kind.value) for s in items)
     for s in items:
-        print(f"{s.name:<{name_w}}  {s.kind:<{kind_w}}  {s.description}")
+        print(f"{s.name:<{name_w}}  {s.kind.value:<{kind_w}}  {s.description}")
     return finish(args)
 
 
@@ -62,7 +62,7 @@ def resolved(name: str) -> tuple[dict, dict]:
     describe_builtin(name)  # an InputError for an unknown name
     raw, label = read_scenario(name)
     kind = scenario_kind(raw)
-    if kind == DEFAULT_KIND:
+    if kind is DEFAULT_KIND:
         def load(tables):
             return from_dict(tables, name=label)
     else:
@@ -81,7 +81,7 @@ def _show(args) -> int:
     info = describe_builtin(args.name)
     raw, defaults = resolved(args.name)
     if args.json:
-        print(json.dumps({"name": info.name, "kind": info.kind, "file": raw,
+        print(json.dumps({"name": info.name, "kind": info.kind.value, "file": raw,
                           "defaults": {k: v for k, v in defaults.items() if v != {}}},
                          indent=2, default=str))
         return finish(args)
@@ -135,7 +135,7 @@ def format_toml(info, raw: dict, defaults: dict) -> str:
     """The resolved scenario as TOML: every key of the file, every default its loader reads
     (``# default``), each optional key without a value as a comment in its table."""
     tables, filled, unset = _merged(raw, defaults)
-    lines = [f"# {info.name} ({info.kind}): {info.description}.",
+    lines = [f"# {info.name} ({info.kind.value}): {info.description}.",
              f"# Built-in file: {info.path}",
              "# Every key the loader reads; '# default' marks a value the file leaves out (the loader's default).",
              "# Save it (`workbench scenarios show NAME > mine.toml`), edit it and run `workbench simulate mine.toml`."]

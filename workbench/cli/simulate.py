@@ -71,7 +71,7 @@ def _given(args, option: str) -> bool:
     return value is not None and value is not False
 
 
-def _refuse_foreign_options(args, kind: str) -> None:
+def _refuse_foreign_options(args, kind) -> None:
     """An option that does not apply to the scenario's kind is an error naming it (``--u-max`` on a
     Chapter 2 model, which has no allocation; ``--servo-params`` on the energetic swarm)."""
     from workbench.errors import InputError
@@ -84,7 +84,7 @@ def _refuse_foreign_options(args, kind: str) -> None:
         if _given(args, option) and option not in allowed:
             own = ", ".join(allowed) if allowed else \
                 "none beyond --out, --force, --set, --jit, --no-jit, --no-plots, --quiet, --json"
-            raise InputError(option, f"does not apply to a scenario of kind {kind!r}: {option_reason(kind, option)} "
+            raise InputError(option, f"does not apply to a scenario of kind {kind.value!r}: {option_reason(kind, option)} "
                                      f"(its options: {own})")
 
 
@@ -184,13 +184,15 @@ def _with_default_t_transient(args, overrides: dict) -> dict:
     return {**overrides, "allocation.t_transient": sim.steady_state_start}
 
 
-def _kind_overrides(args, kind: str) -> dict:
+def _kind_overrides(args, kind) -> dict:
     """The overrides of a scenario of another kind than the energetic swarm: ``--set``, and for a
     wmr-swarm (an energetic swarm underneath) the allocation and WMR options."""
     from workbench.config.scenario import parse_set_options
 
+    from workbench.config.settings import ModelKind
+
     _refuse_foreign_options(args, kind)
-    if kind != "wmr-swarm":
+    if kind is not ModelKind.WMR_SWARM:
         return parse_set_options(args.overrides)
     ov = _overrides(args)
     wmr = _wmr_overrides(args)
@@ -273,7 +275,7 @@ def run(args) -> int:
     kind = scenario_kind(raw)
     _refuse_foreign_options(args, kind)
     _refuse_shape_contradiction(args, raw)
-    if kind != DEFAULT_KIND:
+    if kind is not DEFAULT_KIND:
         return _run_kind(args, kind, figures, animation)
     with _OptionNames(args):
         overrides = _with_default_t_transient(args, _overrides(args))
@@ -403,7 +405,7 @@ def _finish(args, result, summary: dict) -> int:
     return finish(args, [RunWarning.from_dict(w) for w in summary.get("warnings", [])], code)
 
 
-def _run_kind(args, kind: str, figures, animation) -> int:
+def _run_kind(args, kind, figures, animation) -> int:
     """``simulate`` for a model kind other than the energetic swarm (see :mod:`workbench.systems`),
     with the same output-folder rules, progress and provenance; ``figures``, ``animation``: the
     :class:`~workbench.cli._common.FigureOptions` and ``AnimationOptions`` of the command line."""
@@ -418,7 +420,7 @@ def _run_kind(args, kind: str, figures, animation) -> int:
     module = kind_module(kind)
     with _OptionNames(args):
         overrides = _kind_overrides(args, kind)
-        raw, name = read_scenario(args.scenario, overrides)
+        raw, name = read_scenario(args.scenario, overrides, schema=getattr(module, "SCHEMA", None))
     settings = _load_kind(module, args, raw, name)
     provenance = source_provenance(args.scenario, overrides)
     with output_folder(args, args.out, default=("runs", name)) as out, jit_notices(args):
@@ -439,7 +441,7 @@ def _run_kind(args, kind: str, figures, animation) -> int:
                         plots.animate(result, stage, fps=animation.fps, max_frames=animation.frames, progress=bar)
     summary = result.summary(provenance=provenance)
     summary["out"] = str(out.path)
-    _print(args, summary, kind)
+    _print(args, summary, kind.value)
     return _stopped_after_writing(args, _finish(args, result, summary))
 
 

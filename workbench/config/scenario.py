@@ -26,7 +26,7 @@ from workbench.config.sections import (ALLOCATION, DRAWN_AGENTS, INTERACTION, SA
                                        SimulationSettings, SlidingSettings, TargetSettings, agent_settings,
                                        allocation_settings, generate_agents, interaction_settings, safety_settings,
                                        simulation_settings, sliding_settings, target_settings)
-from workbench.config.settings import AllocationStrategy
+from workbench.config.settings import AllocationStrategy, ModelKind
 from workbench.errors import InputError
 
 BUILTIN_DIR = Path(__file__).with_name("scenarios")
@@ -112,7 +112,7 @@ class BuiltinScenario:
 
     name: str
     #: the model kind it names (``kind = ...``; default :data:`DEFAULT_KIND`)
-    kind: str
+    kind: ModelKind
     #: the file's leading comment up to its ``# Command:`` line, as one line
     description: str
     path: Path
@@ -193,7 +193,7 @@ def defaults_read(raw: dict, load: Callable[[dict], Any]) -> dict[str, Any]:
 #: largest scenario file read
 MAX_FILE_BYTES = 1 << 20
 #: the model kind of a scenario file without a ``kind`` key
-DEFAULT_KIND = "energetic-swarm"
+DEFAULT_KIND = ModelKind.ENERGETIC_SWARM
 #: the dimensions the models, figures and thesis runs use (planar or spatial swarms)
 DIMENSIONS = (2, 3)
 
@@ -201,7 +201,10 @@ DIMENSIONS = (2, 3)
 def _kind(kind, key, got):
     if not isinstance(kind, str):
         raise InputError(key, f"expected a name, got {kind!r}")
-    return kind
+    try:
+        return ModelKind(kind)
+    except ValueError:
+        raise InputError(key, f"unknown model kind {kind!r}; known: {', '.join(k.value for k in ModelKind)}") from None
 
 
 def _dimension(value, key, got):
@@ -233,9 +236,11 @@ def _locate(name_or_path) -> tuple[Path, str, bool]:
     return path, str(name_or_path), builtin
 
 
-def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[dict, str]:
+def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None,
+                  schema: Table | None = None) -> tuple[dict, str]:
     """The raw tables of a built-in scenario (by name) or a TOML file (by path), with dotted-key
-    overrides applied, and the scenario's name.  Any model kind (see :func:`scenario_kind`).
+    overrides applied (checked against ``schema``: :func:`apply_overrides`), and the scenario's
+    name.  Any model kind (see :func:`scenario_kind`).
 
     Every problem with the file (missing, a folder, unreadable, not UTF-8, not TOML) is an
     :class:`InputError` naming the file.
@@ -252,12 +257,12 @@ def read_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     except ValueError as exc:  # e.g. an integer literal beyond Python's int-string limit (4300 digits)
         raise InputError(label, f"not valid TOML: {exc}") from None
     V.check_integers(raw, "")
-    raw = apply_overrides(raw, dict(overrides or {}))
+    raw = apply_overrides(raw, dict(overrides or {}), schema)
     name = raw.get("name", path.stem)
     return raw, name if isinstance(name, str) else path.stem
 
 
-def scenario_kind(raw: dict) -> str:
+def scenario_kind(raw: dict) -> ModelKind:
     """The model kind a scenario names (``kind = "..."``; default the energetic swarm of Ch. 3)."""
     return ENERGETIC.value(raw, "kind")
 
@@ -365,8 +370,9 @@ def from_dict(raw: dict, name: str = "scenario") -> Scenario:
     if not isinstance(raw, dict):
         raise InputError("scenario", "expected a table of sections")
     V.check_integers(raw, "")
-    if scenario_kind(raw) != DEFAULT_KIND:
-        raise InputError("kind", f"this is a {scenario_kind(raw)!r} scenario, not an {DEFAULT_KIND!r} one")
+    kind = scenario_kind(raw)
+    if kind is not DEFAULT_KIND:
+        raise InputError("kind", f"this is a {kind.value!r} scenario, not an {DEFAULT_KIND.value!r} one")
     ENERGETIC.check_keys(raw)
     for table in ENERGETIC.tables:
         if not table.optional and table.name not in raw:

@@ -30,8 +30,8 @@ from typing import Any, Callable, Mapping
 from workbench.config import validate as V
 from workbench.errors import InputError
 
-__all__ = ["REQUIRED", "Derived", "Setting", "setting", "Table", "number", "whole", "choice", "text", "vector",
-           "matrix"]
+__all__ = ["REQUIRED", "Derived", "Setting", "setting", "Table", "number", "whole", "choice", "text", "flag",
+           "vector", "matrix"]
 
 
 class _Required:
@@ -229,6 +229,16 @@ def choice(enum_type) -> Check:
 def text() -> Check:
     """A string."""
     return lambda value, key, got: V.string(value, key)
+
+
+def flag() -> Check:
+    """``true`` or ``false``."""
+    def check(value, key, got):
+        if not isinstance(value, bool):
+            raise InputError(key, f"must be true or false, got {value!r}")
+        return value
+
+    return check
 
 
 def vector(length: str, **kw) -> Check:

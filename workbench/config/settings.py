@@ -5,6 +5,16 @@ from __future__ import annotations
 from enum import Enum
 
 
+class ModelKind(str, Enum):
+    """The model kind a scenario file names (``kind = "..."``; its module: :data:`workbench.systems.KINDS`)."""
+
+    ENERGETIC_SWARM = "energetic-swarm"  # Chapter 3 (the default)
+    AGGREGATION = "aggregation"  # Section 2.1 A-B, (1)-(22)
+    FORAGING = "foraging"  # Section 2.1 D, (35)-(41)
+    FORMATION = "formation"  # Section 2.1 C, (23)-(34)
+    WMR_SWARM = "wmr-swarm"  # Chapter 5: the two-layer WMR swarm
+
+
 class Switching(str, Enum):
     """The switching function φ of the sliding-mode reaching law (Section 3.2)."""
 

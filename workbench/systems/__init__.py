@@ -1,6 +1,7 @@
 """System builders: each model kind a scenario can name, turned into an engine System.
 
-A scenario file names its model kind with ``kind = "..."`` (default ``"energetic-swarm"``, the
+A scenario file names its model kind (:class:`~workbench.config.settings.ModelKind`) with
+``kind = "..."`` (default ``"energetic-swarm"``, the
 swarm of Chapter 3, built by :mod:`workbench.systems.energetic` and run by
 :mod:`workbench.systems.closed_loop`).  Every other kind is a module
 registered in :data:`KINDS` that exposes
@@ -10,7 +11,10 @@ registered in :data:`KINDS` that exposes
 - ``simulate(settings, compile: Compile | None = None, progress=None) -> result`` -- through the
   engine's ``run_window`` (never a loop of its own); the result has ``summary() -> dict``,
   ``write(folder)``, ``completed`` and ``status``;
-- ``figures(result, folder)`` -- optional, in :mod:`workbench.plots` (the library never imports plots).
+- ``figures(result, folder)`` -- optional, in :mod:`workbench.plots` (the library never imports plots);
+- ``SCHEMA`` -- optional: the file's top-level :class:`~workbench.config.schema.Table`, against
+  which ``workbench simulate`` checks ``--set`` (the keys and tables it declares optional may be
+  added; default the energetic swarm's :data:`~workbench.config.scenario.ENERGETIC`).
 
 ``workbench simulate`` dispatches on the kind.
 """
@@ -19,35 +23,37 @@ from __future__ import annotations
 
 import importlib
 
-#: kind -> module (imported lazily)
-KINDS: dict[str, str] = {
-    "wmr-swarm": "workbench.systems.wmr_swarm",  # Chapter 5: the two-layer WMR swarm
+from workbench.config.settings import ModelKind
+
+#: kind -> module (imported lazily); the energetic swarm is :mod:`workbench.systems.closed_loop`'s
+KINDS: dict[ModelKind, str] = {
+    ModelKind.WMR_SWARM: "workbench.systems.wmr_swarm",  # Chapter 5: the two-layer WMR swarm
+    ModelKind.AGGREGATION: "workbench.systems.classic",  # Section 2.1 A-B, (1)-(22)
+    ModelKind.FORAGING: "workbench.systems.classic",  # Section 2.1 D, (35)-(41)
+    ModelKind.FORMATION: "workbench.systems.classic",  # Section 2.1 C, (23)-(34)
 }
 
 
-def kind_module(kind: str):
-    """The module of a registered kind (InputError for an unknown kind)."""
+def kind_module(kind: ModelKind | str):
+    """The module of a registered kind (a member, or its TOML spelling; InputError for any other)."""
     from workbench.errors import InputError
 
     if kind not in KINDS:
-        known = ", ".join(["energetic-swarm", *sorted(KINDS)])
-        raise InputError("kind", f"unknown model kind {kind!r}; known: {known}")
-    return importlib.import_module(KINDS[kind])
+        known = ", ".join(k.value for k in ModelKind)
+        raise InputError("kind", f"unknown model kind {getattr(kind, 'value', kind)!r}; known: {known}")
+    return importlib.import_module(KINDS[ModelKind(kind)])
 
-KINDS["aggregation"] = "workbench.systems.classic"  # Section 2.1 A-B, (1)-(22)
-KINDS["foraging"] = "workbench.systems.classic"  # Section 2.1 D, (35)-(41)
-KINDS["formation"] = "workbench.systems.classic"  # Section 2.1 C, (23)-(34)
 
 #: the ``workbench simulate`` options each kind takes beyond those of every kind (``--out``,
 #: ``--force``, ``--set``, ``--jit``, ``--no-plots``, ``--quiet``, ``--strict``).  Any other of
 #: them is an error naming it (``workbench.cli.simulate``); docs/cli.md lists them per kind.
 _ALLOCATION_OPTIONS = ("--allocation", "--u-max", "--u-max-transient", "--t-transient")
-SIMULATE_OPTIONS: dict[str, tuple[str, ...]] = {
-    "energetic-swarm": _ALLOCATION_OPTIONS,  # Chapter 3: (145)/(146)
-    "wmr-swarm": (*_ALLOCATION_OPTIONS, "--plant", "--low-level", "--servo-params", "--camera", "--animate"),
-    "aggregation": (),  # Section 2.1 A-B: no inputs, nothing to allocate
-    "foraging": (),  # Section 2.1 D
-    "formation": (),  # Section 2.1 C: the law (30) acts directly, no allocator
+SIMULATE_OPTIONS: dict[ModelKind, tuple[str, ...]] = {
+    ModelKind.ENERGETIC_SWARM: _ALLOCATION_OPTIONS,  # Chapter 3: (145)/(146)
+    ModelKind.WMR_SWARM: (*_ALLOCATION_OPTIONS, "--plant", "--low-level", "--servo-params", "--camera", "--animate"),
+    ModelKind.AGGREGATION: (),  # Section 2.1 A-B: no inputs, nothing to allocate
+    ModelKind.FORAGING: (),  # Section 2.1 D
+    ModelKind.FORMATION: (),  # Section 2.1 C: the law (30) acts directly, no allocator
 }
 
 _WHY = {
@@ -63,6 +69,6 @@ _WHY = {
 }
 
 
-def option_reason(kind: str, option: str) -> str:
+def option_reason(kind: ModelKind, option: str) -> str:
     """Why ``option`` does not apply to ``kind`` (for the error message)."""
     return _WHY.get(option, "not an option of this kind")

@@ -58,12 +58,12 @@ from workbench.systems.wmr_swarm.layout import Layout, initial_speed, initial_st
 from workbench.systems.wmr_swarm.loop import WmrSwarmLoop, simulate
 from workbench.systems.wmr_swarm.results import SATURATION_SHARE_LIMIT, WMR_COLUMNS, WmrColumns, WmrLayerResult, \
     WmrSwarmResult, robot_safety_threshold, swarm_columns
-from workbench.systems.wmr_swarm.settings import SECTIONS, TABLE_9, CameraSettings, InitialSpeed, LowLevelSettings, \
+from workbench.systems.wmr_swarm.settings import SCHEMA, SECTIONS, TABLE_9, CameraSettings, InitialSpeed, LowLevelSettings, \
     Plant, SyncSettings, WmrSettings, WmrSwarmScenario, load, read_servo_file
 from workbench.systems.wmr_swarm.study import TSwarmRow, t_swarm_study
 
 __all__ = ["load", "simulate", "build", "WmrSwarmLoop", "WmrSwarmScenario", "WmrSwarmResult", "Plant",
-           "t_swarm_study", "TSwarmRow", "robot_safety_threshold", "SECTIONS", "TABLE_9", "SATURATION_SHARE_LIMIT",
+           "t_swarm_study", "TSwarmRow", "robot_safety_threshold", "SCHEMA", "SECTIONS", "TABLE_9", "SATURATION_SHARE_LIMIT",
            "CameraSettings", "InitialSpeed", "LowLevelSettings", "SyncSettings", "WmrSettings", "read_servo_file",
            "Layout", "initial_speed", "initial_state", "starts_on_reference", "WmrSwarmSystem", "WMR_COLUMNS",
            "swarm_columns", "WmrColumns", "WmrLayerResult"]

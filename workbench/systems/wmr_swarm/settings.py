@@ -3,11 +3,15 @@
 A WMR-swarm scenario is an energetic-swarm scenario (Chapter 3, :mod:`workbench.config.scenario`)
 with four more sections: ``[wmr]`` (:class:`WmrSettings`), ``[lowlevel]`` (:class:`LowLevelSettings`),
 ``[sync]`` (:class:`SyncSettings`) and ``[camera]`` (:class:`CameraSettings`).  Errors name the key.
-A default declared on a settings class is the parser's default too (read from the class).
+Each setting is declared once, on its settings class or as a :class:`~workbench.config.schema.Setting`
+(:mod:`workbench.config.schema`): the tables :data:`WMR`, :data:`LOWLEVEL`, :data:`SYNC`,
+:data:`CAMERA` and the file's :data:`SCHEMA` give the allowed keys, the defaults the loader reads
+(``workbench scenarios show``) and the keys ``--set`` may add.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -16,14 +20,14 @@ from typing import Any
 
 from workbench.config import validate as V
 from workbench.config.expressions import TimeExpression
-from workbench.config.scenario import DEFAULT_KIND, Scenario, from_dict, table_without
+from workbench.config.scenario import DEFAULT_KIND, ENERGETIC, Scenario, apply_overrides, from_dict, table_without
+from workbench.config.schema import REQUIRED, Setting, Table, choice, flag, number, setting
+from workbench.config.sections import POSITIVE, SEED
 from workbench.control.gains import GainDesign, GainMethod, design_gains
 from workbench.control.lowlevel import XI_MIN, LowLevel, reachable_speed
 from workbench.errors import InputError
 from workbench.models import wmr as wmr_model
 
-#: this module's sections of a scenario file (the rest is an energetic-swarm scenario)
-SECTIONS = ("wmr", "lowlevel", "sync", "camera")
 #: Table 9 (right, left) in the order of :data:`workbench.models.wmr.PARAMETERS`
 TABLE_9 = {"a1_R": 23.15147, "a2_R": 0.72736, "a3_R": -0.1642, "a1_L": 30.4327, "a2_L": 0.9131, "a3_L": -0.79022}
 
@@ -46,6 +50,55 @@ Pose = tuple[float, float, float]
 Disturbance = tuple[TimeExpression, TimeExpression]
 
 
+def _poses(poses, key, got):
+    M = got["M"]
+    if not isinstance(poses, list) or len(poses) > M:
+        raise InputError(key, f"expected a list of at most {M} poses [x, y, theta]")
+    return V.matrix(poses, key, len(poses), 3) if poses else ()
+
+
+def _disturbance(dist, key, got) -> tuple[Disturbance, tuple[Disturbance, ...]]:
+    """(the common disturbance -- WMR 1's when one pair per WMR is given --, the pairs per WMR or ())."""
+    M = got["M"]
+    if isinstance(dist, list) and dist and all(isinstance(e, list) for e in dist):  # one pair per WMR
+        if len(dist) != M or any(len(e) != 2 for e in dist):
+            raise InputError(key, f"expected two expressions of t (x and y), or {M} such pairs "
+                                  f"(one per WMR), got {len(dist)} entries")
+        per_robot = tuple(tuple(TimeExpression.of(e, f"{key}[{i + 1}][{j + 1}]") for j, e in enumerate(pair))
+                          for i, pair in enumerate(dist))
+        return per_robot[0], per_robot
+    if not isinstance(dist, list) or len(dist) != 2:
+        raise InputError(key, "expected two expressions of t (x and y), or one such pair per WMR")
+    return tuple(TimeExpression.of(e, f"{key}[{j + 1}]") for j, e in enumerate(dist)), ()
+
+
+def _servo_params(path, key, got):
+    path = V.string(path, key)
+    if path and got["plant"] is Plant.KINEMATIC:
+        raise InputError(key, "the kinematic plant (165) has no servos, so servo parameters would be "
+                              "ignored: use wmr.plant = \"actuated\" (--plant actuated), or drop them")
+    return path
+
+
+def _gain_a1(value, key, got):
+    a1 = V.number(value, key)
+    if a1 == 0:
+        raise InputError(key, "a1 = 0 leaves the wheel uncontrollable")
+    return a1
+
+
+_POSITIVE = number(**POSITIVE)
+#: ``[wmr.servo]``: (157)'s a1, a2, a3 per wheel, each defaulting to Table 9's
+SERVO = Table("wmr.servo", tuple(Setting(k, v, check=_gain_a1 if k.startswith("a1") else number(), doc="(157)")
+                                 for k, v in TABLE_9.items()), optional=True)
+#: ``wmr.wheel_radius``: both wheels' radius (instead of the two below)
+WHEEL_RADIUS = Setting("wheel_radius", None, check=_POSITIVE, unit="m", doc="both wheels (ERRATA 9)")
+#: ``wmr.servo_params``: a file of ``workbench identify --json`` replacing [wmr.servo]
+SERVO_PARAMS = Setting("servo_params", "", check=_servo_params, doc="identify --json of a WMR (actuated only)")
+#: the message of a missing geometry key
+_NO_GEOMETRY = "missing (the thesis gives no geometry: ERRATA 9)"
+
+
 @dataclass(frozen=True)
 class WmrSettings:
     """The WMRs: plant, geometry (ERRATA 9: always explicit), initial poses, disturbance, servos.
@@ -54,22 +107,25 @@ class WmrSettings:
     their member's position, heading along its initial velocity, at the speed ``initial_speed``
     says.  ``servo`` holds (157)'s a1, a2, a3 per wheel (Table 9 unless ``servo_source`` names a
     file of ``identify --json``).  ``anti_windup``: hold the compensator's ξ within ±v_max
-    (:func:`workbench.control.lowlevel.reachable_speed`) for the actuated plant.
+    (:func:`workbench.control.lowlevel.reachable_speed`) for the actuated plant.  The fields
+    declare their settings in the order the loader reads them (:data:`WMR`).
     """
 
-    plant: Plant
-    R_R: float
-    R_L: float
-    L: float
-    initial_pose: tuple[Pose, ...]
-    disturbance: Disturbance  # every WMR's (or WMR 1's when per_robot is given)
-    servo: tuple[float, ...]  # values in the order of wmr_model.PARAMETERS
-    voltage_limit: float
-    speed_gain: float
-    sign_epsilon: float
+    plant: Plant = setting(Plant.KINEMATIC, check=choice(Plant), doc="(165) or (156)")
+    R_R: float = setting(REQUIRED, check=_POSITIVE, key="wheel_radius_right", unit="m", doc="ERRATA 9", bare=True)
+    R_L: float = setting(REQUIRED, check=_POSITIVE, key="wheel_radius_left", unit="m", doc="ERRATA 9", bare=True)
+    L: float = setting(REQUIRED, check=_POSITIVE, key="axle_length", unit="m", doc="ERRATA 9", bare=True)
+    initial_pose: tuple[Pose, ...] = setting([], check=_poses, unit="m, m, rad", doc="WMR 1's: (176)", bare=True)
+    #: every WMR's (or WMR 1's when per_robot is given)
+    disturbance: Disturbance = setting(["0", "0"], check=_disturbance, doc="d of eta'' = u + d (ERRATA 10)",
+                                       bare=True)
+    servo: tuple[float, ...] = field(kw_only=True)  # values in the order of wmr_model.PARAMETERS
+    anti_windup: bool = setting(True, check=flag(), doc="xi held within +-v_max")
+    voltage_limit: float = setting(2.5, check=number(**POSITIVE, allow_inf=True), unit="V")
+    speed_gain: float = setting(20.0, check=number(minimum=0), unit="1/s", doc="the wheel-speed loop")
+    sign_epsilon: float = setting(0.01, check=_POSITIVE, unit="rad/s", doc="sgn(w) -> tanh(w/eps) in (157)")
+    initial_speed: InitialSpeed = setting(InitialSpeed.REACHABLE, check=choice(InitialSpeed))
     servo_source: str = "Table 9"
-    initial_speed: InitialSpeed = InitialSpeed.REACHABLE
-    anti_windup: bool = True
     #: one pair of TimeExpressions per WMR (``wmr.disturbance`` as a list of M pairs); () = common
     disturbance_per_robot: tuple[Disturbance, ...] = ()
 
@@ -86,39 +142,90 @@ class WmrSettings:
         return reachable_speed(self.servo, (self.R_R, self.R_L), self.voltage_limit)
 
 
+WMR = Table.of("wmr", WmrSettings, tables=(SERVO,)).with_settings(WHEEL_RADIUS, after="plant") \
+    .with_settings(SERVO_PARAMS, after="disturbance")
+
+
+def _poles(value, key, got):
+    poles = V.vector(value, key, 2)
+    if any(p >= 0 for p in poles):
+        raise InputError(key, f"must be negative (stable), got {list(poles)}")
+    return poles
+
+
+#: how the gains (172) are obtained: ``lowlevel.gains`` and its numbers, defaults those of GainDesign
+GAIN_DESIGN = (Setting("gains", GainDesign.method, check=choice(GainMethod), doc="direct (177), place or lqr"),
+               Setting("poles", list(GainDesign.poles), check=_poles, doc="place: one axis's closed-loop poles"),
+               Setting("kp", GainDesign.kp, check=_POSITIVE, doc="direct: (177)"),
+               Setting("kd", GainDesign.kd, check=_POSITIVE, doc="direct: (177)"),
+               Setting("Q", list(GainDesign.Q), check=lambda v, key, got: V.vector(v, key, 2, minimum=0),
+                       doc="lqr: the diagonal state weight"),
+               Setting("R", GainDesign.R, check=_POSITIVE, doc="lqr: the input weight"))
+
+
 @dataclass(frozen=True)
 class LowLevelSettings:
-    controller: LowLevel
-    design: GainDesign
-    xi_min: float = XI_MIN
-    point_ahead: float = 0.05
-    io_gain: float = 4.0
+    controller: LowLevel = setting(LowLevel.DFL, check=choice(LowLevel), doc="(168)-(173) or (74)-(76)")
+    design: GainDesign = field(kw_only=True)
+    xi_min: float = setting(XI_MIN, check=_POSITIVE, unit="m/s", doc="the guard (178)")
+    point_ahead: float = setting(0.05, check=_POSITIVE, unit="m", doc="D of (74) (io)")
+    io_gain: float = setting(4.0, check=_POSITIVE, doc="K_1 of (76) (io)")
+
+
+LOWLEVEL = Table("lowlevel", (*GAIN_DESIGN, *Table.of("lowlevel", LowLevelSettings).settings))
+
+
+def _t_swarm(value, key, got):
+    T_swarm = V.number(value, key, **POSITIVE, allow_inf=True)
+    if math.isfinite(T_swarm):
+        multiple_of(T_swarm, got["dt"], key)
+    return T_swarm
 
 
 @dataclass(frozen=True)
 class SyncSettings:
     """Section 5.3: T_swarm (inf: never; the layers of Section 5.2)."""
 
-    T_swarm: float = math.inf
+    T_swarm: float = setting(math.inf, check=_t_swarm, unit="s", doc="the re-synchronisation period")
 
     @property
     def enabled(self) -> bool:
         return math.isfinite(self.T_swarm)
 
 
+SYNC = Table.of("sync", SyncSettings, optional=True)
+
+
+def _rate(value, key, got):
+    rate = V.number(value, key, minimum=0)
+    if rate > 0:
+        multiple_of(1.0 / rate, got["dt"], f"{key} (its period)")
+    return rate
+
+
 @dataclass(frozen=True)
 class CameraSettings:
     """The vision feedback (Section 4.3): frames at ``rate`` Hz (0: off), Gaussian noise."""
 
-    rate: float = 0.0
-    noise: float = 0.005
-    noise_heading: float = 0.01
-    seed: int = 0
-    predict: bool = False
+    predict: bool = setting(False, check=flag(), doc="dead-reckon between frames")
+    rate: float = setting(0.0, check=_rate, unit="Hz", doc="0: off; 25 the lab's webcams")
+    seed: int = setting(0, check=SEED.check)
+    noise: float = setting(0.005, check=number(minimum=0), unit="m", doc="position standard deviation")
+    noise_heading: float = setting(0.01, check=number(minimum=0), unit="rad")
 
     @property
     def enabled(self) -> bool:
         return self.rate > 0
+
+
+CAMERA = Table.of("camera", CameraSettings, optional=True)
+#: this module's tables of a scenario file (the rest is an energetic-swarm scenario)
+TABLES = (WMR, LOWLEVEL, SYNC, CAMERA)
+#: this module's sections of a scenario file
+SECTIONS = tuple(t.name for t in TABLES)
+#: a wmr-swarm scenario file: the energetic swarm's keys and tables and this module's
+#: (``--set`` may add what it declares optional: :func:`workbench.config.scenario.apply_overrides`)
+SCHEMA = dataclasses.replace(ENERGETIC, tables=(*ENERGETIC.tables, *TABLES))
 
 
 @dataclass(frozen=True)
@@ -138,9 +245,7 @@ class WmrSwarmScenario:
         return self.swarm.M
 
     def with_overrides(self, overrides: dict[str, Any]) -> WmrSwarmScenario:
-        from workbench.config.scenario import apply_overrides
-
-        return load(apply_overrides(self.raw, overrides), self.name)
+        return load(apply_overrides(self.raw, overrides, schema=SCHEMA), self.name)
 
 
 def read_servo_file(path: str) -> dict[str, float]:
@@ -178,96 +283,42 @@ def read_servo_file(path: str) -> dict[str, float]:
 
 
 def _wmr(r: dict[str, Any], M: int) -> WmrSettings:
-    V.no_unknown_keys(r, {"plant", "wheel_radius_right", "wheel_radius_left", "wheel_radius", "axle_length",
-                          "initial_pose", "disturbance", "servo", "servo_params", "voltage_limit", "speed_gain",
-                          "sign_epsilon", "initial_speed", "anti_windup"}, "wmr")
-    plant = V.choice(r.get("plant", "kinematic"), "wmr.plant", Plant)
-    pos = dict(minimum=0, strict=True)
-    both = r.get("wheel_radius")
-    if both is not None:
-        R_R = R_L = V.number(both, "wmr.wheel_radius", **pos)
+    WMR.check_keys(r)
+    v = {"M": M}
+    v["plant"] = WMR.value(r, "plant")
+    both = WMR.value(r, "wheel_radius")
+    for k in ("wheel_radius_right", "wheel_radius_left", "axle_length"):
+        if both is not None and k != "axle_length":
+            v[k] = both
+        elif k not in r:
+            raise InputError(f"wmr.{k}", _NO_GEOMETRY)
+        else:
+            v[k] = WMR.value(r, k)
+    for k in ("initial_pose", "disturbance", "servo_params"):
+        v[k] = WMR.value(r, k, v)
+    if v["servo_params"]:
+        servo = read_servo_file(v["servo_params"])
     else:
-        for k in ("wheel_radius_right", "wheel_radius_left"):
-            if k not in r:
-                raise InputError(f"wmr.{k}", "missing (the thesis gives no geometry: ERRATA 9)")
-        R_R = V.number(r["wheel_radius_right"], "wmr.wheel_radius_right", **pos)
-        R_L = V.number(r["wheel_radius_left"], "wmr.wheel_radius_left", **pos)
-    if "axle_length" not in r:
-        raise InputError("wmr.axle_length", "missing (the thesis gives no geometry: ERRATA 9)")
-    L = V.number(r["axle_length"], "wmr.axle_length", **pos)
-    poses = r.get("initial_pose", [])
-    if not isinstance(poses, list) or len(poses) > M:
-        raise InputError("wmr.initial_pose", f"expected a list of at most {M} poses [x, y, theta]")
-    poses = V.matrix(poses, "wmr.initial_pose", len(poses), 3) if poses else ()
-    dist = r.get("disturbance", ["0", "0"])
-    per_robot = ()
-    if isinstance(dist, list) and dist and all(isinstance(e, list) for e in dist):  # one pair per WMR
-        if len(dist) != M or any(len(e) != 2 for e in dist):
-            raise InputError("wmr.disturbance", f"expected two expressions of t (x and y), or {M} such pairs "
-                                                f"(one per WMR), got {len(dist)} entries")
-        per_robot = tuple(tuple(TimeExpression.of(e, f"wmr.disturbance[{i + 1}][{j + 1}]") for j, e in enumerate(pair))
-                          for i, pair in enumerate(dist))
-        dist = per_robot[0]
-    elif not isinstance(dist, list) or len(dist) != 2:
-        raise InputError("wmr.disturbance", "expected two expressions of t (x and y), or one such pair per WMR")
-    else:
-        dist = tuple(TimeExpression.of(e, f"wmr.disturbance[{j + 1}]") for j, e in enumerate(dist))
-    source = WmrSettings.servo_source
-    servo_params = V.string(r.get("servo_params", ""), "wmr.servo_params")
-    if servo_params and plant is Plant.KINEMATIC:
-        raise InputError("wmr.servo_params", "the kinematic plant (165) has no servos, so servo parameters would be "
-                                             "ignored: use wmr.plant = \"actuated\" (--plant actuated), or drop them")
-    if servo_params:
-        servo = read_servo_file(servo_params)
-        source = servo_params
-    else:
-        s = V.table(r.get("servo", TABLE_9), "wmr.servo")
-        V.no_unknown_keys(s, set(wmr_model.PARAMETERS), "wmr.servo")
-        servo = {k: V.number(s.get(k, TABLE_9[k]), f"wmr.servo.{k}") for k in wmr_model.PARAMETERS}
-        for k in ("a1_R", "a1_L"):
-            if servo[k] == 0:
-                raise InputError(f"wmr.servo.{k}", "a1 = 0 leaves the wheel uncontrollable")
-    anti = r.get("anti_windup", WmrSettings.anti_windup)
-    if not isinstance(anti, bool):
-        raise InputError("wmr.anti_windup", f"must be true or false, got {anti!r}")
-    settings = WmrSettings(
-        plant=plant, R_R=R_R, R_L=R_L, L=L, initial_pose=poses, disturbance=dist,
-        servo=tuple(servo[k] for k in wmr_model.PARAMETERS),
-        voltage_limit=V.number(r.get("voltage_limit", 2.5), "wmr.voltage_limit", **pos, allow_inf=True),
-        speed_gain=V.number(r.get("speed_gain", 20.0), "wmr.speed_gain", minimum=0),
-        sign_epsilon=V.number(r.get("sign_epsilon", 0.01), "wmr.sign_epsilon", **pos),
-        servo_source=source,
-        initial_speed=V.choice(r.get("initial_speed", WmrSettings.initial_speed.value), "wmr.initial_speed",
-                               InitialSpeed),
-        anti_windup=anti, disturbance_per_robot=per_robot,
-    )
-    return settings
+        s = V.table(r.get("servo", {}), SERVO.name)
+        servo = SERVO.read(s)
+    for k in ("anti_windup", "voltage_limit", "speed_gain", "sign_epsilon", "initial_speed"):
+        v[k] = WMR.value(r, k, v)
+    v["disturbance"], per_robot = v["disturbance"]
+    return WMR.make(WmrSettings, v, servo=tuple(servo[k] for k in wmr_model.PARAMETERS),
+                    servo_source=v["servo_params"] or WmrSettings.servo_source, disturbance_per_robot=per_robot)
 
 
 def _lowlevel(r: dict[str, Any]) -> LowLevelSettings:
-    V.no_unknown_keys(r, {"controller", "gains", "kp", "kd", "poles", "Q", "R", "xi_min", "point_ahead",
-                          "io_gain"}, "lowlevel")
-    pos = dict(minimum=0, strict=True)
-    method = V.choice(r.get("gains", "direct"), "lowlevel.gains", GainMethod)
-    poles = r.get("poles", [-2.0, -2.0])
-    poles = V.vector(poles, "lowlevel.poles", 2)
-    if any(p >= 0 for p in poles):
-        raise InputError("lowlevel.poles", f"must be negative (stable), got {list(poles)}")
-    design = GainDesign(method, V.number(r.get("kp", 4.0), "lowlevel.kp", **pos),
-                        V.number(r.get("kd", 4.0), "lowlevel.kd", **pos), tuple(poles),
-                        V.vector(r.get("Q", [16.0, 8.0]), "lowlevel.Q", 2, minimum=0),
-                        V.number(r.get("R", 1.0), "lowlevel.R", **pos))
+    v = LOWLEVEL.read(r)
+    method = v["gains"]
+    design = GainDesign(method, v["kp"], v["kd"], tuple(v["poles"]), v["Q"], v["R"])
     if method is GainMethod.LQR and design.Q[0] <= 0:
         raise InputError("lowlevel.Q", "q1 must be > 0 (otherwise k_p = 0)")
     try:
         design_gains(design)
     except ValueError as exc:
         raise InputError("lowlevel.gains", str(exc)) from None
-    d = LowLevelSettings
-    return LowLevelSettings(V.choice(r.get("controller", "dfl"), "lowlevel.controller", LowLevel), design,
-                            V.number(r.get("xi_min", d.xi_min), "lowlevel.xi_min", **pos),
-                            V.number(r.get("point_ahead", d.point_ahead), "lowlevel.point_ahead", **pos),
-                            V.number(r.get("io_gain", d.io_gain), "lowlevel.io_gain", **pos))
+    return LOWLEVEL.make(LowLevelSettings, v, design=design)
 
 
 def multiple_of(value: float, dt: float, key: str) -> int:
@@ -281,42 +332,19 @@ def multiple_of(value: float, dt: float, key: str) -> int:
 def load(raw: dict[str, Any], name: str) -> WmrSwarmScenario:
     """Validate a ``kind = "wmr-swarm"`` scenario (errors name the key)."""
     swarm_raw = table_without(raw, {*SECTIONS, "kind"})
-    swarm_raw["kind"] = DEFAULT_KIND
+    swarm_raw["kind"] = DEFAULT_KIND.value
     swarm = from_dict(swarm_raw, name=name)
     if swarm.dimension != 2:
         raise InputError("dimension", "WMRs move in the plane: dimension must be 2")
-    for section in ("wmr", "lowlevel"):
-        if section not in raw:
-            raise InputError(section, "missing section")
+    for table in TABLES:
+        if not table.optional and table.name not in raw:
+            raise InputError(table.name, "missing section")
     wmr = _wmr(V.table(raw["wmr"], "wmr"), swarm.M)
     low = _lowlevel(V.table(raw["lowlevel"], "lowlevel"))
     if not wmr.v_max > low.xi_min:
         raise InputError("wmr.voltage_limit", f"at {wmr.voltage_limit:g} V the servos reach only {wmr.v_max:.3g} m/s, "
                                               f"not above the guard's xi_min = {low.xi_min:g} m/s (178)")
-    s = V.table(raw.get("sync", {}), "sync")
-    V.no_unknown_keys(s, {"T_swarm"}, "sync")
-    T_swarm = V.number(s.get("T_swarm", SyncSettings.T_swarm), "sync.T_swarm", minimum=0, strict=True,
-                       allow_inf=True)
-    if math.isfinite(T_swarm):
-        multiple_of(T_swarm, swarm.simulation.dt, "sync.T_swarm")
-    return WmrSwarmScenario(name, swarm, wmr, low, SyncSettings(T_swarm),
-                            _camera(V.table(raw.get("camera", {}), "camera"), swarm.simulation.dt), raw=raw)
-
-
-def _camera(c: dict[str, Any], dt: float) -> CameraSettings:
-    d = CameraSettings  # the defaults, declared once: on the class
-    V.no_unknown_keys(c, {"rate", "noise", "noise_heading", "seed", "predict"}, "camera")
-    predict = c.get("predict", d.predict)
-    if not isinstance(predict, bool):
-        raise InputError("camera.predict", f"must be true or false, got {predict!r}")
-    rate = V.number(c.get("rate", d.rate), "camera.rate", minimum=0)
-    if rate > 0:
-        multiple_of(1.0 / rate, dt, "camera.rate (its period)")
-    seed = c.get("seed", d.seed)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InputError("camera.seed", f"must be a whole number >= 0, got {seed!r}")
-    return CameraSettings(rate, V.number(c.get("noise", d.noise), "camera.noise", minimum=0),
-                          V.number(c.get("noise_heading", d.noise_heading), "camera.noise_heading", minimum=0),
-                          seed, predict)
-
-
+    dt = swarm.simulation.dt
+    sync = SYNC.make(SyncSettings, SYNC.read(V.table(raw.get("sync", {}), "sync"), dt=dt))
+    camera = CAMERA.make(CameraSettings, CAMERA.read(V.table(raw.get("camera", {}), "camera"), dt=dt))
+    return WmrSwarmScenario(name, swarm, wmr, low, sync, camera, raw=raw)
