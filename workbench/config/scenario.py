@@ -201,10 +201,10 @@ DIMENSIONS = (2, 3)
 def _kind(kind, key, got):
     if not isinstance(kind, str):
         raise InputError(key, f"expected a name, got {kind!r}")
-    try:
-        return ModelKind(kind)
-    except ValueError:
-        raise InputError(key, f"unknown model kind {kind!r}; known: {', '.join(k.value for k in ModelKind)}") from None
+    known = {k.value: k for k in ModelKind}
+    if kind not in known:
+        raise InputError(key, f"unknown model kind {kind!r}; known: {', '.join(known)}")
+    return known[kind]
 
 
 def _dimension(value, key, got):

@@ -165,6 +165,9 @@ GAIN_DESIGN = (Setting("gains", GainDesign.method, check=choice(GainMethod), doc
 
 @dataclass(frozen=True)
 class LowLevelSettings:
+    """Each WMR's low-level law: the controller, its PD gains (172) (from the :data:`GAIN_DESIGN`
+    keys of ``[lowlevel]``), the guard (178) and the point-ahead law's D and K_1."""
+
     controller: LowLevel = setting(LowLevel.DFL, check=choice(LowLevel), doc="(168)-(173) or (74)-(76)")
     design: GainDesign = field(kw_only=True)
     xi_min: float = setting(XI_MIN, check=_POSITIVE, unit="m/s", doc="the guard (178)")
@@ -283,6 +286,9 @@ def read_servo_file(path: str) -> dict[str, float]:
 
 
 def _wmr(r: dict[str, Any], M: int) -> WmrSettings:
+    """The ``[wmr]`` table, read in :data:`WMR`'s order by hand: ``wheel_radius`` stands for both
+    wheels' radii, a missing geometry key is ERRATA 9's error, and ``servo_params`` (a file of
+    ``identify --json``) replaces ``[wmr.servo]``."""
     WMR.check_keys(r)
     v = {"M": M}
     v["plant"] = WMR.value(r, "plant")
@@ -299,8 +305,7 @@ def _wmr(r: dict[str, Any], M: int) -> WmrSettings:
     if v["servo_params"]:
         servo = read_servo_file(v["servo_params"])
     else:
-        s = V.table(r.get("servo", {}), SERVO.name)
-        servo = SERVO.read(s)
+        servo = SERVO.read(V.table(r.get("servo", {}), SERVO.name))
     for k in ("anti_windup", "voltage_limit", "speed_gain", "sign_epsilon", "initial_speed"):
         v[k] = WMR.value(r, k, v)
     v["disturbance"], per_robot = v["disturbance"]
