@@ -39,20 +39,11 @@ import numpy as np
 
 from workbench.errors import InputError
 
+#: functions of one argument whose CasADi and ``math`` names are the same
+_SAME_NAME = ("sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "exp", "log", "sqrt")
 #: name -> (CasADi function, float function, number of arguments)
 _FUNCTIONS = {
-    "sin": (ca.sin, math.sin, 1),
-    "cos": (ca.cos, math.cos, 1),
-    "tan": (ca.tan, math.tan, 1),
-    "asin": (ca.asin, math.asin, 1),
-    "acos": (ca.acos, math.acos, 1),
-    "atan": (ca.atan, math.atan, 1),
-    "sinh": (ca.sinh, math.sinh, 1),
-    "cosh": (ca.cosh, math.cosh, 1),
-    "tanh": (ca.tanh, math.tanh, 1),
-    "exp": (ca.exp, math.exp, 1),
-    "log": (ca.log, math.log, 1),
-    "sqrt": (ca.sqrt, math.sqrt, 1),
+    **{name: (getattr(ca, name), getattr(math, name), 1) for name in _SAME_NAME},
     "abs": (ca.fabs, abs, 1),
     "atan2": (ca.atan2, math.atan2, 2),
     "min": (ca.fmin, min, 2),
