@@ -16,7 +16,7 @@ separated (ERRATA 11: a +/-0.5 V pair cannot).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,18 +36,25 @@ STEP_TIME = 5.0  # s, Tables 1, 5, 6, 7, 10: "t <= 5: U = 0"
 
 
 @dataclass(frozen=True)
-class ExperimentDef:
-    """An input schedule: ``kind`` step or sine, amplitudes per input, initial pose (WMR)."""
+class InputPlan:
+    """What every experiment's plan has: a name and a model, and (keywords) the initial pose
+    (WMR) and where it comes from.  The plans are :class:`ExperimentDef` and :class:`Schedule`."""
 
     name: str
     model: Model
-    kind: str
-    amplitudes: tuple
-    pose0: tuple = (0.0, 0.0, 0.0)
-    source: str = ""
+    pose0: tuple = field(default=(0.0, 0.0, 0.0), kw_only=True)
+    source: str = field(default="", kw_only=True)
 
     def __post_init__(self):
         object.__setattr__(self, "model", Model.parse(self.model))
+
+
+@dataclass(frozen=True)
+class ExperimentDef(InputPlan):
+    """An input schedule: ``kind`` step or sine, amplitudes per input, initial pose (WMR)."""
+
+    kind: str
+    amplitudes: tuple
 
     def inputs(self, t: np.ndarray) -> np.ndarray:
         """Input samples (nu, N) at times ``t``; zero for ``t <= 5``."""
@@ -60,9 +67,9 @@ EXPERIMENTS = {
     "IC1": ExperimentDef("IC1", Model.SERVO, "step", (0.5,), source="Table 1"),
     "IC2": ExperimentDef("IC2", Model.SERVO, "step", (-0.5,), source="Table 1"),
     "IC3": ExperimentDef("IC3", Model.SERVO, "sine", (0.5,), source="Table 5"),
-    "IC4": ExperimentDef("IC4", Model.WMR, "step", (0.5, 0.5), (0.511, 0.3747, 0.7184), "Table 6"),
-    "IC5": ExperimentDef("IC5", Model.WMR, "step", (0.5, -0.5), (1.3545, 0.7871, -0.4444), "Table 7"),
-    "IC6": ExperimentDef("IC6", Model.WMR, "step", (0.3, 0.5), (0.0, 0.0, 0.0), "Table 10 (pose not given)"),
+    "IC4": ExperimentDef("IC4", Model.WMR, "step", (0.5, 0.5), pose0=(0.511, 0.3747, 0.7184), source="Table 6"),
+    "IC5": ExperimentDef("IC5", Model.WMR, "step", (0.5, -0.5), pose0=(1.3545, 0.7871, -0.4444), source="Table 7"),
+    "IC6": ExperimentDef("IC6", Model.WMR, "step", (0.3, 0.5), source="Table 10 (pose not given)"),
 }
 
 #: named experiment sets; ``*-multi`` give three or more input amplitudes per motor
@@ -103,20 +110,13 @@ def parse_experiment(spec: str, model: Model) -> ExperimentDef:
 
 
 @dataclass(frozen=True)
-class Schedule:
+class Schedule(InputPlan):
     """A piecewise-constant input schedule (``workbench design-experiment``, ``--schedule FILE``):
     level ``levels[j]`` (one value per input) is held on ``[times[j], times[j+1])``; the last time
     ends the schedule.  Experiments from a schedule start from rest at the origin."""
 
-    name: str
-    model: Model
     times: tuple
     levels: tuple
-    pose0: tuple = (0.0, 0.0, 0.0)
-    source: str = ""
-
-    def __post_init__(self):
-        object.__setattr__(self, "model", Model.parse(self.model))
 
     @property
     def duration(self) -> float:
