@@ -94,7 +94,7 @@ def test_a_map_compiles_by_default():
     seen = []
 
     class Loop:
-        def __init__(self, scenario, compile=None):
+        def __init__(self, scenario, compile=None, family=None):
             seen.append(compile)
 
         def set_targets(self, T, J):

@@ -31,15 +31,13 @@ Without a C compiler (or for a step with an operation not listed here)
 from __future__ import annotations
 
 import ctypes
-import os
 import string
-import tempfile
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from workbench.codegen.compile import CompilerUnavailable, build_library, cpu_flags, template
+from workbench.codegen.compile import CompilerUnavailable, Unit, cpu_flags, template
 from workbench.codegen.signatures import ALLOCATOR, POST, PRE, STEP, Signature
 
 #: extra flags of the lane kernels: no errno from sqrt, so that it vectorises (no change of values)
@@ -246,35 +244,41 @@ def _defines(layout: LaneLayout, width: int, extra: dict | None = None) -> str:
     return "".join(f"#define {k} {v}\n" for k, v in d.items())
 
 
-def sx_step_kernel(step: ca.Function, layout: LaneLayout) -> LaneKernel:
+@dataclass(frozen=True)
+class LaneSource:
+    """A batch kernel's C, before it is compiled: the lane code (``unit``, at -O3 with
+    :data:`LANE_FLAGS`: it vectorises) and the CasADi Functions it calls (``functions``: the dual's
+    full solver, per lane), which the library that holds the unit must also hold (their code at
+    the step's optimisation: :func:`~workbench.codegen.compile.jit_many` with ``units``)."""
+
+    unit: Unit
+    functions: tuple[ca.Function, ...] = ()
+
+
+def sx_step_source(step: ca.Function, layout: LaneLayout) -> LaneSource:
     """The batch kernel of a step that is one SX Function."""
     _check(step, STEP)
-    width = lane_width()
-    code = _defines(layout, width) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_COMMON + _driver(_DRIVER_SX)
-    return LaneKernel(str(build_library(code, "lanes_step", LANE_FLAGS)), layout)
+    code = _defines(layout, lane_width()) + _PRELUDE + vector_c(step, "wb_step") + _DRIVER_COMMON + _driver(_DRIVER_SX)
+    return LaneSource(Unit(code, LANE_FLAGS, "lanes_step"))
 
 
-def dual_step_kernel(pre: ca.Function, short: ca.Function, full: ca.Function, post: ca.Function,
-                     layout: LaneLayout) -> LaneKernel:
+def dual_step_source(pre: ca.Function, short: ca.Function, full: ca.Function, post: ca.Function,
+                     layout: LaneLayout) -> LaneSource:
     """The batch kernel of the dual strategy: ``pre``, stage A (``short``, an SX Function) and
     ``post`` vectorised; the full solver ``full`` (``(B, ν, u, lo, hi, warm) -> (u, warm,
-    iterations, converged)``) per lane, in CasADi's generated C."""
+    iterations, converged)``) per lane, a Function of the library (its C is CasADi's, declared
+    here by its exported name)."""
     for fn, sig in ((pre, PRE), (short, ALLOCATOR), (full, ALLOCATOR), (post, POST)):
         _check(fn, sig)
-    width = lane_width()
-    cg = ca.CodeGenerator("wb_full.c", {"with_header": False})
-    cg.add(full)
-    with tempfile.TemporaryDirectory(prefix="workbench-lanes-") as tmp:
-        cg.generate(tmp + os.sep)
-        with open(os.path.join(tmp, "wb_full.c")) as fh:
-            full_code = fh.read()
     extra = {"FULL": full.name(), "FULL_W": full.sz_w(), "FULL_IW": full.sz_iw(), "FULL_ARG": full.sz_arg(),
              "FULL_RES": full.sz_res(), "NSEP": pre.numel_out(PRE.result("separation"))}
-    code = (full_code + "\n" + _defines(layout, width, extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
+    declare = (f"typedef double casadi_real;\ntypedef long long int casadi_int;\n"
+               f"int {full.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);\n")
+    code = (declare + _defines(layout, lane_width(), extra) + _PRELUDE + vector_c(_dense(pre), "wb_pre") + "\n"
             + vector_c(_dense(short), "wb_short") + "\n" + vector_c(post, "wb_post") + _DRIVER_COMMON
             + _driver(_DRIVER_DUAL))
-    return LaneKernel(str(build_library(code, "lanes_dual", LANE_FLAGS)), layout)
+    return LaneSource(Unit(code, LANE_FLAGS, "lanes_dual"), (full,))
 
 
-__all__ = ["LaneKernel", "LaneLayout", "Unsupported", "dual_step_kernel", "lane_width", "sx_step_kernel",
-           "vector_c", "CompilerUnavailable"]
+__all__ = ["LaneKernel", "LaneLayout", "LaneSource", "Unsupported", "dual_step_source", "lane_width",
+           "sx_step_source", "vector_c", "CompilerUnavailable"]

@@ -64,11 +64,11 @@ RECORDED = ("B", "nu")
 #: one step of the closed loop
 STEP = Signature("step", ("state", "t", "p", "bounds"), ("state_next", "u", "log"))
 #: one step that also gives B (vec) and ν (``record_virtual``)
-STEP_RECORDED = Signature("step", STEP.args, STEP.results + RECORDED)
+STEP_RECORDED = Signature("step_record", STEP.args, STEP.results + RECORDED)
 #: ``output_every`` steps: the state after them, u of the first, the log of each (ts: their times)
 ROW = Signature("row", ("state", "ts", "p", "bounds"), ("state_end", "u_first", "logs"))
 #: a row that also gives B and ν of each step
-ROW_RECORDED = Signature("row", ROW.args, ROW.results + RECORDED)
+ROW_RECORDED = Signature("row_record", ROW.args, ROW.results + RECORDED)
 #: the dual step before the allocation: at plant state z, the reset state, B, ν, (145), the box at
 #: t, whether (145) is kept, and the closest approach at z
 PRE = Signature("pre", ("z", "t", "p", "bounds"),

@@ -140,13 +140,16 @@ _LOOPS: dict = {}
 
 def _loop_for(settings: FeasibilitySettings, T_des: float, J_des: float):
     from workbench.simulation.jit_policy import resolve
+    from workbench.simulation.kernels import Family
     from workbench.systems.closed_loop import ClosedLoop
 
     key = (settings.scenario_json, settings.compile)
     loop = _LOOPS.get(key)
     if loop is None or not loop.set_targets(T_des, J_des):
         # a map's probes are many runs of one step: compiling pays (AUTO is JIT with a compiler)
-        loop = ClosedLoop(point_scenario(settings, T_des, J_des), compile=resolve(settings.compile, pays=True))
+        # its runs record B and ν and (the scan) run in batches: all of it one library
+        loop = ClosedLoop(point_scenario(settings, T_des, J_des), compile=resolve(settings.compile, pays=True),
+                          family=Family((False, True), lanes=settings.method is Method.SCAN))
         _LOOPS.clear()
         _LOOPS[key] = loop
     return loop

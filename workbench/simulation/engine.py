@@ -40,7 +40,7 @@ import numpy as np
 from workbench.codegen.signatures import STEP
 from workbench.config.settings import AllocationStrategy, Compile, Integrator
 from workbench.simulation.batch import run_batch
-from workbench.simulation.kernels import Kernels
+from workbench.simulation.kernels import Family, Kernels
 from workbench.simulation.loops import run_compiled, run_reference
 from workbench.simulation.runner import Member
 from workbench.simulation.step import StepBuilder
@@ -252,11 +252,12 @@ class Engine:
         self.kernels = Kernels(self.builder, self.strategy, options, system.auxiliary)
         self.step = self.kernels.symbolic_step(False)
 
-    def prepare(self) -> "Engine":
-        """Build (and compile, with JIT) the row and chunk Functions now, so that no run pays for it."""
+    def prepare(self, family: Family = Family()) -> "Engine":
+        """Build (and compile, with JIT) the Functions the runs will call now, as one library
+        (:class:`~workbench.simulation.kernels.Family`: by default a window's step, row and
+        chunk), so that no run pays for it."""
         if not self.strategy.reference:
-            self.kernels.row(False)
-            self.kernels.chunk(self.kernels.rows_per_chunk, False)
+            self.kernels.prepare(family)
         return self
 
     @property

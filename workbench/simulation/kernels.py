@@ -10,6 +10,15 @@ typed keys.
   :meth:`Engine.run_batch <workbench.simulation.engine.Engine.run_batch>`;
 - the lane kernel (:mod:`workbench.codegen.lanes`), or None where it does not apply.
 
+With JIT the Functions a run calls are compiled as ONE library, a :class:`Family` (the step, row
+and whole chunk of each record flag asked for, and the lane kernel): their C is generated
+together, so the step the row and the chunk contain is compiled once (thesis-3.4's dual step:
+536 kB of C for the three, against 504 + 513 + 532 kB as three libraries), and the lane code
+(-O3) compiles beside the rest (-O1 for the dual step) in a second compiler.  :meth:`Kernels.prepare`
+asks for a family; a Function asked for outside one is compiled with its record flag's family.
+With ``Compile.AUTO`` a family is compiled where the cache holds its library, else interpreted:
+as a whole.
+
 Large matrix (MX) systems are *unrolled*: rows are unrolled step calls and chunks a Python loop of
 rows (:class:`RowLoop`; mapaccum's set-up cost grows with the graph, and a step of such a system
 costs milliseconds, so the loop overhead is nothing); their builders compile their own kernels.
@@ -25,7 +34,7 @@ import numpy as np
 
 from workbench.allocation.dual import SX_BODY_MAX
 from workbench.codegen import lanes
-from workbench.codegen.compile import FastCall, cached_jit, jit
+from workbench.codegen.compile import Compiled, FastCall, cached_jit_many, jit_many
 from workbench.codegen.signatures import RECORDED, row_signature, step_signature
 from workbench.config.settings import Compile
 from workbench.simulation.step import StepBuilder
@@ -46,7 +55,15 @@ class StepKey:
 
 @dataclass(frozen=True)
 class RowKey:
-    """``output_every`` steps, compiled if the options say so."""
+    """``output_every`` steps, symbolic (``compiled`` False) or compiled if the options say so."""
+
+    record_virtual: bool
+    compiled: bool = True
+
+
+@dataclass(frozen=True)
+class WholeChunkKey:
+    """The symbolic chunk of :attr:`Kernels.rows_per_chunk` rows (compiled as a whole with JIT)."""
 
     record_virtual: bool
 
@@ -71,6 +88,17 @@ class BatchKey:
 @dataclass(frozen=True)
 class LanesKey:
     """The lane-vectorised batch chunk."""
+
+
+@dataclass(frozen=True)
+class Family:
+    """Functions a run calls, compiled as one library: for each flag of ``records`` the step, the
+    row and the whole chunk (with ``record_virtual`` that flag), and with ``lanes`` the lane
+    kernel.  ``Family()`` is a window's (``workbench simulate``); a feasibility point's is
+    ``Family((False, True), lanes=True)``: its probes record B and ν and run in batches."""
+
+    records: tuple[bool, ...] = (False,)
+    lanes: bool = False
 
 
 class RowLoop:
@@ -119,15 +147,54 @@ class Kernels:
     def rows_per_chunk(self) -> int:
         return max(1, self.options.chunk_steps // self.options.output_every)
 
-    def _compiled(self, fn: ca.Function) -> ca.Function:
-        """``fn`` compiled when the options ask for JIT (with the strategy's optimisation) --
-        except for unrolled systems, whose builders compile their own kernels."""
+    @property
+    def _whole_chunks(self) -> bool:
+        """Whether a chunk of :attr:`rows_per_chunk` rows is compiled as a whole (its loop in C):
+        not for auxiliaries (their chunks are cut where the values go stale) nor interpreted runs."""
+        return self.auxiliary is None and self.options.compile is not Compile.NONE
+
+    def prepare(self, family: Family = Family()) -> None:
+        """Build the ``family``'s Functions not built yet -- with JIT compiled as one library, with
+        ``AUTO`` loaded where the cache holds that library (else all interpreted)."""
+        R = self.rows_per_chunk
+        wanted: dict[object, ca.Function] = {}
+        for r in family.records:
+            wanted[StepKey(r, True)] = self.symbolic_step(r)
+            wanted[RowKey(r)] = self.symbolic_row(r)
+            if self._whole_chunks and not self.unrolled:
+                wanted[ChunkKey(R, r)] = self._get(WholeChunkKey(r), lambda r=r: self._chunk_graph(R, r))
+        wanted = {key: fn for key, fn in wanted.items() if key not in self._built}
+        lane = self._lane_source() if family.lanes and LanesKey() not in self._built else None
+        if family.lanes:
+            self._built.setdefault(LanesKey(), None)
+        if not wanted and lane is None:
+            return
+        records = sorted({key.record_virtual for key in wanted})  # the library's name: step+step_record+lanes_dual
+        name = "+".join([step_signature(r).name for r in records] + ([lane.unit.name] if lane is not None else []))
+        compiled = self._compile(tuple(wanted.values()), lane, name)
+        for key, fn in zip(wanted, compiled.functions):
+            self._built[key] = FastCall(fn) if isinstance(key, ChunkKey) else fn
+        if lane is not None and compiled.library is not None:
+            self._built[LanesKey()] = lanes.LaneKernel(str(compiled.library), self._lane_layout)
+
+    def _compile(self, fns: tuple[ca.Function, ...], lane: lanes.LaneSource | None, name: str) -> Compiled:
+        """``fns`` (and the lane kernel's C) as the options say: as they are (interpreted, and
+        unrolled systems, whose builders compile their own kernels), from the cache (``AUTO``: all
+        or none), or compiled as one library (``JIT``, the strategy's optimisation)."""
         if self.options.compile is Compile.NONE or self.unrolled:
-            return fn
+            return Compiled(fns, None)
         level = self.strategy.optimisation
         if self.options.compile is Compile.AUTO:  # compiled where the cache holds it (jit_policy.resolve)
-            return cached_jit(fn, optimisation=level) or fn
-        return jit(fn, optimisation=level)
+            return cached_jit_many(fns, optimisation=level, name=name) or Compiled(fns, None)
+        extra, units = (lane.functions, (lane.unit,)) if lane is not None else ((), ())
+        out = jit_many(fns + extra, optimisation=level, units=units, name=name)
+        return Compiled(out.functions[: len(fns)], out.library)
+
+    def _member(self, key, record_virtual: bool):
+        """A compiled step, row or whole chunk: built with its record flag's family."""
+        if key not in self._built:
+            self.prepare(Family((record_virtual,)))
+        return self._built[key]
 
     def _symbols(self, *cols: int):
         b = cols[0] if cols else 1
@@ -141,7 +208,11 @@ class Kernels:
 
     def step(self, record_virtual: bool = False) -> ca.Function:
         """The step Function, compiled if the options say so."""
-        return self._get(StepKey(record_virtual, True), lambda: self._compiled(self.symbolic_step(record_virtual)))
+        return self._member(StepKey(record_virtual, True), record_virtual)
+
+    def symbolic_row(self, record_virtual: bool) -> ca.Function:
+        """The row Function as built (one object: the chunks and the compiled row share it)."""
+        return self._get(RowKey(record_virtual, False), lambda: self._row_graph(record_virtual))
 
     def _row_graph(self, record_virtual: bool) -> ca.Function:
         E = self.options.output_every
@@ -161,13 +232,16 @@ class Kernels:
             acc = base.mapaccum("steps", E, [0], [0])
             o = step.named(acc(state, ts, ca.repmat(p, 1, E), ca.repmat(bounds, 1, E)))
             o.update(state_next=o["state_next"][:, -1], u=o["u"][:, 0])
+        # B and ν dense: as the buffer calls read them (FastCall), without a sparsity table in the C
         res = {"state_end": o["state_next"], "u_first": o["u"], "logs": o["log"],
-               **{name: o[name] for name in RECORDED if record_virtual}}
-        return ca.Function("row", [state, ts, p, bounds], row.outputs(res))
+               **{name: ca.densify(o[name]) for name in RECORDED if record_virtual}}
+        return ca.Function(row.name, [state, ts, p, bounds], row.outputs(res))
 
     def row(self, record_virtual: bool) -> ca.Function:
         """``(state, ts[1×E], p, bounds) -> (state_end, u_first, logs[N_LOG×E](, B, ν))``."""
-        return self._get(RowKey(record_virtual), lambda: self._compiled(self._row_graph(record_virtual)))
+        if self.unrolled:
+            return self.symbolic_row(record_virtual)
+        return self._member(RowKey(record_virtual), record_virtual)
 
     def chunk(self, R: int, record_virtual: bool):
         """R rows in one call.  A full chunk (:attr:`rows_per_chunk` rows) is compiled as a whole
@@ -178,17 +252,21 @@ class Kernels:
         E = self.options.output_every
         if self.unrolled:
             return RowLoop(FastCall(self.row(record_virtual)), R, E)
-        full = R == self.rows_per_chunk and self.auxiliary is None
-        if full and self.options.compile is not Compile.NONE:
-            row = self._row_graph(record_virtual)  # compiled with the chunk, as a whole
-        else:
-            row = self.row(record_virtual)
+        if R == self.rows_per_chunk and self._whole_chunks:
+            return self._member(ChunkKey(R, record_virtual), record_virtual)
+        return FastCall(self._chunk_graph(R, record_virtual))
+
+    def _chunk_graph(self, R: int, record_virtual: bool) -> ca.Function:
+        """R rows as a ``mapaccum``: of the symbolic row for a whole chunk (compiled with it, as
+        one), else of the row as it runs (a shorter remainder maps the compiled row)."""
+        E = self.options.output_every
+        whole = R == self.rows_per_chunk and self._whole_chunks
+        row = self.symbolic_row(record_virtual) if whole else self.row(record_virtual)
         acc = row.mapaccum("rows", R, [0], [0])
         state, p, bounds = self._symbols()
         ts = ca.MX.sym("ts", 1, E * R)
         outs = acc(state, ts, ca.repmat(p, 1, R), ca.repmat(bounds, 1, R))
-        fn = ca.Function(f"chunk{R}", [state, ts, p, bounds], list(outs))
-        return FastCall(self._compiled(fn) if full else fn)
+        return ca.Function(f"chunk{R}" + ("_record" if record_virtual else ""), [state, ts, p, bounds], list(outs))
 
     # ------------------------------------------------------------------ many members
     def batch_chunk(self, R: int, b: int, record_virtual: bool) -> FastCall:
@@ -220,19 +298,25 @@ class Kernels:
         matrix (MX) systems, auxiliaries, the reference path, and N above ``dual.SX_BODY_MAX``
         (there the step's dual iteration is MX, and the UNROLLED stage A the kernel vectorises
         would not be the step's bit for bit)."""
-        return self._get(LanesKey(), self._build_lanes)
+        if LanesKey() not in self._built:
+            self.prepare(Family((), lanes=True))
+        return self._built[LanesKey()]
 
-    def _build_lanes(self) -> lanes.LaneKernel | None:
+    @property
+    def _lane_layout(self) -> lanes.LaneLayout:
+        B = self.builder
+        return lanes.LaneLayout(ns=self.state_size, nz=B.nz, N=B.N, k=B.k_virtual, n_p=B.n_p, n_b=B.n_bounds,
+                                n_log=N_LOG, E=self.options.output_every)
+
+    def _lane_source(self) -> lanes.LaneSource | None:
         B = self.builder
         if self.options.compile is not Compile.JIT or B.sym is not ca.SX or self.auxiliary is not None \
                 or self.strategy.reference or self.unrolled or B.N > SX_BODY_MAX:
             return None
-        layout = lanes.LaneLayout(ns=self.state_size, nz=B.nz, N=B.N, k=B.k_virtual, n_p=B.n_p, n_b=B.n_bounds,
-                                  n_log=N_LOG, E=self.options.output_every)
         try:
-            return self.strategy.lane_kernel(B, self.symbolic_step(False), layout)
-        except (lanes.Unsupported, lanes.CompilerUnavailable):
+            return self.strategy.lane_source(B, self.symbolic_step(False), self._lane_layout)
+        except lanes.Unsupported:
             return None
 
 
-__all__ = ["BatchKey", "ChunkKey", "Kernels", "LanesKey", "RowKey", "RowLoop", "StepKey"]
+__all__ = ["BatchKey", "ChunkKey", "Family", "Kernels", "LanesKey", "RowKey", "RowLoop", "StepKey", "WholeChunkKey"]

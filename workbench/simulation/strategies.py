@@ -6,7 +6,7 @@ it has:
 - :attr:`~Strategy.n_warm`, its warm-start size (the multipliers the dual solver carries from
   step to step, at the tail of the engine state);
 - :meth:`~Strategy.step`, the symbolic step, around its branch (:meth:`~Strategy.allocate`);
-- :meth:`~Strategy.lane_kernel`, its parts of the lane-vectorised batch kernel
+- :meth:`~Strategy.lane_source`, its parts of the lane-vectorised batch kernel
   (:mod:`workbench.codegen.lanes`);
 - :meth:`~Strategy.allocate_numeric`, the Python fallback: (146) solved in Python at each step
   (:class:`Reference` only: the others are compiled, and their step is the run).
@@ -62,10 +62,10 @@ class Strategy:
         allocation is solved in Python (the reference path)."""
         return builder.fused(self, record_virtual, builder.sym)
 
-    def lane_kernel(self, builder: StepBuilder, step: ca.Function, layout: lanes.LaneLayout) -> lanes.LaneKernel:
-        """The batch kernel of the step (raises :class:`~workbench.codegen.lanes.Unsupported` or
-        :class:`~workbench.codegen.compile.CompilerUnavailable` where it cannot be built)."""
-        return lanes.sx_step_kernel(step, layout)
+    def lane_source(self, builder: StepBuilder, step: ca.Function, layout: lanes.LaneLayout) -> lanes.LaneSource:
+        """The batch kernel's C (raises :class:`~workbench.codegen.lanes.Unsupported` where the
+        step has an operation the lanes do not cover)."""
+        return lanes.sx_step_source(step, layout)
 
     def allocate_numeric(self, builder: StepBuilder, z, t, p, bounds, warm):
         """The Python fallback: ``(u, log's allocation rows, (B, ν))`` at plant state z."""
@@ -144,13 +144,13 @@ class Dual(Strategy):
         u2, w2, it2, _ = second(ok1, B, nu, u1, lo, hi, w1)
         return u2, it1 + it2, w2
 
-    def lane_kernel(self, builder, step, layout):
+    def lane_source(self, builder, step, layout):
         """``pre``, stage A (UNROLLED: bit for bit the step's LOOPED one) and ``post`` vectorised;
-        the full solver per lane."""
+        the full solver per lane (the step's own Function: one copy in a library with the step)."""
         pre, post = builder.split_parts
         o = self.options
         short = step_stage_a_unrolled(self.k, self.N, self.w_inv, o.feasibility_tolerance, o.dual_short_iterations)
-        return lanes.dual_step_kernel(pre, short, self.allocators[1], post, layout)
+        return lanes.dual_step_source(pre, short, self.allocators[1], post, layout)
 
 
 class Reference(Strategy):
@@ -166,7 +166,7 @@ class Reference(Strategy):
     def step(self, builder, record_virtual):
         return None
 
-    def lane_kernel(self, builder, step, layout):
+    def lane_source(self, builder, step, layout):
         raise lanes.Unsupported("the reference path solves (146) in Python")
 
     def allocate_numeric(self, builder, z, t, p, bounds, warm):

@@ -23,6 +23,7 @@ from workbench.control.virtual import VirtualController
 from workbench.results import SimulationResult
 from workbench.simulation.engine import Engine, EngineOptions
 from workbench.simulation.jit_policy import for_run
+from workbench.simulation.kernels import Family
 from workbench.simulation.trajectory import Trajectory
 from workbench.status import RunStatus
 from workbench.systems.energetic import bound_schedule, energetic_swarm
@@ -61,10 +62,12 @@ class ClosedLoop:
         Overrides the scenario's ``simulation.compile`` (default ``AUTO``: a run of at least
         :data:`~workbench.config.settings.JIT_PAYS_STEPS` steps compiles, a shorter one uses
         the compiled step if the cache holds it; a map passes ``JIT``).
+    family : Family, optional
+        What the runs will call, compiled as one library (default: a window's step, row and chunk).
     """
 
     def __init__(self, scenario: Scenario, controller: VirtualController | None = None,
-                 compile: Compile | None = None):
+                 compile: Compile | None = None, family: Family = Family()):
         self.scenario = scenario
         requested = scenario.simulation.compile if compile is None else compile
         #: how the step runs: the request resolved for one run of this length (jit_policy.resolve)
@@ -73,7 +76,7 @@ class ClosedLoop:
         self.controller = self.swarm.controller
         self.model = self.swarm.model
         self.engine = Engine(self.swarm.system, engine_options(scenario, self.compile))
-        self.engine.prepare()
+        self.engine.prepare(family)
         self.bounds = bound_schedule(scenario)
         self.p = self.engine.p
 
