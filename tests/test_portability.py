@@ -103,14 +103,15 @@ def test_optimisation_is_the_last_o_flag_and_part_of_the_key(key_parts):
 
 def test_the_dual_step_is_built_fast_and_the_lanes_and_pinv_fast_code(monkeypatch):
     """The engine asks for FAST_BUILD for the dual step's row and chunk, FAST_CODE for the pinv
-    step (no compilation here: jit is replaced by a recorder)."""
+    step (no compilation here: jit_many is replaced by a recorder)."""
     from workbench.config.scenario import load_scenario
     from workbench.config.settings import Compile
     from workbench.simulation import kernels as K
     from workbench.systems.closed_loop import ClosedLoop
 
     asked = {}
-    monkeypatch.setattr(K, "jit", lambda fn, **kw: asked.setdefault(fn.name(), kw["optimisation"]) and fn)
+    monkeypatch.setattr(K, "jit_many", lambda fns, **kw: asked.update({f.name(): kw["optimisation"] for f in fns})
+                        or C.Compiled(tuple(fns), None))
     for method, want in (("saturated", C.Optimisation.FAST_BUILD), ("pinv", C.Optimisation.FAST_CODE)):
         asked.clear()
         sc = load_scenario("thesis-3.4", {"simulation.t_final": 0.01, "allocation.method": method})

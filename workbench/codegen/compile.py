@@ -24,9 +24,11 @@ The cache key (:func:`cache_key`) is a SHA-256 of the code, the flags (target in
 compiler's path and its ``--version`` output (read once per process), CasADi's version and, for
 ``-march=native``, the CPU's model and feature flags: a compiler upgrade, another CasADi or
 another target never loads a stale library.  Processes that need the same library at once
-compile it once: a lock file beside it (:func:`_build_lock`) makes the others wait and load it.
+compile it once: a lock file beside it (:mod:`.processes`) makes the others wait and load it.
+``jit_many(fns, units=...)`` compiles several Functions (one ``CodeGenerator``: what they share
+once) and further C units, side by side, into one library.
 
-The compiler runs in a process group of its own (:func:`_run_compiler`): when the command is
+Each compiler runs in a process group of its own (:mod:`.processes`): when the command is
 interrupted (Ctrl-C, SIGTERM -- which the CLI turns into the same ``KeyboardInterrupt``) or the
 build fails, the whole group (driver, ``cc1``, ``as``, ``ld``) is killed and reaped before the
 exception goes on, and the partial library is removed; nothing keeps compiling after the command
@@ -52,11 +54,9 @@ import os
 import platform
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
-import time
 import warnings
 from dataclasses import dataclass
 from enum import Enum
@@ -68,6 +68,7 @@ from typing import Callable, Iterator
 import casadi as ca
 import numpy as np
 
+from workbench.codegen.processes import build_lock, run_compilers
 from workbench.errors import InputError
 
 #: flags of every compilation besides the target (:func:`flags`): no -ffast-math (NaN and Inf must
@@ -304,7 +305,7 @@ def jit_many(fns, folder: Path | None = None, *, optimisation: Optimisation = Op
     except CompilerUnavailable as exc:
         warn_unavailable(f"JIT unavailable ({exc}); running interpreted")
         return Compiled(fns, None)
-    return Compiled(_externals(fns, lib), lib)
+    return Compiled(tuple(ca.external(f.name(), str(lib)) for f in fns), lib)
 
 
 def cached_jit(fn: ca.Function, folder: Path | None = None, *,
@@ -325,7 +326,7 @@ def cached_jit_many(fns, folder: Path | None = None, *, optimisation: Optimisati
         lib = family_library(fns, folder, optimisation=optimisation, units=units, name=name, cached_only=True)
     except CompilerUnavailable:
         return None
-    return None if lib is None else Compiled(_externals(fns, lib), lib)
+    return None if lib is None else Compiled(tuple(ca.external(f.name(), str(lib)) for f in fns), lib)
 
 
 def family_library(fns, folder: Path | None = None, *, optimisation: Optimisation = Optimisation.FAST_CODE,
@@ -340,10 +341,6 @@ def family_library(fns, folder: Path | None = None, *, optimisation: Optimisatio
         lib = _target(parts, name, folder)[0]
         return lib if lib.exists() else None
     return build_units(parts, name, folder)
-
-
-def _externals(fns, lib: Path) -> tuple[ca.Function, ...]:
-    return tuple(ca.external(f.name(), str(lib)) for f in fns)
 
 
 def _source(fns) -> str:
@@ -408,7 +405,7 @@ def build_units(units: tuple[Unit, ...], name: str, folder: Path | None = None) 
         return lib
     folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True)
-    with _build_lock(folder / f".{lib.name}.lock"), tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
+    with build_lock(folder / f".{lib.name}.lock"), tempfile.TemporaryDirectory(prefix="workbench-cc-") as tmp:
         if lib.exists():  # another process built it while this one waited for the lock
             return lib
         levels = [("-O1" in u.extra_flags) for u in units]
@@ -442,11 +439,11 @@ def _compile(codes: list[str], unit_flags: list[tuple], levels: list[bool], tmp:
         objs = [src.with_suffix(".o") for src in srcs]
         argvs = [[cc, *[f for f in fl if f != "-shared"], "-c", str(src), "-o", str(obj)]
                  for fl, src, obj in zip(unit_flags, srcs, objs)]
-    for (returncode, stderr, seconds), code, fast in zip(_run_compilers(argvs, tmp), codes, levels):
+    for (returncode, stderr, seconds), code, fast in zip(run_compilers(argvs, tmp), codes, levels):
         _check_compiled(cc, returncode, stderr)
         record_rate(folder, fast, seconds / max(1, len(code.encode())))
     if len(codes) > 1:
-        (returncode, stderr, _), = _run_compilers([[cc, "-shared", "-fPIC", *map(str, objs), "-o", str(out), "-lm"]], tmp)
+        (returncode, stderr, _), = run_compilers([[cc, "-shared", "-fPIC", *map(str, objs), "-o", str(out), "-lm"]], tmp)
         _check_compiled(cc, returncode, stderr)
 
 
@@ -456,26 +453,6 @@ def _check_compiled(cc: str, returncode: int, stderr: str) -> None:
         if march() != DEFAULT_MARCH and ("march" in stderr or "target CPU" in stderr):  # gcc, clang
             raise InputError(MARCH_VARIABLE, f"{Path(cc).name} refuses -march={march()}: {first}")
         raise CompilerUnavailable(f"{Path(cc).name} failed: {first}")
-
-
-@contextlib.contextmanager
-def _build_lock(path: Path) -> Iterator[None]:
-    """One build of a library at a time, across processes: an exclusive ``flock`` on ``path`` (a
-    small file left beside the library).  Processes that need the same library at the same moment
-    -- the workers of a map, two test workers, two terminals -- then compile it once: the others
-    wait, and load what the first wrote.  Where ``fcntl`` is missing (not POSIX), no lock: each
-    process builds its own copy, and :func:`os.replace` still keeps the library whole."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        yield
-        return
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 #: seconds of compilation per byte of generated C, for the estimate of :class:`BuildNotice` until
@@ -570,53 +547,6 @@ def build_notices(listener: Callable[[BuildNotice], None]) -> Iterator[None]:
         yield
     finally:
         _BUILD_LISTENER.reset(token)
-
-
-def _run_compilers(argvs: list[list[str]], tmp: Path) -> list[tuple[int, str, float]]:
-    """Run the compilers side by side, each in a process group of its own: (exit code, stderr,
-    seconds) of each, in order.
-
-    The driver starts ``cc1``, ``as`` and ``ld`` as its own children; killing the driver alone
-    would leave them running.  On any exception while they run (``KeyboardInterrupt`` from Ctrl-C
-    or the CLI's SIGTERM handler, a failure) every group gets SIGKILL and its driver is reaped
-    before the exception goes on.  The groups are not the terminal's foreground group, so Ctrl-C
-    reaches the compilers only through this, after Python has seen it.  stderr goes to a file in
-    ``tmp`` (a pipe could fill while another compiler is waited for)."""
-    started = time.perf_counter()
-    procs, errs, seconds = [], [], {}
-    try:
-        for i, argv in enumerate(argvs):
-            errs.append(open(tmp / f"stderr{i}.txt", "w+"))
-            procs.append(subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=errs[i],
-                                          text=True, start_new_session=True))
-        while len(seconds) < len(procs):
-            for i, proc in enumerate(procs):
-                if i not in seconds and proc.poll() is not None:
-                    seconds[i] = time.perf_counter() - started
-            time.sleep(0.005)
-    except BaseException:
-        for proc in procs:
-            _kill_group(proc)
-        raise
-    finally:
-        for fh in errs:
-            fh.close()
-    return [(proc.returncode, (tmp / f"stderr{i}.txt").read_text(), seconds[i]) for i, proc in enumerate(procs)]
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    """SIGKILL the process group led by ``proc`` (its pid is the group's id) and reap ``proc``."""
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):  # the group is gone already
-        pass
-    try:
-        proc.wait(timeout=5.0)
-    except subprocess.TimeoutExpired:  # pragma: no cover - SIGKILL is not refused
-        pass
-    for stream in (proc.stdout, proc.stderr):
-        if stream is not None:
-            stream.close()
 
 
 class FastCall:
