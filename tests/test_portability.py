@@ -11,7 +11,7 @@
   allocation, engine, lanes and JIT tests a second time with another kernel family and the
   generic target (``python tests/test_portability.py --alternative-kernel`` names the family).
 - SIGINT or SIGTERM during a JIT build leaves no compiler process running 1 s after the command
-  has exited (the compiler's process group is killed, ``compile._run_compiler``).
+  has exited (the compiler's process group is killed, ``processes.run_compilers``).
 """
 
 from __future__ import annotations
