@@ -10,7 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-QUICK = {"bench_simulate.py": ["--quick"], "bench_feasibility.py": ["--quick"],
+QUICK = {"bench_simulate.py": ["--quick"], "bench_feasibility.py": ["--quick"], "bench_build.py": ["--quick"],
          "bench_identify.py": [], "bench_allocation.py": ["--quick"],
          "bench_wmr.py": ["--t-final", "2", "--repeats", "1"]}
 FULL = {"bench_feasibility.py": ["--jit"], "bench_wmr.py": ["--jit"], "bench_allocation.py": ["--crossover"],
