@@ -49,7 +49,7 @@ def _case(name, over, t_final, compile, repeats):
     times = [loop.run().wall_time_s]
     if times[0] < 2.0:  # slow cases (several seconds a run) are run once
         times += [loop.run().wall_time_s for _ in range(repeats - 1)]
-    return setup, statistics.median(times), sc.simulation.n_steps
+    return setup, statistics.median(times), min(times), sc.simulation.n_steps
 
 
 def main(argv=None) -> int:
@@ -75,12 +75,12 @@ def main(argv=None) -> int:
     n = int(round(args.t_final / 1e-3))
     print(f"{'numpy + DAQP loop, U = 40 (benchmarks/reference_loop.py)':58s} {'':>9s} {ref:9.3f} s "
           f"{ref / n * 1e6:8.2f} µs/step")
-    print(f"{'case':58s} {'setup':>9s} {'run':>11s} {'per step':>13s} {'vs numpy+DAQP':>14s}")
+    print(f"{'case':58s} {'setup':>9s} {'run':>11s} {'per step':>13s} {'vs numpy+DAQP':>14s} {'best run':>9s}")
     for compile in (Compile.NONE, Compile.JIT):
         for name, over in CASES + (REFERENCE if compile is Compile.NONE else []):
-            setup, med, steps = _case(name, over, args.t_final, compile, args.repeats)
+            setup, med, best, steps = _case(name, over, args.t_final, compile, args.repeats)
             print(f"{name + ' [' + compile.value + ']':58s} {setup:8.2f}s {med:9.4f} s {med / steps * 1e6:8.2f} µs/step "
-                  f"{ref / med:12.1f}x", flush=True)
+                  f"{ref / med:12.1f}x {best / steps * 1e6:8.2f} µs", flush=True)
     if not args.quick:
         t0 = time.perf_counter()
         sc = load_scenario("swarm-1000", {"simulation.t_final": 1.0})
