@@ -128,15 +128,22 @@ def _simulate(fit, data, geometry, estimate_initial):
     return ds, sims, estimate
 
 
-# ----------------------------------------------------------------------------- compare
 @dataclass(frozen=True)
-class ExperimentComparison:
-    """One experiment of :func:`compare`: times ``t`` (N,), inputs ``u`` (nu, N), ``measured`` and
-    ``simulated`` outputs (ny, N), the fit % per output and the initial angle/pose used."""
+class ExperimentChannels:
+    """What each experiment's entry of :func:`compare` and :func:`residual_analysis` starts with:
+    the experiment's name and the names of its output and input channels."""
 
     name: str
     output_names: tuple
     input_names: tuple
+
+
+# ----------------------------------------------------------------------------- compare
+@dataclass(frozen=True)
+class ExperimentComparison(ExperimentChannels):
+    """One experiment of :func:`compare`: times ``t`` (N,), inputs ``u`` (nu, N), ``measured`` and
+    ``simulated`` outputs (ny, N), the fit % per output and the initial angle/pose used."""
+
     fit_percent: dict
     initial: dict
     t: np.ndarray = field(repr=False)
@@ -263,21 +270,18 @@ def compare(fit: IdentificationResult, data, *, geometry: Geometry | None = None
 
 # ----------------------------------------------------------------------------- resid
 @dataclass(frozen=True)
-class ExperimentResiduals:
+class ExperimentResiduals(ExperimentChannels):
     """Residual tests of one experiment: ``autocorrelation`` (ny, L+1) at ``lags`` 0..L,
-    ``cross_correlation`` (ny, nu, 2L+1) with each input at ``cross_lags`` −L..L, and the 99 %
-    bound ``±Z99/√N`` of white residuals."""
+    ``cross_correlation`` (ny, nu, 2L+1) with each input at ``cross_lags`` −L..L, and, from the
+    ``n`` samples, the 99 % ``bound`` ``±Z99/√n`` of white residuals."""
 
-    name: str
-    n: int
-    output_names: tuple
-    input_names: tuple
-    bound: float
     lags: np.ndarray = field(repr=False)
     autocorrelation: np.ndarray = field(repr=False)
     cross_lags: np.ndarray = field(repr=False)
     cross_correlation: np.ndarray = field(repr=False)
     residuals: np.ndarray = field(repr=False)
+    n: int
+    bound: float
 
     @property
     def outside_autocorrelation(self) -> dict:
@@ -319,8 +323,8 @@ def residual_analysis(residuals, inputs, max_lag: int = MAX_LAG, *, name: str = 
     in_names = tuple(input_names or [f"u{i + 1}" for i in range(u.shape[0])])
     auto = np.array([autocorrelation(r, L) for r in e])
     cross = np.array([[cross_correlation(r, v, L) for v in u] for r in e])
-    return ExperimentResiduals(name, n, out_names, in_names, Z99 / np.sqrt(n), np.arange(L + 1), auto,
-                               np.arange(-L, L + 1), cross, e)
+    return ExperimentResiduals(name, out_names, in_names, np.arange(L + 1), auto, np.arange(-L, L + 1), cross, e,
+                               n, Z99 / np.sqrt(n))
 
 
 def _check_lag(max_lag, n: int) -> int:
