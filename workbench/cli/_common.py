@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Iterator
 
 from workbench.config.settings import JIT_PAYS_STEPS
+from workbench.simulation.jit_policy import KERNEL_PAYS_WORK
 from workbench.errors import InputError
 from workbench.io import OutputFolder, run_record
 from workbench.plots import DEFAULT_DPI
@@ -88,7 +89,8 @@ def add_quiet_argument(parser) -> None:
 
 #: the ``--help`` epilog of every verb that may compile with the C compiler (docs/cli.md, "JIT cache")
 JIT_EPILOG = ("JIT: by default (simulation.compile = auto) a feasibility map, a study's sweep and a run of at "
-              f"least {JIT_PAYS_STEPS} steps compile the step; a shorter run uses the compiled step if the cache holds it. "
+              f"least {JIT_PAYS_STEPS} steps compile the step; a shorter run uses the compiled step if the cache holds it; a "
+              f"large swarm's interaction kernels compile from {KERNEL_PAYS_WORK} agent-steps on. "
               "A compiled library is built once per machine and kept in the cache folder $WORKBENCH_CACHE "
               "(default $XDG_CACHE_HOME/workbench/jit, i.e. ~/.cache/workbench/jit); before a build that is not "
               "cached yet one line on stderr says what is compiled and about how long it takes (not with --quiet).")
