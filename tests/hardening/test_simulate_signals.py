@@ -28,8 +28,13 @@ def test_sigterm_keeps_the_results(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "simulate", "--out", str(out), "--no-plots", "--json",
                              "--set", "t_final=2000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    first = proc.stderr.readline()  # the first progress line: the run has started
-    assert first.startswith("simulate thesis-3.4:"), first
+    # the first progress line: the run has started.  A cold JIT cache (a run this long compiles
+    # under auto) puts the build's notice lines before it: nothing else may come first
+    seen = []
+    while not seen or seen[-1].startswith("workbench simulate: compiling "):
+        seen.append(proc.stderr.readline())
+    first = "".join(seen)
+    assert seen[-1].startswith("simulate thesis-3.4:"), first
     time.sleep(1)
     proc.send_signal(signal.SIGTERM)
     stdout, err = proc.communicate(timeout=60)
