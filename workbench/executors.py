@@ -125,12 +125,7 @@ def refuse_unguarded_start() -> None:
 def local_executor(workers: int | None = None) -> Iterator[Executor]:
     """A process pool of ``workers`` (default: all cores) spawned processes."""
     refuse_unguarded_start()
-    n = default_workers() if workers is None else workers
-    if n < 1:
-        raise InputError("--workers", f"must be >= 1, got {n}")
-    if n > MAX_WORKERS_PER_CORE * default_workers():
-        raise InputError("--workers", f"{n} processes on {default_workers()} core(s); at most "
-                                      f"{MAX_WORKERS_PER_CORE * default_workers()} (each loads CasADi)")
+    n = default_workers() if workers is None else check_workers(workers)
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
                                initializer=_worker_init, initargs=(os.getpid(),))
     try:
@@ -223,14 +218,25 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None):
     return local_executor(workers)
 
 
+def check_workers(n: int) -> int:
+    """``n`` local worker processes, or an InputError naming ``--workers``: at least 1, at most
+    :data:`MAX_WORKERS_PER_CORE` per core."""
+    if n < 1:
+        raise InputError("--workers", f"must be >= 1, got {n}")
+    if n > MAX_WORKERS_PER_CORE * default_workers():
+        raise InputError("--workers", f"{n} processes on {default_workers()} core(s); at most "
+                                      f"{MAX_WORKERS_PER_CORE * default_workers()} (each loads CasADi)")
+    return n
+
+
 def parse_workers(text: str | None) -> int | None:
-    """``--workers`` as given on a command line (None: not given); an InputError unless whole
-    digits (the range is :func:`local_executor`'s to check)."""
+    """``--workers`` as given on a command line (None: not given): whole digits in range
+    (:func:`check_workers`), checked before anything is computed or written; else an InputError."""
     if text is None:
         return None
     if not re.fullmatch(r"[0-9]{1,18}", str(text).strip()):
         raise InputError("--workers", f"{text!r} is not a whole number")
-    return int(str(text).strip())
+    return check_workers(int(str(text).strip()))
 
 
 def add_sweep_arguments(parser) -> None:

@@ -10,7 +10,7 @@ object of the library (simulation, identification, feasibility, experiment desig
 from __future__ import annotations
 
 import html
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +125,8 @@ class SimulationResult:
     step_min_distance: np.ndarray | None = None
     step_min_pair: np.ndarray | None = None
     exact_below: float | None = None
+    #: the safety reports already computed, by threshold (:meth:`safety`: summary and warnings both ask)
+    _safety_reports: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def completed(self) -> bool:
@@ -279,10 +281,14 @@ class SimulationResult:
 
         if not len(self.t) or self.M < 2:
             return None
-        if self.step_min_distance is not None and np.isfinite(self.step_min_distance).any():
-            return full_rate_safety(self.step_t, self.step_min_distance, self.step_min_pair, self.t, self.x,
-                                    threshold, self.exact_below)
-        return safety_report(self.t, self.x, threshold)
+        if threshold not in self._safety_reports:  # a scan of every stored row: once per threshold
+            if self.step_min_distance is not None and np.isfinite(self.step_min_distance).any():
+                report = full_rate_safety(self.step_t, self.step_min_distance, self.step_min_pair, self.t, self.x,
+                                          threshold, self.exact_below)
+            else:
+                report = safety_report(self.t, self.x, threshold)
+            self._safety_reports[threshold] = report
+        return self._safety_reports[threshold]
 
     def warnings(self, scenario=None, who: str = "the swarm") -> list:
         """What went wrong in the run, as :class:`~workbench.run_warnings.RunWarning` (one per

@@ -85,16 +85,14 @@ def run(args) -> int:
     from workbench.feasibility.settings import BoundShape, Method
 
     from workbench.feasibility.settings import DEFAULT_RESOLUTION
-    from workbench.feasibility.spec import whole_number_text
+    from workbench.executors import parse_workers
 
     from workbench.cli._common import figure_options
 
     figures = figure_options(args, off="with --no-plots" if args.no_plots else None)
     T_values = parse_spec(args.T_spec, "--T", "T")
     J_values = parse_spec(args.J_spec, "--J", "J")
-    workers = None if args.workers is None else whole_number_text(args.workers, "--workers")
-    if workers is not None and workers < 1:
-        raise InputError("--workers", f"must be >= 1, got {workers}")
+    workers = parse_workers(args.workers)
     if args.resume and args.force:
         raise InputError("--resume", "give either --resume or --force, not both")
     method = Method(args.method)
