@@ -68,8 +68,11 @@ def atomic_write_json(path: str | os.PathLike, data: Any) -> Path:
 
 
 def atomic_write_csv(path: str | os.PathLike, frame) -> Path:
-    """Write a :class:`pandas.DataFrame` as CSV (no index), atomically."""
-    return atomic_write_text(path, frame.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+    """Write a :class:`pandas.DataFrame` as CSV (no index), atomically
+    (:func:`workbench.csv_text.csv_text`)."""
+    from workbench.csv_text import csv_text
+
+    return atomic_write_text(path, csv_text(frame))
 
 
 def _json_default(obj: Any):

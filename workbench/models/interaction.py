@@ -161,7 +161,18 @@ def neighbour_sum(family: InteractionFamily, n: int, K: int, n_params: int, cuto
     pr = ca.SX.sym("params", n_params)
     da = [xi[a] - nb[a] for a in range(n)]  # (K,) per coordinate
     r2 = sum(d**2 for d in da)
-    real = (r2 > 0) * (r2 < cutoff**2)
-    factor = family.difference(r2 + (1 - real), [pr[k] for k in range(n_params)]) * real  # r2 + 1 where unused
+    factor = pair_law(family, n_params, cutoff).map(K)(r2.T, pr).T  # each slot's law, expanded in SX
     out = ca.vertcat(*[-ca.sum1(d * factor) for d in da])
     return ca.Function("neighbour_sum", [xi, *nb, pr], [ca.cse(out)])
+
+
+def pair_law(family: InteractionFamily, n_params: int, cutoff: float) -> ca.Function:
+    """``(r², params) -> factor`` (SX, elementwise in r²): ``g_a - g_r`` of (92) for a pair at
+    squared distance r² > 0 closer than ``cutoff``, else 0 (distance zero: an unused list slot or
+    the agent itself), so that ``g(x_i - x_j) = -(x_i - x_j)·factor``.  The one pair law of the
+    large-swarm kernels: :func:`neighbour_sum` (MX) and the compiled C of
+    :mod:`workbench.codegen.pairs`."""
+    r2, pr = ca.SX.sym("r2"), ca.SX.sym("params", n_params)
+    real = (r2 > 0) * (r2 < cutoff**2)
+    factor = family.difference(r2 + (1 - real), [pr[k] for k in range(n_params)]) * real  # r2 + 1 where unused
+    return ca.Function("pair_law", [r2, pr], [factor], ["r2", "params"], ["factor"])

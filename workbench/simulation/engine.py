@@ -148,6 +148,10 @@ class System:
     separation : casadi.Function or None
         ``(z, p) -> [d_min, i, j] per group`` (:func:`~workbench.simulation.separation.separation_function`):
         the closest approach the step logs at its starting state; None: the log's rows are NaN.
+    units : tuple of Unit
+        C units of the compiled Functions (``casadi.external``) the system's Functions call (a
+        large swarm's pair kernel, :mod:`workbench.codegen.pairs`): linked into every library
+        compiled from them, whose generated C calls them by name.
     """
 
     name: str
@@ -158,6 +162,7 @@ class System:
     sync_every: int = 0
     auxiliary: Auxiliary | None = None
     separation: ca.Function | None = None
+    units: tuple = ()
 
     @property
     def nz(self) -> int:

@@ -184,10 +184,11 @@ class Kernels:
         if self.options.compile is Compile.NONE or self.unrolled:
             return Compiled(fns, None)
         level = self.strategy.optimisation
+        called = self.builder.system.units  # the externals the system's Functions call, linked in
         if self.options.compile is Compile.AUTO:  # compiled where the cache holds it (jit_policy.resolve)
-            return cached_jit_many(fns, optimisation=level, name=name) or Compiled(fns, None)
+            return cached_jit_many(fns, optimisation=level, units=called, name=name) or Compiled(fns, None)
         extra, units = (lane.functions, (lane.unit,)) if lane is not None else ((), ())
-        out = jit_many(fns + extra, optimisation=level, units=units, name=name)
+        out = jit_many(fns + extra, optimisation=level, units=units + called, name=name)
         return Compiled(out.functions[: len(fns)], out.library)
 
     def _member(self, key, record_virtual: bool):

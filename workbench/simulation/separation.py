@@ -107,11 +107,13 @@ def _closest_slot(n: int, K: int) -> ca.Function:
     return ca.Function("closest_slot", [xi, *theirs, me, nb], ca.cse([best, slot]))
 
 
-def separation_function(sym, nz: int, n_p: int, groups) -> ca.Function:
+def separation_function(sym, nz: int, n_p: int, groups, inline: bool = False) -> ca.Function:
     """``(z, p) -> [d_min, i, j] per group of GROUPS`` (``SIZE`` × 1) for the engine's step.
 
     ``groups`` lists, per group of :data:`GROUPS` (or None where the system has none), a function
-    ``(z, p) -> [d_min, i, j]`` of the symbols (built with one of the forms above)."""
+    ``(z, p) -> [d_min, i, j]`` of the symbols (built with one of the forms above).  ``inline``:
+    an MX Function inlined where called (a large swarm's: its pair kernel call is shared with the
+    step's u^in, :mod:`workbench.codegen.pairs`)."""
     z, p = sym.sym("z", nz), sym.sym("p", n_p)
     out = []
     groups = list(groups) + [None] * (len(GROUPS) - len(groups))
@@ -120,7 +122,7 @@ def separation_function(sym, nz: int, n_p: int, groups) -> ca.Function:
     expr = ca.vertcat(*out)
     if sym is ca.SX:
         expr = ca.cse(expr)
-    return ca.Function("separation", [z, p], [expr], ["z", "p"], ["separation"])
+    return ca.Function("separation", [z, p], [expr], ["z", "p"], ["separation"], {"always_inline": inline})
 
 
 __all__ = ["GROUPS", "ROWS_PER_GROUP", "SIZE", "closest_pair_sx", "closest_pair_all_mx", "closest_pair_neighbours",

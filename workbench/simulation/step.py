@@ -91,7 +91,14 @@ class StepBuilder:
         z_next = STRATEGIES[self.options.integrator](rhs, z, u, t, self.options.dt)
         if S is ca.SX:
             z_next = ca.cse(z_next)
-        return ca.Function("integrate", [z, u, t, p], [z_next], ["z", "u", "t", "p"], ["z_next"])
+        return ca.Function("integrate", [z, u, t, p], [z_next], ["z", "u", "t", "p"], ["z_next"], self._inline)
+
+    @property
+    def _inline(self) -> dict:
+        """MX pieces are inlined into the step (:meth:`fused`), where common subexpressions merge
+        what they share: a large swarm's one pair-kernel call at the step's starting state
+        (:mod:`workbench.codegen.pairs`)."""
+        return {"always_inline": self.sym is ca.MX}
 
     def _control_pinv(self) -> ca.Function:
         """``(z, t, p) -> (B, ν, u_(145))``: the controller and (145) in one Function."""
@@ -102,7 +109,7 @@ class StepBuilder:
         outs = [B, nu, u]
         if S is ca.SX:
             outs = ca.cse(outs)
-        return ca.Function("control_pinv", [z, t, p], outs, ["z", "t", "p"], ["B", "nu", "u"])
+        return ca.Function("control_pinv", [z, t, p], outs, ["z", "t", "p"], ["B", "nu", "u"], self._inline)
 
     def bounds_at(self, bounds, t):
         """The box ``(lower, upper)`` of the bound schedule (as a vector) at t."""
@@ -173,7 +180,7 @@ class StepBuilder:
         state_next = z_next if a.warm_next is None else ca.vertcat(z_next, a.warm_next)
         record = record_virtual and a.B is not None
         outs = [state_next, a.u, log] + ([ca.vec(a.B), a.nu] if record else [])
-        if M is ca.SX:
+        if M is ca.SX or self.sym is ca.MX:  # MX: the inlined pieces' shared calls merged (_inline)
             outs = ca.cse(outs)
         sig = step_signature(record)
         return ca.Function(sig.name, [state, t, p, bounds], outs, list(sig.args), list(sig.results))

@@ -13,6 +13,7 @@ masses and gains and computes the sums of weights once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -220,41 +221,46 @@ class NeighbourLists(Auxiliary):
     def _positions(self, z):
         return np.asarray(z[: self.n * self.M]).reshape(self.M, self.n)
 
-    def check_capacity(self, x, tree=None) -> None:
-        """InputError naming ``interaction.max_neighbours`` if an agent has more than ``capacity``
-        others within the cut-off r_c itself at positions ``x`` (M × n): the lists would have to
-        drop a pair that interacts.  Counts only (no lists), so it is cheap enough to run on the
-        initial state before anything is built."""
+    def _nearest(self, x):
+        """``(distances, indices)`` of each agent's K + 2 nearest within r_c + skin, itself among
+        them (missing ones come back as distance inf, index M): one query, on every core."""
         from scipy.spatial import cKDTree
 
-        tree = cKDTree(x) if tree is None else tree
-        within = tree.query_ball_point(x, self.cutoff, return_length=True) - 1  # not itself
-        if within.size and within.max() > self.K:
-            i = int(np.argmax(within > self.K))
+        return cKDTree(x).query(x, k=self.K + 2, distance_upper_bound=self.cutoff + self.skin, workers=-1)
+
+    def check_capacity(self, x, nearest=None) -> None:
+        """InputError naming ``interaction.max_neighbours`` if an agent has more than ``capacity``
+        others within the cut-off r_c itself at positions ``x`` (M × n): the lists would have to
+        drop a pair that interacts.  Cheap enough to run on the initial state before anything is
+        built; ``nearest`` is :meth:`_nearest` of ``x`` where the caller has it."""
+        dist, _ = self._nearest(x) if nearest is None else nearest
+        over = dist[:, self.K + 1] <= self.cutoff if dist.shape[0] else np.zeros(0, bool)  # K + 2 within r_c, itself one
+        if over.any():
+            from scipy.spatial import cKDTree
+
             from workbench.errors import InputError
 
+            i = int(np.argmax(over))
+            within = len(cKDTree(x).query_ball_point(x[i], self.cutoff)) - 1  # not itself
             raise InputError("interaction.max_neighbours",
-                             f"agent {i + 1} has {int(within[i])} neighbours within the cut-off, more than "
+                             f"agent {i + 1} has {within} neighbours within the cut-off, more than "
                              f"{self.K}: raise it (or spread the agents out)")
 
     def refresh(self, z):
-        from scipy.spatial import cKDTree
-
         x = self._positions(z)
         v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
-        tree = cKDTree(x)
-        self.check_capacity(x, tree)
-        # the K + 1 nearest within r_c + skin, itself among them (one vectorised query: missing
-        # neighbours come back as index M); more than K others in range keep the closest K, and
-        # every pair within r_c fits (check_capacity)
-        _, near = tree.query(x, k=self.K + 1, distance_upper_bound=self.cutoff + self.skin)
+        dist, near = nearest = self._nearest(x)
+        self.check_capacity(x, nearest)
+        # the K + 2 nearest within r_c + skin, itself among them (missing neighbours come back as
+        # index M): without itself (or, were it missing, the farthest) the K + 1 closest others,
+        # of which the closest K are kept -- every pair within r_c fits (check_capacity)
         me = np.arange(self.M)[:, None]
         near = np.where(near >= self.M, me, near)
         mine = near == me
-        drop = np.where(mine.any(axis=1), np.argmax(mine, axis=1), self.K)  # itself, or the farthest
+        drop = np.where(mine.any(axis=1), np.argmax(mine, axis=1), self.K + 1)  # itself, or the farthest
         keep = np.ones_like(near, dtype=bool)
         keep[np.arange(self.M), drop] = False
-        idx = near[keep].reshape(self.M, self.K).astype(float)
+        idx = near[keep].reshape(self.M, self.K + 1)[:, : self.K].astype(float)
         speed = float(np.linalg.norm(v, axis=1).max()) if self.M else 0.0
         steps = int(0.5 * self.skin / max(speed, 1e-9) / self.dt / 2)  # half the allowance: speeds change
         return idx.ravel(), max(1, steps)
@@ -307,60 +313,69 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     interaction_values = ca.DM(p_model[k_int : k_int + n_int])
     (acc_fn, ctrl_fn, out_fn), p_run, slots = _fold_constants((acc_fn, ctrl_fn, out_fn), p_model, slots,
                                                               cse=False)
-    kernel, closest_fn = _kernels(scenario, model, aux, compile)
-    # matrix (MX) assembly: p = [targets; neighbour lists]
+    pairs, units = _kernels(scenario, model, aux, compile)
+    # matrix (MX) assembly: p = [targets; neighbour lists].  Inlined where called (always_inline),
+    # so that the step's graph holds ONE call of the pair kernel at the step's starting state for
+    # the controller, RK4's first stage and the closest pair (StepBuilder.fused: common subexpressions)
+    inline = {"always_inline": True}
     n_p = p_run.size + (aux.size if aux else 0)
     z, u, tm, p = ca.MX.sym("z", 2 * n * M), ca.MX.sym("u", n * M), ca.MX.sym("t"), ca.MX.sym("p", n_p)
     x_m, v_m = ca.reshape(z[: n * M], n, M), ca.reshape(z[n * M :], n, M)
     lists = p[p_run.size :] if aux else ca.MX(0, 1)
-    u_in = kernel(x_m, interaction_values, lists)
+    u_in = pairs(x_m, interaction_values, lists)[0]
     p_ctrl = p[: p_run.size]
     acc = acc_fn(x_m, v_m, ca.reshape(u, n, M), tm, u_in, p_ctrl)
     dynamics = ca.Function("swarm_dynamics", [z, u, tm, p], [ca.vertcat(z[n * M :], ca.vec(acc))],
-                           ["z", "u", "t", "p"], ["zdot"])
+                           ["z", "u", "t", "p"], ["zdot"], inline)
     B, nu = ctrl_fn(x_m, v_m, tm, u_in, p_ctrl)
-    virtual = ca.Function("virtual", [z, tm, p], [B, nu], ["z", "t", "p"], ["B", "nu"])
+    virtual = ca.Function("virtual", [z, tm, p], [B, nu], ["z", "t", "p"], ["B", "nu"], inline)
     ps = ca.SX.sym("p", n_p)
     zo = ca.SX.sym("z", 2 * n * M)
     out_fn = ca.Function("outputs", [zo, t, ps], out_fn(zo, t, ps[: p_run.size]), out_fn.name_in(), out_fn.name_out())
     p_value = np.concatenate([p_run, np.zeros(aux.size if aux else 0)])
-    separation = separation_function(ca.MX, 2 * n * M, n_p,
-                                     [lambda zz, pp: ca.vertsplit(closest_fn(ca.reshape(zz[: n * M], n, M), pp[p_run.size :]))])
+    separation = separation_function(ca.MX, 2 * n * M, n_p, [lambda zz, pp: ca.vertsplit(
+        pairs(ca.reshape(zz[: n * M], n, M), interaction_values, pp[p_run.size :] if aux else ca.MX(0, 1))[1])],
+        inline=True)
     system = System(name=scenario.name, dynamics=dynamics, parameters=p_value,
-                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation)
+                    allocation=AllocationProblem(virtual, scenario.weights()), auxiliary=aux, separation=separation,
+                    units=units)
     return EnergeticSwarm(system, model, controller, out_fn, _initial_state(scenario), slots)
 
 
-def _kernels(scenario: Scenario, model: SwarmModel, aux: "NeighbourLists | None", compile: Compile):
-    """The O(M·K) (neighbour lists) or O(M²) (all pairs) parts of a large swarm's step, as two
-    Functions: u^in (91) ``(x, interaction parameters, lists) -> (n, M)`` and the closest pair
-    ``(x, lists) -> [d_min; i; j]`` (:mod:`~workbench.simulation.separation`).  Both are compiled
-    with ``compile = JIT`` (C code of a size independent of M: a few seconds cold, then cached),
-    and with ``AUTO`` when the run is long enough (:func:`~workbench.simulation.jit_policy.for_kernels`:
-    steps × agents), else where the cache holds them."""
-    from workbench.codegen.compile import cached_jit, jit
-    from workbench.models.interaction import internal_inputs_all_pairs, internal_inputs_neighbours
+def _kernels(scenario: Scenario, model: SwarmModel, aux: "NeighbourLists | None", compile: Compile) -> tuple:
+    """The O(M·K) (neighbour lists) or O(M²) (all pairs) part of a large swarm's step, one
+    Function ``(x, interaction parameters, lists) -> (u^in (91) (n, M), closest pair [d_min; i; j])``
+    (:mod:`~workbench.simulation.separation`), with the C units it needs linked in (its own, compiled).  Compiled, it is the C kernel of
+    :mod:`workbench.codegen.pairs` (C of a size independent of M: well under a second cold, then
+    cached): with ``compile = JIT``, and with ``AUTO`` when the run is long enough
+    (:func:`~workbench.simulation.jit_policy.for_kernels`: steps × agents), else where the cache
+    holds it.  Interpreted (``NONE``, no compiler), it is the same two quantities as MX
+    expressions (:func:`~workbench.models.interaction.internal_inputs_neighbours`,
+    :func:`~workbench.simulation.separation.closest_pair_neighbours`, or their all-pairs forms)."""
+    from workbench.codegen import pairs
+    from workbench.models.interaction import internal_inputs_all_pairs, internal_inputs_neighbours, pair_law
     from workbench.simulation.jit_policy import for_kernels
 
     n, M = scenario.dimension, scenario.M
     n_int = len(model.interaction.parameter_names)
+    compile = for_kernels(compile, scenario.simulation.n_steps, M)
+    if compile is not Compile.NONE:
+        cutoff = aux.cutoff if aux is not None else math.inf
+        compiled = pairs.kernel(pair_law(model.interaction, n_int, cutoff), n, M, aux.K if aux is not None else 0,
+                                cached_only=compile is Compile.AUTO)
+        if compiled is not None:
+            return compiled[0], (compiled[1],)
     xk, pk = ca.MX.sym("x", n, M), ca.MX.sym("p_int", n_int)
     nk = ca.MX.sym("neighbours", aux.size if aux else 0)
     params_k = [pk[i] for i in range(n_int)]
     if aux is not None:
-        kernel_expr = internal_inputs_neighbours(xk, model.interaction, params_k, nk, aux.cutoff)
+        u_in = internal_inputs_neighbours(xk, model.interaction, params_k, nk, aux.cutoff)
         closest = closest_pair_neighbours(xk, nk)  # O(M·K), exact below the cut-off (simulation/separation.py)
     else:
-        kernel_expr = internal_inputs_all_pairs(xk, model.interaction, params_k)
+        u_in = internal_inputs_all_pairs(xk, model.interaction, params_k)
         closest = closest_pair_all_mx(xk)
-    kernel = ca.Function("interaction", [xk, pk, nk], [kernel_expr])
-    closest_fn = ca.Function("closest_pair", [xk, nk], [ca.vertcat(*closest)])
-    compile = for_kernels(compile, scenario.simulation.n_steps, M)
-    if compile is Compile.JIT:
-        return jit(kernel), jit(closest_fn)
-    if compile is Compile.AUTO:
-        return cached_jit(kernel) or kernel, cached_jit(closest_fn) or closest_fn
-    return kernel, closest_fn
+    return ca.Function("pairs", [xk, pk, nk], [u_in, ca.vertcat(*closest)], ["x", "p_int", "neighbours"],
+                       ["u_in", "closest"]), ()
 
 
 def _disturbance(scenario: Scenario, t) -> ca.SX:
