@@ -112,17 +112,19 @@ class AllocationProblem:
 class Auxiliary:
     """Numbers a system's step needs that are refreshed from the state between chunks (e.g. the
     neighbour lists of a large swarm), held in the tail of p.  Subclasses implement
-    :meth:`refresh` and :meth:`valid`."""
+    :meth:`refresh` and :meth:`tracker`."""
 
     size: int = 0
 
     def refresh(self, z: np.ndarray) -> tuple[np.ndarray, int]:
-        """The values for a chunk starting at plant state z, and how many steps they stay valid."""
+        """The values for a chunk starting at plant state z, and how many steps they stay valid
+        (an estimate: the chunk is checked after, :meth:`rows_valid`)."""
         raise NotImplementedError
 
-    def valid(self, z_start: np.ndarray, z_rows: np.ndarray, steps_per_row: int) -> bool:
-        """Whether the values refreshed at ``z_start`` were valid over the chunk whose row states
-        are ``z_rows``."""
+    def tracker(self, z_start: np.ndarray, steps_per_row: int) -> Callable[[np.ndarray], bool]:
+        """For the values refreshed at plant state ``z_start``: a function that is given the plant
+        state after each row of the chunk, in turn, and says whether the values still held over
+        that row; its ``another_row()`` whether one more row would likely hold too."""
         raise NotImplementedError
 
 

@@ -108,14 +108,22 @@ class RowLoop:
     def __init__(self, row: FastCall, R: int, E: int):
         self.row, self.R, self.E = row, R, E
 
-    def __call__(self, state, ts, p, bounds):
+    def __call__(self, state, ts, p, bounds, holds: Callable[[np.ndarray], bool] | None = None):
+        """The R rows -- or, with ``holds`` (:meth:`Auxiliary.tracker
+        <workbench.simulation.engine.Auxiliary.tracker>`, given each row's end state), the rows up
+        to the first after the first over which it says no, or up to where its ``another_row()``
+        says no."""
         ts = np.asarray(ts).reshape(-1)
         outs = []
         s = state
         for r in range(self.R):
             o = self.row(s, ts[r * self.E : (r + 1) * self.E], p, bounds)
-            outs.append(o)
             s = o[0].ravel()
+            if holds is not None and not holds(s) and r > 0:  # the first row: from fresh values
+                break
+            outs.append(o)
+            if holds is not None and not holds.another_row():
+                break
         return [np.column_stack([o[i] for o in outs]) for i in range(len(outs[0]))]
 
 

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from workbench.codegen.signatures import RECORDED, row_signature, step_signature
+from workbench.simulation.kernels import RowLoop
 from workbench.simulation.runner import ChunkOutput, Member, take_one, until_stopped
 from workbench.simulation.steplog import N_LOG, LogRow, met
 
@@ -18,8 +19,12 @@ if TYPE_CHECKING:
 
 def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedule", stop: bool, rtol: float,
                  record: bool, progress, p: np.ndarray) -> None:
-    """Steps ``member.k .. k1-1`` in compiled chunks of :attr:`Kernels.rows_per_chunk` rows (the
-    auxiliary values refreshed between chunks, and a chunk redone shorter where they went stale)."""
+    """Steps ``member.k .. k1-1`` in compiled chunks of :attr:`Kernels.rows_per_chunk` rows.
+
+    With auxiliary values (a large swarm's neighbour lists) they are refreshed before each chunk,
+    and a chunk keeps the rows over which they held (:meth:`Auxiliary.tracker`): a chunk of rows
+    in Python (:class:`~workbench.simulation.kernels.RowLoop`) stops there; a compiled chunk, as
+    long as the refresh's estimate, is cut there (kept: at least its first row)."""
     E = engine.options.output_every
     bvec = bounds.vector()
     aux, kernels = engine.system.auxiliary, engine.kernels
@@ -29,22 +34,31 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
         limit = None
         while member.k < k1:
             k, state = member.k, member.state
-            if aux is not None and limit is None:
+            if aux is not None:  # fresh values for every chunk
                 values, valid_steps = aux.refresh(state[: engine.nz])
                 p[p.size - aux.size :] = values
-                limit = max(1, valid_steps // E)
+                limit = kernels.rows_per_chunk if kernels.unrolled else max(1, valid_steps // E)
             rows = min(kernels.rows_per_chunk, (k1 - k) // E, limit or kernels.rows_per_chunk)
             if rows < 1:  # the remainder of fewer than output_every steps, one step a call
                 out = _steps(engine, state, k, k1 - k, p, bvec, record)
             else:
                 ts = (engine.dt * (k + np.arange(rows * E))).reshape(1, -1)
-                raw = row_signature(record).named(kernels.chunk(rows, record)(state, ts, p, bvec))
-                if aux is not None:
-                    rows_z = np.column_stack([state, raw["state_end"]])[: engine.nz].T
-                    if not aux.valid(state[: engine.nz], rows_z, E) and rows > 1:
-                        limit = max(1, rows // 2)  # the lists went stale: redo a shorter chunk
-                        continue
-                    limit = None
+                chunk = kernels.chunk(rows, record)
+                if aux is None:
+                    raw = row_signature(record).named(chunk(state, ts, p, bvec))
+                else:
+                    holds = aux.tracker(state[: engine.nz], E)
+                    if isinstance(chunk, RowLoop):
+                        raw = row_signature(record).named(chunk(state, ts, p, bvec, holds))
+                    else:
+                        raw = row_signature(record).named(chunk(state, ts, p, bvec))
+                        ends, kept = np.asarray(raw["state_end"])[: engine.nz].T, rows
+                        for r in range(rows):  # each row's end in turn (the first row is kept)
+                            if not holds(ends[r]) and r > 0:
+                                kept = r
+                                break
+                        raw = _first_rows(raw, kept, E)
+                    rows = np.asarray(raw["state_end"]).shape[1]
                 out = _rows(engine, state, k, rows * E, raw)
             if not take_one(member, out, rtol if stop else None):
                 return
@@ -52,6 +66,17 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
                 progress(member.k, k1)
 
     until_stopped(loop, lambda: [member])
+
+
+def _first_rows(raw: dict, rows: int, E: int) -> dict:
+    """A chunk's results (:func:`~workbench.codegen.signatures.row_signature`) cut to its first
+    ``rows`` rows: the per-row columns (state after, u at the start) and the per-step ones."""
+    out = {}
+    for name, value in raw.items():
+        value = np.asarray(value)
+        per_step = name not in ("state_end", "u_first")
+        out[name] = value[:, : rows * E] if per_step else value[:, :rows]
+    return out
 
 
 def _rows(engine: "Engine", state, k: int, n: int, raw: dict) -> ChunkOutput:

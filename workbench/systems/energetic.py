@@ -248,7 +248,6 @@ class NeighbourLists(Auxiliary):
 
     def refresh(self, z):
         x = self._positions(z)
-        v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
         dist, near = nearest = self._nearest(x)
         self.check_capacity(x, nearest)
         # the K + 2 nearest within r_c + skin, itself among them (missing neighbours come back as
@@ -261,16 +260,37 @@ class NeighbourLists(Auxiliary):
         keep = np.ones_like(near, dtype=bool)
         keep[np.arange(self.M), drop] = False
         idx = near[keep].reshape(self.M, self.K + 1)[:, : self.K].astype(float)
-        speed = float(np.linalg.norm(v, axis=1).max()) if self.M else 0.0
-        steps = int(0.5 * self.skin / max(speed, 1e-9) / self.dt / 2)  # half the allowance: speeds change
+        steps = int(0.5 * self.skin / max(self._fastest(z), 1e-9) / self.dt / 2)  # half the allowance: speeds change
         return idx.ravel(), max(1, steps)
 
-    def valid(self, z_start, z_rows, steps_per_row):
-        x0 = self._positions(z_start)
-        moved = np.linalg.norm(z_rows[:, : self.n * self.M].reshape(len(z_rows), self.M, self.n) - x0, axis=2).max()
-        v = z_rows[:, self.n * self.M :].reshape(len(z_rows), self.M, self.n)
-        between = float(np.linalg.norm(v, axis=2).max()) * steps_per_row * self.dt  # within a row
-        return moved + between < 0.5 * self.skin
+    def tracker(self, z_start, steps_per_row):
+        """Whether no agent can have moved skin/2 since ``z_start`` by the end of each row: the
+        largest displacement at the row ends so far, plus the fastest speed so far (at a row's
+        ends) times a row's time -- the motion within a row -- below skin/2.  Its ``another_row()``
+        says whether one more row at that speed would likely still hold (else refresh first: a row
+        costs more than a refresh)."""
+        return _ListTracker(self, z_start, steps_per_row * self.dt)
+
+    def _fastest(self, z) -> float:
+        v = np.asarray(z[self.n * self.M :]).reshape(self.M, self.n)
+        return float(np.linalg.norm(v, axis=1).max(initial=0.0))
+
+
+class _ListTracker:
+    """:meth:`NeighbourLists.tracker`: the running largest displacement and speed since a refresh."""
+
+    def __init__(self, lists: NeighbourLists, z_start, span: float):
+        self.lists, self.span, self.x0 = lists, span, lists._positions(z_start)
+        self.moved, self.speed = 0.0, lists._fastest(z_start)
+
+    def __call__(self, z) -> bool:
+        moved = np.linalg.norm(self.lists._positions(z) - self.x0, axis=1)
+        self.moved = max(self.moved, float(moved.max(initial=0.0)))
+        self.speed = max(self.speed, self.lists._fastest(z))
+        return self.moved + self.speed * self.span < 0.5 * self.lists.skin
+
+    def another_row(self) -> bool:
+        return self.moved + 2 * self.speed * self.span < 0.5 * self.lists.skin
 
 
 def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
