@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from workbench.config.scenario import load_scenario
 from workbench.systems.closed_loop import ClosedLoop
@@ -96,3 +97,30 @@ def test_kernels_compile_by_work(monkeypatch):
     assert for_kernels(Compile.AUTO, KERNEL_PAYS_WORK // 1000 - 1, 1000) is Compile.AUTO
     assert for_kernels(Compile.NONE, 10**6, 1000) is Compile.NONE
     assert for_kernels(Compile.JIT, 1, 2) is Compile.JIT
+
+
+@pytest.mark.parametrize("agents,output_every,skin,capacity", [(120, 2, 0.05, 60), (100, 10, 0.05, 60),
+                                                                 (120, 2, 1.0, 20)])
+def test_lists_refreshed_as_they_go_stale_equal_lists_that_never_do(agents, output_every, skin, capacity):
+    """Thin lists against lists wide enough to hold every pair for the whole run: the same run to
+    1e-12, closest approach included -- with the interaction compiled (the C kernel) and
+    interpreted (MX).  Agents up to 5.7 fast: at M = 120 (rows in Python) with rows of 2 steps
+    the lists of skin 0.05 hold for a row or two and a chunk stops where they went stale (without
+    it: 1e-3 off); at M = 100 (compiled chunks) they do not hold for one row of 10 steps, which
+    runs a step at a time, refreshed between steps (without it: 1e-5 off); with 20 slots and skin
+    1.0 lists are full (the closest 20), and hold only up to the first agent left out (without
+    it: 2e-5 off).  Over 0.15 s: no pair yet as close as later, where the repulsion's stiffness
+    amplifies rounding."""
+    from workbench.config.settings import Compile
+
+    base = {"agents.count": agents, "agents.x0": {"disc": {"centre": [0.0, 0.0], "radius": 8.0}},
+            "agents.v0": {"box": [[-4.0, 4.0], [-4.0, 4.0]]}, "targets.J_des": agents * 8.0**2 / 4,
+            "simulation.t_final": 0.15, "simulation.output_every": output_every, "interaction.cutoff": 2.0}
+    for compile in (Compile.JIT, Compile.NONE):
+        thin = load_scenario("swarm-1000", {**base, "interaction.skin": skin, "interaction.max_neighbours": capacity})
+        wide = load_scenario("swarm-1000", {**base, "interaction.skin": 40.0, "interaction.max_neighbours": agents - 1})
+        a, b = ClosedLoop(thin, compile=compile).run(), ClosedLoop(wide, compile=compile).run()
+        assert a.completed and b.completed
+        assert np.abs(a.x - b.x).max() < 1e-12 * np.abs(b.x).max()
+        np.testing.assert_allclose(a.step_min_distance, b.step_min_distance, rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(a.step_min_pair, b.step_min_pair)

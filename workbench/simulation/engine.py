@@ -124,7 +124,8 @@ class Auxiliary:
     def tracker(self, z_start: np.ndarray, steps_per_row: int) -> Callable[[np.ndarray], bool]:
         """For the values refreshed at plant state ``z_start``: a function that is given the plant
         state after each row of the chunk, in turn, and says whether the values still held over
-        that row; its ``another_row()`` whether one more row would likely hold too."""
+        that row; its ``another_row()`` whether one more row would likely hold too, and its
+        ``first_held`` whether the first row it was given did."""
         raise NotImplementedError
 
 

@@ -59,7 +59,10 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
                                 break
                         raw = _first_rows(raw, kept, E)
                     rows = np.asarray(raw["state_end"]).shape[1]
-                out = _rows(engine, state, k, rows * E, raw)
+                if aux is not None and not holds.first_held:  # faster than the skin allows in a row:
+                    out = _steps(engine, state, k, E, p, bvec, record, aux)  # this row a step at a time
+                else:
+                    out = _rows(engine, state, k, rows * E, raw)
             if not take_one(member, out, rtol if stop else None):
                 return
             if progress is not None:
@@ -89,14 +92,28 @@ def _rows(engine: "Engine", state, k: int, n: int, raw: dict) -> ChunkOutput:
                        np.asarray(raw["logs"], float).reshape(N_LOG, -1), extra, ends[:, -1])
 
 
-def _steps(engine: "Engine", state, k: int, n: int, p, bvec, record: bool) -> ChunkOutput:
-    """n < output_every steps, one (interpreted) step Function call each."""
+def _steps(engine: "Engine", state, k: int, n: int, p, bvec, record: bool, aux=None) -> ChunkOutput:
+    """n <= output_every steps (one row at most), one (interpreted) step Function call each.  With
+    ``aux`` its values are refreshed before a step over which they would not hold (and the step
+    done again after a refresh where they did not): a row whose agents outrun the skin."""
     fn, sig = engine.kernels.symbolic_step(record), step_signature(record)
     recorded = [name for name in RECORDED if name in sig.results]
     cols, extra_cols, s = [], [], state
     z_rows = u_rows = None
+    p, tracker = p.copy(), None
+
+    def refresh(z):
+        p[p.size - aux.size :] = aux.refresh(z[: engine.nz])[0]
+        return aux.tracker(z[: engine.nz], 1)
+
     for j in range(n):
+        if aux is not None and (tracker is None or not tracker.another_row()):
+            tracker = refresh(s)
         o = sig.named(fn(s, engine.dt * (k + j), p, bvec))
+        if aux is not None and not tracker(np.asarray(o["state_next"]).ravel()):
+            tracker = refresh(s)  # stale within the step: again from fresh values (as exact as a step can be)
+            o = sig.named(fn(s, engine.dt * (k + j), p, bvec))
+            tracker(np.asarray(o["state_next"]).ravel())
         if j == 0:
             z_rows, u_rows = np.asarray([s[: engine.nz]]), np.asarray([np.asarray(o["u"]).ravel()])
         cols.append(np.asarray(o["log"]).ravel())

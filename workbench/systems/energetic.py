@@ -208,15 +208,19 @@ def _fold_constants(functions, p_value: np.ndarray, slots: dict, cse: bool = Tru
 class NeighbourLists(Auxiliary):
     """Verlet neighbour lists for an interaction cut-off r_c (O(M) work per step).
 
-    Each agent lists the agents within r_c + skin (at most ``capacity``; an agent with more
-    within r_c itself is an error, never a silent truncation).  The lists stay exact while no agent
-    has moved more than skin/2 since they were built; the engine refreshes them between chunks and
-    redoes a chunk over which they went stale.
+    Each agent lists the agents within r_c + skin (at most ``capacity``, its closest; an agent with
+    more within r_c itself is an error, never a silent truncation).  The lists stay exact while no
+    agent has moved more than skin/2 since they were built (with full lists, the skin up to the
+    first agent left out: :attr:`held_skin`); the engine refreshes them before every chunk and
+    keeps a chunk's rows up to where they went stale (:meth:`tracker`).
     """
 
     def __init__(self, M: int, n: int, cutoff: float, skin: float, capacity: int, dt: float):
         self.M, self.n, self.cutoff, self.skin, self.K, self.dt = M, n, cutoff, skin, capacity, dt
         self.size = M * capacity
+        #: the skin the lists of the last refresh hold for: ``skin``, or less where an agent's list
+        #: is full (its closest K; :meth:`refresh`)
+        self.held_skin = skin
 
     def _positions(self, z):
         return np.asarray(z[: self.n * self.M]).reshape(self.M, self.n)
@@ -260,7 +264,11 @@ class NeighbourLists(Auxiliary):
         keep = np.ones_like(near, dtype=bool)
         keep[np.arange(self.M), drop] = False
         idx = near[keep].reshape(self.M, self.K + 1)[:, : self.K].astype(float)
-        steps = int(0.5 * self.skin / max(self._fastest(z), 1e-9) / self.dt / 2)  # half the allowance: speeds change
+        # an agent with more than K others within r_c + skin lists only its closest K: its own
+        # skin is the distance to the first it left out, less r_c (check_capacity: above r_c)
+        dropped = dist[:, self.K + 1]
+        self.held_skin = float(min(self.skin, (dropped.min(initial=math.inf) - self.cutoff)))
+        steps = int(0.5 * self.held_skin / max(self._fastest(z), 1e-9) / self.dt / 2)  # half the allowance: speeds change
         return idx.ravel(), max(1, steps)
 
     def tracker(self, z_start, steps_per_row):
@@ -268,7 +276,7 @@ class NeighbourLists(Auxiliary):
         largest displacement at the row ends so far, plus the fastest speed so far (at a row's
         ends) times a row's time -- the motion within a row -- below skin/2.  Its ``another_row()``
         says whether one more row at that speed would likely still hold (else refresh first: a row
-        costs more than a refresh)."""
+        costs more than a refresh), its ``first_held`` whether the first row did."""
         return _ListTracker(self, z_start, steps_per_row * self.dt)
 
     def _fastest(self, z) -> float:
@@ -281,16 +289,21 @@ class _ListTracker:
 
     def __init__(self, lists: NeighbourLists, z_start, span: float):
         self.lists, self.span, self.x0 = lists, span, lists._positions(z_start)
+        self.half_skin = 0.5 * lists.held_skin  # of the refresh at z_start
         self.moved, self.speed = 0.0, lists._fastest(z_start)
+        self.rows, self.first_held = 0, True
 
     def __call__(self, z) -> bool:
         moved = np.linalg.norm(self.lists._positions(z) - self.x0, axis=1)
         self.moved = max(self.moved, float(moved.max(initial=0.0)))
         self.speed = max(self.speed, self.lists._fastest(z))
-        return self.moved + self.speed * self.span < 0.5 * self.lists.skin
+        held = self.moved + self.speed * self.span < self.half_skin
+        self.first_held = self.first_held and (held or self.rows > 0)
+        self.rows += 1
+        return held
 
     def another_row(self) -> bool:
-        return self.moved + 2 * self.speed * self.span < 0.5 * self.lists.skin
+        return self.moved + 2 * self.speed * self.span < self.half_skin
 
 
 def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
