@@ -13,8 +13,9 @@ time is the steadier figure.  Cases (issue 24's targets on 2 cores):
   cut-off: Section 3.4's settings with 1000 agents, pinv; target: under 30 s).
 
 Then, unless ``--no-profile``, a per-step profile of each scenario's step (each part called
-through ``FastCall``, median of 15): the interaction kernel u^in, the closest pair, the dynamics
-(one kernel and (88)), RK4 (four), the controller with (145), the whole step.  ``--quick``: 2 s of swarm-1000, 0.1 s of the others.
+through ``FastCall``, median of 15): the pair kernel (u^in and the closest pair, as the step's
+first stage asks for them), u^in alone (RK4's later stages), the dynamics (one kernel and (88)),
+RK4 (four), the controller with (145), the whole step.  ``--quick``: 2 s of swarm-1000, 0.1 s of the others.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ def _timed(fn, *args, repeats: int = 5) -> float:
 def step_profile(target: str) -> dict[str, float]:
     """ms per call of each part of one step, every compiled Function called through ``FastCall``
     (numbers in and out of numpy buffers, a few µs of Python a call)."""
+    import casadi as ca
     import numpy as np
 
     from workbench.codegen.compile import FastCall
@@ -91,10 +93,12 @@ def step_profile(target: str) -> dict[str, float]:
         p[p.size - aux.size :] = aux.refresh(z)[0]
     lists = p[p.size - aux.size :] if aux is not None else np.zeros(0)
     model = model_for(sc, interaction_input=True)
-    kernel, closest = _kernels(sc, model, aux, Compile.JIT)
+    kernel, _ = _kernels(sc, model, aux, Compile.JIT)
     values = [sc.interaction.parameters[k] for k in model.interaction.parameter_names]
     x, u0 = z[: n * M].reshape(M, n).T, np.zeros(eng.N)
-    parts = {"u^in kernel": (kernel, (x, values, lists)), "closest pair": (closest, (x, lists)),
+    xs = [ca.MX.sym(f"a{i}", kernel.sparsity_in(i)) for i in range(3)]
+    u_only = ca.Function("u_in_only", xs, [kernel(*xs)[0]])  # RK4's later stages: no closest pair
+    parts = {"pair kernel (u^in + closest pair)": (kernel, (x, values, lists)), "u^in alone": (u_only, (x, values, lists)),
              "dynamics (88)": (eng.system.dynamics, (z, u0, 0.0, p)), "RK4": (eng.integrate, (z, u0, 0.0, p)),
              "controller + (145)": (eng.control_pinv, (z, 0.0, p)),
              "whole step": (eng.step, (eng.initial_state(z), 0.0, p, loop.bounds.vector()))}

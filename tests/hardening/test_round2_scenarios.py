@@ -301,10 +301,10 @@ def test_swarm_1000_j_des_cos_t_over_its_own_horizon_is_positive():
 # ----------------------------------------------------------------------------- 5. large M
 def test_large_swarm_refused_before_building(refused):
     """The issue's command: 20 000 agents in swarm-1000's disc (20 times its density) have up to
-    about 480 others within r_c = 3, more than the lists' capacity K = 96: refused from the initial
+    about 480 others within r_c = 3, more than the lists' capacity K = 128: refused from the initial
     state's counts, before anything is built (the command takes a few seconds and about 0.1 GB)."""
     line = refused("swarm-1000", "--set", "agents.count=20000", "--set", "t_final=0.01",
-                   key="interaction.max_neighbours", words=("more than 96",))
+                   key="interaction.max_neighbours", words=("more than 128",))
     assert int(line.split(" has ")[1].split()[0]) > 96
 
 

@@ -7,12 +7,12 @@ feasibility map, a study's sweep and a batch of runs (``pays=True``), and one ru
 ``AUTO``, which the engine reads as "the compiled step where the cache holds it, else
 interpreted".
 
-A large swarm (:func:`workbench.systems.energetic.large`) compiles its O(M·K) kernels -- u^in (91)
-and the closest pair over neighbour lists (or all pairs) -- by work rather than by steps
-(:func:`for_kernels`): their C code does not grow with M (a cold build of both took about 1 s of
-CPU for swarm-1000, 2026-12-24), while interpreted they cost about 50 µs more per agent and step
-(swarm-1000: 55 against 4.5 ms a step), so the build pays from :data:`KERNEL_PAYS_WORK` agent-steps
-on (20 steps of swarm-1000).  The rest of such a step (the controller's scalar graph, which grows
+A large swarm (:func:`workbench.systems.energetic.large`) compiles its O(M·K) pair kernel -- u^in
+(91) and the closest pair over neighbour lists (or all pairs), :mod:`workbench.codegen.pairs` -- by
+work rather than by steps (:func:`for_kernels`): its C code does not grow with M (a cold build
+takes about 0.3 s), while interpreted it costs about 50 µs more per agent and step (swarm-1000:
+55 against about 1 ms a step), so the build pays from :data:`KERNEL_PAYS_WORK` agent-steps on (20
+steps of swarm-1000).  The rest of such a step (the controller's scalar graph, which grows
 with M) follows :func:`for_run`.  The compiling itself is :mod:`workbench.codegen.compile`'s, which knows nothing of
 settings; this policy reads the settings and asks it whether there is a compiler.
 """

@@ -54,6 +54,13 @@ class StepKey:
 
 
 @dataclass(frozen=True)
+class StepCallKey:
+    """The symbolic step called through :class:`FastCall` (a row's steps one at a time)."""
+
+    record_virtual: bool
+
+
+@dataclass(frozen=True)
 class RowKey:
     """``output_every`` steps, symbolic (``compiled`` False) or compiled if the options say so."""
 
@@ -215,6 +222,10 @@ class Kernels:
         """The step Function as built (None on the reference path)."""
         return self._get(StepKey(record_virtual, False), lambda: self.strategy.step(self.builder, record_virtual))
 
+    def step_call(self, record_virtual: bool = False) -> FastCall:
+        """:meth:`symbolic_step` through the buffer API (numpy in and out, a few µs a call)."""
+        return self._get(StepCallKey(record_virtual), lambda: FastCall(self.symbolic_step(record_virtual)))
+
     def step(self, record_virtual: bool = False) -> ca.Function:
         """The step Function, compiled if the options say so."""
         return self._member(StepKey(record_virtual, True), record_virtual)
@@ -328,4 +339,5 @@ class Kernels:
             return None
 
 
-__all__ = ["BatchKey", "ChunkKey", "Family", "Kernels", "LanesKey", "RowKey", "RowLoop", "StepKey", "WholeChunkKey"]
+__all__ = ["BatchKey", "ChunkKey", "Family", "Kernels", "LanesKey", "RowKey", "RowLoop", "StepCallKey", "StepKey",
+           "WholeChunkKey"]

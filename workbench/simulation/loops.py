@@ -96,7 +96,7 @@ def _steps(engine: "Engine", state, k: int, n: int, p, bvec, record: bool, aux=N
     """n <= output_every steps (one row at most), one (interpreted) step Function call each.  With
     ``aux`` its values are refreshed before a step over which they would not hold (and the step
     done again after a refresh where they did not): a row whose agents outrun the skin."""
-    fn, sig = engine.kernels.symbolic_step(record), step_signature(record)
+    fn, sig = engine.kernels.step_call(record), step_signature(record)
     recorded = [name for name in RECORDED if name in sig.results]
     cols, extra_cols, s = [], [], state
     z_rows = u_rows = None
