@@ -20,8 +20,14 @@ class RunStatus(str, Enum):
     INFEASIBLE = "infeasible"  # stopped at the first step that did not meet ν (stop_on_infeasible)
     DIVERGED = "diverged"  # non-finite state
     INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM; what was computed is kept
+    LISTS_FULL = "lists_full"  # an agent crowded by more neighbours than its list holds; what was computed is kept
 
     @property
     def finished(self) -> bool:
         """The run reached t_final (possibly with best-effort steps)."""
         return self in (RunStatus.COMPLETED, RunStatus.COMPLETED_BEST_EFFORT)
+
+    @property
+    def stopped(self) -> bool:
+        """The run stopped early at a state it had computed (which is kept as its last row)."""
+        return self in (RunStatus.INTERRUPTED, RunStatus.LISTS_FULL)

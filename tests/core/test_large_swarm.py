@@ -124,3 +124,29 @@ def test_lists_refreshed_as_they_go_stale_equal_lists_that_never_do(agents, outp
         assert np.abs(a.x - b.x).max() < 1e-12 * np.abs(b.x).max()
         np.testing.assert_allclose(a.step_min_distance, b.step_min_distance, rtol=1e-12, atol=0)
         np.testing.assert_array_equal(a.step_min_pair, b.step_min_pair)
+
+
+def test_a_swarm_that_outgrows_its_lists_stops_there_and_keeps_its_rows(tmp_path):
+    """100 agents pulled from a disc of radius 8 to J_des = 225 (radius 3) crowd more than 40
+    within r_c: the run stops at the refresh that finds it (status lists_full), keeps every row
+    before, says why in an `incomplete` warning, and the CLI writes the results and exits 1."""
+    from workbench.cli.main import main
+    from workbench.status import RunStatus
+
+    changes = ["agents.count=100", "agents.x0={disc={centre=[0,0],radius=8.0}}", "targets.J_des=225",
+               "interaction.max_neighbours=40", "t_final=3"]
+    sc = load_scenario("swarm-1000", {"agents.x0": {"disc": {"centre": [0.0, 0.0], "radius": 8.0}}, "agents.count": 100,
+                                      "targets.J_des": 225.0, "interaction.max_neighbours": 40,
+                                      "simulation.t_final": 3.0})
+    r = ClosedLoop(sc).run()
+    assert r.status is RunStatus.LISTS_FULL
+    assert "interaction.max_neighbours" in r.message and "more than 40" in r.message
+    t_stop = float(r.message.split("stopped at t = ")[1].split(":")[0])
+    assert 0.1 < t_stop < 3.0 and r.t[-1] == pytest.approx(t_stop)
+    assert np.isfinite(r.x).all() and len(r.t) == round(t_stop / 0.01) + 1  # every row to the stop
+    assert any(w.code.value == "incomplete" for w in r.warnings(sc))
+    argv = ["simulate", "swarm-1000", "--quiet", "--out", str(tmp_path / "run")]
+    for c in changes:
+        argv += ["--set", c]
+    assert main(argv) == 1
+    assert (tmp_path / "run" / "summary.json").exists() and (tmp_path / "run" / "agents.csv").exists()

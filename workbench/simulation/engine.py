@@ -42,7 +42,7 @@ from workbench.config.settings import AllocationStrategy, Compile, Integrator
 from workbench.simulation.batch import run_batch
 from workbench.simulation.kernels import Family, Kernels
 from workbench.simulation.loops import run_compiled, run_reference
-from workbench.simulation.runner import Member
+from workbench.simulation.runner import AuxiliaryFull, Member  # noqa: F401 (AuxiliaryFull: Auxiliary's)
 from workbench.simulation.step import StepBuilder
 from workbench.simulation.strategies import strategy_for
 from workbench.simulation.trajectory import Layout, Trajectory

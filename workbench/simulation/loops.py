@@ -10,8 +10,9 @@ import numpy as np
 
 from workbench.codegen.signatures import RECORDED, row_signature, step_signature
 from workbench.simulation.kernels import RowLoop
-from workbench.simulation.runner import ChunkOutput, Member, take_one, until_stopped
+from workbench.simulation.runner import AuxiliaryFull, ChunkOutput, Member, take_one, until_stopped
 from workbench.simulation.steplog import N_LOG, LogRow, met
+from workbench.status import RunStatus
 
 if TYPE_CHECKING:
     from workbench.simulation.engine import BoundSchedule, Engine
@@ -68,7 +69,13 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
             if progress is not None:
                 progress(member.k, k1)
 
-    until_stopped(loop, lambda: [member])
+    def loop_until_full():
+        try:
+            loop()
+        except AuxiliaryFull as exc:  # mid-run (the initial state was checked before the build)
+            member.stop(RunStatus.LISTS_FULL, f"{exc.key}: {exc.message}")
+
+    until_stopped(loop_until_full, lambda: [member])
 
 
 def _first_rows(raw: dict, rows: int, E: int) -> dict:

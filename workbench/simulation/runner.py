@@ -17,6 +17,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from workbench.errors import InputError
 from workbench.simulation.steplog import LogRow, met
 from workbench.simulation.trajectory import Layout, Trajectory, TrajectoryParts
 from workbench.status import RunStatus
@@ -34,6 +35,13 @@ class ChunkOutput:
     logs: np.ndarray
     extra: list
     state_end: np.ndarray
+
+
+class AuxiliaryFull(InputError):
+    """Raised by :meth:`Auxiliary.refresh <workbench.simulation.engine.Auxiliary.refresh>` when the
+    values cannot hold the state (a neighbour list too short for an agent's crowd): before a run,
+    an input error naming the key; during one, it stops the run there, what was computed kept
+    (``RunStatus.LISTS_FULL``)."""
 
 
 class Member:
@@ -75,6 +83,10 @@ class Member:
         t = self.k * self.layout.dt
         self.status = RunStatus.INTERRUPTED
         self.message = f"interrupted at t = {t:.6g}" if self.started else f"interrupted before its start t = {t:.6g}"
+
+    def stop(self, status: RunStatus, message: str) -> None:
+        """Stopped early at step ``k``, its state kept (``status.stopped``)."""
+        self.status, self.message = status, f"stopped at t = {self.k * self.layout.dt:.6g}: {message}"
 
     def trajectory(self) -> Trajectory:
         return self.parts.trajectory(self.layout, self.k0, self.k, np.array(self.state, float, copy=True),
@@ -127,4 +139,4 @@ def until_stopped(loop: Callable[[], None], running: Callable[[], Iterable[Membe
             m.interrupt()
 
 
-__all__ = ["ChunkOutput", "Member", "checks", "interrupted", "take_one", "until_stopped"]
+__all__ = ["AuxiliaryFull", "ChunkOutput", "Member", "checks", "interrupted", "take_one", "until_stopped"]

@@ -117,7 +117,7 @@ class TrajectoryParts:
             B = Bcat.T.reshape(-1, N, layout.k_virtual).transpose(0, 2, 1)
             nu = np.concatenate([e[1] for e in ex], axis=1).T
         z_end = np.asarray(state_end, float)[:nz]
-        if status.finished or status is RunStatus.INTERRUPTED:  # the end state is the last row
+        if status.finished or status.stopped:  # the end state is the last row
             t = np.append(t, layout.dt * k_end)
             z = np.vstack([z, z_end[None, :]])
         if status is RunStatus.COMPLETED and log.best_effort_steps:

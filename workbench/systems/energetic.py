@@ -24,7 +24,7 @@ from workbench.config.settings import Compile
 from workbench.control.virtual import VirtualController, build_virtual_controller, model_for, parameter_vector, \
     thesis_outputs
 from workbench.models.swarm import SwarmModel
-from workbench.simulation.engine import AllocationProblem, Auxiliary, BoundSchedule, System
+from workbench.simulation.engine import AllocationProblem, Auxiliary, AuxiliaryFull, BoundSchedule, System
 from workbench.simulation.separation import closest_pair_all_mx, closest_pair_neighbours, closest_pair_sx, \
     separation_function
 
@@ -242,11 +242,9 @@ class NeighbourLists(Auxiliary):
         if over.any():
             from scipy.spatial import cKDTree
 
-            from workbench.errors import InputError
-
             i = int(np.argmax(over))
             within = len(cKDTree(x).query_ball_point(x[i], self.cutoff)) - 1  # not itself
-            raise InputError("interaction.max_neighbours",
+            raise AuxiliaryFull("interaction.max_neighbours",
                              f"agent {i + 1} has {within} neighbours within the cut-off, more than "
                              f"{self.K}: raise it (or spread the agents out)")
 
