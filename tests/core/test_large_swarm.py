@@ -150,3 +150,15 @@ def test_a_swarm_that_outgrows_its_lists_stops_there_and_keeps_its_rows(tmp_path
         argv += ["--set", c]
     assert main(argv) == 1
     assert (tmp_path / "run" / "summary.json").exists() and (tmp_path / "run" / "agents.csv").exists()
+
+
+def test_row_loops_share_one_row_call():
+    """Chunks of every length of a large swarm call one FastCall of the row: its buffers hold the
+    row's work arrays (tens of MB at M = 10 000), once -- a chunk length each had taken swarm-10000
+    from 0.8 to 2.6 GiB."""
+    from workbench.simulation.kernels import RowLoop
+
+    loop = ClosedLoop(_all_pairs_scenario())
+    chunks = [loop.engine.kernels.chunk(R, False) for R in (1, 2, 7)]
+    assert all(isinstance(c, RowLoop) for c in chunks)
+    assert chunks[0].row is chunks[1].row is chunks[2].row

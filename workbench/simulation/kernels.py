@@ -61,6 +61,14 @@ class StepCallKey:
 
 
 @dataclass(frozen=True)
+class RowCallKey:
+    """The row as run, called through :class:`FastCall` (one, shared by every :class:`RowLoop`:
+    a call's buffers hold the row's work arrays, tens of MB at M = 10 000)."""
+
+    record_virtual: bool
+
+
+@dataclass(frozen=True)
 class RowKey:
     """``output_every`` steps, symbolic (``compiled`` False) or compiled if the options say so."""
 
@@ -271,7 +279,7 @@ class Kernels:
     def _build_chunk(self, R: int, record_virtual: bool):
         E = self.options.output_every
         if self.unrolled:
-            return RowLoop(FastCall(self.row(record_virtual)), R, E)
+            return RowLoop(self._get(RowCallKey(record_virtual), lambda: FastCall(self.row(record_virtual))), R, E)
         if R == self.rows_per_chunk and self._whole_chunks:
             return self._member(ChunkKey(R, record_virtual), record_virtual)
         return FastCall(self._chunk_graph(R, record_virtual))
@@ -339,5 +347,5 @@ class Kernels:
             return None
 
 
-__all__ = ["BatchKey", "ChunkKey", "Family", "Kernels", "LanesKey", "RowKey", "RowLoop", "StepCallKey", "StepKey",
-           "WholeChunkKey"]
+__all__ = ["BatchKey", "ChunkKey", "Family", "Kernels", "LanesKey", "RowCallKey", "RowKey", "RowLoop", "StepCallKey",
+           "StepKey", "WholeChunkKey"]
