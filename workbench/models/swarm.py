@@ -89,10 +89,15 @@ class SwarmModel:
 
     def acceleration(self, u_in=None) -> ca.SX:
         """``v̇_i = (h_i (u^in_i + u^ext_i) - b_i v_i + d_i) / m_i``, eqs. (88) and (90)."""
-        a = self.agent
         u_in = self.internal_input if u_in is None else u_in
+        return self.acceleration_of(self.v, self.u, self.d, u_in, self.agent)
+
+    def acceleration_of(self, v, u, d, u_in, agent: dict):
+        """(88) and (90) of any expressions (SX or MX, n × M) and agent coefficients ``agent``
+        (rows 1 × M by name: symbols, or numbers -- a large swarm's MX step, elementwise
+        operations on whole matrices instead of a scalar graph of 7 operations an entry)."""
         rep = lambda row: ca.repmat(row, self.n, 1)  # noqa: E731
-        return (rep(a["h"]) * (u_in + self.u) - rep(a["b"]) * self.v + self.d) / rep(a["m"])
+        return (rep(agent["h"]) * (u_in + u) - rep(agent["b"]) * v + d) / rep(agent["m"])
 
     # ----------------------------------------------------------------- outputs (95)-(101)
     @property

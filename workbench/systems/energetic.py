@@ -306,11 +306,13 @@ class _ListTracker:
 
 def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     """The large-swarm form: u^in (91) and the closest pair over neighbour lists (or all pairs) as
-    matrix (MX) expressions around compiled kernels (:func:`_kernels`), the controller (139)-(142)
-    and the acceleration (88) as scalar (SX) graphs with the scenario's constants folded in
-    (:func:`_fold_constants`; p keeps the constant targets, then the neighbour lists).  The scalar
-    controller graph grows with M and stays interpreted: compiling it would take the C compiler
-    minutes."""
+    one pair kernel (:func:`_kernels`), the acceleration (88) as MX operations on whole matrices
+    with the agents' coefficients as numbers (``SwarmModel.acceleration_of``: the same operations
+    an entry as the scalar graph with them folded in, four matrix operations instead of 14 000
+    scalar ones at M = 1000), the controller (139)-(142) a scalar (SX) graph with the scenario's
+    constants folded in (:func:`_fold_constants`; p keeps the constant targets, then the neighbour
+    lists).  The controller's graph grows with M and stays interpreted: compiling it would take the
+    C compiler many minutes."""
     inter = scenario.interaction
     n, M = scenario.dimension, scenario.M
     aux = None
@@ -327,11 +329,11 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     k_int = len(parameter_vector(model, scenario)) - n_int  # interaction parameters follow the agents'
     # scalar (SX) pieces, p last (the controller's parameters: the model's, then the targets)
     pc = controller.parameters
-    xs, vs, us, ds, uis = model.x, model.v, model.u, model.d, model.u_in
+    xs, vs, uis = model.x, model.v, model.u_in
     d_sx = _disturbance(scenario, t)
-    acc_sx = ca.substitute(model.acceleration(), ca.vertcat(model.parameters, ca.vec(ds)),
-                           ca.vertcat(pc[: k_int + n_int], ca.vec(d_sx)))
-    acc_fn = ca.Function("acceleration", [xs, vs, us, t, uis, pc], [acc_sx])
+    disturbance = ca.Function("disturbance", [t], [d_sx])
+    numbers = ca.DM(p_model[: k_int + n_int])  # the agents' coefficients, for (88) on whole matrices
+    agent = {k: ca.evalf(ca.substitute(row, model.parameters, numbers)) for k, row in model.agent.items()}
     ctrl_fn = ca.Function("virtual_controller", [xs, vs, t, uis, pc], list(controller.function(xs, vs, t, pc, uis)[:2]))
     zs = ca.SX.sym("z", 2 * n * M)
     sub = lambda e: ca.substitute(e, ca.vertcat(ca.vec(model.x), ca.vec(model.v)), zs)  # noqa: E731
@@ -342,8 +344,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
         ["z", "t", "p"], ["centre", "centre_des", "T", "T_des", "J", "J_des", "rho"],
     )
     interaction_values = ca.DM(p_model[k_int : k_int + n_int])
-    (acc_fn, ctrl_fn, out_fn), p_run, slots = _fold_constants((acc_fn, ctrl_fn, out_fn), p_model, slots,
-                                                              cse=False)
+    (ctrl_fn, out_fn), p_run, slots = _fold_constants((ctrl_fn, out_fn), p_model, slots, cse=False)
     pairs, units = _kernels(scenario, model, aux, compile)
     # matrix (MX) assembly: p = [targets; neighbour lists].  Inlined where called (always_inline),
     # so that the step's graph holds ONE call of the pair kernel at the step's starting state for
@@ -355,7 +356,7 @@ def _large_swarm(scenario: Scenario, compile: Compile) -> EnergeticSwarm:
     lists = p[p_run.size :] if aux else ca.MX(0, 1)
     u_in = pairs(x_m, interaction_values, lists)[0]
     p_ctrl = p[: p_run.size]
-    acc = acc_fn(x_m, v_m, ca.reshape(u, n, M), tm, u_in, p_ctrl)
+    acc = model.acceleration_of(v_m, ca.reshape(u, n, M), disturbance(tm), u_in, agent)  # (88), MX
     dynamics = ca.Function("swarm_dynamics", [z, u, tm, p], [ca.vertcat(z[n * M :], ca.vec(acc))],
                            ["z", "u", "t", "p"], ["zdot"], inline)
     B, nu = ctrl_fn(x_m, v_m, tm, u_in, p_ctrl)
