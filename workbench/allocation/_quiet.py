@@ -9,6 +9,7 @@ is flushed first; the context is re-entrant.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import os
@@ -38,6 +39,7 @@ def quiet_stdout():
         _saved_stream = sys.stdout
         if _sink is None:
             _sink = open(os.devnull, "w")
+            atexit.register(_sink.close)  # not an unclosed file at exit (a ResourceWarning)
         sys.stdout = _sink
         try:
             _saved_stream.flush()
