@@ -181,9 +181,9 @@ def _row_pairs_below(t, x, threshold: float):
     """Every pair (i < j) that some stored row of ``x`` (K, M, n) has under ``threshold``, with its
     least distance over the rows and the first row's time of it: ``[(i, j, d, t), ...]``.
 
-    One k-d tree over all rows' points (each row shifted along an extra axis by more than the
-    threshold, so that no two rows mix): O(K·M log(K·M)) work instead of the K·M(M−1)/2 pair
-    distances of :func:`_pair_minima`.  The distances are ``‖x_i − x_j‖`` as
+    One k-d tree a row (M points: O(K·M log M) work, instead of the K·M(M−1)/2 pair distances
+    of :func:`_pair_minima`; one tree over all rows' points, each row shifted along an extra axis,
+    took four times as long at K = 2001, M = 1000).  The distances are ``‖x_i − x_j‖`` as
     :func:`pairwise_distances` computes them, so the values are the same; points with a
     non-finite coordinate never come under a threshold and are left out."""
     from scipy.spatial import cKDTree
@@ -191,18 +191,20 @@ def _row_pairs_below(t, x, threshold: float):
     K, M, n = x.shape
     if not threshold > 0:
         return []
-    flat = x.reshape(K * M, n)
-    ok = np.isfinite(flat).all(axis=1)
-    span = float(np.abs(flat[ok]).max()) if ok.any() else 0.0
-    gap = 2.0 * (threshold + span) + 1.0  # rows this far apart along the extra axis never pair
-    where = np.flatnonzero(ok)
-    pts = np.column_stack([flat[where], (where // M) * gap])
-    # a little beyond the threshold: the tree's own distances may round the other way
-    q = cKDTree(pts).query_pairs(threshold * (1 + 1e-9), output_type="ndarray")
-    if not q.size:
+    rows, firsts, seconds = [], [], []
+    for r in range(K):
+        where = np.flatnonzero(np.isfinite(x[r]).all(axis=1))
+        if where.size < 2:
+            continue
+        # a little beyond the threshold: the tree's own distances may round the other way
+        q = cKDTree(x[r, where]).query_pairs(threshold * (1 + 1e-9), output_type="ndarray")
+        if q.size:
+            rows.append(np.full(len(q), r))
+            firsts.append(where[q[:, 0]])
+            seconds.append(where[q[:, 1]])
+    if not rows:
         return []
-    ga, gb = where[q[:, 0]], where[q[:, 1]]
-    row, ia, ib = ga // M, ga % M, gb % M
+    row, ia, ib = np.concatenate(rows), np.concatenate(firsts), np.concatenate(seconds)
     with np.errstate(over="ignore", invalid="ignore"):
         d = np.linalg.norm(x[row, ia, :] - x[row, ib, :], axis=-1)
     i, j = np.minimum(ia, ib), np.maximum(ia, ib)
