@@ -126,3 +126,14 @@ def test_the_step_calls_the_kernel_once_at_its_starting_state():
         assert a.completed and b.completed
         assert np.abs(a.x - b.x).max() < 1e-12 * np.abs(b.x).max()
         np.testing.assert_array_equal(a.step_min_pair, b.step_min_pair)
+
+
+def test_the_cache_serves_what_was_built():
+    """``cached_only`` (the ``auto`` policy of a short run) finds the library a build made, and
+    nothing for a kernel not built yet."""
+    family = FAMILIES["inverse-power"]()
+    law = pair_law(family, 2, 2.0)
+    assert pairs.kernel(law, 2, 23, 7, cached_only=True) is None
+    built = pairs.kernel(law, 2, 23, 7)
+    cached = pairs.kernel(law, 2, 23, 7, cached_only=True)
+    assert built is not None and cached is not None and cached[1] == built[1]

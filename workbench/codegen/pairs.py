@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from workbench.codegen.compile import CompilerUnavailable, Unit, build_units, library_path, template, warn_unavailable
+from workbench.codegen.compile import CompilerUnavailable, Unit, family_library, template, warn_unavailable
 from workbench.codegen.lanes import LANE_FLAGS, lane_width, vector_c
 
 #: the exported name of the kernel in its library (``templates/pairs.c``)
@@ -47,17 +47,14 @@ def kernel(law: ca.Function, n: int, M: int, K: int, *, cached_only: bool = Fals
     :data:`NAME`) -- or None: without a compiler (one warning), or with ``cached_only`` when the
     cache does not hold it."""
     unit = source(law, n, M, K)
-    name = f"pairs_{'all' if K == 0 else 'lists'}_{M}"
-    try:
-        if cached_only:
-            lib = library_path(unit.code, name, unit.extra_flags)
-            if not lib.exists():
-                return None
-        else:
-            lib = build_units((unit,), name)
+    try:  # the one library builder (and cache lookup) of codegen.compile, with this unit only
+        lib = family_library((), units=(unit,), name=f"pairs_{'all' if K == 0 else 'lists'}_{M}",
+                             cached_only=cached_only)
     except CompilerUnavailable as exc:
         if not cached_only:
             warn_unavailable(f"JIT unavailable ({exc}); running interpreted")
+        return None
+    if lib is None:
         return None
     return ca.external(NAME, str(lib)), unit
 
