@@ -44,26 +44,11 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
                 out = _steps(engine, state, k, k1 - k, p, bvec, record)
             else:
                 ts = (engine.dt * (k + np.arange(rows * E))).reshape(1, -1)
-                chunk = kernels.chunk(rows, record)
-                if aux is None:
-                    raw = row_signature(record).named(chunk(state, ts, p, bvec))
-                else:
-                    holds = aux.tracker(state[: engine.nz], E)
-                    if isinstance(chunk, RowLoop):
-                        raw = row_signature(record).named(chunk(state, ts, p, bvec, holds))
-                    else:
-                        raw = row_signature(record).named(chunk(state, ts, p, bvec))
-                        ends, kept = np.asarray(raw["state_end"])[: engine.nz].T, rows
-                        for r in range(rows):  # each row's end in turn (the first row is kept)
-                            if not holds(ends[r]) and r > 0:
-                                kept = r
-                                break
-                        raw = _first_rows(raw, kept, E)
-                    rows = np.asarray(raw["state_end"]).shape[1]
-                if aux is not None and not holds.first_held:  # faster than the skin allows in a row:
+                raw, holds = _chunk(engine, kernels.chunk(rows, record), state, ts, p, bvec, record)
+                if holds is not None and not holds.first_held:  # faster than the skin allows in a row:
                     out = _steps(engine, state, k, E, p, bvec, record, aux)  # this row a step at a time
                 else:
-                    out = _rows(engine, state, k, rows * E, raw)
+                    out = _rows(engine, state, k, np.shape(raw["state_end"])[1] * E, raw)
             if not take_one(member, out, rtol if stop else None):
                 return
             if progress is not None:
@@ -76,6 +61,22 @@ def run_compiled(engine: "Engine", member: Member, k1: int, bounds: "BoundSchedu
             member.stop(RunStatus.LISTS_FULL, f"{exc.key}: {exc.message}")
 
     until_stopped(loop_until_full, lambda: [member])
+
+
+def _chunk(engine: "Engine", chunk, state, ts, p, bvec, record: bool):
+    """A chunk's results by name, and None -- or, with auxiliary values, the results cut to the
+    rows over which they held (the first row always kept) and the tracker that said so."""
+    named = row_signature(record).named
+    aux = engine.system.auxiliary
+    if aux is None:
+        return named(chunk(state, ts, p, bvec)), None
+    holds = aux.tracker(state[: engine.nz], engine.options.output_every)
+    if isinstance(chunk, RowLoop):  # it stops there itself
+        return named(chunk(state, ts, p, bvec, holds)), holds
+    raw = named(chunk(state, ts, p, bvec))
+    ends = np.asarray(raw["state_end"])[: engine.nz].T
+    kept = next((r for r in range(len(ends)) if not holds(ends[r]) and r > 0), len(ends))  # in turn
+    return _first_rows(raw, kept, engine.options.output_every), holds
 
 
 def _first_rows(raw: dict, rows: int, E: int) -> dict:
